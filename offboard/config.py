@@ -1,0 +1,459 @@
+"""Configuration: one YAML file, frozen dataclasses, validated at load.
+
+The same file serves three programs, each reading its own sections:
+
+* the daemon (``offboard run``): ``vehicle``, ``position_controller``, ``scenario.trajectory``,
+  ``safety``, ``daemon``;
+* the SITL (``plant-sitl``): ``plant``, ``attitude_controller``, ``scenario.disturbance``,
+  ``sim``, ``sitl``;
+* the in-process simulator (``offboard sim``): all of the flight sections.
+
+``vehicle`` is what the controller *believes*; ``plant`` is the simulated *truth* (with
+``mass_scale`` / ``inertia_scale`` / ``drag_scale`` multipliers for robustness studies).
+Frames: the control laws work in the paper's frame, ENU world / FLU body (see ``frames.py``).
+Units are in the key names.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import yaml
+
+from .schema import ConfigError, build, param, set_dotted, to_dict
+
+Vec3 = tuple[float, float, float]
+
+__all__ = ["Config", "ConfigError", "load_config", "config_from_dict", "default_config_path",
+           "parse_set_overrides", "dump_config"]
+
+
+# --------------------------------------------------------------------------------------------
+# Physical model (used twice: vehicle = belief, plant = truth)
+
+@dataclass(frozen=True)
+class ThrustModelConfig:
+    """How normalised thrust (0..1, MAVLink SET_ATTITUDE_TARGET.thrust) maps to Newtons.
+
+    ``hover``: thrust_n = thrust_norm / hover_thrust_norm * mass * g (linear through hover, as
+    PX4's MPC_THR_HOVER assumes). ``rotor_max``: thrust_n = thrust_norm * 4 * rotor_thrust_max_n.
+    """
+    kind: str = param("hover", choices=("hover", "rotor_max"))
+    hover_thrust_norm: float = param(0.5, gt=0.0, lt=1.0, doc="normalised thrust that hovers")
+
+
+@dataclass(frozen=True)
+class AirframeConfig:
+    """Table 1 of the paper (defaults)."""
+    mass_kg: float = param(0.74, unit="kg", gt=0.0, le=100.0)
+    inertia_kg_m2: Vec3 = param((4.0e-3, 4.0e-3, 8.4e-3), unit="kg m^2", gt=0.0, le=10.0)
+    rotor_inertia_kg_m2: float = param(2.8385e-5, unit="kg m^2", ge=0.0, le=1.0)
+    arm_length_m: float = param(0.2, unit="m", gt=0.0, le=5.0)
+    drag_lin_n_s_m: Vec3 = param((5.567e-4,) * 3, unit="N s/m", ge=0.0, le=100.0,
+                                 doc="k_x, k_y, k_z")
+    drag_ang_n_s_rad: Vec3 = param((5.567e-4,) * 3, unit="N m s^2/rad^2", ge=0.0, le=100.0,
+                                   doc="k_phi, k_theta, k_psi (quadratic, ERRATA 5)")
+    thrust_coeff: float = param(1.0, gt=0.0, doc="k_T of eq. 2")
+    torque_coeff: float = param(1.0, gt=0.0, doc="k_tau of eq. 2")
+    gravity_m_s2: float = param(9.81, unit="m/s^2", gt=0.0, le=30.0)
+    rotor_thrust_max_n: float | None = param(None, unit="N", gt=0.0,
+                                             doc="per-rotor thrust limit; null = unlimited (paper)")
+    rotor_thrust_min_n: float = param(0.0, unit="N", ge=0.0)
+    thrust_model: ThrustModelConfig = param(default_factory=ThrustModelConfig)
+
+    def _check(self) -> None:
+        if self.rotor_thrust_max_n is not None:
+            if self.rotor_thrust_min_n >= self.rotor_thrust_max_n:
+                raise ConfigError("rotor_thrust_min_n",
+                                  f"must be < rotor_thrust_max_n = {self.rotor_thrust_max_n} N")
+            if 4.0 * self.rotor_thrust_max_n * 0.999 <= self.mass_kg * self.gravity_m_s2:
+                raise ConfigError("rotor_thrust_max_n",
+                                  f"4 x {self.rotor_thrust_max_n} N cannot lift "
+                                  f"{self.mass_kg} kg (needs > {self.mass_kg * self.gravity_m_s2 / 4:.4g} N)")
+        elif self.thrust_model.kind == "rotor_max":
+            raise ConfigError("thrust_model.kind",
+                              "'rotor_max' needs rotor_thrust_max_n to be set")
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * self.gravity_m_s2
+
+    @property
+    def thrust_max_n(self) -> float:
+        return math.inf if self.rotor_thrust_max_n is None else 4.0 * self.rotor_thrust_max_n
+
+
+@dataclass(frozen=True)
+class VehicleConfig(AirframeConfig):
+    """What the controller believes about the vehicle (the daemon reads this)."""
+
+
+@dataclass(frozen=True)
+class PlantConfig(AirframeConfig):
+    """The simulated truth (the SITL reads this). Scales multiply the values above."""
+    mass_scale: float = param(1.0, gt=0.0, le=10.0)
+    inertia_scale: float = param(1.0, gt=0.0, le=10.0)
+    drag_scale: float = param(1.0, ge=0.0, le=100.0)
+
+    @property
+    def true_mass_kg(self) -> float:
+        return self.mass_kg * self.mass_scale
+
+    @property
+    def true_inertia_kg_m2(self) -> Vec3:
+        s = self.inertia_scale
+        return tuple(j * s for j in self.inertia_kg_m2)  # type: ignore[return-value]
+
+
+# --------------------------------------------------------------------------------------------
+# Control laws
+
+@dataclass(frozen=True)
+class RbfConfig:
+    """The RBF network of eqs. 10/18 and its adaptive law (eqs. 12/20, sign per ERRATA 8).
+
+    phi_j(z) = exp(-|z_n - c_j 1|^2 / (2 width^2)), z_n = z / input_scale (ERRATA 1).
+    input ``full`` is the paper's z = [x, x_dot, x_d, x_d_dot, x_d_ddot] (15 values);
+    ``errors`` is [e, e_dot] (6 values). W_dot = gamma (phi s^T - leakage W), then W is
+    projected onto |W|_F <= weight_bound.
+    """
+    nodes: int = param(5, ge=1, le=64)
+    width: float = param(0.4, gt=0.0, le=1e3)
+    centre_range: tuple[float, float] = param((-2.0, 2.0))
+    input: str = param("full", choices=("full", "errors"))
+    input_scale: tuple[float, ...] | None = param(
+        None, doc="divisor per input component (length 15/6) or per group of 3 (length 5/2); "
+                  "null = the paper's raw inputs")
+    gamma: float = param(1.0, ge=0.0, le=1e6, doc="adaptation gain; 0 freezes the weights")
+    leakage: float = param(0.0, ge=0.0, le=1e3, doc="sigma-modification")
+    weight_bound: float | None = param(None, gt=0.0, doc="projection bound on |W|_F; null = none")
+
+    @property
+    def input_dim(self) -> int:
+        return 15 if self.input == "full" else 6
+
+    def _check(self) -> None:
+        lo, hi = self.centre_range
+        if not lo <= hi:
+            raise ConfigError("centre_range", f"must be [low, high] with low <= high (got {list(self.centre_range)})")
+        if self.nodes > 1 and lo == hi:
+            raise ConfigError("centre_range", "needs low < high for more than one node")
+        if self.input_scale is not None:
+            n = self.input_dim
+            if len(self.input_scale) not in (n, n // 3):
+                raise ConfigError("input_scale",
+                                  f"must have {n} elements (one per input) or {n // 3} (one per "
+                                  f"group of 3) for input '{self.input}' (got {len(self.input_scale)})")
+            for i, v in enumerate(self.input_scale):
+                if not (v > 0.0 and math.isfinite(v)):
+                    raise ConfigError(f"input_scale[{i}]", f"must be > 0 and finite (got {v!r})")
+
+    def expanded_scale(self) -> tuple[float, ...]:
+        n = self.input_dim
+        if self.input_scale is None:
+            return (1.0,) * n
+        if len(self.input_scale) == n:
+            return tuple(self.input_scale)
+        return tuple(v for v in self.input_scale for _ in range(3))
+
+    def centres(self) -> tuple[float, ...]:
+        lo, hi = self.centre_range
+        if self.nodes == 1:
+            return ((lo + hi) / 2.0,)
+        return tuple(lo + (hi - lo) * j / (self.nodes - 1) for j in range(self.nodes))
+
+
+@dataclass(frozen=True)
+class TsmcGainsConfig:
+    """Terminal sliding surface s = e_dot + alpha |e|^beta sign(e) and reaching law gains."""
+    alpha: Vec3 = param((1.1,) * 3, gt=0.0, le=1e4)
+    beta: Vec3 = param((0.5,) * 3, gt=0.0, lt=1.0)
+    c1: Vec3 = param((15.0,) * 3, gt=0.0, le=1e5)
+    c2: Vec3 = param((0.5,) * 3, ge=0.0, le=1e5)
+    switching: str = param("sign", choices=("sign", "sat", "tanh"))
+    eps: float = param(0.05, gt=0.0, le=100.0, doc="boundary-layer width of sat/tanh")
+    e_min: float = param(1e-3, gt=0.0, le=1.0, doc="floor on |e| in |e|^(beta-1) (ERRATA 3)")
+    literal_signs: bool = param(False, doc="take eqs. 12/20 with the printed sign (ERRATA 8)")
+
+
+@dataclass(frozen=True)
+class PositionControllerConfig(TsmcGainsConfig):
+    """Position ANN-TSMC (eqs. 7-12) with the eq. 6 attitude extraction."""
+    rate_hz: float = param(1000.0, unit="Hz", gt=0.0, le=10000.0)
+    rbf: RbfConfig = param(default_factory=RbfConfig)
+    tilt_max_rad: float | None = param(None, unit="rad", gt=0.0, lt=math.pi / 2)
+    thrust_min_n: float = param(0.0, unit="N", ge=0.0)
+    thrust_max_n: float | None = param(None, unit="N", gt=0.0,
+                                       doc="null = the vehicle's 4 x rotor_thrust_max_n")
+
+
+@dataclass(frozen=True)
+class AttitudeControllerConfig(TsmcGainsConfig):
+    """Attitude ANN-TSMC (eqs. 15-20) with a command filter for the reference derivatives."""
+    rate_hz: float = param(1000.0, unit="Hz", gt=0.0, le=10000.0)
+    rbf: RbfConfig = param(default_factory=lambda: RbfConfig(nodes=7, centre_range=(-3.0, 3.0)))
+    command_filter_rad_s: float = param(200.0, unit="rad/s", gt=0.0, le=1e4,
+                                        doc="natural frequency of the critically damped "
+                                            "filter giving xi_d_dot, xi_d_ddot (ERRATA 4)")
+    torque_max_nm: Vec3 | None = param(None, unit="N m", gt=0.0, doc="null = unlimited")
+
+
+@dataclass(frozen=True)
+class Px4CascadeConfig:
+    """PX4's multicopter cascade, with PX4's default parameters under PX4's names.
+
+    Rate-loop outputs are PX4's normalised torques; they are scaled to this vehicle by its
+    maximum torque per axis (arm x per-rotor thrust for roll/pitch, k_tau/k_T x per-rotor
+    thrust x 2 for yaw), as PX4's control allocation would.
+    """
+    MPC_XY_P: float = param(0.95, ge=0.0)
+    MPC_Z_P: float = param(1.0, ge=0.0)
+    MPC_XY_VEL_P_ACC: float = param(1.8, ge=0.0)
+    MPC_XY_VEL_I_ACC: float = param(0.4, ge=0.0)
+    MPC_XY_VEL_D_ACC: float = param(0.2, ge=0.0)
+    MPC_Z_VEL_P_ACC: float = param(4.0, ge=0.0)
+    MPC_Z_VEL_I_ACC: float = param(2.0, ge=0.0)
+    MPC_Z_VEL_D_ACC: float = param(0.0, ge=0.0)
+    MPC_XY_VEL_MAX: float = param(12.0, unit="m/s", gt=0.0)
+    MPC_Z_VEL_MAX_UP: float = param(3.0, unit="m/s", gt=0.0)
+    MPC_Z_VEL_MAX_DN: float = param(1.5, unit="m/s", gt=0.0)
+    MPC_TILTMAX_AIR: float = param(45.0, unit="deg", gt=0.0, lt=90.0)
+    MPC_THR_MIN: float = param(0.12, ge=0.0, lt=1.0)
+    MPC_THR_MAX: float = param(1.0, gt=0.0, le=1.0)
+    MPC_THR_XY_MARG: float = param(0.3, ge=0.0, le=1.0)
+    MC_ROLL_P: float = param(6.5, ge=0.0)
+    MC_PITCH_P: float = param(6.5, ge=0.0)
+    MC_YAW_P: float = param(2.8, ge=0.0)
+    MC_ROLLRATE_P: float = param(0.15, ge=0.0)
+    MC_ROLLRATE_I: float = param(0.2, ge=0.0)
+    MC_ROLLRATE_D: float = param(0.003, ge=0.0)
+    MC_PITCHRATE_P: float = param(0.15, ge=0.0)
+    MC_PITCHRATE_I: float = param(0.2, ge=0.0)
+    MC_PITCHRATE_D: float = param(0.003, ge=0.0)
+    MC_YAWRATE_P: float = param(0.2, ge=0.0)
+    MC_YAWRATE_I: float = param(0.1, ge=0.0)
+    MC_YAWRATE_D: float = param(0.0, ge=0.0)
+    MC_RR_INT_LIM: float = param(0.3, ge=0.0)
+    MC_PR_INT_LIM: float = param(0.3, ge=0.0)
+    MC_YR_INT_LIM: float = param(0.3, ge=0.0)
+    MC_ROLLRATE_MAX: float = param(220.0, unit="deg/s", gt=0.0)
+    MC_PITCHRATE_MAX: float = param(220.0, unit="deg/s", gt=0.0)
+    MC_YAWRATE_MAX: float = param(200.0, unit="deg/s", gt=0.0)
+
+
+@dataclass(frozen=True)
+class BaselinesConfig:
+    linear_smc_lambda: Vec3 = param((2.0,) * 3, unit="1/s", gt=0.0,
+                                    doc="slope of the linear surface s = e_dot + lambda e")
+    px4_cascade: Px4CascadeConfig = param(default_factory=Px4CascadeConfig)
+
+
+# --------------------------------------------------------------------------------------------
+# Scenario
+
+@dataclass(frozen=True)
+class HoverTrajConfig:
+    position_m: Vec3 = param((0.0, 0.0, 2.0), unit="m")
+
+
+@dataclass(frozen=True)
+class StepTrajConfig:
+    start_m: Vec3 = param((0.0, 0.0, 2.0), unit="m")
+    end_m: Vec3 = param((1.0, 0.0, 2.0), unit="m")
+    step_time_s: float = param(1.0, unit="s", ge=0.0)
+
+
+@dataclass(frozen=True)
+class Figure8TrajConfig:
+    centre_m: Vec3 = param((0.0, 0.0, 2.0), unit="m")
+    amplitude_m: tuple[float, float] = param((2.0, 1.0), unit="m", doc="x and y half-widths")
+    period_s: float = param(12.0, unit="s", gt=0.0)
+
+
+@dataclass(frozen=True)
+class WaypointsTrajConfig:
+    points_m: tuple[Vec3, ...] = param(((0.0, 0.0, 2.0), (2.0, 0.0, 2.0), (2.0, 2.0, 3.0),
+                                        (0.0, 2.0, 2.0), (0.0, 0.0, 2.0)), unit="m")
+    segment_time_s: float = param(4.0, unit="s", gt=0.0)
+
+    def _check(self) -> None:
+        if len(self.points_m) < 2:
+            raise ConfigError("points_m", "needs at least 2 points")
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Reference trajectory, ENU, with analytic derivatives. ``paper`` is the helix of §3."""
+    name: str = param("paper", choices=("paper", "hover", "step", "figure8", "waypoints"))
+    yaw_rad: float = param(0.0, unit="rad", ge=-math.pi, le=math.pi,
+                           doc="psi_d, paper frame (0 = nose east)")
+    hover: HoverTrajConfig = param(default_factory=HoverTrajConfig)
+    step: StepTrajConfig = param(default_factory=StepTrajConfig)
+    figure8: Figure8TrajConfig = param(default_factory=Figure8TrajConfig)
+    waypoints: WaypointsTrajConfig = param(default_factory=WaypointsTrajConfig)
+
+
+@dataclass(frozen=True)
+class InitialStateConfig:
+    pos_m: Vec3 = param((0.5, 0.5, 0.5), unit="m")
+    vel_m_s: Vec3 = param((0.0, 0.0, 0.0), unit="m/s")
+    euler_rad: Vec3 = param((0.0, 0.0, 0.0), unit="rad")
+    euler_rate_rad_s: Vec3 = param((0.0, 0.0, 0.0), unit="rad/s")
+
+
+@dataclass(frozen=True)
+class SinusoidDisturbanceConfig:
+    """The paper's d_xyz = a sin(w t), d_att = b sin(w' t) (accelerations)."""
+    pos_amp_m_s2: Vec3 = param((0.1,) * 3, unit="m/s^2")
+    pos_freq_rad_s: float = param(1.0, unit="rad/s", ge=0.0)
+    att_amp_rad_s2: Vec3 = param((0.1,) * 3, unit="rad/s^2")
+    att_freq_rad_s: float = param(0.5, unit="rad/s", ge=0.0)
+
+
+@dataclass(frozen=True)
+class GustConfig:
+    """First-order Gauss-Markov gusts (accelerations), reproducible from ``seed``."""
+    std_m_s2: Vec3 = param((0.3,) * 3, unit="m/s^2", ge=0.0)
+    tau_s: float = param(0.5, unit="s", gt=0.0)
+    seed: int = param(0, ge=0)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Sum of the enabled models, all multiplied by ``scale``."""
+    scale: float = param(1.0, ge=0.0, le=1e3)
+    sinusoid: SinusoidDisturbanceConfig | None = param(default_factory=SinusoidDisturbanceConfig)
+    wind_m_s2: Vec3 = param((0.0, 0.0, 0.0), unit="m/s^2", doc="constant wind as acceleration")
+    gusts: GustConfig | None = param(None)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    trajectory: TrajectoryConfig = param(default_factory=TrajectoryConfig)
+    initial: InitialStateConfig = param(default_factory=InitialStateConfig)
+    duration_s: float = param(20.0, unit="s", gt=0.0, le=86400.0)
+    metrics_start_s: float = param(2.0, unit="s", ge=0.0)
+    disturbance: DisturbanceConfig = param(default_factory=DisturbanceConfig)
+
+    def _check(self) -> None:
+        if self.metrics_start_s >= self.duration_s:
+            raise ConfigError("metrics_start_s", f"must be < duration_s = {self.duration_s} s")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    plant_rate_hz: float = param(1000.0, unit="Hz", gt=0.0, le=100000.0)
+    link_delay_s: float = param(0.0, unit="s", ge=0.0, le=1.0,
+                                doc="transport delay of the position loop's output")
+    telemetry_delay_s: float = param(0.0, unit="s", ge=0.0, le=1.0,
+                                     doc="age of the state the position loop sees")
+
+    @property
+    def plant_dt_s(self) -> float:
+        return 1.0 / self.plant_rate_hz
+
+
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Config:
+    vehicle: VehicleConfig = param(default_factory=VehicleConfig)
+    plant: PlantConfig = param(default_factory=PlantConfig)
+    position_controller: PositionControllerConfig = param(default_factory=PositionControllerConfig)
+    attitude_controller: AttitudeControllerConfig = param(default_factory=AttitudeControllerConfig)
+    baselines: BaselinesConfig = param(default_factory=BaselinesConfig)
+    scenario: ScenarioConfig = param(default_factory=ScenarioConfig)
+    sim: SimConfig = param(default_factory=SimConfig)
+
+    def _check(self) -> None:
+        plant_hz = self.sim.plant_rate_hz
+        for key, hz in (("position_controller.rate_hz", self.position_controller.rate_hz),
+                        ("attitude_controller.rate_hz", self.attitude_controller.rate_hz)):
+            ratio = plant_hz / hz
+            if hz > plant_hz or abs(ratio - round(ratio)) > 1e-9:
+                raise ConfigError(key, f"must divide sim.plant_rate_hz = {plant_hz:g} Hz "
+                                       f"(got {hz:g} Hz)")
+        if self.position_controller.rate_hz > self.attitude_controller.rate_hz:
+            raise ConfigError("position_controller.rate_hz",
+                              f"must be <= attitude_controller.rate_hz = "
+                              f"{self.attitude_controller.rate_hz:g} Hz")
+        v = self.vehicle
+        pc = self.position_controller
+        tmax = pc.thrust_max_n if pc.thrust_max_n is not None else v.thrust_max_n
+        if pc.thrust_max_n is not None and pc.thrust_max_n > v.thrust_max_n * (1 + 1e-12):
+            raise ConfigError("position_controller.thrust_max_n",
+                              f"must be <= the vehicle's 4 x rotor_thrust_max_n = {v.thrust_max_n:g} N")
+        if not (pc.thrust_min_n < v.weight_n < tmax):
+            raise ConfigError("position_controller.thrust_min_n",
+                              f"thrust range [{pc.thrust_min_n:g}, {tmax:g}] N must contain the "
+                              f"vehicle's weight {v.weight_n:.4g} N")
+        for name, cfg in (("vehicle", self.vehicle), ("plant", self.plant)):
+            tm = cfg.thrust_model
+            if tm.kind == "hover" and cfg.rotor_thrust_max_n is not None:
+                implied = cfg.weight_n / tm.hover_thrust_norm
+                if implied > cfg.thrust_max_n * (1 + 1e-6):
+                    raise ConfigError(f"{name}.thrust_model.hover_thrust_norm",
+                                      f"implies a full-scale thrust of {implied:.4g} N, above "
+                                      f"4 x rotor_thrust_max_n = {cfg.thrust_max_n:.4g} N "
+                                      f"(must be >= {cfg.weight_n / cfg.thrust_max_n:.4g})")
+
+
+# --------------------------------------------------------------------------------------------
+
+def default_config_path(name: str = "flight.yaml") -> Path:
+    """Path of a bundled configuration (``configs/`` of the source tree or the installed copy)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "configs" / name, here.parent / "configs" / name):
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(f"bundled config {name!r} not found next to {here}")
+
+
+def parse_set_overrides(items: Iterable[str]) -> list[tuple[str, Any]]:
+    """Parse ``dotted.key=value`` strings; values are read as YAML scalars/lists."""
+    out = []
+    for item in items or ():
+        if "=" not in item:
+            raise ConfigError(item, "override must look like dotted.key=value")
+        key, text = item.split("=", 1)
+        key = key.strip()
+        try:
+            value = yaml.safe_load(text) if text.strip() != "" else None
+        except yaml.YAMLError as exc:
+            raise ConfigError(key, f"cannot parse value {text!r}: {exc}") from None
+        out.append((key, value))
+    return out
+
+
+def config_from_dict(raw: dict, overrides: Iterable[str] = ()) -> Config:
+    raw = copy.deepcopy(raw) if raw else {}
+    if not isinstance(raw, dict):
+        raise ConfigError("", "the configuration must be a mapping of sections")
+    for key, value in parse_set_overrides(overrides):
+        set_dotted(raw, key, value)
+    return build(Config, raw)
+
+
+def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """Load and validate a YAML config (``None`` = the bundled flight.yaml)."""
+    path = Path(path) if path is not None else default_config_path()
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError("", f"cannot read config {path}: {exc}") from None
+    try:
+        raw = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError("", f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ConfigError("", f"{path}: the configuration must be a mapping of sections")
+    return config_from_dict(raw, overrides)
+
+
+def dump_config(cfg: Config) -> str:
+    """The effective configuration as YAML that :func:`load_config` accepts back."""
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False, default_flow_style=None)

@@ -1,0 +1,48 @@
+"""Pure control laws (no clock, no I/O): ``step(state, measurement, reference, dt)`` returns
+``(command, new_state, diagnostics)``. Paper frame: world ENU, body FLU.
+
+``CONTROLLERS`` names the selectable pairs (position law, attitude law):
+
+* ``ann-tsmc``    the paper: RBF-network terminal sliding mode in both loops (eqs. 7-12, 15-20)
+* ``mb-tsmc``     model-based terminal sliding mode (eqs. 9, 17, d_hat = 0)
+* ``linear-smc``  model-based sliding mode on a linear surface s = e_dot + lambda e
+* ``px4-cascade`` PX4's position P / velocity PID / attitude P / rate PID with PX4's defaults
+"""
+
+from __future__ import annotations
+
+from .attitude import AttitudeTsmc, CommandFilter
+from .position import PositionTsmc, thrust_vector_to_attitude, attitude_to_thrust_vector
+from .px4_cascade import Px4AttitudeRateControl, Px4PositionControl
+from .rbf import RbfNetwork
+from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
+
+CONTROLLERS = ("ann-tsmc", "mb-tsmc", "linear-smc", "px4-cascade")
+_VARIANT = {"ann-tsmc": "ann", "mb-tsmc": "mb", "linear-smc": "linear"}
+
+
+def _check(controller: str) -> None:
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r} (choose from {', '.join(CONTROLLERS)})")
+
+
+def build_position_law(controller: str, position_cfg, vehicle_cfg, baselines_cfg):
+    """The position law of ``controller`` for what the controller believes (``vehicle``)."""
+    _check(controller)
+    if controller == "px4-cascade":
+        return Px4PositionControl(baselines_cfg.px4_cascade, vehicle_cfg)
+    return PositionTsmc(position_cfg, vehicle_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda)
+
+
+def build_attitude_law(controller: str, attitude_cfg, airframe_cfg, baselines_cfg):
+    """The onboard attitude law; ``airframe_cfg`` is the nominal airframe it believes."""
+    _check(controller)
+    if controller == "px4-cascade":
+        return Px4AttitudeRateControl(baselines_cfg.px4_cascade, airframe_cfg)
+    return AttitudeTsmc(attitude_cfg, airframe_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda)
+
+
+__all__ = ["CONTROLLERS", "build_position_law", "build_attitude_law", "AttitudeTsmc",
+           "CommandFilter", "PositionTsmc", "Px4AttitudeRateControl", "Px4PositionControl",
+           "RbfNetwork", "AttitudeMeas", "AttitudeThrustCmd", "LawDiag", "PositionMeas",
+           "RefSample", "thrust_vector_to_attitude", "attitude_to_thrust_vector"]

@@ -1,0 +1,179 @@
+"""Attitude loop: the ANN-TSMC of eqs. 15-20, the model-based TSMC of eq. 17 and a
+linear-surface SMC, with a command filter that supplies the reference derivatives (ERRATA 4).
+
+Pure: ``step(state, meas, cmd, dt) -> (torque_nm, state, diag)``.
+
+    e = xi - xi_d (raw reference; yaw wrapped),  e_dot = xi_dot - xi_d_dot (filtered)
+    s = e_dot + alpha |e|^beta sign(e)                                        (15, 16)
+    ann: u = -J (W^T phi(z) + c1 s + c2 sw(s)),  W_dot = gamma phi s^T         (19, 20)
+    mb:  u = -J (c1 s + c2 sw(s) + f_xi(xi, xi_dot) - xi_d_ddot
+                 + alpha beta |e|^(beta-1) e_dot)                             (17, d_hat = 0)
+    linear: as mb with s = e_dot + lambda e.
+
+f_xi omits the gyroscopic J_r term (it needs rotor speeds the law does not see; ~1e-6 N m).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .rbf import RbfNetwork, Weights
+from .tsm import make_switch
+from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
+
+VARIANTS = ("ann", "mb", "linear")
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(a: float) -> float:
+    """Angle wrapped into [-pi, pi)."""
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+class CommandFilter:
+    """Critically damped second-order command filter with rate feed-forward, exact (ZOH).
+
+    x_ddot = w^2 (u - x) + 2 w (r - x_dot): x follows u (and the ramp of rate r) with no
+    overshoot. It returns the filtered reference, its rate and its acceleration. The state is
+    a plain (x, x_dot) pair per axis, so the filter is pure and batchable.
+    """
+
+    __slots__ = ("omega", "_dt", "_m")
+
+    def __init__(self, omega_rad_s: float):
+        self.omega = float(omega_rad_s)
+        self._dt = None
+        self._m = None
+
+    def _matrix(self, dt: float):
+        if dt != self._dt:
+            w = self.omega
+            ex = math.exp(-w * dt)
+            self._m = (ex * (1.0 + w * dt), ex * dt, -ex * w * w * dt, ex * (1.0 - w * dt))
+            self._dt = dt
+        return self._m
+
+    def step(self, x: float, xd: float, u: float, rate: float, dt: float):
+        """Advance one period with input u (held) and rate feed-forward ``rate``.
+
+        Returns (x, x_dot, x_ddot) at the end of the period.
+        """
+        m00, m01, m10, m11 = self._matrix(dt)
+        de = x - u
+        dr = xd - rate
+        de, dr = m00 * de + m01 * dr, m10 * de + m11 * dr
+        w = self.omega
+        return de + u + rate * dt, dr + rate, -w * w * de - 2.0 * w * dr
+
+
+class AttitudeLawState(NamedTuple):
+    weights: Weights
+    # command filter (x, x_dot) for roll, pitch, yaw; yaw x is unwrapped (continuous)
+    filt: tuple[float, float, float, float, float, float]
+    primed: bool    # the filter was initialised on the first reference
+
+
+class AttitudeTsmc:
+    """The attitude sliding-mode law; ``variant`` is 'ann' (the paper), 'mb' or 'linear'.
+
+    ``airframe`` supplies the inertia J (and drag, for 'mb') the law believes.
+    """
+
+    def __init__(self, cfg, airframe, variant: str = "ann", linear_lambda=(2.0, 2.0, 2.0)):
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}")
+        self.variant = variant
+        self.J = tuple(airframe.inertia_kg_m2)
+        self.k_ang = tuple(airframe.drag_ang_n_s_rad)
+        self.alpha = tuple(cfg.alpha)
+        self.beta = tuple(cfg.beta)
+        self.c1 = tuple(cfg.c1)
+        self.c2 = tuple(cfg.c2)
+        self.e_min = cfg.e_min
+        self.lam = tuple(linear_lambda)
+        self.switch = make_switch(cfg.switching, cfg.eps)
+        r = cfg.rbf
+        self.rbf = RbfNetwork(r.nodes, r.input_dim, r.centres(), r.width, r.expanded_scale(),
+                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs)
+        self.errors_input = r.input == "errors"
+        self.filter = CommandFilter(cfg.command_filter_rad_s)
+        self.torque_max = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else None
+
+    def initial_state(self) -> AttitudeLawState:
+        return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
+
+    def reset(self, state: AttitudeLawState | None = None) -> AttitudeLawState:
+        return self.initial_state()
+
+    def step(self, state: AttitudeLawState, meas: AttitudeMeas, cmd: AttitudeThrustCmd,
+             dt: float, adapt: bool = True):
+        xi, xid = meas.euler_rad, meas.euler_rate_rad_s
+        rd, pd, yd = cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad
+        f = state.filt
+        if not state.primed:
+            f = (rd, 0.0, pd, 0.0, yd, 0.0)
+        # the yaw reference is unwrapped next to the filter's continuous yaw
+        yd_u = f[4] + wrap_pi(yd - f[4])
+        step = self.filter.step
+        fr, fr_d, fr_dd = step(f[0], f[1], rd, 0.0, dt)
+        fp, fp_d, fp_dd = step(f[2], f[3], pd, 0.0, dt)
+        fy, fy_d, fy_dd = step(f[4], f[5], yd_u, cmd.yaw_rate_rad_s, dt)
+        e0 = xi[0] - rd
+        e1 = xi[1] - pd
+        e2 = wrap_pi(xi[2] - yd)
+        d0, d1, d2 = xid[0] - fr_d, xid[1] - fp_d, xid[2] - fy_d
+        alpha, beta = self.alpha, self.beta
+        variant = self.variant
+        if variant == "linear":
+            lam = self.lam
+            s0, s1, s2 = d0 + lam[0] * e0, d1 + lam[1] * e1, d2 + lam[2] * e2
+        else:
+            s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
+            s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
+            s2 = d2 + (alpha[2] * e2 ** beta[2] if e2 > 0.0 else (-alpha[2] * (-e2) ** beta[2] if e2 < 0.0 else 0.0))
+        w = state.weights
+        phi = None
+        if variant == "ann":
+            if self.errors_input:
+                z = (e0, e1, e2, d0, d1, d2)
+            else:
+                z = xi + xid + (rd, pd, yd, fr_d, fp_d, fy_d, fr_dd, fp_dd, fy_dd)
+            phi = self.rbf.basis(z)
+            y0, y1, y2 = RbfNetwork.output(w, phi)
+            nn = (y0, y1, y2)
+        else:
+            J, k = self.J, self.k_ang
+            p, q, r = xid
+            f0 = (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0]
+            f1 = (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1]
+            f2 = (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2]
+            if variant == "mb":
+                em = self.e_min
+                r0 = alpha[0] * beta[0] * max(abs(e0), em) ** (beta[0] - 1.0) * d0
+                r1 = alpha[1] * beta[1] * max(abs(e1), em) ** (beta[1] - 1.0) * d1
+                r2 = alpha[2] * beta[2] * max(abs(e2), em) ** (beta[2] - 1.0) * d2
+            else:
+                lam = self.lam
+                r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
+            y0, y1, y2 = f0 - fr_dd + r0, f1 - fp_dd + r1, f2 - fy_dd + r2
+            nn = (0.0, 0.0, 0.0)
+        sw, c1, c2, J = self.switch, self.c1, self.c2, self.J
+        t0 = -J[0] * (y0 + c1[0] * s0 + c2[0] * sw(s0))
+        t1 = -J[1] * (y1 + c1[1] * s1 + c2[1] * sw(s1))
+        t2 = -J[2] * (y2 + c1[2] * s2 + c2[2] * sw(s2))
+        sat = False
+        tm = self.torque_max
+        if tm is not None:
+            if t0 > tm[0]: t0, sat = tm[0], True
+            elif t0 < -tm[0]: t0, sat = -tm[0], True
+            if t1 > tm[1]: t1, sat = tm[1], True
+            elif t1 < -tm[1]: t1, sat = -tm[1], True
+            if t2 > tm[2]: t2, sat = tm[2], True
+            elif t2 < -tm[2]: t2, sat = -tm[2], True
+        s = (s0, s1, s2)
+        weights = w
+        if phi is not None and adapt:
+            weights = self.rbf.update(w, phi, s, dt)
+        new_state = AttitudeLawState(weights, (fr, fr_d, fp, fp_d, fy, fy_d), True)
+        return (t0, t1, t2), new_state, LawDiag(s, nn, sat)

@@ -1,0 +1,165 @@
+"""Position loop: the ANN-TSMC of eqs. 7-12 with the attitude extraction of eq. 6, and the
+model-based (eq. 9) and linear-surface sliding-mode baselines. Paper frame (ENU), Newtons.
+
+Pure: ``step(state, meas, ref, dt) -> (cmd, state, diag)``; no clock, no I/O.
+
+    e = eta - eta_d,  s = e_dot + alpha |e|^beta sign(e)                      (7, 8)
+    ann:    u = -m (W^T phi(z) + c1 s + c2 sw(s) - g z_I),  W_dot = gamma phi s^T   (11, 12)
+    mb:     u = -m (c1 s + c2 sw(s) - k/m eta_dot - g z_I - eta_d_ddot
+                    + alpha beta |e|^(beta-1) e_dot)                          (9, d_hat = 0)
+    linear: as mb with s = e_dot + lambda e and lambda e_dot for the surface rate term.
+
+Then (eq. 6, ERRATA 7 and 11) u_T = |u|, phi_d = asin((u_x s_psi - u_y c_psi) / u_T),
+theta_d = atan2(u_x c_psi + u_y s_psi, u_z). Output limits (not in the paper, configurable):
+vertical thrust within [thrust_min, thrust_max], then the horizontal part limited by the tilt
+limit and by the thrust left (vertical first, as PX4 prioritises it).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .rbf import RbfNetwork, Weights
+from .tsm import make_switch
+from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
+
+VARIANTS = ("ann", "mb", "linear")
+
+
+class PositionLawState(NamedTuple):
+    weights: Weights
+
+
+def thrust_vector_to_attitude(ux: float, uy: float, uz: float, yaw: float) -> tuple[float, float, float]:
+    """Eq. 6: (roll, pitch, u_T) that realise the thrust vector u for the yaw ``yaw``."""
+    ut = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if ut <= 0.0:
+        return 0.0, 0.0, 0.0
+    cy = math.cos(yaw)
+    sy = math.sin(yaw)
+    a = (ux * sy - uy * cy) / ut
+    roll = math.asin(1.0 if a > 1.0 else (-1.0 if a < -1.0 else a))
+    pitch = math.atan2(ux * cy + uy * sy, uz)
+    return roll, pitch, ut
+
+
+def attitude_to_thrust_vector(roll: float, pitch: float, yaw: float, ut: float) -> tuple[float, float, float]:
+    """Eq. 3, the inverse of eq. 6: u = u_T R(phi, theta, psi) e_3."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return ((cr * cy * sp + sr * sy) * ut, (cr * sy * sp - sr * cy) * ut, cr * cp * ut)
+
+
+def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thrust_max: float,
+                        tilt_max: float | None) -> tuple[float, float, float, bool]:
+    """Vertical thrust into [thrust_min, thrust_max]; horizontal limited by tilt and the rest."""
+    sat = False
+    if uz < thrust_min:
+        uz, sat = thrust_min, True
+    elif uz > thrust_max:
+        uz, sat = thrust_max, True
+    h2 = ux * ux + uy * uy
+    hmax2 = math.inf
+    if tilt_max is not None:
+        t = uz * math.tan(tilt_max)
+        hmax2 = t * t
+    if thrust_max != math.inf:
+        rest = thrust_max * thrust_max - uz * uz
+        if rest < hmax2:
+            hmax2 = rest if rest > 0.0 else 0.0
+    if h2 > hmax2:
+        f = math.sqrt(hmax2 / h2)
+        ux *= f
+        uy *= f
+        sat = True
+    return ux, uy, uz, sat
+
+
+class PositionTsmc:
+    """The position sliding-mode law; ``variant`` is 'ann' (the paper), 'mb' or 'linear'."""
+
+    def __init__(self, cfg, vehicle, variant: str = "ann", linear_lambda=(2.0, 2.0, 2.0)):
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}")
+        self.variant = variant
+        self.mass = vehicle.mass_kg
+        self.g = vehicle.gravity_m_s2
+        self.k_over_m = tuple(k / vehicle.mass_kg for k in vehicle.drag_lin_n_s_m)
+        self.alpha = tuple(cfg.alpha)
+        self.beta = tuple(cfg.beta)
+        self.c1 = tuple(cfg.c1)
+        self.c2 = tuple(cfg.c2)
+        self.e_min = cfg.e_min
+        self.lam = tuple(linear_lambda)
+        self.switch = make_switch(cfg.switching, cfg.eps)
+        r = cfg.rbf
+        self.rbf = RbfNetwork(r.nodes, r.input_dim, r.centres(), r.width, r.expanded_scale(),
+                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs)
+        self.errors_input = r.input == "errors"
+        self.tilt_max = cfg.tilt_max_rad
+        self.thrust_min = cfg.thrust_min_n
+        self.thrust_max = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
+
+    def initial_state(self) -> PositionLawState:
+        return PositionLawState(self.rbf.zero_weights())
+
+    def reset(self, state: PositionLawState | None = None) -> PositionLawState:
+        """Like PX4's resetIntegral(): forget what was learnt (zero weights)."""
+        return self.initial_state()
+
+    def hover_cmd(self, yaw: float) -> AttitudeThrustCmd:
+        return AttitudeThrustCmd(0.0, 0.0, yaw, self.mass * self.g, 0.0)
+
+    def step(self, state: PositionLawState, meas: PositionMeas, ref: RefSample, dt: float,
+             adapt: bool = True):
+        """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
+        p, v = meas.pos_enu_m, meas.vel_enu_m_s
+        pd, vd, ad = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2
+        e0, e1, e2 = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]
+        d0, d1, d2 = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]
+        alpha, beta = self.alpha, self.beta
+        variant = self.variant
+        if variant == "linear":
+            lam = self.lam
+            s0, s1, s2 = d0 + lam[0] * e0, d1 + lam[1] * e1, d2 + lam[2] * e2
+        else:
+            s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
+            s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
+            s2 = d2 + (alpha[2] * e2 ** beta[2] if e2 > 0.0 else (-alpha[2] * (-e2) ** beta[2] if e2 < 0.0 else 0.0))
+        w = state.weights
+        phi = None
+        if variant == "ann":
+            if self.errors_input:
+                z = (e0, e1, e2, d0, d1, d2)
+            else:
+                z = p + v + pd + vd + ad
+            phi = self.rbf.basis(z)
+            y0, y1, y2 = RbfNetwork.output(w, phi)
+            nn = (y0, y1, y2)
+        else:
+            km = self.k_over_m
+            if variant == "mb":
+                em = self.e_min
+                r0 = alpha[0] * beta[0] * max(abs(e0), em) ** (beta[0] - 1.0) * d0
+                r1 = alpha[1] * beta[1] * max(abs(e1), em) ** (beta[1] - 1.0) * d1
+                r2 = alpha[2] * beta[2] * max(abs(e2), em) ** (beta[2] - 1.0) * d2
+            else:
+                lam = self.lam
+                r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
+            y0 = -km[0] * v[0] - ad[0] + r0
+            y1 = -km[1] * v[1] - ad[1] + r1
+            y2 = -km[2] * v[2] - ad[2] + r2
+            nn = (0.0, 0.0, 0.0)
+        sw, c1, c2, m = self.switch, self.c1, self.c2, self.mass
+        ux = -m * (y0 + c1[0] * s0 + c2[0] * sw(s0))
+        uy = -m * (y1 + c1[1] * s1 + c2[1] * sw(s1))
+        uz = -m * (y2 + c1[2] * s2 + c2[2] * sw(s2) - self.g)
+        ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, self.thrust_min, self.thrust_max, self.tilt_max)
+        roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, ref.yaw_rad)
+        cmd = AttitudeThrustCmd(roll, pitch, ref.yaw_rad, ut, ref.yaw_rate_rad_s)
+        s = (s0, s1, s2)
+        if phi is not None and adapt:
+            state = PositionLawState(self.rbf.update(w, phi, s, dt))
+        return cmd, state, LawDiag(s, nn, sat)

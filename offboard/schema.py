@@ -1,0 +1,189 @@
+"""A small typed-schema engine: frozen dataclasses, loaded from plain dicts, validated at load.
+
+Each field of a config dataclass may carry metadata built with :func:`param`:
+unit, bounds (``gt``/``ge``/``lt``/``le``), allowed ``choices`` and a ``doc`` string.
+:func:`build` turns a nested dict (from YAML) into the dataclass tree and refuses
+
+* unknown keys (naming the full dotted key and the keys that are allowed),
+* wrong types (an int is accepted where a float is expected, nothing else is coerced),
+* out-of-range values (naming the bound),
+* values outside ``choices``,
+
+and then calls each dataclass's optional ``_check()`` for cross-field rules. Every refusal
+is a :class:`ConfigError` whose message starts with the dotted key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from typing import Any, Literal, Union, get_args, get_origin
+
+
+class ConfigError(ValueError):
+    """A configuration value was refused. ``key`` is the dotted path of the offending key."""
+
+    def __init__(self, key: str, message: str):
+        self.key = key
+        super().__init__(f"{key}: {message}" if key else message)
+
+
+def param(default: Any = dataclasses.MISSING, *, unit: str = "", doc: str = "",
+          gt: float | None = None, ge: float | None = None,
+          lt: float | None = None, le: float | None = None,
+          choices: tuple | None = None, default_factory: Any = dataclasses.MISSING):
+    """A dataclass field with unit, bounds and documentation attached as metadata."""
+    meta = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices}
+    if default_factory is not dataclasses.MISSING:
+        return dataclasses.field(default_factory=default_factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _type_name(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true/false"
+    if tp is str:
+        return "a string"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_bounds(key: str, value: float, meta: dict) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        # Infinity is allowed only when no upper bound says otherwise; NaN never.
+        if math.isnan(value):
+            raise ConfigError(key, "must be a finite number (got nan)")
+    for name, op, text in (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="),
+                           ("lt", lambda v, b: v < b, "<"), ("le", lambda v, b: v <= b, "<=")):
+        bound = meta.get(name)
+        if bound is not None and not op(value, bound):
+            unit = f" {meta['unit']}" if meta.get("unit") else ""
+            raise ConfigError(key, f"must be {text} {bound}{unit} (got {value!r})")
+
+
+def _convert(key: str, tp: Any, raw: Any, meta: dict) -> Any:
+    origin = get_origin(tp)
+    # Optional[X] / X | None
+    if origin in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if raw is None:
+            if type(None) in get_args(tp):
+                return None
+            raise ConfigError(key, "must not be null")
+        if len(args) == 1:
+            return _convert(key, args[0], raw, meta)
+        errors = []
+        for a in args:
+            try:
+                return _convert(key, a, raw, meta)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(key, "does not match any allowed form: " + "; ".join(errors))
+    if origin is Literal:
+        allowed = get_args(tp)
+        if raw not in allowed:
+            raise ConfigError(key, f"must be one of {', '.join(map(repr, allowed))} (got {raw!r})")
+        return raw
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(raw, (list, tuple)):
+            # A scalar is broadcast to a fixed-length tuple of numbers (per-axis gains).
+            if len(args) >= 1 and args[-1] is not Ellipsis and all(a is float for a in args) \
+                    and isinstance(raw, (int, float)) and not isinstance(raw, bool):
+                raw = [raw] * len(args)
+            else:
+                raise ConfigError(key, f"must be a list (got {raw!r})")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(f"{key}[{i}]", args[0], v, meta) for i, v in enumerate(raw))
+        if len(raw) != len(args):
+            raise ConfigError(key, f"must have exactly {len(args)} elements (got {len(raw)})")
+        return tuple(_convert(f"{key}[{i}]", a, v, meta) for i, (a, v) in enumerate(zip(args, raw)))
+    if dataclasses.is_dataclass(tp):
+        if raw is None:
+            raw = {}
+        if not isinstance(raw, dict):
+            raise ConfigError(key, f"must be a mapping (got {raw!r})")
+        return build(tp, raw, key)
+    if tp is bool:
+        if not isinstance(raw, bool):
+            raise ConfigError(key, f"must be true/false (got {raw!r})")
+        return raw
+    if tp is int:
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            raise ConfigError(key, f"must be an integer (got {raw!r})")
+        _check_bounds(key, raw, meta)
+        return raw
+    if tp is float:
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+            raise ConfigError(key, f"must be a number (got {raw!r})")
+        value = float(raw)
+        _check_bounds(key, value, meta)
+        return value
+    if tp is str:
+        if not isinstance(raw, str):
+            raise ConfigError(key, f"must be a string (got {raw!r})")
+        choices = meta.get("choices")
+        if choices and raw not in choices:
+            raise ConfigError(key, f"must be one of {', '.join(choices)} (got {raw!r})")
+        return raw
+    raise TypeError(f"schema: unsupported field type {tp!r} at {key}")
+
+
+def build(cls: type, raw: dict, prefix: str = "") -> Any:
+    """Build dataclass ``cls`` from the mapping ``raw``; ``prefix`` is the dotted path of ``raw``."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        where = prefix or "top level"
+        bad = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ConfigError(bad, f"unknown key (allowed in {where}: {', '.join(sorted(fields))})")
+    values = {}
+    for name, f in fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if name in raw:
+            values[name] = _convert(key, hints[name], raw[name], dict(f.metadata))
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(key, "is required")
+    obj = cls(**values)
+    check = getattr(obj, "_check", None)
+    if check is not None:
+        try:
+            check()
+        except ConfigError as exc:
+            # Cross-field rules name keys relative to their own section.
+            if prefix:
+                raise ConfigError(f"{prefix}.{exc.key}", exc.args[0].split(": ", 1)[-1]) from None
+            raise
+    return obj
+
+
+def to_dict(obj: Any) -> Any:
+    """The plain-data form of a config tree (what :func:`build` accepts back)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+def set_dotted(raw: dict, dotted: str, value: Any) -> None:
+    """Set ``raw[a][b][c] = value`` for ``dotted = 'a.b.c'``, creating mappings on the way."""
+    parts = dotted.split(".")
+    if not all(parts):
+        raise ConfigError(dotted, "malformed key (expected dotted.key=value)")
+    node = raw
+    for i, part in enumerate(parts[:-1]):
+        nxt = node.get(part)
+        if nxt is None:
+            nxt = {}
+            node[part] = nxt
+        if not isinstance(nxt, dict):
+            raise ConfigError(".".join(parts[:i + 1]), "is not a section; cannot set a key inside it")
+        node = nxt
+    node[parts[-1]] = value
