@@ -12,7 +12,7 @@ vehicle: &table1
   torque_coeff: 1.0          # k_tau
   gravity_m_s2: 9.81
   rotor_thrust_max_n: null   # the paper has no actuator limits
-  rotor_thrust_min_n: 0.0
+  rotor_thrust_min_n: null   # nor a lower one: eq. 2 is applied as it stands
   thrust_model: {kind: hover, hover_thrust_norm: 0.5}   # only used on the wire
 
 plant:

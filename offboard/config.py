@@ -62,12 +62,13 @@ class AirframeConfig:
     gravity_m_s2: float = param(9.81, unit="m/s^2", gt=0.0, le=30.0)
     rotor_thrust_max_n: float | None = param(None, unit="N", gt=0.0,
                                              doc="per-rotor thrust limit; null = unlimited (paper)")
-    rotor_thrust_min_n: float = param(0.0, unit="N", ge=0.0)
+    rotor_thrust_min_n: float | None = param(0.0, unit="N", ge=0.0,
+                                             doc="per-rotor lower limit; null = none (paper)")
     thrust_model: ThrustModelConfig = param(default_factory=ThrustModelConfig)
 
     def _check(self) -> None:
         if self.rotor_thrust_max_n is not None:
-            if self.rotor_thrust_min_n >= self.rotor_thrust_max_n:
+            if self.rotor_thrust_min_n is not None and self.rotor_thrust_min_n >= self.rotor_thrust_max_n:
                 raise ConfigError("rotor_thrust_min_n",
                                   f"must be < rotor_thrust_max_n = {self.rotor_thrust_max_n} N")
             if 4.0 * self.rotor_thrust_max_n * 0.999 <= self.mass_kg * self.gravity_m_s2:
@@ -118,8 +119,9 @@ class RbfConfig:
 
     phi_j(z) = exp(-|z_n - c_j 1|^2 / (2 width^2)), z_n = z / input_scale (ERRATA 1).
     input ``full`` is the paper's z = [x, x_dot, x_d, x_d_dot, x_d_ddot] (15 values);
-    ``errors`` is [e, e_dot] (6 values). W_dot = gamma (phi s^T - leakage W), then W is
-    projected onto |W|_F <= weight_bound.
+    ``errors`` is [e, e_dot] (6 values).
+    W_dot = gamma (phi s^T - leakage W - e_modification |s| W), then W is projected onto
+    |W|_F <= weight_bound.
     """
     nodes: int = param(5, ge=1, le=64)
     width: float = param(0.4, gt=0.0, le=1e3)
@@ -129,8 +131,13 @@ class RbfConfig:
         None, doc="divisor per input component (length 15/6) or per group of 3 (length 5/2); "
                   "null = the paper's raw inputs")
     gamma: float = param(1.0, ge=0.0, le=1e6, doc="adaptation gain; 0 freezes the weights")
-    leakage: float = param(0.0, ge=0.0, le=1e3, doc="sigma-modification")
+    leakage: float = param(0.0, ge=0.0, le=1e3, doc="sigma-modification: - gamma sigma W")
+    e_modification: float = param(0.0, ge=0.0, le=1e3,
+                                  doc="e-modification: - gamma sigma_e |s| W (forgets during "
+                                      "large transients, not near the sliding manifold)")
     weight_bound: float | None = param(None, gt=0.0, doc="projection bound on |W|_F; null = none")
+    freeze_when_saturated: bool = param(False, doc="conditional-integration anti-windup: no "
+                                                   "adaptation while an output limit is active")
 
     @property
     def input_dim(self) -> int:
@@ -189,6 +196,9 @@ class PositionControllerConfig(TsmcGainsConfig):
     thrust_min_n: float = param(0.0, unit="N", ge=0.0)
     thrust_max_n: float | None = param(None, unit="N", gt=0.0,
                                        doc="null = the vehicle's 4 x rotor_thrust_max_n")
+    thrust_xy_margin_n: float = param(0.0, unit="N", ge=0.0,
+                                      doc="horizontal thrust kept when the vertical saturates "
+                                          "(PX4's MPC_THR_XY_MARG, in Newtons)")
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from typing import Callable
 from .control.types import RefSample
 
 Sampler = Callable[[float], RefSample]
+_new = tuple.__new__   # NamedTuple construction without the Python-level __new__ (hot path)
 
 
 def paper_helix(yaw: float = 0.0) -> Sampler:
@@ -20,8 +21,8 @@ def paper_helix(yaw: float = 0.0) -> Sampler:
 
     def sample(t: float) -> RefSample:
         s, c = sin(0.5 * t), cos(0.5 * t)
-        return RefSample((0.5 * s, 2.0 * c, 2.0 + t), (0.25 * c, -s, 1.0),
-                         (-0.125 * s, -0.5 * c, 0.0), yaw, 0.0)
+        return _new(RefSample, ((0.5 * s, 2.0 * c, 2.0 + t), (0.25 * c, -s, 1.0),
+                                (-0.125 * s, -0.5 * c, 0.0), yaw, 0.0))
     return sample
 
 

@@ -55,6 +55,33 @@ class Disturbance:
     def active(self) -> bool:
         return self._active
 
+    def table(self, n: int) -> list:
+        """[at(k, k dt) for k in range(n)], vectorised (the same values to the last bit is not
+        promised: numpy's sin may differ from math.sin by an ulp)."""
+        if not self._active:
+            return [self._zero] * n
+        t = np.arange(n) * self.dt
+        d = np.zeros((n, 6))
+        d[:, 0:3] = self.wind
+        s = self.sin
+        if s is not None:
+            a = np.sin(s.pos_freq_rad_s * t)
+            b = np.sin(s.att_freq_rad_s * t)
+            d[:, 0:3] += np.outer(a, s.pos_amp_m_s2)
+            d[:, 3:6] = np.outer(b, s.att_amp_rad_s2)
+        if self.gusts is not None:
+            g = np.array([self.at_gust(k) for k in range(n)]) if n else np.zeros((0, 3))
+            d[:, 0:3] += g
+        d *= self.scale
+        return list(map(tuple, d.tolist()))
+
+    def at_gust(self, k: int) -> tuple:
+        while k >= self._k0 + self._CHUNK:
+            self._fill(self._k0 + self._CHUNK)
+        if k < self._k0:
+            raise ValueError("gust samples are produced forward only")
+        return self._buf[k - self._k0]
+
     def at(self, k: int, t: float) -> tuple:
         """The disturbance held over plant step k (time t = k dt)."""
         if not self._active:
@@ -73,11 +100,7 @@ class Disturbance:
             dq = s.att_amp_rad_s2[1] * b
             dr = s.att_amp_rad_s2[2] * b
         if self.gusts is not None:
-            while k >= self._k0 + self._CHUNK:
-                self._fill(self._k0 + self._CHUNK)
-            if k < self._k0:
-                raise ValueError("gust samples are produced forward only")
-            gx, gy, gz = self._buf[k - self._k0]
+            gx, gy, gz = self.at_gust(k)
             dx += gx
             dy += gy
             dz += gz

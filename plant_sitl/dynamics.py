@@ -39,7 +39,7 @@ class PlantParams(NamedTuple):
     thrust_coeff: float
     torque_coeff: float
     arm_length_m: float
-    rotor_thrust_min_n: float
+    rotor_thrust_min_n: float                        # -inf = unlimited
     rotor_thrust_max_n: float                        # inf = unlimited
 
 
@@ -57,7 +57,7 @@ def plant_params(cfg) -> PlantParams:
         thrust_coeff=cfg.thrust_coeff,
         torque_coeff=cfg.torque_coeff,
         arm_length_m=cfg.arm_length_m,
-        rotor_thrust_min_n=cfg.rotor_thrust_min_n,
+        rotor_thrust_min_n=-math.inf if cfg.rotor_thrust_min_n is None else cfg.rotor_thrust_min_n,
         rotor_thrust_max_n=math.inf if cfg.rotor_thrust_max_n is None else cfg.rotor_thrust_max_n,
     )
 
@@ -133,7 +133,7 @@ def rk4_generic(x: State, u, d, dt: float, P: PlantParams) -> tuple:
 class Rk4Plant:
     """Fast fixed-step RK4 for one parameter set: the constants are bound once."""
 
-    __slots__ = ("params", "dt", "_c")
+    __slots__ = ("params", "dt", "_c", "step")
 
     def __init__(self, P: PlantParams, dt: float):
         self.params = P
@@ -142,26 +142,32 @@ class Rk4Plant:
         self._c = (1.0 / P.mass_kg, P.gravity_m_s2) + tuple(P.drag_lin_over_m) + (
             1.0 / jx, 1.0 / jy, 1.0 / jz, jy - jz, jz - jx, jx - jy, P.rotor_inertia_kg_m2) \
             + tuple(P.drag_ang)
+        self.step = _make_rk4(self._c, dt)
 
-    def step(self, x: State, u, d) -> tuple:
-        """x(t + dt) for input u and disturbance d held over the step (hand-inlined RK4)."""
-        (im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr) = self._c
-        h = self.dt
-        h2 = 0.5 * h
+
+def _make_rk4(c, h):
+    """Build the hand-inlined RK4 step with the constants bound as closure cells."""
+    (im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr) = c
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    cos, sin = math.cos, math.sin
+
+    def step(x: State, u, d) -> tuple:
+        """x(t + dt) for input u and disturbance d held over the step."""
         px, py, pz, vx, vy, vz, ph, th, ps, p, q, r = x
         ut, uph, uth, ups, ob = u
         dx, dy, dz, dph, dth, dps = d
         ct = ut * im
-        cos, sin = math.cos, math.sin
-        # rotational torques that do not change within the step
-        tp = uph
-        tq = uth
-        tr = ups
+        # terms that do not change within the step: torque/J + disturbance, gyroscopic J_r ob
+        bp = uph * ijx + dph
+        bq = uth * ijy + dth
+        br = ups * ijz + dps
+        jro = jr * ob
         # ---- stage 1
         p1, q1, r1 = p, q, r
-        pd1 = (q1 * r1 * a1 - jr * q1 * ob - kp * p1 * abs(p1) + tp) * ijx + dph
-        qd1 = (p1 * r1 * a2 - jr * p1 * ob - kq * q1 * abs(q1) + tq) * ijy + dth
-        rd1 = (p1 * q1 * a3 - kr * r1 * abs(r1) + tr) * ijz + dps
+        pd1 = (q1 * (r1 * a1 - jro) - kp * p1 * abs(p1)) * ijx + bp
+        qd1 = (p1 * (r1 * a2 - jro) - kq * q1 * abs(q1)) * ijy + bq
+        rd1 = (p1 * q1 * a3 - kr * r1 * abs(r1)) * ijz + br
         cph, sph, cth, sth, cps, sps = cos(ph), sin(ph), cos(th), sin(th), cos(ps), sin(ps)
         ax1 = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
         ay1 = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
@@ -170,9 +176,9 @@ class Rk4Plant:
         p2, q2, r2 = p + h2 * pd1, q + h2 * qd1, r + h2 * rd1
         ph2, th2, ps2 = ph + h2 * p1, th + h2 * q1, ps + h2 * r1
         vx2, vy2, vz2 = vx + h2 * ax1, vy + h2 * ay1, vz + h2 * az1
-        pd2 = (q2 * r2 * a1 - jr * q2 * ob - kp * p2 * abs(p2) + tp) * ijx + dph
-        qd2 = (p2 * r2 * a2 - jr * p2 * ob - kq * q2 * abs(q2) + tq) * ijy + dth
-        rd2 = (p2 * q2 * a3 - kr * r2 * abs(r2) + tr) * ijz + dps
+        pd2 = (q2 * (r2 * a1 - jro) - kp * p2 * abs(p2)) * ijx + bp
+        qd2 = (p2 * (r2 * a2 - jro) - kq * q2 * abs(q2)) * ijy + bq
+        rd2 = (p2 * q2 * a3 - kr * r2 * abs(r2)) * ijz + br
         cph, sph, cth, sth, cps, sps = cos(ph2), sin(ph2), cos(th2), sin(th2), cos(ps2), sin(ps2)
         ax2 = -kx * vx2 + (cph * cps * sth + sph * sps) * ct + dx
         ay2 = -ky * vy2 + (cph * sps * sth - sph * cps) * ct + dy
@@ -181,9 +187,9 @@ class Rk4Plant:
         p3, q3, r3 = p + h2 * pd2, q + h2 * qd2, r + h2 * rd2
         ph3, th3, ps3 = ph + h2 * p2, th + h2 * q2, ps + h2 * r2
         vx3, vy3, vz3 = vx + h2 * ax2, vy + h2 * ay2, vz + h2 * az2
-        pd3 = (q3 * r3 * a1 - jr * q3 * ob - kp * p3 * abs(p3) + tp) * ijx + dph
-        qd3 = (p3 * r3 * a2 - jr * p3 * ob - kq * q3 * abs(q3) + tq) * ijy + dth
-        rd3 = (p3 * q3 * a3 - kr * r3 * abs(r3) + tr) * ijz + dps
+        pd3 = (q3 * (r3 * a1 - jro) - kp * p3 * abs(p3)) * ijx + bp
+        qd3 = (p3 * (r3 * a2 - jro) - kq * q3 * abs(q3)) * ijy + bq
+        rd3 = (p3 * q3 * a3 - kr * r3 * abs(r3)) * ijz + br
         cph, sph, cth, sth, cps, sps = cos(ph3), sin(ph3), cos(th3), sin(th3), cos(ps3), sin(ps3)
         ax3 = -kx * vx3 + (cph * cps * sth + sph * sps) * ct + dx
         ay3 = -ky * vy3 + (cph * sps * sth - sph * cps) * ct + dy
@@ -192,14 +198,13 @@ class Rk4Plant:
         p4, q4, r4 = p + h * pd3, q + h * qd3, r + h * rd3
         ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3
         vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
-        pd4 = (q4 * r4 * a1 - jr * q4 * ob - kp * p4 * abs(p4) + tp) * ijx + dph
-        qd4 = (p4 * r4 * a2 - jr * p4 * ob - kq * q4 * abs(q4) + tq) * ijy + dth
-        rd4 = (p4 * q4 * a3 - kr * r4 * abs(r4) + tr) * ijz + dps
+        pd4 = (q4 * (r4 * a1 - jro) - kp * p4 * abs(p4)) * ijx + bp
+        qd4 = (p4 * (r4 * a2 - jro) - kq * q4 * abs(q4)) * ijy + bq
+        rd4 = (p4 * q4 * a3 - kr * r4 * abs(r4)) * ijz + br
         cph, sph, cth, sth, cps, sps = cos(ph4), sin(ph4), cos(th4), sin(th4), cos(ps4), sin(ps4)
         ax4 = -kx * vx4 + (cph * cps * sth + sph * sps) * ct + dx
         ay4 = -ky * vy4 + (cph * sps * sth - sph * cps) * ct + dy
         az4 = -kz * vz4 + cph * cth * ct - g + dz
-        h6 = h / 6.0
         return (
             px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
             py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
@@ -214,6 +219,7 @@ class Rk4Plant:
             q + h6 * (qd1 + 2.0 * (qd2 + qd3) + qd4),
             r + h6 * (rd1 + 2.0 * (rd2 + rd3) + rd4),
         )
+    return step
 
 
 def hover_input(P: PlantParams) -> tuple:

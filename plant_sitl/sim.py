@@ -5,6 +5,7 @@ Timing model (all in simulation time, integer plant steps):
 * the attitude law runs every ``plant_rate / attitude_controller.rate_hz`` steps on the true
   state (it is onboard), the position law every ``plant_rate / position_controller.rate_hz``
   steps on the state of ``sim.telemetry_delay_s`` ago;
+* measurements are passed as plain tuples laid out as PositionMeas / AttitudeMeas;
 * the position law's output reaches the attitude law ``sim.link_delay_s`` later (before the
   first one arrives the attitude law holds a level hover command).
 Delays are rounded to whole plant steps.
@@ -14,8 +15,10 @@ The loop only stores references to immutable tuples; arrays are assembled afterw
 
 from __future__ import annotations
 
+import gc
 import math
 import time
+from array import array
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,6 +32,8 @@ from offboard.trajectory import make_trajectory
 
 from .disturbance import Disturbance
 from .dynamics import Rk4Plant, mix, plant_params
+
+_new = tuple.__new__   # NamedTuple construction without the Python-level __new__
 
 
 @dataclass
@@ -70,9 +75,6 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     plant_step = Rk4Plant(P, dt).step
     traj = make_trajectory(cfg.scenario.trajectory)
     dist = Disturbance(cfg.scenario.disturbance, dt)
-    dist_at = dist.at
-    dist_active = dist.active
-    zero_d = (0.0,) * 6
 
     x = initial_state(cfg)
     pstate = pos_law.initial_state()
@@ -83,9 +85,12 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     queue: deque = deque()
     u = (0.0, 0.0, 0.0, 0.0, 0.0)
 
-    states = [None] * (n + 1)
-    pos_rec = []     # (k, ref, cmd, diag, weights)
-    att_rec = []     # (k, cmd, torque, rotor_sat, diag, weights)
+    st_buf = []
+    st_ext = st_buf.append
+    hist = deque(maxlen=n_tel + 1) if n_tel else None   # recent states, for telemetry delay
+    pos_rec = []     # (k, cmd, diag)
+    att_rec = []     # (k, cmd, torque, rotor_sat, diag)
+    w_rec = []       # (k, position weights, attitude weights) every 10 ms, for Figs. 2-3
     pos_app = pos_rec.append
     att_app = att_rec.append
     diverged = False
@@ -94,17 +99,23 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     att_cnt = 0
     chk_cnt = 0
     # keep this shape: the per-step cost is the product's speed bar
+    # the loop allocates only acyclic tuples: the cyclic GC would rescan the growing trace
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
     t0 = time.perf_counter()
+    dtab = dist.table(n)
     try:
         for k in range(n):
-            states[k] = x
+            st_ext(x)
+            if hist is not None:
+                hist.append(x)
             t = k * dt
             if pos_cnt == 0:
                 pos_cnt = pos_every
-                xs = x if n_tel == 0 else states[k - n_tel if k >= n_tel else 0]
+                xs = x if hist is None else hist[0]
                 ref = traj(t)
-                cmd, pstate, pdiag = pos_step(pstate, PositionMeas(xs[0:3], xs[3:6], xs[8]), ref, dt_pos)
-                pos_app((k, ref, cmd, pdiag, pstate[0]))
+                cmd, pstate, pdiag = pos_step(pstate, (xs[0:3], xs[3:6], xs[8]), ref, dt_pos)
+                pos_app((k, cmd, pdiag))
                 if n_link:
                     queue.append((k + n_link, cmd))
                 else:
@@ -115,13 +126,14 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
                     cur_cmd = queue.popleft()[1]
             if att_cnt == 0:
                 att_cnt = att_every
-                tau, astate, adiag = att_step(astate, AttitudeMeas(x[6:9], x[9:12]), cur_cmd, dt_att)
+                tau, astate, adiag = att_step(astate, (x[6:9], x[9:12]), cur_cmd, dt_att)
                 u, rsat = mix(P, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
-                att_app((k, cur_cmd, tau, rsat, adiag, astate[0]))
+                att_app((k, cur_cmd, tau, rsat, adiag))
             att_cnt -= 1
-            x = plant_step(x, u, dist_at(k, t) if dist_active else zero_d)
+            x = plant_step(x, u, dtab[k])
             if chk_cnt == 0:
                 chk_cnt = check_every
+                w_rec.append((k, pstate[0], astate[0]))
                 r = traj(t + dt)[0]
                 ex, ey, ez = x[0] - r[0], x[1] - r[1], x[2] - r[2]
                 e2 = ex * ex + ey * ey + ez * ez
@@ -134,29 +146,29 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     except (OverflowError, ValueError, ZeroDivisionError):
         diverged = True
         k_end = k
-    states[k_end] = x
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    st_ext(x)
     wall = time.perf_counter() - t0
-    trace = _assemble(states[:k_end + 1], pos_rec, att_rec, dt, traj)
+    trace = _assemble(np.array(st_buf, dtype=float), pos_rec, att_rec, w_rec, dt, traj)
     if trace["state"].size and not np.all(np.isfinite(trace["state"])):
         diverged = True
     metrics = _metrics(trace, cfg, diverged, wall, k_end * dt)
     return SimResult(controller, metrics, trace, pstate, astate)
 
 
-def _assemble(states, pos_rec, att_rec, dt, traj) -> dict[str, np.ndarray]:
-    st = np.array(states, dtype=float)
+def _assemble(states, pos_rec, att_rec, w_rec, dt, traj) -> dict[str, np.ndarray]:
     t = np.arange(len(states)) * dt
     ref = np.array([traj(ti)[0] for ti in t], dtype=float) if len(t) else np.zeros((0, 3))
-    tr: dict[str, np.ndarray] = {"t": t, "state": st, "pos_ref": ref}
+    tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": ref}
     if pos_rec:
         k = np.array([r[0] for r in pos_rec])
         tr["pos_t"] = k * dt
-        tr["pos_ref_at_step"] = np.array([r[1][0] for r in pos_rec], dtype=float)
-        tr["pos_cmd"] = np.array([tuple(r[2][:4]) for r in pos_rec], dtype=float)
-        tr["pos_s"] = np.array([r[3].s for r in pos_rec], dtype=float)
-        tr["pos_nn"] = np.array([r[3].nn_out for r in pos_rec], dtype=float)
-        tr["pos_sat"] = np.array([r[3].saturated for r in pos_rec], dtype=bool)
-        tr["pos_w_norm"] = _weight_norms([r[4] for r in pos_rec])
+        tr["pos_cmd"] = np.array([tuple(r[1][:4]) for r in pos_rec], dtype=float)
+        tr["pos_s"] = np.array([r[2].s for r in pos_rec], dtype=float)
+        tr["pos_nn"] = np.array([r[2].nn_out for r in pos_rec], dtype=float)
+        tr["pos_sat"] = np.array([r[2].saturated for r in pos_rec], dtype=bool)
     if att_rec:
         k = np.array([r[0] for r in att_rec])
         tr["att_t"] = k * dt
@@ -166,8 +178,11 @@ def _assemble(states, pos_rec, att_rec, dt, traj) -> dict[str, np.ndarray]:
         tr["rotor_sat"] = np.array([r[3] for r in att_rec], dtype=bool)
         tr["att_s"] = np.array([r[4].s for r in att_rec], dtype=float)
         tr["att_nn"] = np.array([r[4].nn_out for r in att_rec], dtype=float)
-        tr["att_w_norm"] = _weight_norms([r[5] for r in att_rec])
         tr["att_state_idx"] = k
+    if w_rec:
+        tr["w_t"] = np.array([r[0] for r in w_rec]) * dt
+        tr["pos_w_norm"] = _weight_norms([r[1] for r in w_rec])
+        tr["att_w_norm"] = _weight_norms([r[2] for r in w_rec])
     return tr
 
 

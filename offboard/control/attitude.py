@@ -23,7 +23,10 @@ from .tsm import make_switch
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
 VARIANTS = ("ann", "mb", "linear")
+_PI = math.pi
 _TWO_PI = 2.0 * math.pi
+_ZERO3 = (0.0, 0.0, 0.0)
+_new = tuple.__new__   # NamedTuple construction without the Python-level __new__
 
 
 def wrap_pi(a: float) -> float:
@@ -93,11 +96,18 @@ class AttitudeTsmc:
         self.e_min = cfg.e_min
         self.lam = tuple(linear_lambda)
         self.switch = make_switch(cfg.switching, cfg.eps)
+        self._sign = cfg.switching == "sign"
         r = cfg.rbf
         self.rbf = RbfNetwork(r.nodes, r.input_dim, r.centres(), r.width, r.expanded_scale(),
-                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs)
+                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs,
+                              e_modification=r.e_modification)
         self.errors_input = r.input == "errors"
+        self.freeze_when_saturated = r.freeze_when_saturated
         self.filter = CommandFilter(cfg.command_filter_rad_s)
+        w = self.filter.omega
+        self._w2 = (w * w, 2.0 * w)
+        self._fdt = None
+        self._fm = None
         self.torque_max = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else None
 
     def initial_state(self) -> AttitudeLawState:
@@ -108,20 +118,31 @@ class AttitudeTsmc:
 
     def step(self, state: AttitudeLawState, meas: AttitudeMeas, cmd: AttitudeThrustCmd,
              dt: float, adapt: bool = True):
-        xi, xid = meas.euler_rad, meas.euler_rate_rad_s
-        rd, pd, yd = cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad
-        f = state.filt
-        if not state.primed:
+        xi, xid = meas
+        rd, pd, yd, _, yaw_rate = cmd
+        f = state[1]
+        if not state[2]:
             f = (rd, 0.0, pd, 0.0, yd, 0.0)
-        # the yaw reference is unwrapped next to the filter's continuous yaw
-        yd_u = f[4] + wrap_pi(yd - f[4])
-        step = self.filter.step
-        fr, fr_d, fr_dd = step(f[0], f[1], rd, 0.0, dt)
-        fp, fp_d, fp_dd = step(f[2], f[3], pd, 0.0, dt)
-        fy, fy_d, fy_dd = step(f[4], f[5], yd_u, cmd.yaw_rate_rad_s, dt)
+        # command filter, three axes (CommandFilter.step inlined); yaw unwrapped next to
+        # the filter's continuous yaw, with the yaw-rate feed-forward
+        if dt != self._fdt:
+            self._fm = self.filter._matrix(dt)
+            self._fdt = dt
+        m00, m01, m10, m11 = self._fm
+        w2, w_2 = self._w2
+        yd_u = f[4] + ((yd - f[4] + _PI) % _TWO_PI - _PI)
+        a, b = f[0] - rd, f[1]
+        a, b = m00 * a + m01 * b, m10 * a + m11 * b
+        fr, fr_d, fr_dd = a + rd, b, -w2 * a - w_2 * b
+        a, b = f[2] - pd, f[3]
+        a, b = m00 * a + m01 * b, m10 * a + m11 * b
+        fp, fp_d, fp_dd = a + pd, b, -w2 * a - w_2 * b
+        a, b = f[4] - yd_u, f[5] - yaw_rate
+        a, b = m00 * a + m01 * b, m10 * a + m11 * b
+        fy, fy_d, fy_dd = a + yd_u + yaw_rate * dt, b + yaw_rate, -w2 * a - w_2 * b
         e0 = xi[0] - rd
         e1 = xi[1] - pd
-        e2 = wrap_pi(xi[2] - yd)
+        e2 = (xi[2] - yd + _PI) % _TWO_PI - _PI      # wrap_pi, inlined
         d0, d1, d2 = xid[0] - fr_d, xid[1] - fp_d, xid[2] - fy_d
         alpha, beta = self.alpha, self.beta
         variant = self.variant
@@ -132,7 +153,7 @@ class AttitudeTsmc:
             s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
             s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
             s2 = d2 + (alpha[2] * e2 ** beta[2] if e2 > 0.0 else (-alpha[2] * (-e2) ** beta[2] if e2 < 0.0 else 0.0))
-        w = state.weights
+        wts = state[0]
         phi = None
         if variant == "ann":
             if self.errors_input:
@@ -140,8 +161,12 @@ class AttitudeTsmc:
             else:
                 z = xi + xid + (rd, pd, yd, fr_d, fp_d, fy_d, fr_dd, fp_dd, fy_dd)
             phi = self.rbf.basis(z)
-            y0, y1, y2 = RbfNetwork.output(w, phi)
-            nn = (y0, y1, y2)
+            if phi is not self.rbf._zeros and any(phi):
+                y0, y1, y2 = RbfNetwork.output(wts, phi)
+                nn = (y0, y1, y2)
+            else:
+                y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
+                nn = _ZERO3
         else:
             J, k = self.J, self.k_ang
             p, q, r = xid
@@ -157,11 +182,17 @@ class AttitudeTsmc:
                 lam = self.lam
                 r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
             y0, y1, y2 = f0 - fr_dd + r0, f1 - fp_dd + r1, f2 - fy_dd + r2
-            nn = (0.0, 0.0, 0.0)
+            nn = _ZERO3
         sw, c1, c2, J = self.switch, self.c1, self.c2, self.J
-        t0 = -J[0] * (y0 + c1[0] * s0 + c2[0] * sw(s0))
-        t1 = -J[1] * (y1 + c1[1] * s1 + c2[1] * sw(s1))
-        t2 = -J[2] * (y2 + c1[2] * s2 + c2[2] * sw(s2))
+        if self._sign:       # sign(s) inlined: the paper's switching function
+            w0 = 1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)
+            w1 = 1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)
+            w2 = 1.0 if s2 > 0.0 else (-1.0 if s2 < 0.0 else 0.0)
+        else:
+            w0, w1, w2 = sw(s0), sw(s1), sw(s2)
+        t0 = -J[0] * (y0 + c1[0] * s0 + c2[0] * w0)
+        t1 = -J[1] * (y1 + c1[1] * s1 + c2[1] * w1)
+        t2 = -J[2] * (y2 + c1[2] * s2 + c2[2] * w2)
         sat = False
         tm = self.torque_max
         if tm is not None:
@@ -172,8 +203,7 @@ class AttitudeTsmc:
             if t2 > tm[2]: t2, sat = tm[2], True
             elif t2 < -tm[2]: t2, sat = -tm[2], True
         s = (s0, s1, s2)
-        weights = w
-        if phi is not None and adapt:
-            weights = self.rbf.update(w, phi, s, dt)
-        new_state = AttitudeLawState(weights, (fr, fr_d, fp, fp_d, fy, fy_d), True)
-        return (t0, t1, t2), new_state, LawDiag(s, nn, sat)
+        if phi is not None and adapt and not (sat and self.freeze_when_saturated):
+            wts = self.rbf.update(wts, phi, s, dt)
+        new_state = _new(AttitudeLawState, (wts, (fr, fr_d, fp, fp_d, fy, fy_d), True))
+        return (t0, t1, t2), new_state, _new(LawDiag, (s, nn, sat))

@@ -25,6 +25,9 @@ from .tsm import make_switch
 from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
 VARIANTS = ("ann", "mb", "linear")
+_ZERO3 = (0.0, 0.0, 0.0)
+# NamedTuple construction without the Python-level __new__ (the laws run at 1 kHz)
+_new = tuple.__new__
 
 
 class PositionLawState(NamedTuple):
@@ -53,14 +56,20 @@ def attitude_to_thrust_vector(roll: float, pitch: float, yaw: float, ut: float) 
 
 
 def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thrust_max: float,
-                        tilt_max: float | None) -> tuple[float, float, float, bool]:
-    """Vertical thrust into [thrust_min, thrust_max]; horizontal limited by tilt and the rest."""
+                        tilt_max: float | None, xy_margin: float = 0.0) -> tuple[float, float, float, bool]:
+    """Vertical thrust into [thrust_min, thrust_max] (keeping ``xy_margin`` of horizontal
+    thrust available, like PX4's MPC_THR_XY_MARG), then the horizontal part limited by the
+    tilt limit and by the thrust left."""
     sat = False
+    h2 = ux * ux + uy * uy
+    vmax = thrust_max
+    if xy_margin > 0.0 and thrust_max != math.inf:
+        m = min(math.sqrt(h2), xy_margin)
+        vmax = math.sqrt(max(thrust_max * thrust_max - m * m, 0.0))
     if uz < thrust_min:
         uz, sat = thrust_min, True
-    elif uz > thrust_max:
-        uz, sat = thrust_max, True
-    h2 = ux * ux + uy * uy
+    elif uz > vmax:
+        uz, sat = vmax, True
     hmax2 = math.inf
     if tilt_max is not None:
         t = uz * math.tan(tilt_max)
@@ -94,13 +103,19 @@ class PositionTsmc:
         self.e_min = cfg.e_min
         self.lam = tuple(linear_lambda)
         self.switch = make_switch(cfg.switching, cfg.eps)
+        self._sign = cfg.switching == "sign"
         r = cfg.rbf
         self.rbf = RbfNetwork(r.nodes, r.input_dim, r.centres(), r.width, r.expanded_scale(),
-                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs)
+                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs,
+                              e_modification=r.e_modification)
         self.errors_input = r.input == "errors"
+        self.freeze_when_saturated = r.freeze_when_saturated
         self.tilt_max = cfg.tilt_max_rad
         self.thrust_min = cfg.thrust_min_n
         self.thrust_max = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
+        self.xy_margin = cfg.thrust_xy_margin_n
+        self._limited = (self.tilt_max is not None or self.thrust_max != math.inf
+                         or self.thrust_min > 0.0)
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
@@ -115,8 +130,8 @@ class PositionTsmc:
     def step(self, state: PositionLawState, meas: PositionMeas, ref: RefSample, dt: float,
              adapt: bool = True):
         """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
-        p, v = meas.pos_enu_m, meas.vel_enu_m_s
-        pd, vd, ad = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2
+        p, v, _ = meas
+        pd, vd, ad, yaw, yaw_rate = ref
         e0, e1, e2 = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]
         d0, d1, d2 = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]
         alpha, beta = self.alpha, self.beta
@@ -128,16 +143,17 @@ class PositionTsmc:
             s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
             s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
             s2 = d2 + (alpha[2] * e2 ** beta[2] if e2 > 0.0 else (-alpha[2] * (-e2) ** beta[2] if e2 < 0.0 else 0.0))
-        w = state.weights
+        w = state[0]
         phi = None
         if variant == "ann":
-            if self.errors_input:
-                z = (e0, e1, e2, d0, d1, d2)
-            else:
-                z = p + v + pd + vd + ad
+            z = (e0, e1, e2, d0, d1, d2) if self.errors_input else p + v + pd + vd + ad
             phi = self.rbf.basis(z)
-            y0, y1, y2 = RbfNetwork.output(w, phi)
-            nn = (y0, y1, y2)
+            if phi is not self.rbf._zeros and any(phi):
+                y0, y1, y2 = RbfNetwork.output(w, phi)
+                nn = (y0, y1, y2)
+            else:
+                y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
+                nn = _ZERO3
         else:
             km = self.k_over_m
             if variant == "mb":
@@ -151,15 +167,26 @@ class PositionTsmc:
             y0 = -km[0] * v[0] - ad[0] + r0
             y1 = -km[1] * v[1] - ad[1] + r1
             y2 = -km[2] * v[2] - ad[2] + r2
-            nn = (0.0, 0.0, 0.0)
+            nn = _ZERO3
         sw, c1, c2, m = self.switch, self.c1, self.c2, self.mass
-        ux = -m * (y0 + c1[0] * s0 + c2[0] * sw(s0))
-        uy = -m * (y1 + c1[1] * s1 + c2[1] * sw(s1))
-        uz = -m * (y2 + c1[2] * s2 + c2[2] * sw(s2) - self.g)
-        ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, self.thrust_min, self.thrust_max, self.tilt_max)
-        roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, ref.yaw_rad)
-        cmd = AttitudeThrustCmd(roll, pitch, ref.yaw_rad, ut, ref.yaw_rate_rad_s)
+        if self._sign:       # sign(s) inlined: the paper's switching function
+            w0 = 1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)
+            w1 = 1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)
+            w2 = 1.0 if s2 > 0.0 else (-1.0 if s2 < 0.0 else 0.0)
+        else:
+            w0, w1, w2 = sw(s0), sw(s1), sw(s2)
+        ux = -m * (y0 + c1[0] * s0 + c2[0] * w0)
+        uy = -m * (y1 + c1[1] * s1 + c2[1] * w1)
+        uz = -m * (y2 + c1[2] * s2 + c2[2] * w2 - self.g)
+        sat = False
+        if self._limited or uz < self.thrust_min:
+            ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, self.thrust_min, self.thrust_max,
+                                                  self.tilt_max, self.xy_margin)
+        roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)
+        cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))
         s = (s0, s1, s2)
-        if phi is not None and adapt:
-            state = PositionLawState(self.rbf.update(w, phi, s, dt))
-        return cmd, state, LawDiag(s, nn, sat)
+        if phi is not None and adapt and not (sat and self.freeze_when_saturated):
+            w2 = self.rbf.update(w, phi, s, dt)
+            if w2 is not w:
+                state = _new(PositionLawState, (w2,))
+        return cmd, state, _new(LawDiag, (s, nn, sat))

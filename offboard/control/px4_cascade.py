@@ -66,8 +66,8 @@ class Px4PositionControl:
         return self.initial_state()
 
     def step(self, state: Px4PosState, meas: PositionMeas, ref: RefSample, dt: float, adapt=True):
-        p, v = meas.pos_enu_m, meas.vel_enu_m_s
-        pd, vd, ad = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2
+        p, v, _ = meas
+        pd, vd, ad, yaw_sp, yaw_rate_sp = ref
         kp, kv, ki, kd = self.kp, self.kv, self.ki, self.kd
         # --- velocity derivative (PX4 uses the estimator's filtered acceleration)
         if state.primed and dt > 0.0:
@@ -145,8 +145,8 @@ class Px4PositionControl:
             vint = (vi[0], vi[1], vi[2])
         full = self.full_n
         roll, pitch, ut = thrust_vector_to_attitude(thr[0] * full, thr[1] * full, thr[2] * full,
-                                                    ref.yaw_rad)
-        cmd = AttitudeThrustCmd(roll, pitch, ref.yaw_rad, ut, ref.yaw_rate_rad_s)
+                                                    yaw_sp)
+        cmd = AttitudeThrustCmd(roll, pitch, yaw_sp, ut, yaw_rate_sp)
         new = Px4PosState(vint, tuple(v), vdot, True)
         return cmd, new, LawDiag(tuple(verr), _ZERO3, sat)
 
@@ -188,7 +188,7 @@ class Px4AttitudeRateControl:
 
     def step(self, state: Px4AttState, meas: AttitudeMeas, cmd: AttitudeThrustCmd, dt: float,
              adapt=True):
-        r, p, y = meas.euler_rad
+        (r, p, y), rate = meas
         q = _quat_from_euler(r, p, y)
         qd = _quat_from_euler(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad)
         # qe = q^-1 * qd
@@ -203,7 +203,6 @@ class Px4AttitudeRateControl:
         rate_sp = [self.att_p[i] * err[i] for i in range(3)]
         rate_sp[2] += cmd.yaw_rate_rad_s
         rate_sp = [min(max(rate_sp[i], -self.rate_max[i]), self.rate_max[i]) for i in range(3)]
-        rate = meas.euler_rate_rad_s
         prev = state.rate_prev if state.primed else rate
         rint = state.rate_int
         out = []

@@ -14,7 +14,8 @@ the loop period, then projected onto |W|_F <= bound. ``literal_sign`` takes the 
 from __future__ import annotations
 
 import math
-from operator import mul
+from itertools import repeat
+from operator import add, mul
 from typing import Sequence
 
 Weights = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
@@ -22,11 +23,12 @@ Weights = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
 
 class RbfNetwork:
     __slots__ = ("nodes", "n_inputs", "centres", "width", "inv_scale", "gamma", "leakage",
-                 "bound", "sign", "_k2", "_lin", "_const", "_unit")
+                 "bound", "sign", "e_mod", "_k2", "_lin", "_const", "_unit", "_pairs", "_inv_n", "_zeros")
 
     def __init__(self, nodes: int, n_inputs: int, centres: Sequence[float], width: float,
                  scale: Sequence[float] | None = None, gamma: float = 1.0, leakage: float = 0.0,
-                 bound: float | None = None, literal_sign: bool = False):
+                 bound: float | None = None, literal_sign: bool = False,
+                 e_modification: float = 0.0):
         if len(centres) != nodes:
             raise ValueError("one centre per node")
         self.nodes = nodes
@@ -40,6 +42,7 @@ class RbfNetwork:
         self._unit = all(s == 1.0 for s in scale)
         self.gamma = float(gamma)
         self.leakage = float(leakage)
+        self.e_mod = float(e_modification)
         self.bound = bound
         self.sign = -1.0 if literal_sign else 1.0
         k = 1.0 / (2.0 * self.width * self.width)
@@ -47,12 +50,15 @@ class RbfNetwork:
         # exponent_j = -k (S2 - 2 c_j S1 + n c_j^2) = -k S2 + lin_j S1 + const_j
         self._lin = tuple(2.0 * k * c for c in self.centres)
         self._const = tuple(-k * n_inputs * c * c for c in self.centres)
+        self._pairs = tuple(zip(self._lin, self._const))
+        self._inv_n = 1.0 / n_inputs
+        self._zeros = (0.0,) * nodes
 
     @classmethod
     def from_config(cls, cfg) -> "RbfNetwork":
         """Build from an :class:`offboard.config.RbfConfig` (or the literal-sign flag's owner)."""
         return cls(cfg.nodes, cfg.input_dim, cfg.centres(), cfg.width, cfg.expanded_scale(),
-                   cfg.gamma, cfg.leakage, cfg.weight_bound)
+                   cfg.gamma, cfg.leakage, cfg.weight_bound, e_modification=cfg.e_modification)
 
     def zero_weights(self) -> Weights:
         z = (0.0,) * self.nodes
@@ -63,10 +69,15 @@ class RbfNetwork:
         if not self._unit:
             z = list(map(mul, z, self.inv_scale))
         s1 = sum(z)
-        s2 = sum(map(mul, z, z))
+        h = math.hypot(*z)      # C-level sum of squares (correctly rounded)
+        s2 = h * h
+        # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
+        # exp() is exactly 0.0 in double precision, so skip evaluating them
+        if self._k2 * (s2 - s1 * s1 * self._inv_n) > 746.0:
+            return self._zeros
         base = -self._k2 * s2
         exp = math.exp
-        return tuple(exp(base + a * s1 + b) for a, b in zip(self._lin, self._const))
+        return tuple([exp(base + a * s1 + b) for a, b in self._pairs])
 
     def basis_jacobian(self, z: Sequence[float]) -> list[list[float]]:
         """d phi_j / d z_i (nodes x n_inputs), closed form."""
@@ -84,23 +95,32 @@ class RbfNetwork:
 
     def update(self, w: Weights, phi: Sequence[float], s: Sequence[float], dt: float) -> Weights:
         """One forward-Euler step of the adaptive law, with leakage and projection."""
-        if self.gamma == 0.0:
-            return w
+        forget = self.leakage
+        if self.e_mod != 0.0:
+            forget += self.e_mod * math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+        if self.gamma == 0.0 or (phi is self._zeros and forget == 0.0):
+            return w                         # frozen, or every Gaussian underflowed
         g = self.gamma * dt * self.sign
-        decay = 1.0 - self.gamma * dt * self.leakage
-        if decay == 1.0:
-            if max(phi) == 0.0:
-                return w                     # every Gaussian underflowed: nothing to learn
-            cols = tuple(tuple(wi + gs * p for wi, p in zip(col, phi))
-                         for col, gs in zip(w, (g * s[0], g * s[1], g * s[2])))
-        else:
-            cols = tuple(tuple(decay * wi + gs * p for wi, p in zip(col, phi))
-                         for col, gs in zip(w, (g * s[0], g * s[1], g * s[2])))
+        n = self.nodes
+        c0, c1, c2 = w
+        if forget != 0.0:
+            decay = 1.0 - self.gamma * dt * forget
+            if decay < 0.0:
+                decay = 0.0
+            c0 = map(mul, c0, repeat(decay, n))
+            c1 = map(mul, c1, repeat(decay, n))
+            c2 = map(mul, c2, repeat(decay, n))
+        elif not any(phi):
+            return w
+        cols = (tuple(map(add, c0, map(mul, phi, repeat(g * s[0], n)))),
+                tuple(map(add, c1, map(mul, phi, repeat(g * s[1], n)))),
+                tuple(map(add, c2, map(mul, phi, repeat(g * s[2], n)))))
         if self.bound is not None:
-            n2 = sum(sum(map(mul, col, col)) for col in cols)
+            n2 = sum(map(mul, cols[0], cols[0])) + sum(map(mul, cols[1], cols[1])) \
+                + sum(map(mul, cols[2], cols[2]))
             if n2 > self.bound * self.bound:
                 f = self.bound / math.sqrt(n2)
-                cols = tuple(tuple(wi * f for wi in col) for col in cols)
+                cols = tuple(tuple([wi * f for wi in col]) for col in cols)
         return cols  # type: ignore[return-value]
 
     @staticmethod
