@@ -257,8 +257,9 @@ class Px4CascadeConfig:
 
 @dataclass(frozen=True)
 class BaselinesConfig:
-    linear_smc_lambda: Vec3 = param((2.0,) * 3, unit="1/s", gt=0.0,
-                                    doc="slope of the linear surface s = e_dot + lambda e")
+    linear_smc_lambda_position: Vec3 = param((2.0,) * 3, unit="1/s", gt=0.0,
+                                             doc="slope of the linear surface s = e_dot + lambda e")
+    linear_smc_lambda_attitude: Vec3 = param((15.0,) * 3, unit="1/s", gt=0.0)
     px4_cascade: Px4CascadeConfig = param(default_factory=Px4CascadeConfig)
 
 
@@ -368,6 +369,27 @@ class SimConfig:
 
 
 # --------------------------------------------------------------------------------------------
+# Programs around the laws. Each section belongs to one program; the SITL never reads the
+# daemon's sections and vice versa.
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """plant-sitl: identity, ports and PX4 behaviour of the bundled SITL."""
+    bind_host: str = param("127.0.0.1", doc="address the SITL's UDP links bind to")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """offboard run: limits around the take-off point and what to do on a breach."""
+    max_altitude_m: float = param(30.0, unit="m", gt=0.0, doc="above the take-off point")
+    geofence_radius_m: float = param(20.0, unit="m", gt=0.0, doc="horizontal, around take-off")
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """offboard run: connection, timeouts and flight phases of the companion daemon."""
+    connect: str = param("udpin:127.0.0.1:14540", doc="pymavlink or MAVSDK connection URL")
+
 
 @dataclass(frozen=True)
 class Config:
@@ -378,6 +400,9 @@ class Config:
     baselines: BaselinesConfig = param(default_factory=BaselinesConfig)
     scenario: ScenarioConfig = param(default_factory=ScenarioConfig)
     sim: SimConfig = param(default_factory=SimConfig)
+    sitl: SitlConfig = param(default_factory=SitlConfig)
+    safety: SafetyConfig = param(default_factory=SafetyConfig)
+    daemon: DaemonConfig = param(default_factory=DaemonConfig)
 
     def _check(self) -> None:
         plant_hz = self.sim.plant_rate_hz

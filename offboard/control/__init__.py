@@ -31,7 +31,7 @@ def build_position_law(controller: str, position_cfg, vehicle_cfg, baselines_cfg
     _check(controller)
     if controller == "px4-cascade":
         return Px4PositionControl(baselines_cfg.px4_cascade, vehicle_cfg)
-    return PositionTsmc(position_cfg, vehicle_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda)
+    return PositionTsmc(position_cfg, vehicle_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda_position)
 
 
 def build_attitude_law(controller: str, attitude_cfg, airframe_cfg, baselines_cfg):
@@ -39,7 +39,7 @@ def build_attitude_law(controller: str, attitude_cfg, airframe_cfg, baselines_cf
     _check(controller)
     if controller == "px4-cascade":
         return Px4AttitudeRateControl(baselines_cfg.px4_cascade, airframe_cfg)
-    return AttitudeTsmc(attitude_cfg, airframe_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda)
+    return AttitudeTsmc(attitude_cfg, airframe_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda_attitude)
 
 
 __all__ = ["CONTROLLERS", "build_position_law", "build_attitude_law", "AttitudeTsmc",

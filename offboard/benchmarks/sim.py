@@ -1,0 +1,98 @@
+"""Speed of the in-process closed loop (``offboard bench sim``).
+
+Prints, for each configuration, the simulation loop's wall time and real-time factor over
+several fresh runs, and the per-call cost of the plant step (RK4 + mixer), the attitude law
+and the position law, each replayed on the inputs it saw in a real run.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+
+def add_arguments(p) -> None:
+    from ..cli import add_config_args  # noqa: F401  (same --set semantics as the other commands)
+    p.add_argument("--configs", default=None,
+                   help="comma-separated config files (default: bundled paper.yaml,flight.yaml)")
+    p.add_argument("--repeat", type=int, default=5, help="runs per configuration")
+    p.add_argument("--controller", default="ann-tsmc")
+
+
+def _per_call(fn, calls, repeat=3) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for a in calls:
+            fn(*a)
+        best = min(best, (time.perf_counter() - t0) / max(len(calls), 1))
+    return best * 1e6
+
+
+def bench_config(path, controller: str, repeat: int) -> dict:
+    from ..config import load_config
+    from ..control import AttitudeThrustCmd, build_attitude_law, build_position_law
+    from ..trajectory import make_trajectory
+    from plant_sitl.dynamics import Rk4Plant, mix, plant_params
+    from plant_sitl.sim import run as simulate
+    cfg = load_config(path)
+    walls = []
+    res = None
+    for _ in range(repeat):
+        res = simulate(cfg, controller)
+        walls.append(res.metrics["wall_s"])
+    sim_s = res.metrics["sim_s"]
+    tr = res.trace
+    st = tr["state"]
+    dt = 1.0 / cfg.sim.plant_rate_hz
+    # replay the run's own inputs through each piece
+    P = plant_params(cfg.plant)
+    plant = Rk4Plant(P, dt)
+    idx = tr["att_state_idx"]
+    n = min(len(idx), 5000)
+    att_cmds = [AttitudeThrustCmd(*row[:3], th) for row, th in zip(tr["att_ref"][:n].tolist(), tr["thrust_cmd"][:n].tolist())]
+    states = [tuple(x) for x in st[:len(st) - 1][:n].tolist()]
+    torques = [tuple(t) for t in tr["torque_cmd"][:n].tolist()]
+    d0 = (0.0,) * 6
+    def plant_call(x, th, tq):
+        u, _ = mix(P, th, tq[0], tq[1], tq[2])
+        return plant.step(x, u, d0)
+    plant_us = _per_call(plant_call, [(s, c.thrust_n, q) for s, c, q in zip(states, att_cmds, torques)])
+    att = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
+    a_state = [att.initial_state()]
+    dt_att = 1.0 / cfg.attitude_controller.rate_hz
+    att_inputs = [((tuple(st[k, 6:9]), tuple(st[k, 9:12])), c) for k, c in zip(idx[:n].tolist(), att_cmds)]
+    def att_call(meas, cmd):
+        a_state[0] = att.step(a_state[0], meas, cmd, dt_att)[1]
+    att_us = _per_call(att_call, att_inputs)
+    pos = build_position_law(controller, cfg.position_controller, cfg.vehicle, cfg.baselines)
+    p_state = [pos.initial_state()]
+    traj = make_trajectory(cfg.scenario.trajectory)
+    dt_pos = 1.0 / cfg.position_controller.rate_hz
+    pidx = (tr["pos_t"] / dt).round().astype(int)[:n]
+    pos_inputs = [((tuple(st[k, 0:3]), tuple(st[k, 3:6]), float(st[k, 8])), traj(k * dt)) for k in pidx.tolist()]
+    def pos_call(meas, ref):
+        p_state[0] = pos.step(p_state[0], meas, ref, dt_pos)[1]
+    pos_us = _per_call(pos_call, pos_inputs)
+    return dict(config=str(path), sim_s=sim_s, walls=walls, plant_hz=cfg.sim.plant_rate_hz,
+                att_hz=cfg.attitude_controller.rate_hz, pos_hz=cfg.position_controller.rate_hz,
+                plant_us=plant_us, att_us=att_us, pos_us=pos_us)
+
+
+def run(args) -> int:
+    from ..config import default_config_path
+    paths = (args.configs.split(",") if args.configs else
+             [default_config_path("paper.yaml"), default_config_path("flight.yaml")])
+    for path in paths:
+        r = bench_config(path, args.controller, max(1, args.repeat))
+        w = r["walls"]
+        med, best = statistics.median(w), min(w)
+        print(f"{r['config']}: {args.controller}, {r['sim_s']:.1f} s simulated "
+              f"(plant {r['plant_hz']:g} Hz, attitude {r['att_hz']:g} Hz, position {r['pos_hz']:g} Hz)")
+        print(f"  wall_s over {len(w)} runs: median {med:.3f} s, best {best:.3f} s, worst {max(w):.3f} s"
+              f"  ->  real-time factor median {r['sim_s'] / med:.1f}x, best {r['sim_s'] / best:.1f}x")
+        steps = r["sim_s"] * r["plant_hz"]
+        print(f"  per plant step (loop total): {med / steps * 1e6:.2f} us")
+        print(f"  per call: plant RK4 + mixer {r['plant_us']:.2f} us, attitude law {r['att_us']:.2f} us, "
+              f"position law {r['pos_us']:.2f} us")
+    return 0

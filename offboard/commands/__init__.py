@@ -1,0 +1,1 @@
+"""Subcommands of ``offboard`` (see :mod:`offboard.cli`)."""

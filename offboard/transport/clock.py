@@ -1,0 +1,54 @@
+"""Injectable clocks. Library code never calls ``time.time()``: it asks a :class:`Clock`.
+
+``now()`` is monotonic seconds (float). ``wall_us()`` is microseconds since the Unix epoch,
+used only to stamp records (.tlog) so pymavlink's tools can read them.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+
+class Clock(Protocol):
+    def now(self) -> float: ...
+    def wall_us(self) -> int: ...
+
+
+class MonotonicClock:
+    """The real clock: ``time.monotonic()``, with the epoch offset taken once at start."""
+
+    def __init__(self) -> None:
+        self._mono0 = time.monotonic()
+        self._wall0_us = time.time_ns() // 1000
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def wall_us(self) -> int:
+        return self._wall0_us + int(round((time.monotonic() - self._mono0) * 1e6))
+
+
+class FakeClock:
+    """A clock advanced by hand (tests, replay). ``wall_us`` follows ``now`` from ``epoch_us``."""
+
+    def __init__(self, t0: float = 0.0, epoch_us: int = 1_700_000_000_000_000):
+        self.t = float(t0)
+        self._t0 = float(t0)
+        self.epoch_us = int(epoch_us)
+
+    def now(self) -> float:
+        return self.t
+
+    def wall_us(self) -> int:
+        return self.epoch_us + int(round((self.t - self._t0) * 1e6))
+
+    def advance(self, dt: float) -> None:
+        if dt < 0:
+            raise ValueError("a clock does not go backwards")
+        self.t += dt
+
+    def set(self, t: float) -> None:
+        if t < self.t:
+            raise ValueError("a clock does not go backwards")
+        self.t = float(t)

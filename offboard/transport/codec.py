@@ -1,0 +1,195 @@
+"""Per-datagram MAVLink framing on pymavlink's generated codec (``parse_buffer``/``pack``).
+
+Each datagram is parsed on its own (no parser state survives it), so a truncated frame can
+never swallow the next datagram. Inside a datagram, frames are delimited by their length
+field and decoded by pymavlink's ``MAVLink.decode`` (CRC, signature, payload); a candidate
+that fails (bad CRC, bad length, cut off) costs one byte and the scan resumes on the next
+byte, so a corrupted length cannot hide a valid frame that follows it.
+
+Every byte of every datagram is accounted for in :class:`LinkCounters`:
+``bytes == bytes_ok + bytes_rejected + bytes_discarded`` (rejected = well-formed frames of
+unknown message ids); every datagram is either ``useful`` (at least one accepted frame) or
+``useless``. Each rejected candidate frame is counted once by its reason.
+
+Signing (MAVLink 2): :meth:`MavCodec.setup_signing` installs a 32-byte key; outgoing frames
+are signed; incoming unsigned frames are rejected (counted as ``unsigned_rejected``) unless
+their message id is in ``allow_unsigned_ids`` or ``require_signing`` is false.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass, field
+from typing import Iterable
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+# Message ids that PX4 accepts unsigned even when signing is required.
+PX4_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS,
+                             mavlink2.MAVLINK_MSG_ID_ADSB_VEHICLE,
+                             mavlink2.MAVLINK_MSG_ID_COLLISION})
+
+# MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
+_SIGNING_EPOCH_US = 1420070400 * 1_000_000
+
+
+def signing_key_from_passphrase(passphrase: str) -> bytes:
+    """The 32-byte key MAVProxy and QGroundControl derive: SHA-256 of the passphrase."""
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+def read_signing_key_file(path) -> bytes:
+    """A key file holds a passphrase (one line); its SHA-256 is the key."""
+    with open(path, "r", encoding="utf-8") as f:
+        text = f.read().strip()
+    if not text:
+        raise ValueError(f"signing key file {path} is empty")
+    return signing_key_from_passphrase(text)
+
+
+@dataclass
+class LinkCounters:
+    datagrams: int = 0
+    bytes: int = 0
+    useful: int = 0           # datagrams with at least one accepted frame
+    useless: int = 0          # datagrams with none
+    frames_ok: int = 0
+    bytes_ok: int = 0
+    bad_crc: int = 0
+    bad_length: int = 0
+    bad_header: int = 0
+    unknown_id: int = 0       # well-formed frames of a message id the dialect does not know
+    bad_signature: int = 0
+    unsigned_rejected: int = 0
+    bytes_rejected: int = 0   # bytes of unknown-id frames (well-formed, not decodable here)
+    truncated: int = 0        # datagrams whose last frame was cut off
+    bytes_discarded: int = 0  # junk, truncated tails, bytes skipped to resynchronise
+    sent_frames: int = 0
+    sent_bytes: int = 0
+    by_id: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("by_id")
+        return d
+
+    def summary(self) -> str:
+        return " ".join(f"{k}={v}" for k, v in self.as_dict().items())
+
+
+class MavCodec:
+    """One MAVLink endpoint identity (system/component id, sequence, signing state).
+
+    ``decode(datagram)`` returns the accepted messages; ``encode(msg)`` returns the bytes of
+    one frame with this endpoint's next sequence number (and signature when signing).
+    """
+
+    def __init__(self, src_system: int, src_component: int, *, dialect=mavlink2):
+        self.dialect = dialect
+        self.mav = dialect.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        self.counters = LinkCounters()
+        self.require_signing = False
+        self._allow_unsigned: frozenset[int] = frozenset()
+
+    # ------------------------------------------------------------------ signing
+    def setup_signing(self, key: bytes, *, now_us: int, sign_outgoing: bool = True,
+                      require_signing: bool = True,
+                      allow_unsigned_ids: Iterable[int] = PX4_UNSIGNED_OK, link_id: int = 0) -> None:
+        """Install a 32-byte key. ``now_us`` (Unix epoch microseconds) seeds the timestamp."""
+        if len(key) != 32:
+            raise ValueError("a MAVLink signing key is 32 bytes")
+        s = self.mav.signing
+        s.secret_key = bytes(key)
+        s.sign_outgoing = sign_outgoing
+        s.link_id = link_id
+        s.timestamp = max(0, (int(now_us) - _SIGNING_EPOCH_US) // 10)
+        self.require_signing = require_signing
+        self._allow_unsigned = frozenset(allow_unsigned_ids)
+        s.allow_unsigned_callback = self._allow_unsigned_cb
+
+    def _allow_unsigned_cb(self, mav, msg_id: int) -> bool:
+        return (not self.require_signing) or msg_id in self._allow_unsigned
+
+    @property
+    def signing(self) -> bool:
+        return self.mav.signing.secret_key is not None
+
+    # ------------------------------------------------------------------ receive
+    def decode(self, datagram: bytes) -> list:
+        """The accepted messages of one datagram (every byte of it is accounted for)."""
+        c = self.counters
+        c.datagrams += 1
+        n = len(datagram)
+        c.bytes += n
+        data = bytes(datagram)
+        decode = self.mav.decode
+        out = []
+        i = 0
+        cut = False
+        while i < n:
+            b = data[i]
+            if b == 0xFD:
+                if i + 3 > n:
+                    ln = None
+                else:
+                    ln = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
+            elif b == 0xFE:
+                ln = 8 + data[i + 1] if i + 2 <= n else None
+            else:
+                c.bytes_discarded += 1          # junk between frames
+                i += 1
+                continue
+            if ln is None or i + ln > n:
+                if not cut:                     # a frame cut off by the end of the datagram
+                    c.truncated += 1
+                    cut = True
+                c.bytes_discarded += 1
+                i += 1
+                continue
+            frame = bytearray(data[i:i + ln])
+            try:
+                m = decode(frame)
+            except Exception as exc:            # pymavlink's MAVError (CRC, length, signature)
+                self._reject(str(exc), frame)
+                c.bytes_discarded += 1          # resynchronise on the next byte
+                i += 1
+                continue
+            if m.get_type().startswith("UNKNOWN_"):
+                c.unknown_id += 1
+                c.bytes_rejected += ln
+            else:
+                c.frames_ok += 1
+                c.bytes_ok += ln
+                mid = m.get_msgId()
+                c.by_id[mid] = c.by_id.get(mid, 0) + 1
+                out.append(m)
+            i += ln
+        if out:
+            c.useful += 1
+        else:
+            c.useless += 1
+        return out
+
+    def _reject(self, reason: str, frame: bytearray) -> None:
+        c = self.counters
+        if "CRC" in reason:
+            c.bad_crc += 1
+        elif "signature" in reason:
+            if frame[0] == 0xFD and frame[2] & 0x01:
+                c.bad_signature += 1
+            else:
+                c.unsigned_rejected += 1
+        elif "length" in reason:
+            c.bad_length += 1
+        else:
+            c.bad_header += 1
+
+    # ------------------------------------------------------------------ send
+    def encode(self, msg) -> bytes:
+        """Pack ``msg`` (a pymavlink message object) as one frame from this endpoint."""
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        self.counters.sent_frames += 1
+        self.counters.sent_bytes += len(buf)
+        return bytes(buf)

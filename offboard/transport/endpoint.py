@@ -1,0 +1,95 @@
+"""The thin asyncio adapter: the only code that touches sockets or the event loop's clock.
+
+:class:`DatagramEndpoint` binds a UDP socket (127.0.0.1 unless told otherwise), hands each
+received datagram with its source address and receive time to a callback, and sends to a
+peer. With ``adopt_peer`` it sends to the source of the first datagram it hears (as PX4 does
+on its UDP links); until then, to ``remote``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+from typing import Callable, Optional
+
+Addr = tuple[str, int]
+OnDatagram = Callable[[bytes, Addr, float], None]
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: "DatagramEndpoint"):
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        self.owner._on_datagram(data, (addr[0], addr[1]))
+
+    def error_received(self, exc: Exception) -> None:
+        self.owner.send_errors += 1
+        self.owner.last_error = exc
+
+
+class DatagramEndpoint:
+    def __init__(self, on_datagram: OnDatagram, clock_now: Callable[[], float],
+                 remote: Optional[Addr] = None, adopt_peer: bool = True):
+        self.on_datagram = on_datagram
+        self.now = clock_now
+        self.remote = remote
+        self.adopt_peer = adopt_peer
+        self.peer_adopted = False
+        self.transport: asyncio.DatagramTransport | None = None
+        self.local: Addr | None = None
+        self.received = 0
+        self.sent = 0
+        self.send_errors = 0
+        self.last_error: Exception | None = None
+
+    @classmethod
+    async def open(cls, local: Addr, on_datagram: OnDatagram, clock_now: Callable[[], float],
+                   remote: Optional[Addr] = None, adopt_peer: bool = True) -> "DatagramEndpoint":
+        ep = cls(on_datagram, clock_now, remote, adopt_peer)
+        loop = asyncio.get_running_loop()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(local)
+        sock.setblocking(False)
+        transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(ep), sock=sock)
+        ep.transport = transport
+        h, p = sock.getsockname()[:2]
+        ep.local = (h, p)
+        return ep
+
+    def _on_datagram(self, data: bytes, addr: Addr) -> None:
+        self.received += 1
+        if self.adopt_peer and not self.peer_adopted:
+            self.remote = addr
+            self.peer_adopted = True
+        self.on_datagram(data, addr, self.now())
+
+    def sendto(self, data: bytes, addr: Optional[Addr] = None) -> bool:
+        """Send one datagram to ``addr`` (default: the peer). False if there is nowhere to send."""
+        dest = addr or self.remote
+        if self.transport is None or dest is None:
+            return False
+        try:
+            self.transport.sendto(data, dest)
+        except OSError as exc:
+            self.send_errors += 1
+            self.last_error = exc
+            return False
+        self.sent += 1
+        return True
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port that is free right now on ``host`` (for tests and ``offboard demo``)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+    finally:
+        s.close()

@@ -1,0 +1,82 @@
+"""The .tlog format: each record is an 8-byte big-endian timestamp (microseconds since the
+Unix epoch) followed by one raw MAVLink packet. pymavlink's ``mavutil.mavlink_connection``,
+``mavlogdump.py`` and MAVProxy read it.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+from typing import BinaryIO, Iterator
+
+_TS = struct.Struct(">Q")
+
+
+class TlogWriter:
+    """Appends (timestamp, packet) records; flushes on every ``flush_every`` records."""
+
+    def __init__(self, path: str | Path, flush_every: int = 64):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f: BinaryIO | None = open(self.path, "wb")
+        self.records = 0
+        self._flush_every = max(1, flush_every)
+
+    def write(self, t_us: int, packet: bytes) -> None:
+        f = self._f
+        if f is None:
+            raise ValueError(f"tlog {self.path} is closed")
+        f.write(_TS.pack(int(t_us) & 0xFFFFFFFFFFFFFFFF))
+        f.write(packet)
+        self.records += 1
+        if self.records % self._flush_every == 0:
+            f.flush()
+
+    def flush(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+            self._f.close()
+            self._f = None
+
+    def __enter__(self) -> "TlogWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _frame_len(buf: bytes, i: int) -> int | None:
+    """Length of the MAVLink frame starting at buf[i], or None if buf[i] is not a frame start."""
+    n = len(buf) - i
+    if n < 2:
+        return None
+    magic = buf[i]
+    if magic == 0xFD:
+        if n < 3:
+            return None
+        signed = buf[i + 2] & 0x01
+        return 10 + buf[i + 1] + 2 + (13 if signed else 0)
+    if magic == 0xFE:
+        return 6 + buf[i + 1] + 2
+    return None
+
+
+def read_tlog(path: str | Path) -> Iterator[tuple[int, bytes]]:
+    """Yield (t_us, packet) records. Packets are delimited by their own MAVLink length field;
+    a record that does not start with a MAVLink magic byte is resynchronised on the next
+    8-byte timestamp that precedes a magic byte (what pymavlink does with noisy logs)."""
+    data = Path(path).read_bytes()
+    i = 0
+    n = len(data)
+    while i + 8 < n:
+        t_us = _TS.unpack_from(data, i)[0]
+        ln = _frame_len(data, i + 8)
+        if ln is None or i + 8 + ln > n:
+            i += 1            # noise: slide forward until a plausible record
+            continue
+        yield t_us, data[i + 8:i + 8 + ln]
+        i += 8 + ln
