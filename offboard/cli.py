@@ -1,19 +1,30 @@
-"""The ``offboard`` command line. Each subcommand lives in ``offboard.commands.<module>`` with
-``add_arguments(parser)`` and ``run(args) -> int``, and is imported only when it runs (the
-simulating commands import ``plant_sitl`` lazily; the daemon never does)."""
+"""The ``offboard`` command line.
+
+Each subcommand is a module ``offboard.commands.<name>`` with ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``; modules are discovered, so adding a
+command touches no shared file. Command modules import heavy or simulating code (``plant_sitl``)
+only inside ``run``; the daemon never imports ``plant_sitl``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import pkgutil
 import sys
 
-# name -> (module, one-line help)
-COMMANDS = {
-    "sim": ("offboard.commands.sim", "closed loop in one process (no network): trace, metrics, figures"),
-    "compare": ("offboard.commands.compare", "every controller on the same scenario, one table"),
-    "bench": ("offboard.commands.bench", "benchmarks: sim (real-time factor and per-step costs)"),
-}
+
+def discover(package: str) -> dict[str, object]:
+    """name -> module for every module of ``package`` that defines ``HELP``."""
+    pkg = importlib.import_module(package)
+    found = {}
+    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
+        if info.name.startswith("_"):
+            continue
+        mod = importlib.import_module(f"{package}.{info.name}")
+        if hasattr(mod, "HELP"):
+            found[getattr(mod, "NAME", info.name)] = mod
+    return found
 
 
 def add_config_args(p: argparse.ArgumentParser, default: str | None = None) -> None:
@@ -24,13 +35,14 @@ def add_config_args(p: argparse.ArgumentParser, default: str | None = None) -> N
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="offboard", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="offboard", description="ANN-TSMC offboard controller for PX4 over MAVLink, with a bundled SITL")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (module, help_) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
-        p.set_defaults(_module=module)
-        importlib.import_module(module).add_arguments(p)
+    for name, mod in discover("offboard.commands").items():
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        p.set_defaults(_run=mod.run)
+        mod.add_arguments(p)
     return parser
 
 
@@ -39,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(importlib.import_module(args._module).run(args) or 0)
+        return int(args._run(args) or 0)
     except ConfigError as exc:
         print(f"offboard {args.command}: configuration error: {exc}", file=sys.stderr)
         return 2

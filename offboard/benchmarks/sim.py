@@ -7,6 +7,8 @@ and the position law, each replayed on the inputs it saw in a real run.
 
 from __future__ import annotations
 
+HELP = "in-process simulation speed: real-time factor and per-step costs"
+
 import statistics
 import time
 

@@ -1,22 +1,19 @@
-"""offboard bench NAME: print the figures of a benchmark."""
+"""offboard bench NAME: print the figures of a benchmark (modules of offboard.benchmarks)."""
 
 from __future__ import annotations
 
-import importlib
-
-BENCHMARKS = {
-    "sim": ("offboard.benchmarks.sim", "in-process simulation speed: real-time factor, per-step costs"),
-}
+HELP = "benchmarks that print figures (sim, ...); not tests"
 
 
 def add_arguments(p) -> None:
+    from ..cli import discover
     sub = p.add_subparsers(dest="benchmark", metavar="BENCHMARK")
     sub.required = True
-    for name, (module, help_) in BENCHMARKS.items():
-        bp = sub.add_parser(name, help=help_, description=help_)
-        bp.set_defaults(_bench=module)
-        importlib.import_module(module).add_arguments(bp)
+    for name, mod in discover("offboard.benchmarks").items():
+        bp = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        bp.set_defaults(_bench=mod.run)
+        mod.add_arguments(bp)
 
 
 def run(args) -> int:
-    return int(importlib.import_module(args._bench).run(args) or 0)
+    return int(args._bench(args) or 0)

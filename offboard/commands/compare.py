@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+HELP = "every controller on the same scenario, one table (JSON and Markdown)"
+
 import json
 from pathlib import Path
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+HELP = "closed loop in one process (no network): trace, metrics, figures"
+
 import json
 import sys
 from pathlib import Path
