@@ -392,6 +392,42 @@ class DaemonConfig:
 
 
 @dataclass(frozen=True)
+class MonteCarloConfig:
+    """offboard montecarlo / tune: each member draws every [low, high] range uniformly.
+
+    The defaults are the flight-core issue's robustness ranges (each bound there was tested
+    alone: plant mass and inertia up to 1.3 x, disturbance up to 5 x, link delay up to 20 ms);
+    drag, gusts and the initial-state perturbation are off unless widened.
+    """
+    mass_scale: tuple[float, float] = param((1.0, 1.3), gt=0.0, le=10.0, doc="plant.mass_scale")
+    inertia_scale: tuple[float, float] = param((1.0, 1.3), gt=0.0, le=10.0, doc="plant.inertia_scale")
+    drag_scale: tuple[float, float] = param((1.0, 1.0), ge=0.0, le=100.0, doc="plant.drag_scale")
+    disturbance_scale: tuple[float, float] = param((1.0, 5.0), ge=0.0, le=1e3,
+                                                   doc="scenario.disturbance.scale")
+    gust_std_m_s2: tuple[float, float] = param((0.0, 0.0), unit="m/s^2", ge=0.0, le=100.0,
+                                               doc="per-member gust std (all axes); high > 0 "
+                                                   "turns on seeded gusts, one seed per member")
+    gust_tau_s: float = param(0.5, unit="s", gt=0.0, le=100.0)
+    initial_pos_offset_m: float = param(0.0, unit="m", ge=0.0, le=100.0,
+                                        doc="uniform in +-offset on each axis of scenario.initial.pos_m")
+    initial_euler_offset_rad: float = param(0.0, unit="rad", ge=0.0, le=1.0,
+                                            doc="uniform in +-offset on initial roll and pitch")
+    link_delay_s: tuple[float, float] = param((0.0, 0.02), unit="s", ge=0.0, le=1.0,
+                                              doc="sim.link_delay_s (rounded to plant steps)")
+    success_pos_rms_m: float = param(0.02, unit="m", gt=0.0,
+                                     doc="a member succeeds when not diverged and pos_rms_3d_m < this")
+    n: int = param(64, ge=1, le=1000000, doc="members (offboard montecarlo --n overrides)")
+    seed: int = param(0, ge=0, doc="offboard montecarlo --seed overrides")
+
+    def _check(self) -> None:
+        for name in ("mass_scale", "inertia_scale", "drag_scale", "disturbance_scale",
+                     "gust_std_m_s2", "link_delay_s"):
+            lo, hi = getattr(self, name)
+            if not lo <= hi:
+                raise ConfigError(name, f"must be [low, high] with low <= high (got {[lo, hi]})")
+
+
+@dataclass(frozen=True)
 class Config:
     vehicle: VehicleConfig = param(default_factory=VehicleConfig)
     plant: PlantConfig = param(default_factory=PlantConfig)
@@ -403,6 +439,7 @@ class Config:
     sitl: SitlConfig = param(default_factory=SitlConfig)
     safety: SafetyConfig = param(default_factory=SafetyConfig)
     daemon: DaemonConfig = param(default_factory=DaemonConfig)
+    montecarlo: MonteCarloConfig = param(default_factory=MonteCarloConfig)
 
     def _check(self) -> None:
         plant_hz = self.sim.plant_rate_hz

@@ -73,13 +73,22 @@ PER_MEMBER_PREFIXES += tuple(f"{loop}.{k}" for loop in ("position_controller", "
 # import; if a numpy version behaves differently the element-wise ``math`` loop is used.
 
 def _rev_out(f):
+    empty = np.empty
+
     def g(*args):
+        a0 = args[0]
+        n = a0.size if isinstance(a0, np.ndarray) else 0
+        if n > 1 and all(isinstance(a, np.ndarray) and a.shape == a0.shape and a.dtype == np.float64
+                         and a.flags.c_contiguous for a in args):
+            out = empty(n)[::-1]    # 1-D, negative stride: numpy's scalar (libm) loop
+            f(*[a.reshape(n) for a in args], out=out)
+            return out.reshape(a0.shape)
         arrs = np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in args])
         shape = arrs[0].shape
         n = arrs[0].size
         m = max(n, 2)               # a length-1 array counts as contiguous whatever its stride
         flat = [np.ascontiguousarray(np.resize(a.ravel(), m)) for a in arrs]
-        out = np.empty(m)[::-1]     # 1-D, negative stride: numpy's scalar (libm) loop
+        out = empty(m)[::-1]
         f(*flat, out=out)
         return out[:n].reshape(shape)
     return g
@@ -133,21 +142,22 @@ def _two_square(x):
 
 def _hypot_rows(z: np.ndarray) -> np.ndarray:
     """math.hypot(*z[:, b]) for every column b: CPython's vector_norm, vectorised, bit-exact
-    (its fma-based error-free products equal these Veltkamp-Dekker ones)."""
-    a = np.abs(z)
-    mx = a.max(axis=0)
+    (its fma-based error-free products equal these Veltkamp-Dekker ones; its running sums are
+    sequential, as numpy's accumulate and axis-0 sums are)."""
+    n, B = z.shape
+    mx = np.abs(z).max(axis=0)
     _, e = np.frexp(mx)
     scale = np.ldexp(1.0, -e)
-    B = z.shape[1]
-    csum = np.ones(B)
-    f1 = np.zeros(B)
-    f2 = np.zeros(B)
-    for row in z:
-        hi, lo = _two_square(row * scale)
-        s = csum + hi
-        f2 += (csum - s) + hi
-        csum = s
-        f1 += lo
+    hi, lo = _two_square(z * scale)
+    acc = np.empty((n + 1, B))
+    acc[0] = 1.0
+    acc[1:] = hi
+    np.add.accumulate(acc, axis=0, out=acc)          # csum after each element
+    y = acc[:-1] - acc[1:]
+    y += hi                                           # dl_fast_sum's low parts
+    f2 = y.sum(axis=0)
+    f1 = lo.sum(axis=0)
+    csum = acc[n]
     h = np.sqrt(csum - 1.0 + (f1 + f2))
     hi, lo = _two_square(h)
     s = csum - hi
@@ -161,6 +171,7 @@ def _hypot_rows(z: np.ndarray) -> np.ndarray:
         for b in np.flatnonzero(odd):
             r[b] = math.hypot(*z[:, b].tolist())
     return r
+
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:

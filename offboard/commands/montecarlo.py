@@ -1,0 +1,74 @@
+"""offboard montecarlo: randomised plants, disturbances, initial states and link delays on the
+batched simulator; success rate, distributions, reproducible worst cases."""
+
+from __future__ import annotations
+
+HELP = "Monte Carlo robustness on the batched simulator (summary.json, histograms, worst cases)"
+
+import sys
+from pathlib import Path
+
+
+def add_scale_out_args(p) -> None:
+    p.add_argument("--workers", type=int, default=None,
+                   help="local processes (default: all cores; 1 = this process)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on a Dask distributed scheduler instead (pip install '.[dask]')")
+
+
+def connect_scheduler(address: str | None):
+    """A dask.distributed Client for ``address`` (None: no client). Clear error without dask."""
+    if not address:
+        return None
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise SystemExit("offboard: --scheduler needs dask: pip install 'ann-tsmc-offboard[dask]' "
+                         "(or pip install 'dask[distributed]')") from None
+    return Client(address, timeout=30)
+
+
+def add_arguments(p) -> None:
+    from ..cli import add_config_args
+    add_config_args(p)
+    p.add_argument("--n", type=int, default=None, help="members (default: montecarlo.n)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: montecarlo.seed)")
+    p.add_argument("--out", default=None, help="directory for summary.json and histograms.png")
+    p.add_argument("--no-plots", action="store_true")
+    add_scale_out_args(p)
+
+
+def run(args) -> int:
+    from ..config import load_config
+    cfg = load_config(args.config, args.overrides)      # validates the file and the --set lines
+    n = args.n if args.n is not None else cfg.montecarlo.n
+    seed = args.seed if args.seed is not None else cfg.montecarlo.seed
+    if n < 1:
+        print("offboard montecarlo: --n must be >= 1", file=sys.stderr)
+        return 2
+    from plant_sitl.montecarlo import run_montecarlo, write_outputs
+    client = connect_scheduler(args.scheduler)
+    try:
+        res = run_montecarlo(args.config, n, seed, args.overrides, workers=args.workers, client=client)
+    finally:
+        if client is not None:
+            client.close()
+    s = res.summary
+    st = s["stats"]
+    print(f"offboard montecarlo: {n} members, seed {seed}: {s['sim_s_total']:.0f} vehicle-s in "
+          f"{s['wall_s']:.2f} s wall = {s['throughput_vehicle_s_per_s']:.0f} vehicle-s/s")
+    print(f"  success rate {100 * s['success_rate']:.1f} % (not diverged and pos_rms_3d_m < "
+          f"{s['success_bound_pos_rms_m']:g} m), diverged {s['diverged']}")
+    for key in ("pos_rms_3d_m", "tilt_max_rad", "torque_tv_roll_pitch_nm_s"):
+        d = st[key]
+        if d.get("count"):
+            print(f"  {key:26s} min {d['min']:.4g}  median {d['median']:.4g}  p95 {d['p95']:.4g}  max {d['max']:.4g}")
+    print("  worst cases (pos_rms_3d_m), reproducible:")
+    for c in s["worst_pos_rms"][:3]:
+        v = c["pos_rms_3d_m"]
+        print(f"    member {c['member']}: pos_rms_3d_m {v if v is None else format(v, '.4g')}"
+              f"{'  DIVERGED' if c['diverged'] else ''}\n      {c['command']}")
+    if args.out:
+        files = write_outputs(res, Path(args.out), plots=not args.no_plots)
+        print(f"wrote {args.out}: {', '.join(files)}")
+    return 0
