@@ -1,0 +1,63 @@
+"""Throughput of the batched simulator (``offboard bench batch``).
+
+Prints simulated vehicle-seconds per wall second for B members (default 256) at the config's
+plant rate, in one process and split over the local cores, beside the single-vehicle
+``plant_sitl.sim.run`` figure; each figure is the median of ``--repeat`` runs (the machine
+may be shared: look at the spread).
+"""
+
+from __future__ import annotations
+
+HELP = "batched-simulation throughput (vehicle-s per wall s) beside the single-vehicle figure"
+
+import os
+import statistics
+import time
+
+
+def add_arguments(p) -> None:
+    from ..cli import add_config_args
+    add_config_args(p)
+    p.add_argument("--batch", type=int, default=256, help="members B")
+    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per member")
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--workers", type=int, default=None, help="processes for the split run (default: cores)")
+
+
+def run(args) -> int:
+    from ..config import load_config
+    from plant_sitl.batch import BatchSim, LIBM_PATH, run_many
+    from plant_sitl.sim import run as simulate
+    base = list(args.overrides) + [f"scenario.duration_s={args.duration}",
+                                   f"scenario.metrics_start_s={min(2.0, args.duration / 2)}"]
+    cfg0 = load_config(args.config, base)
+    B = args.batch
+    # members differ (mass, inertia, disturbance), as in a Monte Carlo batch
+    cfgs = [load_config(args.config, base + [f"plant.mass_scale={1.0 + 0.3 * i / max(B - 1, 1)!r}",
+                                             f"plant.inertia_scale={1.3 - 0.3 * i / max(B - 1, 1)!r}",
+                                             f"scenario.disturbance.scale={1.0 + 4.0 * (i % 7) / 6!r}"])
+            for i in range(B)]
+    workers = args.workers or os.cpu_count() or 1
+    single, one, split = [], [], []
+    for _ in range(max(1, args.repeat)):
+        r = simulate(cfg0)
+        single.append(r.metrics["sim_s"] / r.metrics["wall_s"])
+        bs = BatchSim(cfgs)
+        bs.run("metrics")
+        one.append(B * args.duration / bs.wall_s)
+        t0 = time.perf_counter()
+        run_many(cfgs, workers=workers)
+        split.append(B * args.duration / (time.perf_counter() - t0))
+    med = statistics.median
+    print(f"config {args.config or 'configs/flight.yaml'}: plant {cfg0.sim.plant_rate_hz:g} Hz, attitude "
+          f"{cfg0.attitude_controller.rate_hz:g} Hz, position {cfg0.position_controller.rate_hz:g} Hz, "
+          f"{args.duration:g} s per member, {args.repeat} repeats, {os.cpu_count()} cores "
+          f"(load average {os.getloadavg()[0]:.2f})")
+    print(f"  single vehicle (plant_sitl.sim.run):     median {med(single):8.1f} vehicle-s/s  "
+          f"(min {min(single):.1f}, max {max(single):.1f})")
+    print(f"  batch B={B}, 1 process (loop only):      median {med(one):8.1f} vehicle-s/s  "
+          f"(min {min(one):.1f}, max {max(one):.1f})")
+    print(f"  batch B={B}, {workers} processes (end to end): median {med(split):8.1f} vehicle-s/s  "
+          f"(min {min(split):.1f}, max {max(split):.1f})")
+    print(f"  speed-up over single vehicle: {med(split) / med(single):.1f}x; libm paths: {LIBM_PATH}")
+    return 0

@@ -1,0 +1,121 @@
+"""The batched simulator reproduces plant_sitl.sim.run per member (flight.yaml: 1e-9 on
+traces and metrics; paper.yaml: metrics within 1 %)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard.config import default_config_path, load_config
+from plant_sitl.batch import BatchSim, check_batchable, run_batch
+from plant_sitl.sim import run
+
+FLIGHT = default_config_path("flight.yaml")
+PAPER = default_config_path("paper.yaml")
+SHORT = ["scenario.duration_s=3", "scenario.metrics_start_s=1.0"]
+
+# every member differs from the others in what the Monte Carlo and the tuner vary
+MEMBERS = [
+    [],
+    ["plant.mass_scale=1.3", "plant.inertia_scale=1.1"],
+    ["position_controller.c1=[6.0, 6.0, 4.0]", "position_controller.eps=0.08",
+     "attitude_controller.alpha=[10.0, 11.0, 12.0]", "attitude_controller.rbf.gamma=60.0"],
+    ["scenario.disturbance.scale=5", "attitude_controller.eps=0.2", "position_controller.beta=0.7"],
+    ["sim.link_delay_s=0.02", "plant.drag_scale=2.0"],
+    ["sim.telemetry_delay_s=0.01", "scenario.disturbance.gusts.seed=7",
+     "scenario.disturbance.gusts.std_m_s2=[0.3, 0.2, 0.1]", "position_controller.rbf.gamma=20.0"],
+    ["scenario.initial.pos_m=[0.3, 0.6, 0.4]", "scenario.initial.euler_rad=[0.05, -0.05, 0.1]",
+     "attitude_controller.c2=1.0", "sim.link_delay_s=0.007"],
+]
+
+
+def _flat(m: dict) -> dict:
+    out = {}
+    for k, v in m.items():
+        if k == "wall_s":
+            continue
+        if isinstance(v, dict):
+            out.update({f"{k}.{a}": b for a, b in v.items()})
+        elif isinstance(v, list) and k != "unavailable":
+            out.update({f"{k}[{i}]": b for i, b in enumerate(v)})
+        else:
+            out[k] = v
+    return out
+
+
+def _metric_diff(a: dict, b: dict) -> float:
+    fa, fb = _flat(a), _flat(b)
+    assert fa.keys() == fb.keys()
+    worst = 0.0
+    for k in fa:
+        x, y = fa[k], fb[k]
+        if isinstance(x, bool) or x is None or isinstance(x, (str, list)):
+            assert x == y, k
+        else:
+            worst = max(worst, abs(x - y) / max(abs(x), 1e-12))
+    return worst
+
+
+@pytest.fixture(scope="module")
+def flight_runs():
+    cfgs = [load_config(FLIGHT, SHORT + m) for m in MEMBERS]
+    singles = [run(c) for c in cfgs]
+    traced = run_batch(cfgs, record="trace")
+    streamed = run_batch(cfgs, record="metrics")
+    return singles, traced, streamed
+
+
+def test_flight_traces_match_single_runs(flight_runs):
+    singles, traced, _ = flight_runs
+    worst = 0.0
+    for s, b in zip(singles, traced):
+        assert set(s.trace) == set(b.trace)
+        for key, a in s.trace.items():
+            c = b.trace[key]
+            assert a.shape == c.shape, key
+            if a.dtype == bool:
+                assert np.array_equal(a, c), key
+            elif a.size:
+                worst = max(worst, float(np.max(np.abs(a - c))))
+    assert worst <= 1e-9, worst
+
+
+def test_flight_metrics_match_single_runs(flight_runs):
+    singles, traced, streamed = flight_runs
+    for s, b, m in zip(singles, traced, streamed):
+        assert not s.metrics["diverged"]
+        assert _metric_diff(s.metrics, b.metrics) <= 1e-9
+        assert _metric_diff(s.metrics, m.metrics) <= 1e-9
+
+
+def test_paper_metrics_within_one_percent():
+    members = [[], ["plant.mass_scale=1.2", "scenario.disturbance.scale=2"]]
+    cfgs = [load_config(PAPER, ["scenario.duration_s=4"] + m) for m in members]
+    for s, b in zip((run(c) for c in cfgs), run_batch(cfgs)):
+        fs, fb = _flat(s.metrics), _flat(b.metrics)
+        for k in ("pos_rms_3d_m", "pos_max_3d_m", "tilt_max_rad", "att_rms_rad[0]", "torque_tv_nm_s[0]",
+                  "nn_out_max.position", "nn_out_max.attitude"):
+            x, y = fs[k], fb[k]
+            assert abs(x - y) <= 0.01 * abs(x) + 1e-12, (k, x, y)
+        assert s.metrics["diverged"] == b.metrics["diverged"]
+
+
+def test_diverging_member_is_flagged_and_does_not_disturb_the_others():
+    cfgs = [load_config(FLIGHT, SHORT + m) for m in ([], ["scenario.disturbance.scale=400"])]
+    single = [run(c) for c in cfgs]
+    assert single[1].metrics["diverged"] and not single[0].metrics["diverged"]
+    res = run_batch(cfgs)
+    assert res[1].metrics["diverged"]
+    assert not res[0].metrics["diverged"]
+    assert _metric_diff(single[0].metrics, res[0].metrics) <= 1e-9
+
+
+def test_structural_differences_are_refused_with_the_key():
+    a = load_config(FLIGHT, SHORT)
+    b = load_config(FLIGHT, SHORT + ["attitude_controller.switching=tanh"])
+    with pytest.raises(ValueError, match="attitude_controller.switching"):
+        check_batchable([a, b])
+    with pytest.raises(ValueError, match="ann-tsmc"):
+        BatchSim([a], controller="px4-cascade")
