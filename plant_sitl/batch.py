@@ -700,10 +700,22 @@ class BatchSim:
         X += S
 
     # ---------------------------------------------------------------- loop
-    def run(self, record: str = "metrics") -> list[BatchResult]:
-        """Simulate; ``record`` is 'metrics' (streaming, any B) or 'trace' (full traces)."""
+    def run(self, record: str = "metrics", backend: str = "auto") -> list[BatchResult]:
+        """Simulate; ``record`` is 'metrics' (streaming, any B) or 'trace' (full traces).
+
+        ``backend``: 'numpy' (the vectorised loop below), 'jit' (plant_sitl.batch_jit, needs
+        numba) or 'auto' (jit when numba is installed). Both give the same bits.
+        """
         if record not in ("metrics", "trace"):
             raise ValueError("record must be 'metrics' or 'trace'")
+        if backend not in ("auto", "numpy", "jit"):
+            raise ValueError("backend must be 'auto', 'numpy' or 'jit'")
+        from . import batch_jit
+        if backend == "jit" and not batch_jit.AVAILABLE:
+            raise ValueError("backend 'jit' needs numba: pip install 'ann-tsmc-offboard[fast]'")
+        self.backend = "jit" if backend == "jit" or (backend == "auto" and batch_jit.AVAILABLE) else "numpy"
+        if self.backend == "jit":
+            return self._run_jit(record)
         B, n, dt = self.B, self.n, self.dt
         traj = self.traj
         sink = _TraceSink(self) if record == "trace" else _MetricsSink(self)
@@ -807,6 +819,77 @@ class BatchSim:
         return sink.finish(XF, k_end, ~alive, wall)
 
 
+    def _run_jit(self, record: str) -> list[BatchResult]:
+        from .batch_jit import chunk_kernel, pack, _KIND
+        B, n, dt = self.B, self.n, self.dt
+        traj = self.traj
+        sink = _TraceSink(self) if record == "trace" else _MetricsSink(self)
+        PM, PV = pack(self)
+        X = self.X0.copy()
+        XF = np.empty((12, B))
+        k_end = np.full(B, n, dtype=np.int64)
+        sink.k_end = k_end
+        alive = np.ones(B, dtype=np.bool_)
+        Wp = np.zeros((self.p_rbf.nodes, 3, B))
+        Wa = np.zeros((self.a_rbf.nodes, 3, B))
+        F = np.zeros((6, B))
+        U = np.zeros((5, B))
+        R = int(self.n_link.max()) // self.pos_every + 2
+        CB = np.zeros((R, 5, B))
+        L = int(self.n_tel.max()) + 1
+        H = np.zeros((L, 12, B))
+        pe, ae, ce = self.pos_every, self.att_every, self.check_every
+        # trajectory tables: position-loop samples traj(k dt), check samples traj(k dt + dt)
+        REFP = np.empty((n // pe + 2, 13))
+        for i in range(REFP.shape[0]):
+            rf = traj(i * pe * dt)
+            REFP[i, 0:3] = rf[0]
+            REFP[i, 3:6] = rf[1]
+            REFP[i, 6:9] = rf[2]
+            REFP[i, 9] = rf[3]
+            REFP[i, 10] = rf[4]
+            REFP[i, 11] = math.cos(rf[3])
+            REFP[i, 12] = math.sin(rf[3])
+        REFC = np.array([traj(i * ce * dt + dt)[0] for i in range(n // ce + 2)], dtype=float)
+        pr, ar_ = self.p_rbf, self.a_rbf
+        p_isc = np.ascontiguousarray(pr.inv_scale)
+        a_isc = np.ascontiguousarray(ar_.inv_scale)
+        t0 = time.perf_counter()
+        for k0 in range(0, n, _CHUNK):
+            k1 = min(n, k0 + _CHUNK)
+            Dc = self._dist_chunk(k0, k1)
+            sink.begin_chunk(k0, k1)
+            SC = sink.states
+            kp0 = -(-k0 // pe) * pe
+            ka0 = -(-k0 // ae) * ae
+            kc0 = -(-k0 // ce) * ce
+            PK = np.arange(kp0, k1, pe)
+            AK = np.arange(ka0, k1, ae)
+            WK = np.arange(kc0, k1, ce)
+            # member-major buffers for the kernel (each member's chunk is contiguous)
+            C = k1 - k0
+            SCm = np.empty((B, C, 12))
+            PRm = np.empty((B, len(PK), 11))
+            ARm = np.empty((B, len(AK), 14))
+            WRm = np.empty((B, len(WK), 2))
+            Dcm = np.ascontiguousarray(Dc.transpose(2, 0, 1))
+            chunk_kernel(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce,
+                         _KIND[self.p_kind], _KIND[self.a_kind], self.p_errors, self.a_errors,
+                         pr.unit, ar_.unit, PM, PV, p_isc, np.ascontiguousarray(pr.lin),
+                         np.ascontiguousarray(pr.const), a_isc, np.ascontiguousarray(ar_.lin),
+                         np.ascontiguousarray(ar_.const), X, self.X0, Wp, Wa, F, U, CB, H, alive,
+                         k_end, XF, REFP, REFC, Dcm, SCm, PRm, ARm, WRm, kp0, ka0, kc0)
+            SC[:C] = SCm.transpose(1, 2, 0)
+            sink.blocks(PK, np.ascontiguousarray(PRm.transpose(1, 2, 0)), AK,
+                        np.ascontiguousarray(ARm.transpose(1, 2, 0)), WK,
+                        np.ascontiguousarray(WRm.transpose(1, 2, 0)))
+            sink.end_chunk(k0, k1, k_end)
+        wall = time.perf_counter() - t0
+        XF[:, alive] = X[:, alive]
+        self.wall_s = wall
+        return sink.finish(XF, k_end, ~alive, wall)
+
+
 # -------------------------------------------------------------------- sinks
 
 class _TraceSink:
@@ -832,6 +915,14 @@ class _TraceSink:
     def weights(self, k, pn, an):
         self._wk.append(k)
         self._wr.append(np.stack([pn, an]))
+
+    def blocks(self, PK, PR, AK, AR, WK, WR):
+        self._pk.extend(PK.tolist())
+        self._pr.extend(PR)
+        self._ak.extend(AK.tolist())
+        self._ar.extend(AR)
+        self._wk.extend(WK.tolist())
+        self._wr.extend(WR)
 
     def end_chunk(self, k0, k1, k_end):
         self._st.append(self.states[:k1 - k0].copy())
@@ -917,6 +1008,7 @@ class _MetricsSink:
         self.nn_pos = np.full(B, -np.inf)
         self.nn_att = np.full(B, -np.inf)
         self._att_buf = []
+        self._att_block = None
 
     def begin_chunk(self, k0, k1):
         self._att_buf = []
@@ -930,6 +1022,17 @@ class _MetricsSink:
 
     def weights(self, k, pn, an):
         pass
+
+    def blocks(self, PK, PR, AK, AR, WK, WR):
+        if len(PK):
+            nn = PR[:, 7:10, :]
+            v = np.sqrt((nn * nn).sum(axis=1))
+            v = np.where(PK[:, None] < self.k_end[None, :], v, -np.inf)
+            np.maximum(self.nn_pos, v.max(axis=0), out=self.nn_pos)
+        if len(AK):
+            nn = AR[:, 11:14, :]
+            self._att_block = (AK, AR[:, 0:2, :], AR[:, 3, :], AR[:, 4:7, :], AR[:, 7, :] != 0.0,
+                               np.sqrt((nn * nn).sum(axis=1)))
 
     def end_chunk(self, k0, k1, k_end):
         bs = self.bs
@@ -965,16 +1068,20 @@ class _MetricsSink:
         self.finite &= fin.all(axis=0)
 
     def _accumulate_att(self, k_end):
-        if not self._att_buf:
-            return
         bs = self.bs
         dt = bs.dt
-        ks = np.array([r[0] for r in self._att_buf])
-        ref = np.array([r[1] for r in self._att_buf])        # (A, 2, B)
-        thr = np.array([r[2] for r in self._att_buf])        # (A, B)
-        tq = np.array([r[3] for r in self._att_buf])         # (A, 3, B)
-        rsat = np.array([r[4] for r in self._att_buf])       # (A, B)
-        nn = np.array([r[5] for r in self._att_buf])         # (A, B)
+        if self._att_block is not None:
+            ks, ref, thr, tq, rsat, nn = self._att_block
+            self._att_block = None
+        elif self._att_buf:
+            ks = np.array([r[0] for r in self._att_buf])
+            ref = np.array([r[1] for r in self._att_buf])        # (A, 2, B)
+            thr = np.array([r[2] for r in self._att_buf])        # (A, B)
+            tq = np.array([r[3] for r in self._att_buf])         # (A, 3, B)
+            rsat = np.array([r[4] for r in self._att_buf])       # (A, B)
+            nn = np.array([r[5] for r in self._att_buf])         # (A, B)
+        else:
+            return
         valid = ks[:, None] < k_end[None, :]
         self.nn_att = np.maximum(self.nn_att, np.where(valid, nn, -np.inf).max(axis=0))
         # attitude is sampled at the state of the same step k (before the plant step)
@@ -1070,9 +1177,10 @@ class _MetricsSink:
 
 # -------------------------------------------------------------------- entry points
 
-def run_batch(cfgs: Sequence, controller: str = "ann-tsmc", record: str = "metrics") -> list[BatchResult]:
+def run_batch(cfgs: Sequence, controller: str = "ann-tsmc", record: str = "metrics",
+              backend: str = "auto") -> list[BatchResult]:
     """Simulate the structurally identical ``cfgs`` as one batch (one process)."""
-    return BatchSim(cfgs, controller).run(record)
+    return BatchSim(cfgs, controller).run(record, backend)
 
 
 def _run_part(args):

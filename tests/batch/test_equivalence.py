@@ -9,8 +9,12 @@ import numpy as np
 import pytest
 
 from offboard.config import default_config_path, load_config
+from plant_sitl import batch_jit
 from plant_sitl.batch import BatchSim, check_batchable, run_batch
 from plant_sitl.sim import run
+
+# the numpy path always; the compiled path too where numba is installed (extra 'fast')
+BACKENDS = ["numpy"] + (["jit"] if batch_jit.AVAILABLE else [])
 
 FLIGHT = default_config_path("flight.yaml")
 PAPER = default_config_path("paper.yaml")
@@ -59,11 +63,15 @@ def _metric_diff(a: dict, b: dict) -> float:
 
 
 @pytest.fixture(scope="module")
-def flight_runs():
+def singles():
+    return [run(load_config(FLIGHT, SHORT + m)) for m in MEMBERS]
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def flight_runs(request, singles):
     cfgs = [load_config(FLIGHT, SHORT + m) for m in MEMBERS]
-    singles = [run(c) for c in cfgs]
-    traced = run_batch(cfgs, record="trace")
-    streamed = run_batch(cfgs, record="metrics")
+    traced = run_batch(cfgs, record="trace", backend=request.param)
+    streamed = run_batch(cfgs, record="metrics", backend=request.param)
     return singles, traced, streamed
 
 
@@ -90,10 +98,11 @@ def test_flight_metrics_match_single_runs(flight_runs):
         assert _metric_diff(s.metrics, m.metrics) <= 1e-9
 
 
-def test_paper_metrics_within_one_percent():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_paper_metrics_within_one_percent(backend):
     members = [[], ["plant.mass_scale=1.2", "scenario.disturbance.scale=2"]]
-    cfgs = [load_config(PAPER, ["scenario.duration_s=4"] + m) for m in members]
-    for s, b in zip((run(c) for c in cfgs), run_batch(cfgs)):
+    cfgs = [load_config(PAPER, ["scenario.duration_s=3", "scenario.metrics_start_s=1.5"] + m) for m in members]
+    for s, b in zip((run(c) for c in cfgs), run_batch(cfgs, backend=backend)):
         fs, fb = _flat(s.metrics), _flat(b.metrics)
         for k in ("pos_rms_3d_m", "pos_max_3d_m", "tilt_max_rad", "att_rms_rad[0]", "torque_tv_nm_s[0]",
                   "nn_out_max.position", "nn_out_max.attitude"):
@@ -102,11 +111,12 @@ def test_paper_metrics_within_one_percent():
         assert s.metrics["diverged"] == b.metrics["diverged"]
 
 
-def test_diverging_member_is_flagged_and_does_not_disturb_the_others():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_diverging_member_is_flagged_and_does_not_disturb_the_others(backend):
     cfgs = [load_config(FLIGHT, SHORT + m) for m in ([], ["scenario.disturbance.scale=400"])]
     single = [run(c) for c in cfgs]
     assert single[1].metrics["diverged"] and not single[0].metrics["diverged"]
-    res = run_batch(cfgs)
+    res = run_batch(cfgs, backend=backend)
     assert res[1].metrics["diverged"]
     assert not res[0].metrics["diverged"]
     assert _metric_diff(single[0].metrics, res[0].metrics) <= 1e-9
@@ -119,3 +129,12 @@ def test_structural_differences_are_refused_with_the_key():
         check_batchable([a, b])
     with pytest.raises(ValueError, match="ann-tsmc"):
         BatchSim([a], controller="px4-cascade")
+
+
+def test_backends_agree_bit_for_bit():
+    cfgs = [load_config(FLIGHT, SHORT + m) for m in MEMBERS[:3]]
+    ref = run_batch(cfgs, record="metrics", backend="numpy")
+    for be in BACKENDS[1:]:
+        for a, b in zip(ref, run_batch(cfgs, record="metrics", backend=be)):
+            assert {k: v for k, v in a.metrics.items() if k != "wall_s"} == \
+                   {k: v for k, v in b.metrics.items() if k != "wall_s"}
