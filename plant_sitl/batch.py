@@ -461,6 +461,21 @@ class BatchSim:
             self.g_std = std
             self.g_state = np.array(st).T.copy()               # (3, G)
 
+    def _gust_chunk(self) -> np.ndarray:
+        """The next _CHUNK gust samples (CHUNK, 3, G) of the gust members (Disturbance._fill)."""
+        G = len(self.g_members)
+        W = np.empty((_CHUNK, 3, G))
+        for j, rng in enumerate(self.g_rngs):
+            W[:, :, j] = rng.standard_normal((_CHUNK, 3)) * self.g_std[j] * self.g_b[j]
+        out = np.empty((_CHUNK, 3, G))
+        g = self.g_state
+        a = self.g_a
+        for i in range(_CHUNK):
+            g = a * g + W[i]
+            out[i] = g
+        self.g_state = g
+        return out
+
     def _dist_chunk(self, k0: int, k1: int) -> np.ndarray:
         """(C, 6, B) disturbance for steps k0..k1-1, as Disturbance.table computes it."""
         C = k1 - k0
@@ -471,18 +486,7 @@ class BatchSim:
         D[:, 0:3, :] += A[:, None, :] * self.d_pamp[None, :, :]
         D[:, 3:6, :] = Bs[:, None, :] * self.d_aamp[None, :, :]
         if len(self.g_members):
-            G = len(self.g_members)
-            W = np.empty((_CHUNK, 3, G))
-            for j, rng in enumerate(self.g_rngs):
-                W[:, :, j] = rng.standard_normal((_CHUNK, 3)) * self.g_std[j] * self.g_b[j]
-            out = np.empty((_CHUNK, 3, G))
-            g = self.g_state
-            a = self.g_a
-            for i in range(_CHUNK):
-                g = a * g + W[i]
-                out[i] = g
-            self.g_state = g
-            D[:, 0:3, self.g_members] += out[:C]
+            D[:, 0:3, self.g_members] += self._gust_chunk()[:C]
         D *= self.d_scale
         if not self.d_active.all():
             D[:, :, ~self.d_active] = 0.0
@@ -854,10 +858,29 @@ class BatchSim:
         pr, ar_ = self.p_rbf, self.a_rbf
         p_isc = np.ascontiguousarray(pr.inv_scale)
         a_isc = np.ascontiguousarray(ar_.inv_scale)
+        DM = np.zeros((14, B))
+        DM[0] = self.d_active
+        DM[1] = self.d_scale
+        DM[2:5] = self.d_wind
+        DM[5:8] = self.d_pamp
+        DM[8:11] = self.d_aamp
+        DM[11] = self.d_pidx
+        DM[12] = self.d_aidx
+        DM[13] = -1.0
+        DM[13, self.g_members] = np.arange(len(self.g_members))
+        SINT = np.ascontiguousarray(self.sin_tab)
+        stream = record == "metrics"
+        MA = np.zeros((27, B))
+        MA[4] = MA[7] = MA[25] = MA[26] = -np.inf
+        MA[5] = MA[6] = -1.0
+        REFALL = sink.ref if stream else np.zeros((1, 3))
         t0 = time.perf_counter()
         for k0 in range(0, n, _CHUNK):
             k1 = min(n, k0 + _CHUNK)
-            Dc = self._dist_chunk(k0, k1)
+            if len(self.g_members):
+                GST = np.ascontiguousarray(self._gust_chunk()[:k1 - k0].transpose(2, 0, 1))
+            else:
+                GST = np.zeros((1, 1, 3))
             sink.begin_chunk(k0, k1)
             SC = sink.states
             kp0 = -(-k0 // pe) * pe
@@ -868,17 +891,25 @@ class BatchSim:
             WK = np.arange(kc0, k1, ce)
             # member-major buffers for the kernel (each member's chunk is contiguous)
             C = k1 - k0
-            SCm = np.empty((B, C, 12))
-            PRm = np.empty((B, len(PK), 11))
-            ARm = np.empty((B, len(AK), 14))
-            WRm = np.empty((B, len(WK), 2))
-            Dcm = np.ascontiguousarray(Dc.transpose(2, 0, 1))
+            if stream:       # the kernel accumulates the metrics itself: no record buffers
+                SCm = np.empty((B, 1, 12))
+                PRm = np.empty((B, 1, 11))
+                ARm = np.empty((B, 1, 14))
+                WRm = np.empty((B, 1, 2))
+            else:
+                SCm = np.empty((B, C, 12))
+                PRm = np.empty((B, len(PK), 11))
+                ARm = np.empty((B, len(AK), 14))
+                WRm = np.empty((B, len(WK), 2))
             chunk_kernel(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce,
                          _KIND[self.p_kind], _KIND[self.a_kind], self.p_errors, self.a_errors,
                          pr.unit, ar_.unit, PM, PV, p_isc, np.ascontiguousarray(pr.lin),
                          np.ascontiguousarray(pr.const), a_isc, np.ascontiguousarray(ar_.lin),
                          np.ascontiguousarray(ar_.const), X, self.X0, Wp, Wa, F, U, CB, H, alive,
-                         k_end, XF, REFP, REFC, Dcm, SCm, PRm, ARm, WRm, kp0, ka0, kc0)
+                         k_end, XF, REFP, REFC, SINT, DM, GST, SCm, PRm, ARm, WRm, kp0, ka0, kc0,
+                         stream, MA, REFALL, float(self.window_start_s))
+            if stream:
+                continue
             SC[:C] = SCm.transpose(1, 2, 0)
             sink.blocks(PK, np.ascontiguousarray(PRm.transpose(1, 2, 0)), AK,
                         np.ascontiguousarray(ARm.transpose(1, 2, 0)), WK,
@@ -887,6 +918,25 @@ class BatchSim:
         wall = time.perf_counter() - t0
         XF[:, alive] = X[:, alive]
         self.wall_s = wall
+        if stream:
+            sink.sq = MA[0:3].copy()
+            sink.cnt = MA[3].copy()
+            sink.emax = MA[4].copy()
+            sink.last5 = MA[5].astype(int)
+            sink.last10 = MA[6].astype(int)
+            sink.tilt = MA[7].copy()
+            sink.finite = MA[8] == 0.0
+            sink.att_sq = MA[9:11].copy()
+            sink.att_cnt = MA[11].copy()
+            sink.tv = MA[12:15].copy()
+            sink.thr_tv = MA[15].copy()
+            has = MA[20] != 0.0
+            sink.t_first = np.where(has, MA[21], np.nan)
+            sink.t_last = np.where(has, MA[22], np.nan)
+            sink.n_ctrl = MA[23].copy()
+            sink.sat_cnt = MA[24].copy()
+            sink.nn_pos = MA[25].copy()
+            sink.nn_att = MA[26].copy()
         return sink.finish(XF, k_end, ~alive, wall)
 
 

@@ -34,6 +34,10 @@ PMI = {name: i for i, name in enumerate(PM_ROWS)}
 PV_ROWS = ("negk", "ij", "kd", "p_alpha", "p_beta", "p_c1", "p_c2", "a_alpha", "a_beta", "a_c1",
            "a_c2", "a_tm", "a_negJ")
 PVI = {name: i for i, name in enumerate(PV_ROWS)}
+# rows of the streaming-metric accumulator MA (27, B)
+MA_ROWS = ("sq_x", "sq_y", "sq_z", "cnt", "emax", "last5", "last10", "tilt", "nonfinite",
+           "att_sq_r", "att_sq_p", "att_cnt", "tv_r", "tv_p", "tv_y", "thr_tv", "prev_r", "prev_p",
+           "prev_y", "prev_thr", "has_prev", "t_first", "t_last", "n_ctrl", "sat_cnt", "nn_pos", "nn_att")
 _KIND = {"sign": 0, "sat": 1, "tanh": 2}
 
 
@@ -219,8 +223,10 @@ if AVAILABLE:
                      p_kind, a_kind, p_errors, a_errors, p_unit, a_unit,
                      PM, PV, p_isc, p_lin, p_const, a_isc, a_lin, a_const,
                      X, X0, Wp, Wa, F, U, CB, H, alive, k_end, XF,
-                     REFP, REFC, Dc,
-                     SC, PR, AR, WR, kp0, ka0, kc0):
+                     REFP, REFC, SINT, DM, GST,
+                     SC, PR, AR, WR, kp0, ka0, kc0, stream, MA, REFALL, start_s):
+        """One chunk for every member. ``stream``: accumulate the metric sums in MA (rows as
+        _MetricsSink's fields, see MA_ROWS) instead of filling the record buffers."""
         B = X.shape[1]
         p_nodes = Wp.shape[0]
         a_nodes = Wa.shape[0]
@@ -254,6 +260,12 @@ if AVAILABLE:
             n_link = int(PM[43, b]); n_tel = int(PM[44, b])
             hover_thrust = PM[45, b]; hover_yaw = PM[46, b]
             kx = -PV[0, 0, b]; ky = -PV[0, 1, b]; kz = -PV[0, 2, b]
+            # disturbance rows of DM: active, scale, wind(3), pos amp(3), att amp(3), sin idx, gust idx
+            d_active = DM[0, b] != 0.0; dscale = DM[1, b]
+            wx = DM[2, b]; wy = DM[3, b]; wz = DM[4, b]
+            pa0 = DM[5, b]; pa1 = DM[6, b]; pa2 = DM[7, b]
+            aa0 = DM[8, b]; aa1 = DM[9, b]; aa2 = DM[10, b]
+            pidx = int(DM[11, b]); aidx = int(DM[12, b]); gidx = int(DM[13, b])
             ijx = PV[1, 0, b]; ijy = PV[1, 1, b]; ijz = PV[1, 2, b]
             kp = PV[2, 0, b]; kq = PV[2, 1, b]; kr = PV[2, 2, b]
             tmx2 = p_tmax * p_tmax
@@ -266,10 +278,29 @@ if AVAILABLE:
             is_alive = alive[b]
             for k in range(k0, k1):
                 i = k - k0
-                SC[b, i, 0] = px; SC[b, i, 1] = py; SC[b, i, 2] = pz
-                SC[b, i, 3] = ph; SC[b, i, 4] = th; SC[b, i, 5] = ps
-                SC[b, i, 6] = vx; SC[b, i, 7] = vy; SC[b, i, 8] = vz
-                SC[b, i, 9] = p; SC[b, i, 10] = q; SC[b, i, 11] = r
+                if not stream:
+                    SC[b, i, 0] = px; SC[b, i, 1] = py; SC[b, i, 2] = pz
+                    SC[b, i, 3] = ph; SC[b, i, 4] = th; SC[b, i, 5] = ps
+                    SC[b, i, 6] = vx; SC[b, i, 7] = vy; SC[b, i, 8] = vz
+                    SC[b, i, 9] = p; SC[b, i, 10] = q; SC[b, i, 11] = r
+                elif is_alive:
+                    tk = k * dt
+                    ex = px - REFALL[k, 0]; ey = py - REFALL[k, 1]; ez = pz - REFALL[k, 2]
+                    e3 = math.sqrt(ex * ex + ey * ey + ez * ez)
+                    if tk >= start_s:
+                        MA[0, b] += ex * ex; MA[1, b] += ey * ey; MA[2, b] += ez * ez
+                        MA[3, b] += 1.0
+                        if e3 > MA[4, b]:
+                            MA[4, b] = e3
+                    if not (e3 <= 0.05):
+                        MA[5, b] = k
+                    if not (e3 <= 0.10):
+                        MA[6, b] = k
+                    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
+                            and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)
+                            and math.isfinite(ph) and math.isfinite(th) and math.isfinite(ps)
+                            and math.isfinite(p) and math.isfinite(q) and math.isfinite(r)):
+                        MA[8, b] = 1.0
                 if L > 1:
                     hl = k % L
                     H[hl, 0, b] = px; H[hl, 1, b] = py; H[hl, 2, b] = pz
@@ -356,10 +387,16 @@ if AVAILABLE:
                     CB[ring, 0, b] = roll; CB[ring, 1, b] = pitch; CB[ring, 2, b] = yaw
                     CB[ring, 3, b] = utn; CB[ring, 4, b] = yaw_rate
                     ipr = (k - kp0) // pos_every
-                    PR[b, ipr, 0] = roll; PR[b, ipr, 1] = pitch; PR[b, ipr, 2] = yaw; PR[b, ipr, 3] = utn
-                    PR[b, ipr, 4] = s0; PR[b, ipr, 5] = s1; PR[b, ipr, 6] = s2
-                    PR[b, ipr, 7] = y0; PR[b, ipr, 8] = y1; PR[b, ipr, 9] = y2
-                    PR[b, ipr, 10] = 1.0 if sat else 0.0
+                    if stream:
+                        if is_alive:
+                            v_ = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+                            if v_ > MA[25, b]:
+                                MA[25, b] = v_
+                    else:
+                      PR[b, ipr, 0] = roll; PR[b, ipr, 1] = pitch; PR[b, ipr, 2] = yaw; PR[b, ipr, 3] = utn
+                      PR[b, ipr, 4] = s0; PR[b, ipr, 5] = s1; PR[b, ipr, 6] = s2
+                      PR[b, ipr, 7] = y0; PR[b, ipr, 8] = y1; PR[b, ipr, 9] = y2
+                      PR[b, ipr, 10] = 1.0 if sat else 0.0
                     if not (sat and p_freeze):
                         _update(Wp, b, phip, anyp, p_nodes, s0, s1, s2, p_active, p_gs, p_gdt,
                                 p_leak, p_emod, p_bound)
@@ -467,14 +504,53 @@ if AVAILABLE:
                         ut = thr; uph = t0; uth = t1; ups = t2
                     ob = r4 + r3 - r2 - r1
                     ia = (k - ka0) // att_every
-                    AR[b, ia, 0] = rd; AR[b, ia, 1] = pd; AR[b, ia, 2] = yd; AR[b, ia, 3] = thr
-                    AR[b, ia, 4] = t0; AR[b, ia, 5] = t1; AR[b, ia, 6] = t2
-                    AR[b, ia, 7] = 1.0 if rsat else 0.0
-                    AR[b, ia, 8] = s0; AR[b, ia, 9] = s1; AR[b, ia, 10] = s2
-                    AR[b, ia, 11] = y0; AR[b, ia, 12] = y1; AR[b, ia, 13] = y2
+                    if stream:
+                        if is_alive:
+                            v_ = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+                            if v_ > MA[26, b]:
+                                MA[26, b] = v_
+                            tk = k * dt
+                            if tk >= start_s:
+                                MA[9, b] += (ph - rd) * (ph - rd)
+                                MA[10, b] += (th - pd) * (th - pd)
+                                MA[11, b] += 1.0
+                                MA[23, b] += 1.0
+                                if rsat:
+                                    MA[24, b] += 1.0
+                                if MA[20, b] != 0.0:
+                                    MA[12, b] += abs(t0 - MA[16, b])
+                                    MA[13, b] += abs(t1 - MA[17, b])
+                                    MA[14, b] += abs(t2 - MA[18, b])
+                                    MA[15, b] += abs(thr - MA[19, b])
+                                else:
+                                    MA[21, b] = tk
+                                MA[16, b] = t0; MA[17, b] = t1; MA[18, b] = t2; MA[19, b] = thr
+                                MA[20, b] = 1.0
+                                MA[22, b] = tk
+                    else:
+                        AR[b, ia, 0] = rd; AR[b, ia, 1] = pd; AR[b, ia, 2] = yd; AR[b, ia, 3] = thr
+                        AR[b, ia, 4] = t0; AR[b, ia, 5] = t1; AR[b, ia, 6] = t2
+                        AR[b, ia, 7] = 1.0 if rsat else 0.0
+                        AR[b, ia, 8] = s0; AR[b, ia, 9] = s1; AR[b, ia, 10] = s2
+                        AR[b, ia, 11] = y0; AR[b, ia, 12] = y1; AR[b, ia, 13] = y2
                 # ---------------- plant (Rk4Plant.step)
-                dx = Dc[b, i, 0]; dy = Dc[b, i, 1]; dz = Dc[b, i, 2]
-                dph = Dc[b, i, 3]; dth = Dc[b, i, 4]; dps = Dc[b, i, 5]
+                # Disturbance.table: ((wind + sin * amp) + gust) * scale, held over the step
+                if d_active:
+                    sa = SINT[pidx, k]
+                    sb = SINT[aidx, k]
+                    dx = wx + sa * pa0
+                    dy = wy + sa * pa1
+                    dz = wz + sa * pa2
+                    if gidx >= 0:
+                        dx += GST[gidx, i, 0]
+                        dy += GST[gidx, i, 1]
+                        dz += GST[gidx, i, 2]
+                    dx *= dscale; dy *= dscale; dz *= dscale
+                    dph = sb * aa0 * dscale
+                    dth = sb * aa1 * dscale
+                    dps = sb * aa2 * dscale
+                else:
+                    dx = 0.0; dy = 0.0; dz = 0.0; dph = 0.0; dth = 0.0; dps = 0.0
                 ct = ut * im
                 bp = uph * ijx + dph
                 bq = uth * ijy + dth
@@ -485,6 +561,11 @@ if AVAILABLE:
                 qd1 = (p1 * (r1_ * a2 - jro) - kq * q1 * abs(q1)) * ijy + bq
                 rd1 = (p1 * q1 * a3 - kr * r1_ * abs(r1_)) * ijz + br
                 cph, sph, cth, sth, cps, sps = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+                if stream and is_alive:      # the true tilt of state k (same cosines)
+                    c_ = cph * cth
+                    tl = math.acos(1.0 if c_ > 1.0 else (-1.0 if c_ < -1.0 else c_))
+                    if tl > MA[7, b]:
+                        MA[7, b] = tl
                 ax1 = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
                 ay1 = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
                 az1 = -kz * vz + cph * cth * ct - g + dz
@@ -534,8 +615,9 @@ if AVAILABLE:
                 # ---------------- weights record and divergence check
                 if k % chk_every == 0:
                     ic = (k - kc0) // chk_every
-                    WR[b, ic, 0] = _wnorm(Wp, b, p_nodes)
-                    WR[b, ic, 1] = _wnorm(Wa, b, a_nodes)
+                    if not stream:
+                        WR[b, ic, 0] = _wnorm(Wp, b, p_nodes)
+                        WR[b, ic, 1] = _wnorm(Wa, b, a_nodes)
                     ic_all = k // chk_every
                     ex = px - REFC[ic_all, 0]
                     ey = py - REFC[ic_all, 1]
