@@ -29,6 +29,7 @@ batch's; the ``diverged`` flag agrees, the other metrics of such members may not
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -184,6 +185,7 @@ def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+@functools.lru_cache(maxsize=4096)
 def _per_member(key: str) -> bool:
     return any(key == p or key.startswith(p if p.endswith(".") else p + ".") or key == p.rstrip(".")
                for p in PER_MEMBER_PREFIXES)
@@ -320,12 +322,13 @@ class BatchResult:
 class BatchSim:
     """The closed loop for B structurally identical configurations (see the module doc)."""
 
-    def __init__(self, cfgs: Sequence, controller: str = "ann-tsmc"):
+    def __init__(self, cfgs: Sequence, controller: str = "ann-tsmc", checked: bool = False):
         if controller != "ann-tsmc":
             raise ValueError(f"the batched simulator implements ann-tsmc only (got {controller!r}); "
                              f"use plant_sitl.sim.run for the other controllers")
         cfgs = list(cfgs)
-        check_batchable(cfgs)
+        if not checked:          # run_many has grouped them by structure_key already
+            check_batchable(cfgs)
         self.cfgs = cfgs
         self.controller = controller
         c0 = cfgs[0]
@@ -1235,7 +1238,7 @@ def run_batch(cfgs: Sequence, controller: str = "ann-tsmc", record: str = "metri
 
 def _run_part(args):
     cfgs, controller = args
-    res = run_batch(cfgs, controller, "metrics")
+    res = BatchSim(cfgs, controller, checked=True).run("metrics")
     return [r.metrics for r in res]
 
 

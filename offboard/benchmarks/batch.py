@@ -19,7 +19,7 @@ def add_arguments(p) -> None:
     from ..cli import add_config_args
     add_config_args(p)
     p.add_argument("--batch", type=int, default=256, help="members B")
-    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per member")
+    p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per member (the scenario is 20 s)")
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--workers", type=int, default=None, help="processes for the split run (default: cores)")
 
