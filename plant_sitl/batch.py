@@ -2,8 +2,12 @@
 
 ``run_batch(cfgs)`` simulates every configuration of ``cfgs`` at once (ann-tsmc in both loops)
 and returns, per member, what ``plant_sitl.sim.run(cfg)`` returns for it: the same metrics and,
-with ``record="trace"``, the same trace arrays (to rounding: numpy's sin/cos/exp/asin/atan2 may
-differ from ``math``'s by an ulp, and sums over the RBF input are not ``math.hypot``).
+with ``record="trace"``, the same trace arrays, bit for bit on the configurations tested
+(flight.yaml and paper.yaml, 20 s). Bit-exactness matters: with beta < 1 the terminal surface
+|e|^beta amplifies a last-bit difference to 1e-6 within seconds. So the operation order of
+sim.py and the laws is kept expression by expression, every transcendental function gives the
+C library's value (what ``math`` calls; numpy's SIMD exp/power/arcsin/arctan2 differ by an ulp,
+see ``LIBM_PATH``), and the RBF input norm is CPython's ``math.hypot`` algorithm, vectorised.
 
 Every numerically relevant value may differ between members: plant truth (mass, inertia,
 drag, scales, rotor limits), what the controller believes (vehicle), both laws' gains,
@@ -12,25 +16,27 @@ freeze_when_saturated), torque/thrust/tilt limits, command filter, initial state
 (scale, sinusoid, wind, gusts with their own seed) and the link and telemetry delays. What
 fixes the loop's structure must be shared (loop and plant rates, duration, metric window,
 trajectory, switching-function kind, RBF node count and input kind); :func:`check_batchable`
-names the first key that differs.
+names the first key that differs, and :func:`run_many` groups members by structure.
 
-The operation order of sim.py is kept line by line (the same association of every sum and
-product), so the members agree with their single-vehicle runs to ~1e-12 on stable configs.
-
-Arrays are (rows, B); the internal plant state is laid out [pos, euler, vel, euler_rate] (the
-RK4 stage increments are then two contiguous blocks); traces are returned in sim.py's layout.
+Two backends give the same bits: the numpy loop here (arrays are (rows, B); the internal plant
+state is laid out [pos, euler, vel, euler_rate] so that the RK4 stage increments are two
+contiguous blocks) and, when numba is installed (extra ``fast``), the compiled per-member loop
+of :mod:`plant_sitl.batch_jit`. Traces are returned in sim.py's layout.
 
 Divergence is checked as in sim.py (every 10 ms: position error > 10 m, tilt > 90 deg or a
 non-finite state); a diverged member's trace ends there, and it is parked (reset) so that
 it cannot slow the others down. When a single-vehicle run hits a Python floating-point
 exception between two checks (math.sin(inf)), its trace ends a few steps earlier than the
 batch's; the ``diverged`` flag agrees, the other metrics of such members may not.
+
+``wall_s`` of a batch member is the batch loop's wall time divided by B.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import os
 import time
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -711,13 +717,18 @@ class BatchSim:
         """Simulate; ``record`` is 'metrics' (streaming, any B) or 'trace' (full traces).
 
         ``backend``: 'numpy' (the vectorised loop below), 'jit' (plant_sitl.batch_jit, needs
-        numba) or 'auto' (jit when numba is installed). Both give the same bits.
+        numba) or 'auto' (environment variable PLANT_SITL_BATCH_BACKEND, else jit when numba
+        is installed). Both give the same bits.
         """
         if record not in ("metrics", "trace"):
             raise ValueError("record must be 'metrics' or 'trace'")
         if backend not in ("auto", "numpy", "jit"):
             raise ValueError("backend must be 'auto', 'numpy' or 'jit'")
         from . import batch_jit
+        if backend == "auto":
+            backend = os.environ.get("PLANT_SITL_BATCH_BACKEND", "auto")
+            if backend not in ("auto", "numpy", "jit"):
+                raise ValueError(f"PLANT_SITL_BATCH_BACKEND must be auto, numpy or jit (got {backend!r})")
         if backend == "jit" and not batch_jit.AVAILABLE:
             raise ValueError("backend 'jit' needs numba: pip install 'ann-tsmc-offboard[fast]'")
         self.backend = "jit" if backend == "jit" or (backend == "auto" and batch_jit.AVAILABLE) else "numpy"
