@@ -161,7 +161,8 @@ def run_montecarlo(config_path, n: int, seed: int, base_overrides: Sequence[str]
         "ranges": {k: (list(v) if isinstance(v, tuple) else v)
                    for k, v in vars(cfg.montecarlo).items() if k not in ("n", "seed")},
         "throughput_vehicle_s_per_s": sim_total / wall if wall > 0 else None,
-        "wall_s": wall, "sim_s_total": sim_total, "workers": workers if client is None else "dask",
+        "wall_s": wall, "sim_s_total": sim_total,
+        "workers": (workers or os.cpu_count()) if client is None else "dask",
         "cpu_count": os.cpu_count(),
         "success_bound_pos_rms_m": bound,
         "success_rate": float(np.mean(ok)),
