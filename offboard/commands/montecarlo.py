@@ -25,7 +25,10 @@ def connect_scheduler(address: str | None):
     except ImportError:
         raise SystemExit("offboard: --scheduler needs dask: pip install 'ann-tsmc-offboard[dask]' "
                          "(or pip install 'dask[distributed]')") from None
-    return Client(address, timeout=30)
+    try:
+        return Client(address, timeout=30)
+    except (OSError, TimeoutError) as exc:
+        raise SystemExit(f"offboard: cannot reach the Dask scheduler at {address}: {exc}") from None
 
 
 def add_arguments(p) -> None:
