@@ -380,15 +380,90 @@ class SitlConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """offboard run: limits around the take-off point and what to do on a breach."""
+    """offboard run: limits around the take-off point and what to do on a breach or a signal.
+
+    Actions: ``land`` (MAV_CMD_NAV_LAND -> AUTO.LAND), ``hold`` (DO_SET_MODE AUTO.LOITER),
+    ``rtl`` (MAV_CMD_NAV_RETURN_TO_LAUNCH). After the action the daemon stops streaming
+    setpoints, waits for the disarm (land, rtl) or the mode change (hold) and exits non-zero.
+    """
     max_altitude_m: float = param(30.0, unit="m", gt=0.0, doc="above the take-off point")
     geofence_radius_m: float = param(20.0, unit="m", gt=0.0, doc="horizontal, around take-off")
+    breach_action: str = param("land", choices=("land", "hold", "rtl"),
+                               doc="what a max-altitude or geofence breach does")
+    signal_action: str = param("land", choices=("land", "hold", "rtl"),
+                               doc="what SIGINT/SIGTERM in flight does")
 
 
 @dataclass(frozen=True)
 class DaemonConfig:
-    """offboard run: connection, timeouts and flight phases of the companion daemon."""
+    """offboard run: connection, timeouts and flight phases of the companion daemon.
+
+    The position loop steps once per new LOCAL_POSITION_NED sample (requested at
+    ``position_controller.rate_hz``), dt from the vehicle's ``time_boot_ms`` clamped to
+    [dt_min_s, dt_max_s]. Durations named ``*_vehicle_s`` run on the vehicle's clock
+    (time_boot_ms); the other timeouts on the daemon's monotonic clock.
+    """
     connect: str = param("udpin:127.0.0.1:14540", doc="pymavlink or MAVSDK connection URL")
+    source_system: int = param(1, ge=1, le=255, doc="our MAVLink system id")
+    source_component: int = param(191, ge=1, le=255, doc="our component id (191 = onboard computer)")
+    target_system: int = param(0, ge=0, le=255, doc="autopilot system id; 0 = the first heard")
+    heartbeat_timeout_s: float = param(15.0, unit="s", gt=0.0, le=3600.0,
+                                       doc="wait this long for the autopilot's first heartbeat")
+    link_lost_s: float = param(3.0, unit="s", gt=0.0, le=60.0,
+                               doc="no autopilot heartbeat this long = link lost")
+    reconnect_timeout_s: float = param(0.0, unit="s", ge=0.0, le=3600.0,
+                                       doc="after a link loss wait this long for it to return "
+                                           "(not commanding); 0 = exit at once")
+    telemetry_timeout_s: float = param(10.0, unit="s", gt=0.0, le=600.0,
+                                       doc="wait this long for fresh, finite telemetry")
+    telemetry_ready_samples: int = param(10, ge=1, le=10000,
+                                         doc="consecutive fresh position samples before going on")
+    attitude_max_age_s: float = param(0.1, unit="s", gt=0.0, le=5.0,
+                                      doc="attitude older than this (vehicle time) is stale")
+    dt_min_s: float = param(0.002, unit="s", gt=0.0, le=1.0, doc="lower clamp of the loop's dt")
+    dt_max_s: float = param(0.05, unit="s", gt=0.0, le=1.0,
+                            doc="upper clamp of the loop's dt; a longer gap is a stale sample")
+    prime_vehicle_s: float = param(1.0, unit="s", ge=0.0, le=60.0,
+                                   doc="stream setpoints this long before asking for OFFBOARD")
+    command_timeout_s: float = param(0.5, unit="s", gt=0.0, le=30.0, doc="first ACK wait")
+    command_retries: int = param(3, ge=0, le=20, doc="retransmissions without an ACK")
+    command_backoff: float = param(1.5, ge=1.0, le=10.0, doc="ACK wait multiplier per retry")
+    mode_ack_window_s: float = param(0.3, unit="s", ge=0.0, le=5.0,
+                                     doc="DO_SET_MODE verdict = last ACK this long after the first")
+    confirm_timeout_s: float = param(3.0, unit="s", gt=0.0, le=60.0,
+                                     doc="an accepted mode/arm must show in a heartbeat this soon")
+    offboard_attempts: int = param(3, ge=1, le=20, doc="OFFBOARD requests before giving up")
+    offboard_retry_s: float = param(1.0, unit="s", ge=0.0, le=60.0,
+                                    doc="first wait before re-requesting a refused OFFBOARD (x2 each)")
+    arm: bool = param(True, doc="arm the vehicle; false = wait for an operator to arm (--no-arm)")
+    arm_timeout_s: float = param(30.0, unit="s", gt=0.0, le=600.0,
+                                 doc="deadline for arming (retries while refused after boot)")
+    arm_retry_s: float = param(1.0, unit="s", gt=0.0, le=60.0, doc="wait between arming attempts")
+    operator_arm_timeout_s: float = param(300.0, unit="s", gt=0.0, le=86400.0,
+                                          doc="with arm: false, wait this long for an operator")
+    takeoff_vehicle_s: float = param(5.0, unit="s", gt=0.0, le=120.0,
+                                     doc="smooth (quintic) climb from the take-off point to the "
+                                         "trajectory's start, arriving with its velocity")
+    ground_height_m: float = param(0.15, unit="m", ge=0.0, le=5.0,
+                                   doc="below this height above take-off the vehicle is on the "
+                                       "ground: adaptation frozen, law state reset")
+    track_vehicle_s: float = param(20.0, unit="s", gt=0.0, le=86400.0,
+                                   doc="how long the trajectory is tracked")
+    metrics_start_s: float = param(2.0, unit="s", ge=0.0, doc="metrics window starts this long "
+                                                              "into the tracking phase")
+    land_timeout_s: float = param(120.0, unit="s", gt=0.0, le=3600.0,
+                                  doc="wait this long for the disarm after NAV_LAND")
+    yaw_rate_feedforward: bool = param(False, doc="send body_yaw_rate as yaw feed-forward "
+                                                  "(type_mask 0x03 instead of 0x07)")
+    stream_while_landing: bool = param(True, doc="keep a hold-position setpoint stream during "
+                                                 "the final NAV_LAND (PX4 ignores it outside "
+                                                 "OFFBOARD; a lockstep simulator steps on it)")
+
+    def _check(self) -> None:
+        if self.dt_min_s > self.dt_max_s:
+            raise ConfigError("dt_min_s", f"must be <= dt_max_s = {self.dt_max_s} s")
+        if self.metrics_start_s >= self.track_vehicle_s:
+            raise ConfigError("metrics_start_s", f"must be < track_vehicle_s = {self.track_vehicle_s} s")
 
 
 @dataclass(frozen=True)

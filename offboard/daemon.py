@@ -1,0 +1,704 @@
+"""The companion-computer daemon, sans-I/O: its decisions depend only on the datagrams passed
+in, the times they were received and the timers it asks for.
+
+    core = DaemonCore(cfg)
+    send(core.start(now))
+    send(core.on_datagram(data, now))     # every received datagram
+    send(core.on_timer(now))              # at core.next_deadline()
+    send(core.request_stop(now, "SIGINT"))
+    core.done, core.exit_code, core.reason
+
+Phases (each with a timeout and a clear message when it fails):
+
+    WAIT_HEARTBEAT  the autopilot's heartbeat (component 1); it must be a PX4 (autopilot 12)
+    WAIT_TELEMETRY  SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED and ATTITUDE_QUATERNION at the
+                    loop rate; N consecutive fresh, finite samples; setpoints stream from here
+    PRIME           keep streaming (level, zero thrust) for prime_vehicle_s
+    REQUEST_OFFBOARD DO_SET_MODE(1, 6, 0): last ACK in a window is the verdict, retried with
+                    back-off when refused, confirmed by the heartbeat's custom_mode
+    ARM             COMPONENT_ARM_DISARM(1), retried while refused (PX4 refuses for a while
+                    after boot) until a deadline; or, with arm: false, wait for an operator
+    TAKEOFF         quintic climb from the take-off point to the trajectory's start
+    TRACK           the trajectory, relative to the take-off point, for track_vehicle_s
+    LAND            MAV_CMD_NAV_LAND, then wait for the disarm -> exit 0
+    FAILSAFE        after a signal or a breach: the configured action, no more setpoints,
+                    wait for the disarm (or the mode), exit non-zero
+
+The position law steps once per new LOCAL_POSITION_NED sample; dt is the difference of the
+samples' time_boot_ms, clamped to [dt_min_s, dt_max_s]; a sample that is not newer than the
+last, non-finite, or without an attitude of the same age is not stepped on (and gets no
+setpoint). Every setpoint carries the time_boot_ms of the sample it was computed from. On
+the ground (below ground_height_m above take-off, or before take-off) adaptation is frozen
+and the law state reset.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from typing import Callable, Optional
+
+from . import frames, px4_modes
+from .control import build_position_law
+from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
+                   MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
+                   SessionConfig, StatusText)
+from .link.events import result_name
+from .setpoint import SetpointError, attitude_target_message, encode_attitude_target, idle_attitude_target
+from .takeoff import takeoff_reference
+from .trajectory import make_trajectory, offset
+from .transport.codec import MavCodec
+
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MSG_ATTITUDE_QUATERNION = 31
+MSG_LOCAL_POSITION_NED = 32
+MSG_EXTENDED_SYS_STATE = 245
+TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
+
+COMMAND_NAMES = {20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 176: "DO_SET_MODE",
+                 400: "COMPONENT_ARM_DISARM", 511: "SET_MESSAGE_INTERVAL"}
+
+
+class Phase(enum.Enum):
+    WAIT_HEARTBEAT = "wait_heartbeat"
+    WAIT_TELEMETRY = "wait_telemetry"
+    PRIME = "prime"
+    REQUEST_OFFBOARD = "request_offboard"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    TRACK = "track"
+    LAND = "land"
+    FAILSAFE = "failsafe"
+    DONE = "done"
+
+
+PHASE_CODES = {p: i for i, p in enumerate(Phase)}
+
+
+class ExitCode(enum.IntEnum):
+    OK = 0             # landed and disarmed
+    FAILED = 1         # a phase timed out or the vehicle did something unexpected
+    BREACH = 3         # max altitude or geofence: left OFFBOARD for the configured action
+    LINK_LOST = 4      # the autopilot's heartbeat stopped
+    MODE_TAKEN = 5     # someone else switched the vehicle out of OFFBOARD
+    REFUSED = 6        # OFFBOARD or arming refused until the deadline
+    SIGNAL = 7         # SIGINT/SIGTERM: left OFFBOARD for the configured action
+
+
+# columns of the per-sample trace (one row per position sample stepped on)
+TRACE_FIELDS = ("recv_s", "time_boot_ms", "phase", "dt_s",
+                "pos_e_m", "pos_n_m", "pos_u_m", "vel_e_m_s", "vel_n_m_s", "vel_u_m_s",
+                "roll_rad", "pitch_rad", "yaw_rad",
+                "ref_e_m", "ref_n_m", "ref_u_m", "ref_ve_m_s", "ref_vn_m_s", "ref_vu_m_s",
+                "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad", "cmd_thrust_n", "thrust_norm",
+                "q_w", "q_x", "q_y", "q_z", "s_x", "s_y", "s_z", "nn_x", "nn_y", "nn_z",
+                "saturated", "adapt", "w_norm")
+
+
+def _finite(vals) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+class DaemonCore:
+    def __init__(self, cfg, *, codec: Optional[MavCodec] = None,
+                 log: Optional[Callable[[float, str, str], None]] = None):
+        self.cfg = cfg
+        d = cfg.daemon
+        self.d = d
+        self.codec = codec or MavCodec(d.source_system, d.source_component)
+        self.session = MavlinkSession(self.codec, SessionConfig(
+            target_system=d.target_system, target_component=1, link_lost_s=d.link_lost_s))
+        self.mav = self.codec.mav
+        self.osm = OffboardStateMachine(d.prime_vehicle_s)
+        self.law = build_position_law("ann-tsmc", cfg.position_controller, cfg.vehicle, cfg.baselines)
+        self.law_state = self.law.initial_state()
+        self.rate_hz = cfg.position_controller.rate_hz
+        self.traj = make_trajectory(cfg.scenario.trajectory)
+        self._log_cb = log
+        self.log: list[tuple[float, str, str]] = []
+        self.phase = Phase.WAIT_HEARTBEAT
+        self.phase_times: dict[str, float] = {}
+        self.done = False
+        self.exit_code: Optional[int] = None
+        self.reason = ""
+        self._deadline: Optional[float] = None
+        self._deadline_msg = ""
+        self._action_at: Optional[float] = None     # a scheduled retry
+        self._action: Optional[Callable[[float], None]] = None
+        self.started_at: Optional[float] = None
+        # telemetry
+        self.last_pos_tb: Optional[int] = None
+        self.att_tb: Optional[int] = None
+        self.att_euler: Optional[tuple] = None
+        self.fresh_samples = 0
+        self.last_fresh_at: Optional[float] = None
+        self.landed_state: Optional[int] = None
+        # flight
+        self.streaming = False
+        self.origin_enu: Optional[tuple] = None
+        self.takeoff_tb: Optional[int] = None
+        self.takeoff_ref = None
+        self.track_t0_tb: Optional[int] = None
+        self.track_ref = None
+        self.hold_ref = None
+        self.airborne = False
+        self.last_ref = None
+        self.last_statustext: Optional[str] = None
+        self.offboard_attempt = 0
+        self.arm_deadline: Optional[float] = None
+        self.arm_attempts = 0
+        self.failsafe_code: Optional[int] = None
+        self.failsafe_action: Optional[str] = None
+        self.intervals_pending: list[int] = []
+        self.reason_pending = ""
+        # records
+        self.trace: list[tuple] = []
+        self.setpoints_sent = 0
+        self.setpoints_refused = 0
+        self.samples = 0
+        self.samples_stale = 0
+        self.samples_nonfinite = 0
+        self.samples_no_attitude = 0
+        self.dt_clamped = 0
+
+    # ================================================================== public API
+    def start(self, now: float) -> list[bytes]:
+        self.started_at = now
+        self._set_phase(Phase.WAIT_HEARTBEAT, now)
+        self._set_deadline(now + self.d.heartbeat_timeout_s,
+                           f"no heartbeat from an autopilot (component 1) within "
+                           f"{self.d.heartbeat_timeout_s:g} s", ExitCode.FAILED)
+        return self._flush(now)
+
+    def on_datagram(self, data: bytes, now: float) -> list[bytes]:
+        if not self.done:
+            for ev in self.session.receive_datagram(data, now):
+                self._on_event(ev, now)
+                if self.done:
+                    break
+        return self.on_timer(now)
+
+    def on_timer(self, now: float) -> list[bytes]:
+        if not self.done:
+            for ev in self.session.handle_timer(now):
+                self._on_event(ev, now)
+                if self.done:
+                    break
+        if not self.done:
+            self._check_timers(now)
+        return self._flush(now)
+
+    def next_deadline(self) -> Optional[float]:
+        if self.done:
+            return None
+        ds = [t for t in (self.session.next_deadline(), self._deadline, self._action_at) if t is not None]
+        if self.phase in (Phase.TAKEOFF, Phase.TRACK) and self.last_fresh_at is not None:
+            ds.append(self.last_fresh_at + TELEMETRY_LOST_S)
+        return min(ds) if ds else None
+
+    def request_stop(self, now: float, why: str = "signal") -> list[bytes]:
+        """SIGINT/SIGTERM (or an operator's stop): in flight, the configured action, then
+        wait for the disarm; otherwise stop at once. A second request stops at once."""
+        if self.done:
+            return []
+        in_flight = self.session.armed and self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK, Phase.LAND)
+        if self.phase is Phase.FAILSAFE or not in_flight:
+            self._finish(now, ExitCode.SIGNAL, f"{why}: stopped in phase {self.phase.value}"
+                         + (" (vehicle armed, not waiting for the disarm)" if self.session.armed else ""))
+        else:
+            self._failsafe(now, self.cfg.safety.signal_action, ExitCode.SIGNAL, f"{why} received")
+        return self._flush(now)
+
+    # ================================================================== internals
+    def _emit(self, now: float, level: str, text: str) -> None:
+        self.log.append((now, level, text))
+        if self._log_cb is not None:
+            self._log_cb(now, level, text)
+
+    def _set_phase(self, phase: Phase, now: float) -> None:
+        self.phase = phase
+        self.phase_times.setdefault(phase.value, now)
+        self._emit(now, "phase", phase.value)
+
+    def _set_deadline(self, t: Optional[float], msg: str = "", code: int = ExitCode.FAILED) -> None:
+        self._deadline = t
+        self._deadline_msg = msg
+        self._deadline_code = code
+
+    def _schedule(self, t: Optional[float], action=None) -> None:
+        self._action_at = t
+        self._action = action
+
+    def _finish(self, now: float, code: int, reason: str) -> None:
+        if self.done:
+            return
+        self.streaming = False
+        self.done = True
+        self.exit_code = int(code)
+        self.reason = reason
+        self._set_deadline(None)
+        self._schedule(None)
+        self._emit(now, "done" if code == 0 else "error", f"exit {int(code)}: {reason}")
+        self.phase = Phase.DONE
+        self.phase_times.setdefault(Phase.DONE.value, now)
+
+    def _check_timers(self, now: float) -> None:
+        if self._action_at is not None and now >= self._action_at:
+            action = self._action
+            self._schedule(None)
+            if action is not None:
+                action(now)
+        if self.done:
+            return
+        if self._deadline is not None and now >= self._deadline:
+            msg, code = self._deadline_msg, self._deadline_code
+            if self.last_statustext and code in (ExitCode.REFUSED, ExitCode.FAILED):
+                msg += f" (last STATUSTEXT: {self.last_statustext!r})"
+            if self.phase in (Phase.TAKEOFF, Phase.TRACK):
+                self._failsafe(now, "land", code, msg)
+            else:
+                self._finish(now, code, msg)
+            return
+        if (self.phase in (Phase.TAKEOFF, Phase.TRACK) and self.last_fresh_at is not None
+                and now - self.last_fresh_at >= TELEMETRY_LOST_S):
+            self._failsafe(now, "land", ExitCode.FAILED,
+                           f"no fresh position sample for {TELEMETRY_LOST_S:g} s in flight")
+
+    def _flush(self, now: float) -> list[bytes]:
+        return self.session.datagrams_to_send(now)
+
+    def _command(self, now: float, command: int, params, window: float = 0.0) -> None:
+        self.session.send_command(command, params, now, timeout_s=self.d.command_timeout_s,
+                                  retries=self.d.command_retries, backoff=self.d.command_backoff,
+                                  verdict_window_s=window)
+
+    def _set_mode(self, now: float, mode: px4_modes.Px4Mode) -> None:
+        base = px4_modes.MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            px4_modes.MODE_FLAG_SAFETY_ARMED if self.session.armed else 0)
+        self._command(now, MAV_CMD_DO_SET_MODE, [base, mode.main, mode.sub, 0, 0, 0, 0],
+                      window=self.d.mode_ack_window_s)
+
+    # ------------------------------------------------------------------ events
+    def _on_event(self, ev, now: float) -> None:
+        if isinstance(ev, Message):
+            mid = ev.msg.get_msgId()
+            if mid == MSG_LOCAL_POSITION_NED:
+                self._on_position(ev.msg, now)
+            elif mid == MSG_ATTITUDE_QUATERNION:
+                self._on_attitude(ev.msg)
+            elif mid == MSG_EXTENDED_SYS_STATE:
+                self.landed_state = int(ev.msg.landed_state)
+            return
+        if isinstance(ev, HeartbeatSeen):
+            self._on_heartbeat(ev, now)
+        elif isinstance(ev, CommandResult):
+            self._on_command_result(ev, now)
+        elif isinstance(ev, StatusText):
+            self.last_statustext = ev.text
+            self._emit(now, "statustext", f"[{ev.severity}] {ev.text}")
+        elif isinstance(ev, ModeChanged):
+            self._emit(now, "mode", f"{_mname(ev.old)} -> {_mname(ev.new)}")
+        elif isinstance(ev, Armed):
+            self._emit(now, "armed", "vehicle armed")
+            if self.phase is Phase.ARM:
+                self._start_takeoff(now)
+            elif self.phase is Phase.TAKEOFF and self._deadline is not None:
+                self._set_deadline(None)          # the arming is confirmed
+        elif isinstance(ev, Disarmed):
+            self._on_disarmed(now)
+        elif isinstance(ev, LinkLost):
+            self._on_link_lost(ev, now)
+        elif isinstance(ev, LinkRegained):
+            self._emit(now, "link", "autopilot heartbeat is back (not commanding)")
+
+    def _on_heartbeat(self, ev: HeartbeatSeen, now: float) -> None:
+        if ev.first:
+            if ev.autopilot != px4_modes.MAV_AUTOPILOT_PX4:
+                self._finish(now, ExitCode.FAILED, f"system {ev.sysid} component {ev.compid} is not "
+                             f"a PX4 (HEARTBEAT.autopilot = {ev.autopilot}, expected 12)")
+                return
+            self._emit(now, "link", f"PX4 system {ev.sysid} in {_mname(ev.mode)}, "
+                       f"{'armed' if ev.armed else 'disarmed'}, system_status {ev.system_status}")
+            if self.phase is Phase.WAIT_HEARTBEAT:
+                self._set_phase(Phase.WAIT_TELEMETRY, now)
+                self.intervals_pending = [MSG_LOCAL_POSITION_NED, MSG_ATTITUDE_QUATERNION]
+                self._next_interval(now)
+                self._set_deadline(now + self.d.telemetry_timeout_s,
+                                   f"no fresh, finite LOCAL_POSITION_NED and ATTITUDE_QUATERNION "
+                                   f"({self.d.telemetry_ready_samples} samples) within "
+                                   f"{self.d.telemetry_timeout_s:g} s", ExitCode.FAILED)
+        before = self.osm.state
+        state = self.osm.on_mode(ev.mode)
+        if state is OffboardState.ACTIVE and before is OffboardState.REQUESTED:
+            self._emit(now, "offboard", "OFFBOARD confirmed by heartbeat")
+            if self.phase is Phase.REQUEST_OFFBOARD:
+                self._start_arm(now)
+        elif state is OffboardState.LOST and before is OffboardState.ACTIVE:
+            self.streaming = False
+            self._finish(now, ExitCode.MODE_TAKEN,
+                         f"the vehicle left OFFBOARD for {_mname(ev.mode)} without our request: "
+                         f"stopped commanding (phase {self.phase.value})")
+        if self.phase is Phase.FAILSAFE and self.failsafe_action == "hold" and ev.mode == px4_modes.HOLD:
+            self._finish(now, self.failsafe_code, f"{self.reason_pending}; vehicle in AUTO.LOITER")
+
+    def _next_interval(self, now: float) -> None:
+        if self.intervals_pending:
+            mid = self.intervals_pending[0]
+            self._command(now, MAV_CMD_SET_MESSAGE_INTERVAL, [mid, round(1e6 / self.rate_hz), 0, 0, 0, 0, 0])
+
+    def _on_command_result(self, ev: CommandResult, now: float) -> None:
+        name = COMMAND_NAMES.get(ev.command, str(ev.command))
+        txt = (f"{name}: {ev.result_name}" + (f" (ACKs {list(ev.acks)})" if len(ev.acks) > 1 else "")
+               + (f" after {ev.attempts} attempts" if ev.attempts > 1 else ""))
+        self._emit(now, "ack", txt)
+        c = ev.command
+        if c == MAV_CMD_SET_MESSAGE_INTERVAL:
+            if self.intervals_pending:
+                mid = self.intervals_pending.pop(0)
+                if not ev.accepted:
+                    self._emit(now, "warning", f"SET_MESSAGE_INTERVAL({mid}) {ev.result_name}: "
+                               f"going on with the vehicle's own rate")
+            self._next_interval(now)
+        elif c == MAV_CMD_DO_SET_MODE:
+            if self.phase is Phase.REQUEST_OFFBOARD:
+                if ev.accepted:
+                    self._set_deadline(now + self.d.confirm_timeout_s,
+                                       f"OFFBOARD was ACCEPTED but no heartbeat showed it within "
+                                       f"{self.d.confirm_timeout_s:g} s", ExitCode.FAILED)
+                else:
+                    self._offboard_refused(now, ev)
+            elif self.phase is Phase.FAILSAFE and not ev.accepted:
+                self._emit(now, "error", f"failsafe mode change refused: {ev.result_name}")
+        elif c == MAV_CMD_COMPONENT_ARM_DISARM:
+            if self.phase is Phase.ARM:
+                if ev.accepted:
+                    # go by the ACK (the heartbeat is 1 Hz), confirm with the heartbeat
+                    confirmed = bool(self.session.armed)
+                    self._start_takeoff(now)
+                    if not confirmed:
+                        self._set_deadline(now + self.d.confirm_timeout_s,
+                                           f"arming was ACCEPTED but no heartbeat showed it within "
+                                           f"{self.d.confirm_timeout_s:g} s", ExitCode.FAILED)
+                else:
+                    self._arm_refused(now, ev)
+        elif c in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            if not ev.accepted and self.phase in (Phase.LAND, Phase.FAILSAFE):
+                if c == MAV_CMD_NAV_LAND:
+                    self._emit(now, "warning", f"NAV_LAND {ev.result_name}: trying DO_SET_MODE AUTO.LAND")
+                    self._set_mode(now, px4_modes.LAND)
+                else:
+                    self._emit(now, "warning", f"RTL {ev.result_name}: trying NAV_LAND")
+                    self._command(now, MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+
+    def _why(self, ev: CommandResult) -> str:
+        s = ev.result_name
+        if self.last_statustext:
+            s += f"; autopilot said: {self.last_statustext!r}"
+        return s
+
+    # ------------------------------------------------------------------ OFFBOARD
+    def _request_offboard(self, now: float) -> None:
+        if self.done or self.phase is not Phase.REQUEST_OFFBOARD:
+            return
+        self.offboard_attempt += 1
+        self.osm.request(now)
+        self.last_statustext = None
+        self._emit(now, "offboard", f"requesting OFFBOARD (attempt {self.offboard_attempt})")
+        self._set_mode(now, px4_modes.OFFBOARD)
+        # the ACK transaction has its own retries; this bounds the whole attempt
+        total = self.d.command_timeout_s * sum(self.d.command_backoff ** i for i in range(self.d.command_retries + 1))
+        self._set_deadline(now + total + self.d.mode_ack_window_s + self.d.confirm_timeout_s,
+                           "OFFBOARD request got no verdict", ExitCode.FAILED)
+
+    def _offboard_refused(self, now: float, ev: CommandResult) -> None:
+        self.osm.refused()
+        why = self._why(ev)
+        if ev.result is None or self.offboard_attempt >= self.d.offboard_attempts:
+            self._finish(now, ExitCode.REFUSED if ev.result is not None else ExitCode.FAILED,
+                         f"OFFBOARD refused after {self.offboard_attempt} attempts: {why}")
+            return
+        wait = self.d.offboard_retry_s * 2 ** (self.offboard_attempt - 1)
+        self._emit(now, "warning", f"OFFBOARD refused ({why}); retrying in {wait:g} s")
+        self._set_deadline(None)
+        self._schedule(now + wait, self._request_offboard)
+
+    # ------------------------------------------------------------------ arming
+    def _start_arm(self, now: float) -> None:
+        self._set_phase(Phase.ARM, now)
+        if self.session.armed:
+            self._start_takeoff(now)
+            return
+        if not self.d.arm:
+            self._emit(now, "arm", "waiting for an operator to arm (--no-arm)")
+            self._set_deadline(now + self.d.operator_arm_timeout_s,
+                               f"nobody armed the vehicle within {self.d.operator_arm_timeout_s:g} s",
+                               ExitCode.FAILED)
+            return
+        self.arm_deadline = now + self.d.arm_timeout_s
+        self._set_deadline(None)
+        self._arm(now)
+
+    def _arm(self, now: float) -> None:
+        if self.done or self.phase is not Phase.ARM:
+            return
+        self.arm_attempts += 1
+        self.last_statustext = None
+        self._command(now, MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
+
+    def _arm_refused(self, now: float, ev: CommandResult) -> None:
+        why = self._why(ev)
+        if now + self.d.arm_retry_s > self.arm_deadline:
+            self._finish(now, ExitCode.REFUSED,
+                         f"arming refused until the {self.d.arm_timeout_s:g} s deadline "
+                         f"({self.arm_attempts} attempts): {why}")
+            return
+        self._emit(now, "warning", f"arming refused ({why}); retrying in {self.d.arm_retry_s:g} s")
+        self._schedule(now + self.d.arm_retry_s, self._arm)
+
+    # ------------------------------------------------------------------ flight
+    def _start_takeoff(self, now: float) -> None:
+        if self.phase is not Phase.ARM:
+            return
+        self._set_phase(Phase.TAKEOFF, now)
+        self._set_deadline(None)
+        self._schedule(None)
+        self.takeoff_tb = None        # set by the next sample (take-off point, heading)
+
+    def _on_disarmed(self, now: float) -> None:
+        self._emit(now, "armed", "vehicle disarmed")
+        if self.phase is Phase.LAND:
+            self._finish(now, ExitCode.OK, "landed and disarmed")
+        elif self.phase is Phase.FAILSAFE:
+            self._finish(now, self.failsafe_code, f"{self.reason_pending}; landed and disarmed")
+        elif self.phase in (Phase.TAKEOFF, Phase.TRACK):
+            self._finish(now, ExitCode.FAILED, f"the vehicle disarmed during {self.phase.value} "
+                         f"(not requested){self._st()}")
+
+    def _st(self) -> str:
+        return f" (last STATUSTEXT: {self.last_statustext!r})" if self.last_statustext else ""
+
+    def _on_link_lost(self, ev: LinkLost, now: float) -> None:
+        self.streaming = False
+        msg = (f"autopilot heartbeat lost for {ev.silent_s:.1f} s in phase {self.phase.value}: "
+               f"stopped streaming")
+        if self.d.reconnect_timeout_s > 0 and self.phase not in (Phase.WAIT_HEARTBEAT,):
+            self._emit(now, "error", msg + f"; waiting {self.d.reconnect_timeout_s:g} s for it")
+            self.osm.stop()
+            self.failsafe_code = ExitCode.LINK_LOST
+            self.reason_pending = msg
+            self.phase = Phase.FAILSAFE
+            self.failsafe_action = "none"
+            self._set_deadline(now + self.d.reconnect_timeout_s, msg + "; it did not come back",
+                               ExitCode.LINK_LOST)
+            return
+        self._finish(now, ExitCode.LINK_LOST, msg)
+
+    def _failsafe(self, now: float, action: str, code: int, why: str) -> None:
+        """Leave OFFBOARD for ``action``, stop streaming, wait for the disarm (or the mode)."""
+        self._emit(now, "failsafe", f"{why}: {action.upper()}, setpoint stream stopped")
+        self.osm.release()
+        self.streaming = False
+        self.failsafe_code = int(code)
+        self.failsafe_action = action
+        self.reason_pending = why
+        self._set_phase(Phase.FAILSAFE, now)
+        self._schedule(None)
+        if action == "land":
+            self._command(now, MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+        elif action == "rtl":
+            self._command(now, MAV_CMD_NAV_RETURN_TO_LAUNCH, [0] * 7)
+        else:
+            self._set_mode(now, px4_modes.HOLD)
+        if not self.session.armed:
+            self._finish(now, code, f"{why}; vehicle disarmed")
+            return
+        limit = self.d.land_timeout_s if action != "hold" else self.d.confirm_timeout_s
+        self._set_deadline(now + limit, f"{why}; no {'disarm' if action != 'hold' else 'AUTO.LOITER'} "
+                           f"within {limit:g} s", code)
+
+    def _begin_land(self, now: float) -> None:
+        self._emit(now, "land", "trajectory done: NAV_LAND")
+        self.osm.release()
+        self.streaming = self.d.stream_while_landing
+        self._set_phase(Phase.LAND, now)
+        self._command(now, MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+        self._set_deadline(now + self.d.land_timeout_s,
+                           f"no disarm within {self.d.land_timeout_s:g} s of NAV_LAND", ExitCode.FAILED)
+
+    # ------------------------------------------------------------------ telemetry
+    def _on_attitude(self, m) -> None:
+        q = (m.q1, m.q2, m.q3, m.q4)
+        if not _finite(q):
+            return
+        n = math.sqrt(sum(c * c for c in q))
+        if not 0.5 < n < 1.5:
+            return
+        q = tuple(c / n for c in q)
+        tb = int(m.time_boot_ms)
+        if self.att_tb is not None and tb < self.att_tb:
+            return
+        self.att_tb = tb
+        self.att_euler = frames.paper_euler_from_q_ned_frd(q)
+
+    def _on_position(self, m, now: float) -> None:
+        self.samples += 1
+        tb = int(m.time_boot_ms)
+        last = self.last_pos_tb
+        if last is not None and tb <= last:
+            self.samples_stale += 1
+            return
+        vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        if not _finite(vals):
+            self.samples_nonfinite += 1
+            self.fresh_samples = 0
+            return
+        if self.att_tb is None or abs(tb - self.att_tb) > self.d.attitude_max_age_s * 1000.0:
+            self.samples_no_attitude += 1
+            self.fresh_samples = 0
+            return
+        self.last_pos_tb = tb
+        self.last_fresh_at = now
+        d = self.d
+        gap = (tb - last) / 1000.0 if last is not None else 1.0 / self.rate_hz
+        dt = min(max(gap, d.dt_min_s), d.dt_max_s)
+        if dt != gap:
+            self.dt_clamped += 1
+        self.fresh_samples = self.fresh_samples + 1 if gap <= d.dt_max_s else 1
+        pos = frames.ned_to_enu((m.x, m.y, m.z))
+        vel = frames.ned_to_enu((m.vx, m.vy, m.vz))
+        ph = self.phase
+        if ph is Phase.WAIT_TELEMETRY:
+            self.streaming = True
+            if self.fresh_samples >= d.telemetry_ready_samples and not self.intervals_pending:
+                self._set_phase(Phase.PRIME, now)
+                self._set_deadline(now + d.telemetry_timeout_s,
+                                   f"the setpoint stream could not run {d.prime_vehicle_s:g} s "
+                                   f"(vehicle time) within {d.telemetry_timeout_s:g} s", ExitCode.FAILED)
+        if ph in (Phase.TAKEOFF, Phase.TRACK):
+            self._fly(tb, now, pos, vel, dt)
+        elif ph is Phase.LAND:
+            if self.streaming:
+                self._hold(tb, now, pos, vel, dt)
+        elif self.streaming and ph in (Phase.WAIT_TELEMETRY, Phase.PRIME, Phase.REQUEST_OFFBOARD, Phase.ARM):
+            self._idle(tb, now, pos, vel)
+        if self.phase is Phase.PRIME and self.osm.state is OffboardState.PRIMED:
+            self._set_phase(Phase.REQUEST_OFFBOARD, now)
+            self._request_offboard(now)
+
+    def _idle(self, tb: int, now: float, pos, vel) -> None:
+        self.law_state = self.law.initial_state()
+        self.airborne = False
+        sp = idle_attitude_target(self.att_euler[2])
+        self._send_setpoint(sp, tb, now, pos, vel, None, None, None, 0.0)
+
+    def _hold(self, tb, now, pos, vel, dt) -> None:
+        if self.hold_ref is None:
+            r = self.last_ref
+            p = r.pos_enu_m if r is not None else pos
+            self.hold_ref = type(self.traj(0.0))(tuple(p), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                                 r.yaw_rad if r is not None else self.att_euler[2], 0.0)
+        if self.session.armed is False:
+            self._idle(tb, now, pos, vel)
+            return
+        self._step_law(self.hold_ref, tb, now, pos, vel, dt, adapt=False)
+
+    def _fly(self, tb: int, now: float, pos, vel, dt: float) -> None:
+        d = self.d
+        if self.takeoff_tb is None:
+            self.takeoff_tb = tb
+            self.origin_enu = pos
+            start = self.traj(0.0)
+            o = pos
+            target = start._replace(pos_enu_m=(start.pos_enu_m[0] + o[0], start.pos_enu_m[1] + o[1],
+                                               start.pos_enu_m[2] + o[2]))
+            self.takeoff_ref = takeoff_reference(o, self.att_euler[2], target, d.takeoff_vehicle_s)
+            self.track_t0_tb = tb + int(round(d.takeoff_vehicle_s * 1000.0))
+            self.track_ref = offset(self.traj, o, 0.0)
+            self._emit(now, "takeoff", f"take-off point ENU ({o[0]:.3f}, {o[1]:.3f}, {o[2]:.3f}) m, "
+                       f"time_boot_ms {tb}")
+        if self.phase is Phase.TAKEOFF and tb >= self.track_t0_tb:
+            self._set_phase(Phase.TRACK, now)
+        if self.phase is Phase.TRACK:
+            t = (tb - self.track_t0_tb) / 1000.0
+            if t >= d.track_vehicle_s:
+                self._begin_land(now)
+                if self.streaming:
+                    self._hold(tb, now, pos, vel, dt)
+                return
+            ref = self.track_ref(t)
+        else:
+            ref = self.takeoff_ref((tb - self.takeoff_tb) / 1000.0)
+        # safety around the take-off point
+        o = self.origin_enu
+        h = pos[2] - o[2]
+        r = math.hypot(pos[0] - o[0], pos[1] - o[1])
+        s = self.cfg.safety
+        if h > s.max_altitude_m or r > s.geofence_radius_m:
+            what = (f"height {h:.2f} m above take-off > max_altitude_m {s.max_altitude_m:g}"
+                    if h > s.max_altitude_m else
+                    f"{r:.2f} m from take-off > geofence_radius_m {s.geofence_radius_m:g}")
+            self._failsafe(now, s.breach_action, ExitCode.BREACH, f"safety breach: {what}")
+            return
+        if not self.airborne and h > d.ground_height_m:
+            self.airborne = True
+            self._emit(now, "takeoff", f"airborne (height {h:.2f} m)")
+        self._step_law(ref, tb, now, pos, vel, dt, adapt=self.airborne)
+
+    def _step_law(self, ref, tb, now, pos, vel, dt, adapt: bool) -> None:
+        if not self.airborne:            # on the ground: forget what was learnt
+            self.law_state = self.law.initial_state()
+        meas = (pos, vel, self.att_euler[2])
+        cmd, self.law_state, diag = self.law.step(self.law_state, meas, ref, dt, adapt=adapt)
+        self.last_ref = ref
+        try:
+            sp = encode_attitude_target(cmd, self.cfg.vehicle, yaw_rate_feedforward=self.d.yaw_rate_feedforward)
+        except SetpointError as exc:
+            self.setpoints_refused += 1
+            if self.setpoints_refused <= 10:
+                self._emit(now, "error", f"setpoint refused (not sent): {exc}")
+            return
+        self._send_setpoint(sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt)
+
+    def _send_setpoint(self, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) -> None:
+        if not self.streaming:
+            return
+        tsys = self.session.target_system
+        self.session.send(attitude_target_message(self.mav, sp, tb, tsys, 1))
+        self.setpoints_sent += 1
+        if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
+                              OffboardState.ACTIVE):
+            self.osm.setpoint_sent(tb / 1000.0)
+        e = self.att_euler
+        nan3 = (math.nan,) * 3
+        rp = ref.pos_enu_m if ref is not None else nan3
+        rv = ref.vel_enu_m_s if ref is not None else nan3
+        c = tuple(cmd[:4]) if cmd is not None else (0.0, 0.0, e[2], 0.0)
+        if diag is not None:
+            s, nn, sat = diag.s, diag.nn_out, diag.saturated
+            w = self.law_state[0]
+            wn = math.sqrt(sum(x * x for col in w for x in col))
+        else:
+            s, nn, sat, wn = nan3, nan3, False, 0.0
+        self.trace.append((now, tb, PHASE_CODES[self.phase], dt) + tuple(pos) + tuple(vel) + tuple(e)
+                          + tuple(rp) + tuple(rv) + c + (sp.thrust_norm,) + tuple(sp.q_ned_frd)
+                          + tuple(s) + tuple(nn) + (int(bool(sat)), int(bool(adapt)), wn))
+
+    # ------------------------------------------------------------------ summary
+    def stats(self) -> dict:
+        c = self.codec.counters
+        return {"samples": self.samples, "samples_stale": self.samples_stale,
+                "samples_nonfinite": self.samples_nonfinite,
+                "samples_without_attitude": self.samples_no_attitude,
+                "dt_clamped": self.dt_clamped, "setpoints_sent": self.setpoints_sent,
+                "setpoints_refused": self.setpoints_refused,
+                "duplicate_acks": self.session.duplicate_acks, "stray_acks": self.session.stray_acks,
+                "offboard_attempts": self.offboard_attempt, "arm_attempts": self.arm_attempts,
+                "link": c.as_dict()}
+
+
+def _mname(mode) -> str:
+    return "UNKNOWN" if mode is None else mode.name

@@ -1,0 +1,239 @@
+"""The companion side of one MAVLink link, sans-I/O.
+
+``receive_datagram(data, now) -> [Event]``, ``handle_timer(now) -> [Event]``,
+``datagrams_to_send(now) -> [bytes]`` and ``next_deadline()``: the caller owns the socket
+and the clock, this class owns the protocol:
+
+* its own HEARTBEAT at ``heartbeat_period_s`` as an onboard controller (type 18
+  MAV_TYPE_ONBOARD_CONTROLLER, autopilot 8 MAV_AUTOPILOT_INVALID; the codec's ids, normally
+  compid 191 MAV_COMP_ID_ONBOARD_COMPUTER), starting with the first call;
+* the autopilot's heartbeat (component ``target_component``, system ``target_system`` or the
+  first one heard when 0): mode and armed changes as events, :class:`LinkLost` after
+  ``link_lost_s`` of silence and :class:`LinkRegained` when it returns;
+* command transactions (COMMAND_LONG -> COMMAND_ACK): retransmission with the confirmation
+  counter after ``timeout_s``, multiplied by ``backoff`` each time, ``retries`` times; an
+  IN_PROGRESS ACK extends the wait; with ``verdict_window_s`` > 0 the verdict is the *last*
+  ACK within that window after the first one (PX4 main answers DO_SET_MODE twice: ACCEPTED
+  at once, then the commander's real verdict); ACKs of a finished transaction are counted
+  as duplicates and ignored. ACKs addressed to another system/component are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+from .. import px4_modes
+from ..transport.codec import MavCodec
+from .events import (Armed, CommandResult, Disarmed, Event, HeartbeatSeen, LinkLost,
+                     LinkRegained, Message, ModeChanged, StatusText)
+
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+MAV_RESULT_IN_PROGRESS = 5
+_IN_PROGRESS_EXTRA_S = 3.0     # MAVSDK waits 3 s more after IN_PROGRESS
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    target_system: int = 0            # 0: the first autopilot heard
+    target_component: int = 1         # MAV_COMP_ID_AUTOPILOT1
+    heartbeat_period_s: float = 1.0
+    link_lost_s: float = 3.0
+
+
+class _Transaction:
+    __slots__ = ("command", "params", "timeout_s", "retries", "backoff", "window_s",
+                 "attempts", "deadline", "acks", "verdict_at", "cur_timeout", "verdict")
+
+    def __init__(self, command, params, timeout_s, retries, backoff, window_s):
+        self.command = command
+        self.params = params
+        self.timeout_s = timeout_s
+        self.cur_timeout = timeout_s
+        self.retries = retries
+        self.backoff = backoff
+        self.window_s = window_s
+        self.attempts = 0
+        self.deadline = math.inf
+        self.acks: list[int] = []
+        self.verdict_at: Optional[float] = None
+        self.verdict: Optional[int] = None
+
+
+class MavlinkSession:
+    def __init__(self, codec: MavCodec, config: SessionConfig = SessionConfig()):
+        self.codec = codec
+        self.mav = codec.mav
+        self.cfg = config
+        self.target_system = config.target_system
+        self.target_component = config.target_component
+        self._out: list[bytes] = []
+        self._tx: dict[int, _Transaction] = {}
+        self._next_hb: Optional[float] = None
+        self.last_heartbeat_at: Optional[float] = None
+        self.heartbeats = 0
+        self.mode: Optional[px4_modes.Px4Mode] = None
+        self.armed: Optional[bool] = None
+        self.system_status: Optional[int] = None
+        self.autopilot: Optional[int] = None
+        self.link_lost = False
+        self.duplicate_acks = 0
+        self.stray_acks = 0
+
+    # ------------------------------------------------------------------ sending
+    def send(self, msg) -> None:
+        """Queue one pymavlink message (encoded now, with this link's sequence number)."""
+        self._out.append(self.codec.encode(msg))
+
+    def send_command(self, command: int, params, now: float, *, timeout_s: float = 0.5,
+                     retries: int = 3, backoff: float = 1.5, verdict_window_s: float = 0.0) -> None:
+        """Start a COMMAND_LONG transaction; its verdict comes back as a CommandResult.
+        A transaction already open for the same command is replaced (its result is lost)."""
+        p = [float(v) for v in params] + [math.nan] * (7 - len(params))
+        if len(p) != 7:
+            raise ValueError("COMMAND_LONG has 7 parameters")
+        tx = _Transaction(int(command), p, timeout_s, retries, backoff, verdict_window_s)
+        self._tx[tx.command] = tx
+        self._transmit(tx, now)
+
+    def pending(self, command: int) -> bool:
+        return command in self._tx
+
+    def cancel(self, command: int) -> None:
+        self._tx.pop(command, None)
+
+    def _transmit(self, tx: _Transaction, now: float) -> None:
+        p = tx.params
+        self.send(self.mav.command_long_encode(self._tsys(), self.target_component, tx.command,
+                                               min(tx.attempts, 255), *p))
+        tx.attempts += 1
+        tx.deadline = now + tx.cur_timeout
+        tx.cur_timeout *= tx.backoff
+
+    def _tsys(self) -> int:
+        return self.target_system or 0
+
+    def datagrams_to_send(self, now: float) -> list[bytes]:
+        if self._next_hb is None:
+            self._heartbeat(now)
+        out, self._out = self._out, []
+        return out
+
+    def _heartbeat(self, now: float) -> None:
+        self.send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID,
+                                            0, 0, MAV_STATE_ACTIVE))
+        self._next_hb = now + self.cfg.heartbeat_period_s
+
+    # ------------------------------------------------------------------ timers
+    def next_deadline(self) -> Optional[float]:
+        ds = [tx.verdict_at if tx.verdict_at is not None else tx.deadline for tx in self._tx.values()]
+        if self._next_hb is not None:
+            ds.append(self._next_hb)
+        if self.last_heartbeat_at is not None and not self.link_lost:
+            ds.append(self.last_heartbeat_at + self.cfg.link_lost_s)
+        return min(ds) if ds else None
+
+    def handle_timer(self, now: float) -> list[Event]:
+        ev: list[Event] = []
+        if self._next_hb is None or now >= self._next_hb:
+            self._heartbeat(now)
+        for cmd, tx in list(self._tx.items()):
+            if tx.verdict_at is not None:
+                if now >= tx.verdict_at:
+                    del self._tx[cmd]
+                    ev.append(CommandResult(now, cmd, tx.verdict, tx.attempts, tuple(tx.acks)))
+            elif now >= tx.deadline:
+                if tx.attempts <= tx.retries:
+                    self._transmit(tx, now)
+                else:
+                    del self._tx[cmd]
+                    ev.append(CommandResult(now, cmd, None, tx.attempts, tuple(tx.acks)))
+        if (self.last_heartbeat_at is not None and not self.link_lost
+                and now - self.last_heartbeat_at >= self.cfg.link_lost_s):
+            self.link_lost = True
+            ev.append(LinkLost(now, now - self.last_heartbeat_at))
+        return ev
+
+    # ------------------------------------------------------------------ receiving
+    def receive_datagram(self, data: bytes, now: float) -> list[Event]:
+        ev: list[Event] = []
+        for m in self.codec.decode(data):
+            self._on_message(m, now, ev)
+        return ev
+
+    def _on_message(self, m, now: float, ev: list) -> None:
+        sysid = m.get_srcSystem()
+        compid = m.get_srcComponent()
+        mid = m.get_msgId()
+        if mid == 0:                                   # HEARTBEAT
+            if compid != self.target_component:
+                return
+            if self.target_system == 0:
+                if m.type == MAV_TYPE_ONBOARD_CONTROLLER or m.autopilot == MAV_AUTOPILOT_INVALID:
+                    return                             # another companion, not an autopilot
+                self.target_system = sysid
+            if sysid != self.target_system:
+                return
+            self._on_heartbeat(m, now, ev)
+            return
+        if self.target_system == 0 or sysid != self.target_system:
+            return
+        if mid == 77:                                  # COMMAND_ACK
+            if compid == self.target_component:
+                self._on_ack(m, now, ev)
+            return
+        if mid == 253:                                 # STATUSTEXT
+            ev.append(StatusText(now, int(m.severity), _text(m.text)))
+            return
+        ev.append(Message(now, m))
+
+    def _on_heartbeat(self, m, now: float, ev: list) -> None:
+        first = self.heartbeats == 0
+        self.heartbeats += 1
+        self.last_heartbeat_at = now
+        if self.link_lost:
+            self.link_lost = False
+            ev.append(LinkRegained(now))
+        mode = px4_modes.heartbeat_mode(m.base_mode, m.custom_mode)
+        armed = px4_modes.heartbeat_armed(m.base_mode)
+        self.autopilot = m.autopilot
+        self.system_status = m.system_status
+        ev.append(HeartbeatSeen(now, m.get_srcSystem(), m.get_srcComponent(), m.autopilot, m.type,
+                                m.base_mode, m.custom_mode, m.system_status, mode, armed, first))
+        if not first and mode != self.mode:
+            ev.append(ModeChanged(now, self.mode, mode))
+        self.mode = mode
+        if armed != self.armed:
+            if self.armed is not None or armed:
+                ev.append(Armed(now) if armed else Disarmed(now))
+            self.armed = armed
+
+    def _on_ack(self, m, now: float, ev: list) -> None:
+        ts, tc = m.target_system, m.target_component
+        if (ts not in (0, self.mav.srcSystem)) or (tc not in (0, self.mav.srcComponent)):
+            self.stray_acks += 1
+            return
+        tx = self._tx.get(m.command)
+        if tx is None:
+            self.duplicate_acks += 1
+            return
+        tx.acks.append(int(m.result))
+        if m.result == MAV_RESULT_IN_PROGRESS:
+            if tx.verdict_at is None:
+                tx.deadline = now + _IN_PROGRESS_EXTRA_S
+            return
+        tx.verdict = int(m.result)
+        if tx.window_s <= 0.0:
+            del self._tx[tx.command]
+            ev.append(CommandResult(now, tx.command, tx.verdict, tx.attempts, tuple(tx.acks)))
+        elif tx.verdict_at is None:
+            tx.verdict_at = now + tx.window_s
+
+
+def _text(t) -> str:
+    if isinstance(t, bytes):
+        t = t.decode("utf-8", "replace")
+    return t.rstrip("\x00")
