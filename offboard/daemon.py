@@ -584,16 +584,16 @@ class DaemonCore:
             if self.streaming:
                 self._hold(tb, now, pos, vel, dt)
         elif self.streaming and ph in (Phase.WAIT_TELEMETRY, Phase.PRIME, Phase.REQUEST_OFFBOARD, Phase.ARM):
-            self._idle(tb, now, pos, vel)
+            self._idle(tb, now, pos, vel, dt)
         if self.phase is Phase.PRIME and self.osm.state is OffboardState.PRIMED:
             self._set_phase(Phase.REQUEST_OFFBOARD, now)
             self._request_offboard(now)
 
-    def _idle(self, tb: int, now: float, pos, vel) -> None:
+    def _idle(self, tb: int, now: float, pos, vel, dt: float) -> None:
         self.law_state = self.law.initial_state()
         self.airborne = False
         sp = idle_attitude_target(self.att_euler[2])
-        self._send_setpoint(sp, tb, now, pos, vel, None, None, None, 0.0)
+        self._send_setpoint(sp, tb, now, pos, vel, None, None, None, dt)
 
     def _hold(self, tb, now, pos, vel, dt) -> None:
         if self.hold_ref is None:
@@ -602,7 +602,7 @@ class DaemonCore:
             self.hold_ref = type(self.traj(0.0))(tuple(p), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                                  r.yaw_rad if r is not None else self.att_euler[2], 0.0)
         if self.session.armed is False:
-            self._idle(tb, now, pos, vel)
+            self._idle(tb, now, pos, vel, dt)
             return
         self._step_law(self.hold_ref, tb, now, pos, vel, dt, adapt=False)
 

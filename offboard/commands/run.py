@@ -1,0 +1,130 @@
+"""offboard run: fly the position ANN-TSMC through MAVLink against a PX4 (or the bundled SITL)."""
+
+from __future__ import annotations
+
+HELP = "fly the trajectory through MAVLink against PX4 or plant-sitl (the companion daemon)"
+
+import asyncio
+import os
+import sys
+import time
+from pathlib import Path
+
+SIGNING_ENV = "MAVLINK_SIGNING_KEY_FILE"
+
+
+def add_arguments(p) -> None:
+    from ..cli import add_config_args
+    add_config_args(p)
+    p.add_argument("--connect", default=None, metavar="URL",
+                   help="udpin:HOST:PORT (default daemon.connect = udpin:127.0.0.1:14540), "
+                        "udpout:HOST:PORT, udpin://HOST:PORT, a serial device[:BAUD]")
+    p.add_argument("--trajectory", default=None,
+                   help="scenario.trajectory.name (paper, hover, step, figure8, waypoints)")
+    p.add_argument("--no-arm", action="store_true", help="wait for an operator to arm")
+    p.add_argument("--out", default=None, help="run directory (default runs/run-<UTC time>)")
+    p.add_argument("--metrics-json", default=None, help="also write the metrics to this file")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    add_signing_arg(p)
+
+
+def add_signing_arg(p) -> None:
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help=f"MAVLink 2 signing: a file holding a passphrase whose SHA-256 is the key "
+                        f"(default: ${SIGNING_ENV})")
+
+
+def signing_key_path(args):
+    return args.signing_key or os.environ.get(SIGNING_ENV) or None
+
+
+def overrides_of(args) -> list[str]:
+    ov = list(args.overrides)
+    if getattr(args, "trajectory", None):
+        ov.append(f"scenario.trajectory.name={args.trajectory}")
+    if getattr(args, "no_arm", False):
+        ov.append("daemon.arm=false")
+    return ov
+
+
+def default_out(prefix: str) -> Path:
+    return Path("runs") / f"{prefix}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}"
+
+
+def printer(t0: list, file=sys.stdout):
+    def log(now, level, text):
+        if not t0:
+            t0.append(now)
+        print(f"[{now - t0[0]:8.3f}] {level:10s} {text}", file=file, flush=True)
+    return log
+
+
+def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = True,
+        quiet: bool = False, ready=None, extra_after=None):
+    """Run one flight; returns (core, metrics). Writes the run directory."""
+    from ..daemon import DaemonCore
+    from ..daemon_io import LoopStats, parse_url, run_core
+    from ..records import write_run_dir
+    from ..transport.clock import MonotonicClock
+    from ..transport.codec import read_signing_key_file
+    from ..transport.tlog import TlogWriter
+    url = parse_url(url_text)
+    clock = MonotonicClock()
+    t0: list = []
+    core = DaemonCore(cfg, log=None if quiet else printer(t0))
+    if signing_key_file:
+        core.codec.setup_signing(read_signing_key_file(signing_key_file), now_us=clock.wall_us(),
+                                 require_signing=True)
+    out.mkdir(parents=True, exist_ok=True)
+    stats = LoopStats()
+    w0 = time.monotonic()
+    with TlogWriter(out / "flight.tlog") as tlog:
+        code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready))
+    wall = time.monotonic() - w0
+    extra = extra_after(core) if extra_after else None
+    m = write_run_dir(out, core, stats, url=str(url), wall_s=wall, plots=plots, extra=extra)
+    return core, m
+
+
+def run(args) -> int:
+    from ..config import load_config
+    from ..daemon_io import UrlError
+    cfg = load_config(args.config, overrides_of(args))
+    url = args.connect or cfg.daemon.connect
+    out = Path(args.out) if args.out else default_out("run")
+    try:
+        core, m = fly(cfg, url, out, signing_key_file=signing_key_path(args), plots=not args.no_plots)
+    except UrlError as exc:
+        print(f"offboard run: {exc}", file=sys.stderr)
+        return 2
+    if args.metrics_json:
+        import json
+        Path(args.metrics_json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.metrics_json).write_text(json.dumps({k: v for k, v in m.items() if k != "_files"}, indent=2) + "\n")
+    print_summary(m, out)
+    return int(core.exit_code)
+
+
+def print_summary(m: dict, out: Path, truth: dict | None = None, file=sys.stdout) -> None:
+    def f(v, unit="", digits=4):
+        if v is None:
+            return "n/a"
+        if isinstance(v, float):
+            return f"{v:.{digits}g}{unit}"
+        return f"{v}{unit}"
+    lp = m.get("loop", {}).get("tracking", {})
+    d = m.get("daemon", {})
+    rows = [("exit", f"{d.get('exit_code')} ({d.get('reason')})")]
+    if truth is not None:
+        rows.append(("pos_rms_3d_m (ground truth)", f(truth.get("pos_rms_3d_m"))))
+        rows.append(("pos_max_3d_m (ground truth)", f(truth.get("pos_max_3d_m"))))
+    rows += [("pos_rms_3d_m (telemetry)", f(m.get("pos_rms_3d_m"))),
+             ("pos_max_3d_m (telemetry)", f(m.get("pos_max_3d_m"))),
+             ("tilt_max_rad", f(m.get("tilt_max_rad"))),
+             ("loop rate (tracking)", f(lp.get("achieved_rate_hz"), " Hz")),
+             ("latency p50 / p99", f"{f(lp.get('latency_p50_ms'), ' ms')} / {f(lp.get('latency_p99_ms'), ' ms')}"),
+             ("setpoints sent", f(d.get("setpoints_sent"))),
+             ("run directory", f"{out} ({', '.join(m.get('_files', []))})")]
+    w = max(len(r[0]) for r in rows)
+    for k, v in rows:
+        print(f"  {k:<{w}}  {v}", file=file)

@@ -1,0 +1,249 @@
+"""The daemon core against the scripted fake PX4 (sans-I/O, simulation time)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard.config import load_config
+from offboard.daemon import PHASE_CODES, DaemonCore, ExitCode, Phase
+from offboard.records import col, telemetry_metrics, trace_array
+
+from .fake_px4 import HOLD, LAND, FakePx4, exchange, run
+
+SHORT = ["daemon.track_vehicle_s=4", "daemon.takeoff_vehicle_s=3", "daemon.metrics_start_s=1"]
+
+
+def make(extra=(), **fake_kw):
+    cfg = load_config(None, SHORT + list(extra))
+    core = DaemonCore(cfg)
+    return core, FakePx4(**fake_kw)
+
+
+def phases(core):
+    return [t for _, lvl, t in core.log if lvl == "phase"]
+
+
+def test_full_flight_lands_disarms_exit_0_and_tracks():
+    core, fake = make(arm_refused_s=0.0)
+    run(core, fake, max_s=60)
+    assert core.exit_code == ExitCode.OK, core.reason
+    assert phases(core) == ["wait_heartbeat", "wait_telemetry", "prime", "request_offboard",
+                            "arm", "takeoff", "track", "land"]
+    # PX4 order: stream before OFFBOARD, OFFBOARD before arming, and never arm before streaming
+    cmds = [c for _, c, *_ in fake.commands]
+    assert cmds.index(176) < cmds.index(400) < cmds.index(21)
+    t_offboard = next(t for t, c, *_ in fake.commands if c == 176)
+    first_sp_tb = fake.setpoints[0][0]
+    assert t_offboard * 1000 - first_sp_tb >= 1000 - 1e-6
+    # every setpoint carries the time_boot_ms of a sample and there is one per sample
+    tbs = [s[0] for s in fake.setpoints]
+    assert tbs == sorted(set(tbs)) and all(tb % 10 == 0 for tb in tbs)
+    m = telemetry_metrics(core, trace_array(core))
+    assert m["pos_rms_3d_m"] < 0.005
+    assert "torque_tv_nm_s" in m["unavailable"]
+    assert not fake.armed
+
+
+def test_arming_refused_after_boot_is_retried_and_reported():
+    core, fake = make(arm_refused_s=4.0)
+    run(core, fake, max_s=60)
+    assert core.exit_code == ExitCode.OK
+    warn = [t for _, lvl, t in core.log if lvl == "warning" and "arming refused" in t]
+    assert warn and "TEMPORARILY_REJECTED" in warn[0] and "heading estimate not stable" in warn[0]
+    assert core.arm_attempts >= 2
+
+
+def test_arming_refused_until_deadline_exits_refused_with_reason():
+    core, fake = make(["daemon.arm_timeout_s=3"], arm_refused_s=1e9)
+    run(core, fake, max_s=30)
+    assert core.exit_code == ExitCode.REFUSED
+    assert "TEMPORARILY_REJECTED" in core.reason and "heading estimate" in core.reason
+    assert not fake.armed
+
+
+def test_offboard_refused_reports_ack_result_and_never_arms():
+    core, fake = make(refuse_offboard=True)
+    run(core, fake, max_s=30)
+    assert core.exit_code == ExitCode.REFUSED
+    assert "OFFBOARD refused after 3 attempts" in core.reason and "TEMPORARILY_REJECTED" in core.reason
+    assert 400 not in [c for _, c, *_ in fake.commands]
+    assert [c for _, c, *_ in fake.commands].count(176) == 3
+
+
+def _in_track(after_s):
+    state = {}
+
+    def hook(now, core, fake):
+        if core.phase is Phase.TRACK and "t" not in state:
+            state["t"] = now
+        if "t" in state and now - state["t"] >= after_s and "done" not in state:
+            state["done"] = now
+            return True
+        return False
+    return hook
+
+
+def test_mode_taken_away_stops_commanding_at_once():
+    core, fake = make()
+    seen = {}
+
+    def hook(now, core, fake):
+        if core.phase is Phase.TRACK and "t" not in seen:
+            seen["t"] = now
+            fake.mode = (3, 0)                      # an operator switches to POSCTL
+            seen["n"] = len(fake.setpoints)
+    run(core, fake, max_s=60, on_step=hook)
+    assert core.exit_code == ExitCode.MODE_TAKEN
+    assert "POSCTL" in core.reason
+    # at most the setpoints of samples before the next heartbeat; none after the exit
+    n_done = len(fake.setpoints)
+    for _ in range(50):
+        exchange(core, fake, fake.step(), fake.t)
+    assert len(fake.setpoints) == n_done
+    assert 21 not in [c for _, c, *_ in fake.commands]      # does not fight: no command
+
+
+def test_heartbeat_loss_stops_streaming_and_exits():
+    core, fake = make()
+    seen = {}
+
+    def hook(now, core, fake):
+        if core.phase is Phase.TRACK and "t" not in seen:
+            seen["t"] = now
+            fake.silent = True
+    end = run(core, fake, max_s=60, on_step=hook)
+    assert core.exit_code == ExitCode.LINK_LOST
+    assert end - core.session.last_heartbeat_at == pytest.approx(3.0, abs=0.011)
+    assert end - seen["t"] <= 3.0 + 1.0 + 0.011         # heartbeat period + 3 s
+    assert "heartbeat lost" in core.reason
+
+
+def test_signal_in_flight_lands_stops_streaming_waits_for_disarm():
+    core, fake = make()
+    seen = {}
+
+    def hook(now, core, fake):
+        if core.phase is Phase.TRACK and "t" not in seen:
+            seen["t"] = now
+            for b in core.request_stop(now, "SIGINT"):
+                exchange(core, fake, fake.receive(b), now)
+            seen["n"] = len(fake.setpoints)
+    run(core, fake, max_s=60, on_step=hook)
+    assert core.exit_code == ExitCode.SIGNAL
+    assert "landed and disarmed" in core.reason
+    assert len(fake.setpoints) == seen["n"]          # streaming stopped at once
+    assert fake.mode == LAND and not fake.armed
+
+
+def test_signal_before_flight_exits_at_once():
+    core, fake = make()
+    run(core, fake, max_s=0.5)
+    core.request_stop(0.5, "SIGTERM")
+    assert core.done and core.exit_code == ExitCode.SIGNAL
+
+
+def test_max_altitude_breach_takes_configured_action():
+    core, fake = make(["safety.max_altitude_m=3.0", "safety.breach_action=land"])
+    run(core, fake, max_s=60)
+    assert core.exit_code == ExitCode.BREACH and "max_altitude_m" in core.reason
+    assert fake.mode == LAND and not fake.armed
+
+
+def test_geofence_breach_hold():
+    core, fake = make(["safety.geofence_radius_m=1.0", "safety.breach_action=hold"])
+    run(core, fake, max_s=60)
+    assert core.exit_code == ExitCode.BREACH and "geofence_radius_m" in core.reason
+    assert fake.mode == HOLD
+
+
+def test_not_a_px4_refused():
+    core, fake = make(autopilot=3)    # ArduPilot
+    run(core, fake, max_s=5)
+    assert core.exit_code == ExitCode.FAILED and "not a PX4" in core.reason
+
+
+def test_no_heartbeat_times_out_with_message():
+    core, fake = make(["daemon.heartbeat_timeout_s=2"])
+    fake.silent = True
+    fake.step = lambda: []
+    run(core, fake, max_s=5, wall_per_step=0.01)
+    assert core.exit_code == ExitCode.FAILED and "no heartbeat" in core.reason
+
+
+def test_stale_and_nonfinite_samples_are_not_stepped_on():
+    core, fake = make()
+    run(core, fake, max_s=1.5)
+    assert core.streaming
+    n = len(fake.setpoints)
+    tb = fake.tb()
+    mav = fake.mav
+    dup = fake._pack(mav.local_position_ned_encode(tb, 0, 0, 0, 0, 0, 0))           # not newer
+    nan = fake._pack(mav.local_position_ned_encode(tb + 5, math.nan, 0, 0, 0, 0, 0))  # non-finite
+    old_att = fake._pack(mav.local_position_ned_encode(tb + 500, 0, 0, 0, 0, 0, 0))   # attitude stale
+    for d in (dup, nan, old_att):
+        exchange(core, fake, [d], 1.5)
+    assert len(fake.setpoints) == n
+    assert (core.samples_stale, core.samples_nonfinite, core.samples_no_attitude) == (1, 1, 1)
+
+
+def test_dt_from_vehicle_timestamps_clamped():
+    core, fake = make()
+    run(core, fake, max_s=30)
+    tr = trace_array(core)
+    dts = col(tr, "dt_s")
+    assert np.all(dts >= core.d.dt_min_s) and np.all(dts <= core.d.dt_max_s)
+    np.testing.assert_allclose(dts[1:], 0.01, atol=1e-12)
+
+
+def test_adaptation_frozen_and_reset_on_ground():
+    core, fake = make()
+    run(core, fake, max_s=60)
+    tr = trace_array(core)
+    ph = col(tr, "phase")
+    adapt = col(tr, "adapt")
+    h = col(tr, "pos_u_m")
+    w = col(tr, "w_norm")
+    ground = (h <= core.d.ground_height_m) & np.isin(ph, [PHASE_CODES[Phase.TAKEOFF]])
+    assert ground.any() and not adapt[ground].any() and np.all(w[ground] == 0.0)
+    assert adapt[ph == PHASE_CODES[Phase.TRACK]].all()
+    assert w[ph == PHASE_CODES[Phase.TRACK]].max() > 0.0
+
+
+def _record(core, fake, max_s):
+    inputs = []
+    orig = core.on_datagram
+
+    def rec(data, now):
+        inputs.append(("d", data, now))
+        return orig(data, now)
+    core.on_datagram = rec
+    orig_t = core.on_timer
+
+    def rec_t(now):
+        inputs.append(("t", None, now))
+        return orig_t(now)
+    core.on_timer = rec_t
+    run(core, fake, max_s=max_s)
+    return inputs
+
+
+def test_replay_of_recorded_inputs_reproduces_setpoints_bit_for_bit():
+    core, fake = make()
+    inputs = _record(core, fake, 60)
+    assert core.exit_code == ExitCode.OK
+    sent1 = [tuple(s) for s in fake.setpoints]
+    # feed the same (datagram, time) sequence into a fresh core; collect its setpoints
+    core2 = DaemonCore(core.cfg)
+    out = list(core2.start(0.0))
+    for kind, data, now in inputs:
+        out += core2.on_datagram(data, now) if kind == "d" else core2.on_timer(now)
+    from pymavlink.dialects.v20 import common as m2
+    rx = m2.MAVLink(None)
+    sent2 = []
+    for b in out:
+        for msg in rx.parse_buffer(b) or []:
+            if msg.get_type() == "SET_ATTITUDE_TARGET":
+                sent2.append((msg.time_boot_ms, tuple(msg.q), msg.thrust, msg.type_mask))
+    assert sent2 == sent1 and len(sent1) > 1000
+    assert core2.exit_code == ExitCode.OK
