@@ -17,6 +17,7 @@ import asyncio
 import os
 import signal
 import statistics
+import time
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -115,10 +116,12 @@ class StreamFramer:
 class LoopStats:
     """Real-time figures of the loop, measured by the adapter (never fed back to the core)."""
 
-    def __init__(self):
+    def __init__(self, record_cpu: bool = False):
         self.latency_s: list[float] = []       # receipt of a sample -> sendto of its setpoint
         self.sample_recv_s: list[float] = []   # receipt times of the samples that got a setpoint
         self.phase: list[int] = []
+        self.record_cpu = record_cpu
+        self.cpu_s: list[float] = []           # process CPU time at each setpoint
 
     def summary(self, phases: Optional[set] = None) -> dict:
         idx = [i for i, p in enumerate(self.phase) if phases is None or p in phases]
@@ -133,6 +136,10 @@ class LoopStats:
             out["period_jitter_ms"] = statistics.pstdev(per) * 1e3
         else:
             out["achieved_rate_hz"] = out["period_mean_ms"] = out["period_jitter_ms"] = None
+        if self.record_cpu and len(idx) >= 2:
+            c = [self.cpu_s[i] for i in idx]
+            span = t[-1] - t[0]
+            out["cpu_frac_one_core"] = (c[-1] - c[0]) / span if span > 0 else None
         if lat:
             out["latency_p50_ms"] = _pct(lat, 50) * 1e3
             out["latency_p99_ms"] = _pct(lat, 99) * 1e3
@@ -190,6 +197,8 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
             stats.latency_s.append(clock.now() - now)
             stats.sample_recv_s.append(now)
             stats.phase.append(core.trace[-1][2] if core.trace else -1)
+            if stats.record_cpu:
+                stats.cpu_s.append(time.process_time())
         after(now)
 
     def on_timer():

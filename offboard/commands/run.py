@@ -60,7 +60,7 @@ def printer(t0: list, file=sys.stdout):
 
 
 def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = True,
-        quiet: bool = False, ready=None, extra_after=None):
+        quiet: bool = False, ready=None, extra_after=None, stats=None):
     """Run one flight; returns (core, metrics). Writes the run directory."""
     from ..daemon import DaemonCore
     from ..daemon_io import LoopStats, parse_url, run_core
@@ -76,7 +76,7 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
         core.codec.setup_signing(read_signing_key_file(signing_key_file), now_us=clock.wall_us(),
                                  require_signing=True)
     out.mkdir(parents=True, exist_ok=True)
-    stats = LoopStats()
+    stats = stats if stats is not None else LoopStats()
     w0 = time.monotonic()
     with TlogWriter(out / "flight.tlog") as tlog:
         code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready))

@@ -1,0 +1,166 @@
+"""offboard demo: the main job. Starts the bundled SITL (plant-sitl) on free loopback ports with
+the same configuration file, flies the configured trajectory (the paper's helix with
+configs/flight.yaml) through real MAVLink/UDP, lands, stops the SITL and writes the run
+directory: the daemon's records (flight.tlog, trace.csv, metrics.json, config.yaml, figures)
+and, beside them, the SITL's (sitl.tlog, sitl_metrics.json, truth.npz, sitl.log) and
+truth_metrics.json (ground-truth tracking error against the daemon's reference).
+
+Timing: lockstep by default (the SITL advances one position period per setpoint, so the
+result does not depend on the machine's load, and it runs faster than real time);
+``--speed K`` runs the SITL in real time scaled by K instead (the daemon's loop then has to
+keep up in wall time). Exit 0 only on a clean landing and disarm with the SITL stopped cleanly.
+"""
+
+from __future__ import annotations
+
+HELP = "start plant-sitl, fly the paper's helix through MAVLink/UDP, land, write the run directory"
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+READY_PREFIX = "plant-sitl ready"
+SITL_READY_TIMEOUT_S = 30.0
+SITL_STOP_TIMEOUT_S = 15.0
+
+
+def add_arguments(p) -> None:
+    from ..cli import add_config_args
+    from .run import add_signing_arg
+    add_config_args(p)
+    p.add_argument("--out", default=None, help="run directory (default runs/demo-<UTC time>)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--lockstep", action="store_true", help="lockstep simulation (the default)")
+    g.add_argument("--speed", type=float, default=None, metavar="K",
+                   help="real time scaled by K instead of lockstep")
+    p.add_argument("--trajectory", default=None, help="scenario.trajectory.name")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    p.add_argument("--quiet", action="store_true", help="only the summary")
+    add_signing_arg(p)
+
+
+def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_key=None) -> list[str]:
+    a, b, c, d = ports
+    cmd = [sys.executable, "-m", "plant_sitl", "--config", str(config_path)]
+    for ov in overrides:
+        cmd += ["--set", ov]
+    cmd += ["--set", f"sitl.offboard_local_port={a}", "--set", f"sitl.offboard_remote_port={b}",
+            "--set", f"sitl.gcs_local_port={c}", "--set", f"sitl.gcs_remote_port={d}"]
+    cmd += ["--lockstep"] if speed is None else ["--speed", f"{speed:g}"]
+    cmd += ["--log-dir", str(log_dir)]
+    if signing_key:
+        cmd += ["--signing-key", str(signing_key)]
+    return cmd
+
+
+class Sitl:
+    """The SITL subprocess: started, waited for (its ready line), stopped with SIGINT."""
+
+    def __init__(self, cmd, log_path: Path):
+        self.cmd = cmd
+        self.log_path = log_path
+        self.proc = None
+        self.ready_line = None
+
+    def start(self, timeout_s: float = SITL_READY_TIMEOUT_S) -> str:
+        self._log = open(self.log_path, "w")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(self.cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            text = self.log_path.read_text(errors="replace")
+            for line in text.splitlines():
+                if line.startswith(READY_PREFIX):
+                    self.ready_line = line
+                    return line
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"plant-sitl exited with {self.proc.returncode} before it was "
+                                   f"ready:\n{text[-2000:]}")
+            time.sleep(0.02)
+        self.stop()
+        raise RuntimeError(f"plant-sitl was not ready within {timeout_s:g} s (see {self.log_path})")
+
+    def stop(self, timeout_s: float = SITL_STOP_TIMEOUT_S) -> int | None:
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self._log.close()
+        return self.proc.returncode
+
+
+def run(args) -> int:
+    from ..config import default_config_path, load_config
+    from ..records import ground_truth_metrics
+    from ..transport.endpoint import free_udp_port
+    from .run import default_out, fly, overrides_of, print_summary, signing_key_path
+    import numpy as np
+
+    w0 = time.monotonic()
+    config_path = Path(args.config) if args.config else default_config_path("flight.yaml")
+    overrides = overrides_of(args)
+    ports = []
+    while len(ports) < 4:
+        p = free_udp_port()
+        if p not in ports:
+            ports.append(p)
+    overrides_daemon = overrides + [f"daemon.connect=udpin:127.0.0.1:{ports[1]}"]
+    cfg = load_config(config_path, overrides_daemon)
+    out = Path(args.out) if args.out else default_out("demo")
+    out.mkdir(parents=True, exist_ok=True)
+    key = signing_key_path(args)
+    sitl = Sitl(sitl_command(config_path, overrides, ports, out, speed=args.speed, signing_key=key),
+                out / "sitl.log")
+    mode = "lockstep" if args.speed is None else f"speed x{args.speed:g}"
+    if not args.quiet:
+        print(f"offboard demo: {config_path} ({mode}), run directory {out}", flush=True)
+
+    def ready(_ep):
+        # the daemon's port is bound: nothing the SITL sends from its boot on is lost
+        line = sitl.start()
+        if not args.quiet:
+            print(line, flush=True)
+
+    sitl_rc = None
+    try:
+        core, m = fly(cfg, cfg.daemon.connect, out, signing_key_file=key,
+                      plots=not args.no_plots, quiet=args.quiet, ready=ready)
+    except RuntimeError as exc:
+        print(f"offboard demo: {exc}", file=sys.stderr)
+        sitl.stop()
+        return 1
+    finally:
+        sitl_rc = sitl.stop()
+    truth = None
+    truth_path = out / "truth.npz"
+    if truth_path.is_file():
+        with np.load(truth_path) as z:
+            truth = ground_truth_metrics(core, {k: z[k] for k in z.files})
+        (out / "truth_metrics.json").write_text(json.dumps(truth, indent=2) + "\n")
+        m["ground_truth"] = truth
+        mfile = out / "metrics.json"
+        saved = json.loads(mfile.read_text())
+        saved["ground_truth"] = truth
+        mfile.write_text(json.dumps(saved, indent=2) + "\n")
+    wall = time.monotonic() - w0
+    m.setdefault("_files", [])
+    m["_files"] = m["_files"] + sorted(f for f in ("sitl.tlog", "sitl_metrics.json", "truth.npz",
+                                                   "truth_metrics.json", "sitl.log")
+                                       if (out / f).is_file())
+    print(f"offboard demo: {mode}, {wall:.1f} s wall, SITL exit {sitl_rc}")
+    print_summary(m, out, truth)
+    ok = core.exit_code == 0 and sitl_rc == 0 and truth is not None
+    if not ok and core.exit_code == 0:
+        print("offboard demo: the flight was clean but the SITL did not stop cleanly or left no "
+              "truth.npz", file=sys.stderr)
+    return 0 if ok else (core.exit_code or 1)
