@@ -373,9 +373,98 @@ class SimConfig:
 # daemon's sections and vice versa.
 
 @dataclass(frozen=True)
+class SitlHomeConfig:
+    """Where the SITL's local NED origin (and home) sits on the globe (GLOBAL_POSITION_INT)."""
+    lat_deg: float = param(47.397742, unit="deg", ge=-90.0, le=90.0, doc="PX4 SITL's default")
+    lon_deg: float = param(8.545594, unit="deg", ge=-180.0, le=180.0)
+    alt_m: float = param(488.0, unit="m", ge=-500.0, le=10000.0, doc="AMSL")
+
+
+@dataclass(frozen=True)
+class SitlPx4ParamsConfig:
+    """PX4 parameters the SITL implements, under PX4's names, with PX4's defaults. Also
+    readable and settable over the parameter protocol."""
+    COM_OF_LOSS_T: float = param(1.0, unit="s", ge=0.0, le=60.0,
+                                 doc="offboard signal timeout before the failsafe")
+    COM_OBL_RC_ACT: int = param(0, ge=0, le=7, doc="offboard-loss action with RC (0 Position: "
+                                "without RC, as in SITL, PX4 takes sitl.offboard_loss_action)")
+    COM_DISARM_LAND: float = param(2.0, unit="s", le=20.0, doc="auto-disarm after landing; <= 0 off")
+    COM_DISARM_PRFLT: float = param(10.0, unit="s", le=60.0,
+                                    doc="auto-disarm when no take-off follows arming; <= 0 off")
+    MPC_THR_HOVER: float = param(0.5, ge=0.1, le=0.8, doc="hover thrust the position loop assumes")
+    MPC_Z_V_AUTO_DN: float = param(1.5, unit="m/s", gt=0.0, le=8.0, doc="descent speed (auto)")
+    MPC_Z_V_AUTO_UP: float = param(3.0, unit="m/s", gt=0.0, le=8.0, doc="climb speed (auto)")
+    MPC_TKO_SPEED: float = param(1.5, unit="m/s", gt=0.0, le=5.0, doc="take-off climb speed")
+    MPC_LAND_SPEED: float = param(0.7, unit="m/s", gt=0.0, le=4.0, doc="final landing speed")
+    MPC_LAND_ALT1: float = param(10.0, unit="m", ge=0.0, le=122.0,
+                                 doc="below this height the descent slows down")
+    MPC_LAND_ALT2: float = param(5.0, unit="m", ge=0.0, le=122.0,
+                                 doc="below this height the descent is MPC_LAND_SPEED")
+    MPC_XY_CRUISE: float = param(5.0, unit="m/s", gt=0.0, le=20.0, doc="horizontal speed (auto)")
+    MIS_TAKEOFF_ALT: float = param(2.5, unit="m", ge=0.0, le=100.0, doc="take-off height")
+    RTL_RETURN_ALT: float = param(60.0, unit="m", ge=0.0, le=1000.0)
+    RTL_CONE_ANG: float = param(45.0, unit="deg", ge=0.0, le=90.0,
+                                doc="return height is min(RTL_RETURN_ALT, distance tan(angle))")
+    LNDMC_TRIG_TIME: float = param(1.0, unit="s", gt=0.0, le=10.0,
+                                   doc="ground contact this long = landed")
+
+    def _check(self) -> None:
+        if self.MPC_LAND_ALT2 > self.MPC_LAND_ALT1:
+            raise ConfigError("MPC_LAND_ALT2", f"must be <= MPC_LAND_ALT1 = {self.MPC_LAND_ALT1} m")
+
+
+@dataclass(frozen=True)
+class SitlNoiseConfig:
+    """Seeded sensor-noise and latency model on what the SITL reports (never on the truth it
+    flies). Standard deviations of white noise; ``delay_s`` delays every reported sample."""
+    enabled: bool = param(False)
+    seed: int = param(0, ge=0)
+    pos_std_m: Vec3 = param((0.02, 0.02, 0.03), unit="m", ge=0.0, le=10.0, doc="NED")
+    vel_std_m_s: Vec3 = param((0.03, 0.03, 0.04), unit="m/s", ge=0.0, le=10.0, doc="NED")
+    att_std_rad: float = param(0.003, unit="rad", ge=0.0, le=1.0, doc="per axis")
+    rate_std_rad_s: float = param(0.01, unit="rad/s", ge=0.0, le=10.0, doc="gyro, per axis")
+    acc_std_m_s2: float = param(0.05, unit="m/s^2", ge=0.0, le=10.0, doc="accelerometer, per axis")
+    delay_s: float = param(0.0, unit="s", ge=0.0, le=0.5, doc="reporting delay of every sample")
+
+
+@dataclass(frozen=True)
 class SitlConfig:
-    """plant-sitl: identity, ports and PX4 behaviour of the bundled SITL."""
+    """plant-sitl: identity, ports and PX4 behaviour of the bundled SITL.
+
+    Defaults are PX4 SITL instance 0. ``plant-sitl --instance N`` adds N to the offboard
+    link's two ports and to the GCS link's local port and makes the system id N + 1.
+    """
     bind_host: str = param("127.0.0.1", doc="address the SITL's UDP links bind to")
+    remote_host: str = param("127.0.0.1", doc="where it sends before a peer is heard")
+    offboard_local_port: int = param(14580, ge=1, le=65535, doc="onboard/API link, local")
+    offboard_remote_port: int = param(14540, ge=1, le=65535, doc="onboard/API link, remote")
+    gcs_local_port: int = param(18570, ge=1, le=65535, doc="GCS link, local")
+    gcs_remote_port: int = param(14550, ge=1, le=65535, doc="GCS link, remote")
+    sysid: int = param(1, ge=1, le=255, doc="MAV_SYS_ID")
+    compid: int = param(1, ge=1, le=255, doc="MAV_COMP_ID (MAVSDK needs 1 for an autopilot)")
+    initial_heading_ned_deg: float = param(0.0, unit="deg", ge=-180.0, le=360.0,
+                                           doc="heading it boots with, on the ground at home")
+    arming_refused_after_boot_s: float = param(4.0, unit="s", ge=0.0, le=600.0,
+                                               doc="arming refused this long after boot, as "
+                                                   "PX4's estimator settles")
+    offboard_loss_action: str = param("rtl", choices=("rtl", "land", "hold", "disarm"),
+                                      doc="what the offboard-loss failsafe does without RC "
+                                          "(PX4 main in SITL: Return)")
+    offboard_loss_delay_s: float = param(0.5, unit="s", ge=0.0, le=0.6,
+                                         doc="failsafe fires COM_OF_LOSS_T + this after the last "
+                                             "valid setpoint (genuine PX4 main: + 0.5 s)")
+    mode_after_boot: str = param("hold", choices=("hold", "offboard"),
+                                 doc="boot mode (PX4 SITL without RC reports Hold)")
+    status_every_s: float = param(10.0, unit="s", ge=0.0, le=3600.0,
+                                  doc="period of the counters log line (wall time); 0 = off")
+    px4: SitlPx4ParamsConfig = param(default_factory=SitlPx4ParamsConfig)
+    home: SitlHomeConfig = param(default_factory=SitlHomeConfig)
+    noise: SitlNoiseConfig = param(default_factory=SitlNoiseConfig)
+
+    def _check(self) -> None:
+        if self.offboard_local_port == self.gcs_local_port:
+            raise ConfigError("gcs_local_port", f"must differ from offboard_local_port = "
+                                                f"{self.offboard_local_port}")
 
 
 @dataclass(frozen=True)

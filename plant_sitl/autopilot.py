@@ -1,0 +1,422 @@
+"""The autopilot shell (sans-I/O, time is an argument): PX4 main's commander behaviour as the
+facts sheet (``shared/px4/INTERFACE.md`` section 13 first) describes it.
+
+* Arming: refused for ``arming_refused_after_boot_s`` after boot (PX4's estimator settling),
+  in OFFBOARD without a fresh setpoint stream, in modes that need RC (none in SITL), in
+  MISSION (no mission), RTL and LAND. Disarming: refused in the air unless forced.
+* Mode changes: while disarmed, any implemented mode is accepted. While armed, OFFBOARD needs
+  a valid setpoint younger than COM_OF_LOSS_T; manual modes are refused (no RC).
+* Offboard loss: armed in OFFBOARD with no valid setpoint for COM_OF_LOSS_T (+ the delay PX4
+  main shows, ``offboard_loss_delay_s``) -> the failsafe action (default RTL), system_status
+  CRITICAL. While a failsafe is active, mode commands redirect its action; it ends at disarm,
+  and the mode selected before it comes back (genuine PX4 main returns to OFFBOARD).
+* Land detector: ground contact for LNDMC_TRIG_TIME = landed (restarted by arming, so PX4's
+  "in air for about a second after arming" shows). Auto-disarm COM_DISARM_LAND after landing,
+  COM_DISARM_PRFLT after arming without take-off.
+* TAKEOFF, LAND, RTL and Hold are flown by the vehicle's position controller on a reference
+  that moves at PX4's speeds (MPC_TKO_SPEED, MPC_Z_V_AUTO_DN then MPC_LAND_SPEED below
+  MPC_LAND_ALT2, MPC_XY_CRUISE); after TAKEOFF the vehicle holds (AUTO.LOITER).
+
+Units and frames: the autopilot thinks in the plant's frame (ENU, metres, seconds); the
+server converts the wire before calling it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from offboard.control import AttitudeThrustCmd, RefSample
+
+from . import wire
+from .vehicle import VehicleSim
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_LANDED_STATE
+LANDED_UNDEFINED, ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 0, 1, 2, 3, 4
+# MAV_STATE
+UNINIT, STANDBY, ACTIVE, CRITICAL = 0, 3, 4, 5
+# MAV_SEVERITY
+SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+
+_FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD}
+
+
+class Event(NamedTuple):
+    t_s: float
+    severity: int
+    text: str
+
+
+class SetpointKind:
+    ATTITUDE = "attitude"
+    RATES = "rates"
+    POSITION = "position"
+
+
+@dataclass
+class Setpoint:
+    kind: str
+    att: AttitudeThrustCmd | None = None          # attitude (paper frame, thrust N)
+    rates_flu: tuple | None = None                # rates mode: body FLU rad/s (NaN = hold)
+    thrust_n: float = 0.0
+    pos_enu_m: tuple | None = None                # position mode (None entries not used)
+    vel_enu_m_s: tuple | None = None
+    yaw_enu_rad: float | None = None
+    yaw_rate_rad_s: float | None = None
+
+
+class Autopilot:
+    def __init__(self, cfg, vehicle: VehicleSim, params: dict):
+        self.cfg = cfg
+        self.sc = cfg.sitl
+        self.v = vehicle
+        self.p = params                      # live PX4 parameters (name -> value)
+        self.armed = False
+        self.user_mode = wire.HOLD if self.sc.mode_after_boot == "hold" else wire.OFFBOARD
+        self.failsafe: tuple[int, int] | None = None
+        self.last_sp_t = -math.inf           # sim time of the last valid setpoint
+        self.last_sp_stamp_ms = -1           # its time_boot_ms
+        self.sp: Setpoint | None = None
+        self.arm_t = -math.inf
+        self.taken_off = False
+        self.contact_since = 0.0
+        self.airborne_since: float | None = None
+        self.landed = True
+        self.landed_since = 0.0
+        self.events: list[Event] = []
+        self.counters = {"arm_accepted": 0, "arm_refused": 0, "disarms": 0, "auto_disarms": 0,
+                         "mode_accepted": 0, "mode_refused": 0, "failsafes": 0,
+                         "setpoints_ok": 0, "refused_setpoints": 0}
+        # auto-mode state
+        self._ref_pos = None                 # moving reference position (ENU)
+        self._ref_yaw = vehicle.x[8]
+        self._hold_ground = True             # Hold entered on the ground: stay idle
+        self._rtl_phase = None
+        self._rate_att = None                # rates mode: integrated attitude reference
+        self._mode_entered = self.user_mode
+        self._pending_tko_alt: float | None = None
+        self._takeoff_alt = params["MIS_TAKEOFF_ALT"]
+        self._rtl_alt = 0.0
+        self._enter(self.user_mode, 0.0)
+
+    # ------------------------------------------------------------------ state for the wire
+    @property
+    def nav_state(self) -> tuple[int, int]:
+        return self.failsafe if self.failsafe is not None else self.user_mode
+
+    def signal_fresh(self, t: float) -> bool:
+        return t - self.last_sp_t <= self.p["COM_OF_LOSS_T"]
+
+    def arming_check(self, t: float) -> str | None:
+        """Why arming would be refused now (None = it would be accepted)."""
+        if t < self.sc.arming_refused_after_boot_s:
+            return "Arming denied: heading estimate not stable"
+        mode = self.nav_state
+        if mode == wire.OFFBOARD and not self.signal_fresh(t):
+            return "Arming denied: no offboard signal"
+        if mode in wire.MANUAL_MODES:
+            return "Arming denied: manual control lost"
+        if mode == wire.MISSION:
+            return "Arming denied: no valid mission"
+        if mode in (wire.RTL, wire.LAND):
+            return f"Arming denied: {wire.mode_name(mode)} not armable"
+        return None
+
+    def system_status(self, t: float) -> int:
+        if self.armed:
+            return CRITICAL if self.failsafe is not None else ACTIVE
+        return STANDBY if self.arming_check(t) is None else UNINIT
+
+    def landed_state(self) -> int:
+        if not self.armed:
+            return ON_GROUND if self.v.on_ground else IN_AIR
+        if self.landed:
+            return ON_GROUND
+        mode = self.nav_state
+        if mode == wire.TAKEOFF:
+            return TAKING_OFF
+        if mode == wire.LAND or (mode == wire.RTL and self._rtl_phase == "land"):
+            return LANDING
+        return IN_AIR
+
+    def _event(self, t: float, sev: int, text: str) -> None:
+        self.events.append(Event(t, sev, text))
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, t: float, force: bool = False) -> int:
+        if self.armed:
+            return ACCEPTED
+        why = self.arming_check(t)          # PX4 main runs the checks on a forced arm too
+        if why is not None:
+            self.counters["arm_refused"] += 1
+            self._event(t, SEV_CRITICAL, why)
+            return TEMPORARILY_REJECTED
+        self.armed = True
+        self.arm_t = t
+        self.taken_off = False
+        self.landed = False                 # land detector restarts on arming
+        self.contact_since = t
+        self.counters["arm_accepted"] += 1
+        self._event(t, SEV_INFO, "Armed by external command")
+        self._enter(self.nav_state, t)
+        return ACCEPTED
+
+    def disarm(self, t: float, force: bool = False, reason: str = "external command") -> int:
+        if not self.armed:
+            return ACCEPTED
+        if not force and not (self.landed or self.v.on_ground):
+            self._event(t, SEV_CRITICAL, "Disarming denied: not landed")
+            return TEMPORARILY_REJECTED
+        self._disarm(t, reason)
+        return ACCEPTED
+
+    def _disarm(self, t: float, reason: str) -> None:
+        self.armed = False
+        self.failsafe = None
+        self.counters["disarms"] += 1
+        self.v.motors_off()
+        self._event(t, SEV_INFO, f"Disarmed by {reason}")
+        self._enter(self.nav_state, t)
+
+    def set_mode(self, t: float, mode: tuple[int, int] | None) -> int:
+        if mode is None:
+            self.counters["mode_refused"] += 1
+            self._event(t, SEV_CRITICAL, "Unsupported mode")
+            return TEMPORARILY_REJECTED
+        if self.armed:
+            why = None
+            if mode == wire.OFFBOARD and not self.signal_fresh(t):
+                why = "Switching to Offboard is currently not available: no offboard signal"
+            elif mode in wire.MANUAL_MODES:
+                why = f"Switching to {wire.mode_name(mode)} is currently not available: no RC"
+            elif mode == wire.MISSION:
+                why = "Switching to Mission is currently not available: no valid mission"
+            if why is not None:
+                self.counters["mode_refused"] += 1
+                self._event(t, SEV_CRITICAL, why)
+                return TEMPORARILY_REJECTED
+            if self.failsafe is not None:
+                if mode == wire.OFFBOARD:           # a fresh signal ends the failsafe
+                    self.failsafe = None
+                    self.user_mode = mode
+                else:
+                    self.failsafe = mode            # the user takes over the failsafe action
+                self.counters["mode_accepted"] += 1
+                self._enter(self.nav_state, t)
+                return ACCEPTED
+        self.user_mode = mode
+        self.counters["mode_accepted"] += 1
+        self._enter(self.nav_state, t)
+        return ACCEPTED
+
+    def takeoff(self, t: float, alt_m: float | None = None) -> int:
+        if alt_m is not None and math.isfinite(alt_m) and alt_m > 0.0:
+            self._pending_tko_alt = alt_m
+        result = self.set_mode(t, wire.TAKEOFF)
+        self._pending_tko_alt = None
+        return result
+
+    # ------------------------------------------------------------------ setpoints
+    def setpoint(self, t: float, sp: Setpoint, stamp_ms: int) -> None:
+        """A valid setpoint (the server validated it): proof of life, and the target in
+        OFFBOARD."""
+        self.sp = sp
+        self.last_sp_t = t
+        self.last_sp_stamp_ms = max(self.last_sp_stamp_ms, int(stamp_ms))
+        self.counters["setpoints_ok"] += 1
+        if sp.kind != SetpointKind.RATES:
+            self._rate_att = None
+
+    # ------------------------------------------------------------------ mode entry
+    def _enter(self, mode, t: float) -> None:
+        x = self.v.x
+        self._mode_entered = mode
+        self._ref_pos = (x[0], x[1], x[2])
+        self._ref_yaw = x[8]
+        self._hold_ground = self.v.on_ground
+        if mode == wire.TAKEOFF:
+            self._takeoff_alt = (self._pending_tko_alt if self._pending_tko_alt is not None
+                                 else self.p["MIS_TAKEOFF_ALT"])
+        if mode == wire.RTL:
+            self._rtl_phase = "climb"
+            d = math.hypot(x[0], x[1])
+            cone = d * math.tan(math.radians(self.p["RTL_CONE_ANG"]))
+            self._rtl_alt = max(x[2], min(self.p["RTL_RETURN_ALT"], cone))
+        else:
+            self._rtl_phase = None
+
+    # ------------------------------------------------------------------ periodic update
+    def tick(self, t: float, dt: float) -> None:
+        """Commander + navigator at the autopilot rate: land detector, auto-disarm,
+        failsafe, and the vehicle's command for the current mode."""
+        v = self.v
+        p = self.p
+        # land detector
+        if v.on_ground:
+            self.airborne_since = None
+            if not self.landed and t - self.contact_since >= p["LNDMC_TRIG_TIME"]:
+                self.landed = True
+                self.landed_since = t
+        else:
+            self.contact_since = t
+            if self.airborne_since is None:
+                self.airborne_since = t
+            if self.landed:
+                self.landed = False
+            if self.armed and not self.taken_off and t - self.airborne_since >= 0.1:
+                self.taken_off = True
+        if self.armed:
+            # auto-disarm
+            if not self.taken_off and p["COM_DISARM_PRFLT"] > 0 \
+                    and t - self.arm_t >= p["COM_DISARM_PRFLT"] and v.on_ground:
+                self.counters["auto_disarms"] += 1
+                self._disarm(t, "auto-disarm: no take-off")
+            elif self.taken_off and self.landed and p["COM_DISARM_LAND"] > 0 \
+                    and t - self.landed_since >= p["COM_DISARM_LAND"]:
+                self.counters["auto_disarms"] += 1
+                self._disarm(t, "auto-disarm: landed")
+        if self.armed and self.failsafe is None and self.user_mode == wire.OFFBOARD \
+                and t - self.last_sp_t > p["COM_OF_LOSS_T"] + self.sc.offboard_loss_delay_s:
+            self.counters["failsafes"] += 1
+            self._event(t, SEV_CRITICAL, "Failsafe activated: no offboard signal")
+            act = self.sc.offboard_loss_action
+            if act == "disarm":
+                self._disarm(t, "failsafe")
+            else:
+                self.failsafe = _FAILSAFE_MODE[act]
+                self._enter(self.failsafe, t)
+        if not self.armed:
+            v.motors_off()
+            return
+        mode = self.nav_state
+        if mode == wire.OFFBOARD:
+            self._fly_offboard(t, dt)
+        elif mode == wire.TAKEOFF:
+            self._fly_takeoff(t, dt)
+        elif mode == wire.LAND:
+            self._fly_land(t, dt)
+        elif mode == wire.RTL:
+            self._fly_rtl(t, dt)
+        else:                                   # Hold (and anything else: hold position)
+            self._fly_hold(t, dt)
+
+    # ------------------------------------------------------------------ flying the modes
+    def _ref(self, pos, vel=(0.0, 0.0, 0.0), yaw=None, yaw_rate=0.0) -> RefSample:
+        return RefSample(tuple(pos), tuple(vel), (0.0, 0.0, 0.0),
+                         self._ref_yaw if yaw is None else yaw, yaw_rate)
+
+    def _idle(self) -> None:
+        self.v.motors_off()
+
+    def _fly_hold(self, t, dt) -> None:
+        if self._hold_ground and self.v.on_ground:
+            self._idle()
+            return
+        self._hold_ground = False
+        self.v.set_position_ref(self._ref(self._ref_pos))
+
+    def _move_ref(self, target, speed, dt):
+        """Move the reference towards ``target`` at ``speed``; returns (pos, vel, arrived)."""
+        r = self._ref_pos
+        d = [target[i] - r[i] for i in range(3)]
+        n = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+        step = speed * dt
+        if n <= step or n == 0.0:
+            self._ref_pos = tuple(target)
+            return self._ref_pos, (0.0, 0.0, 0.0), True
+        u = [c / n for c in d]
+        self._ref_pos = tuple(r[i] + u[i] * step for i in range(3))
+        return self._ref_pos, tuple(u[i] * speed for i in range(3)), False
+
+    def _fly_takeoff(self, t, dt) -> None:
+        x = self.v.x
+        target = (self._ref_pos[0], self._ref_pos[1], self._takeoff_alt)
+        pos, vel, arrived = self._move_ref(target, self.p["MPC_TKO_SPEED"], dt)
+        self.v.set_position_ref(self._ref(pos, vel))
+        if arrived and abs(x[2] - self._takeoff_alt) < 0.2:
+            self._event(t, SEV_INFO, "Takeoff complete, holding")
+            if self.failsafe is None:
+                self.user_mode = wire.HOLD
+            else:
+                self.failsafe = wire.HOLD
+            self._enter(wire.HOLD, t)
+            self._hold_ground = False
+
+    def _descent_speed(self, h: float) -> float:
+        p = self.p
+        fast, slow = p["MPC_Z_V_AUTO_DN"], p["MPC_LAND_SPEED"]
+        a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
+        if h <= a2:
+            return slow
+        if h >= a1 or a1 <= a2:
+            return fast
+        return slow + (fast - slow) * (h - a2) / (a1 - a2)
+
+    def _fly_land(self, t, dt) -> None:
+        if self.landed or (self._hold_ground and self.v.on_ground):
+            self._idle()
+            return
+        self._hold_ground = False
+        h = max(self.v.x[2], 0.0)
+        vdn = self._descent_speed(h)
+        r = self._ref_pos
+        # the reference keeps going down (below the ground too), so touchdown is firm
+        self._ref_pos = (r[0], r[1], max(r[2] - vdn * dt, -1.0))
+        self.v.set_position_ref(self._ref(self._ref_pos, (0.0, 0.0, -vdn)))
+
+    def _fly_rtl(self, t, dt) -> None:
+        if self._rtl_phase == "land":
+            self._fly_land(t, dt)
+            return
+        if self._hold_ground and self.v.on_ground:
+            self._idle()
+            return
+        self._hold_ground = False
+        r = self._ref_pos
+        if self._rtl_phase == "climb":
+            pos, vel, arrived = self._move_ref((r[0], r[1], self._rtl_alt), self.p["MPC_Z_V_AUTO_UP"], dt)
+            if arrived:
+                self._rtl_phase = "return"
+        elif self._rtl_phase == "return":
+            pos, vel, arrived = self._move_ref((0.0, 0.0, self._rtl_alt), self.p["MPC_XY_CRUISE"], dt)
+            if arrived:
+                self._rtl_phase = "land"
+        else:
+            pos, vel = r, (0.0, 0.0, 0.0)
+        self.v.set_position_ref(self._ref(pos, vel))
+
+    def _fly_offboard(self, t, dt) -> None:
+        sp = self.sp
+        x = self.v.x
+        if sp is None:                      # cannot happen armed (arming needs a signal)
+            self._fly_hold(t, dt)
+            return
+        if sp.kind == SetpointKind.ATTITUDE:
+            self.v.set_attitude(sp.att)
+        elif sp.kind == SetpointKind.RATES:
+            if self._rate_att is None:
+                self._rate_att = (x[6], x[7], x[8])
+            e = self._rate_att
+            w = tuple(0.0 if not math.isfinite(c) else c for c in sp.rates_flu)
+            er = wire.euler_rates_from_body_rates_flu(e, w)
+            self._rate_att = (max(-1.2, min(1.2, e[0] + er[0] * dt)),
+                              max(-1.2, min(1.2, e[1] + er[1] * dt)), e[2] + er[2] * dt)
+            self.v.set_attitude(AttitudeThrustCmd(self._rate_att[0], self._rate_att[1],
+                                                  self._rate_att[2], sp.thrust_n, er[2]))
+        else:
+            pos = sp.pos_enu_m
+            vel = sp.vel_enu_m_s
+            if pos is None:
+                # velocity control: the reference position follows the vehicle
+                pos = (x[0], x[1], x[2])
+            if vel is None:
+                vel = (0.0, 0.0, 0.0)
+            if sp.yaw_enu_rad is not None:
+                self._ref_yaw = sp.yaw_enu_rad
+            yr = sp.yaw_rate_rad_s or 0.0
+            if sp.yaw_enu_rad is None and yr:
+                self._ref_yaw = wire.wrap_pi(self._ref_yaw + yr * dt)
+            self.v.set_position_ref(self._ref(pos, vel, self._ref_yaw, yr))

@@ -1,0 +1,38 @@
+"""The simulation clock: an integer count of plant steps. Every timestamp the SITL puts on the
+wire (time_boot_ms, time_usec, TIMESYNC ns) and every timeout it applies derive from it, so a
+run at ``--speed K`` or in lockstep behaves as at real time, only faster or slower."""
+
+from __future__ import annotations
+
+
+class SimClock:
+    """Simulation time since boot, advanced one plant step at a time."""
+
+    def __init__(self, plant_rate_hz: float):
+        if plant_rate_hz <= 0:
+            raise ValueError("plant_rate_hz must be > 0")
+        self.rate_hz = float(plant_rate_hz)
+        self.dt_s = 1.0 / self.rate_hz
+        self.dt_us = max(1, int(round(1e6 / self.rate_hz)))
+        self.k = 0
+
+    def advance(self, steps: int = 1) -> None:
+        if steps < 0:
+            raise ValueError("a clock does not go backwards")
+        self.k += steps
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.dt_s
+
+    @property
+    def t_us(self) -> int:
+        return int(round(self.k * 1e6 / self.rate_hz))
+
+    @property
+    def time_boot_ms(self) -> int:
+        return self.t_us // 1000
+
+    def now(self) -> float:
+        """Clock protocol (offboard.transport.clock): simulation seconds."""
+        return self.t_s

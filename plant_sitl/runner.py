@@ -1,0 +1,258 @@
+"""The asyncio shell around :class:`plant_sitl.server.SitlServer`: sockets, pacing, logs.
+
+Pacing. Simulation time follows ``speed`` x wall time on an absolute schedule (drift
+correction: the target is always ``sim0 + speed (wall - wall0)``, never a sum of sleeps).
+Each wake-up steps the plant up to the target and sends what fell due; a wake-up that finds
+the simulation more than ``OVERRUN_S`` of simulation time behind counts an overrun, and a
+backlog beyond ``REBASE_S`` is dropped (the schedule is rebased; ``rebases`` counts it).
+
+Lockstep (``--lockstep``). After publishing the LOCAL_POSITION_NED sample for simulation time
+t on the offboard link, the SITL waits for a valid setpoint stamped with time_boot_ms >= t,
+but only while valid setpoints have arrived within the last COM_OF_LOSS_T of simulation time,
+and never longer than ``LOCKSTEP_WAIT_S`` of wall time. While it is locked it does not pace
+(it runs as fast as the setpoints come); otherwise it runs free at ``speed``, so silence still
+leads to the failsafe.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from offboard.transport.clock import MonotonicClock
+from offboard.transport.endpoint import DatagramEndpoint
+from offboard.transport.tlog import TlogWriter
+
+from .server import SitlServer
+
+LOCKSTEP_WAIT_S = 0.2
+OVERRUN_S = 0.02
+REBASE_S = 0.5
+MAX_SLEEP_S = 0.01
+MIN_SLEEP_S = 0.001
+
+
+class SitlRunner:
+    def __init__(self, cfg, *, speed: float = 1.0, lockstep: bool = False,
+                 log_dir: str | Path | None = None, signing_key: bytes | None = None,
+                 require_signing: bool = False, log: Callable[[str], None] | None = None):
+        if not (speed > 0 and math.isfinite(speed)):
+            raise ValueError("speed must be > 0")
+        self.cfg = cfg
+        self.speed = float(speed)
+        self.lockstep = lockstep
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.wall = MonotonicClock()
+        self.tlog: TlogWriter | None = None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
+        self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
+                                 packet_log=self._log_packet if self.tlog else None)
+        if signing_key is not None:
+            for link in self.server.links.values():
+                link.codec.setup_signing(signing_key, now_us=self.wall.wall_us(),
+                                         require_signing=require_signing)
+        self.endpoints: dict[str, DatagramEndpoint] = {}
+        self.stats = {"overruns": 0, "rebases": 0, "rebased_s": 0.0, "wakeups": 0,
+                      "lockstep_waits": 0, "lockstep_timeouts": 0, "lockstep_wait_wall_s": 0.0,
+                      "sent_datagrams": 0, "send_errors": 0}
+        self._want_ms: int | None = None
+        self._sp_event: asyncio.Event | None = None
+        self._stop: asyncio.Event | None = None
+        self.wall_start = 0.0
+        self.wall_end = 0.0
+        self.cpu_start = 0.0
+        self.cpu_end = 0.0
+
+    # ------------------------------------------------------------------ I/O glue
+    def _log_packet(self, direction: str, link: str, frame: bytes) -> None:
+        self.tlog.write(self.wall.wall_us(), frame)
+
+    def _on_datagram(self, link: str):
+        def cb(data: bytes, addr, t: float) -> None:
+            self.server.receive(link, data)
+            self._flush()
+            if self._want_ms is not None and self.server.ap.last_sp_stamp_ms >= self._want_ms:
+                self._sp_event.set()
+        return cb
+
+    def _flush(self) -> None:
+        for link, buf in self.server.pop_out():
+            ep = self.endpoints.get(link)
+            if ep is not None and ep.sendto(buf):
+                self.stats["sent_datagrams"] += 1
+            else:
+                self.stats["send_errors"] += 1
+
+    async def open(self) -> None:
+        sc = self.cfg.sitl
+        for link, lport, rport in (("offboard", sc.offboard_local_port, sc.offboard_remote_port),
+                                   ("gcs", sc.gcs_local_port, sc.gcs_remote_port)):
+            self.endpoints[link] = await DatagramEndpoint.open(
+                (sc.bind_host, lport), self._on_datagram(link), self.wall.now,
+                remote=(sc.remote_host, rport), adopt_peer=True)
+
+    def ready_line(self) -> str:
+        sc = self.cfg.sitl
+        o = self.endpoints["offboard"].local
+        g = self.endpoints["gcs"].local
+        return (f"plant-sitl ready: sysid={sc.sysid} offboard={o[0]}:{o[1]}->{sc.remote_host}:"
+                f"{sc.offboard_remote_port} gcs={g[0]}:{g[1]}->{sc.remote_host}:{sc.gcs_remote_port}")
+
+    def stop(self) -> None:
+        if self._stop is not None:
+            self._stop.set()
+
+    # ------------------------------------------------------------------ the loop
+    async def run(self, ready: Callable[[str], None] | None = None,
+                  until_sim_s: float | None = None) -> None:
+        self._stop = asyncio.Event()
+        self._sp_event = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        await self.open()
+        if ready is not None:
+            ready(self.ready_line())
+        srv = self.server
+        self.wall_start = loop.time()
+        self.cpu_start = time.process_time()
+        wall0, sim0 = self.wall_start, srv.t_s
+        next_status = self.wall_start + self.cfg.sitl.status_every_s
+        try:
+            while not self._stop.is_set():
+                if until_sim_s is not None and srv.t_s >= until_sim_s:
+                    break
+                self.stats["wakeups"] += 1
+                now = loop.time()
+                target = sim0 + (now - wall0) * self.speed
+                locked = False
+                n = 0
+                while True:
+                    engaged = self.lockstep and srv.lockstep_engaged()
+                    if not engaged and srv.t_s >= target:
+                        break
+                    if until_sim_s is not None and srv.t_s >= until_sim_s:
+                        break
+                    srv.step()
+                    n += 1
+                    if engaged and srv.pos_sample_ms is not None:
+                        locked = True
+                        await self._lockstep_wait(srv.pos_sample_ms)
+                        if self._stop.is_set():
+                            break
+                    elif engaged and n % 200 == 0:
+                        self._flush()
+                        await asyncio.sleep(0)      # let datagrams and signals in
+                self._flush()
+                if self.cfg.sitl.status_every_s > 0 and loop.time() >= next_status:
+                    next_status = loop.time() + self.cfg.sitl.status_every_s
+                    self.log("plant-sitl status: " + self.status_line())
+                if locked:
+                    # after running locked, resume free-running pacing from here
+                    wall0, sim0 = loop.time(), srv.t_s
+                    continue
+                behind = target - srv.t_s
+                if behind > OVERRUN_S:
+                    self.stats["overruns"] += 1
+                if behind > REBASE_S:
+                    self.stats["rebases"] += 1
+                    self.stats["rebased_s"] += behind
+                    wall0, sim0 = loop.time(), srv.t_s
+                nd = srv._next_due / 1e6 - srv.t_s
+                sleep = min(MAX_SLEEP_S, max(MIN_SLEEP_S, nd / self.speed))
+                try:
+                    await asyncio.wait_for(self._stop.wait(), sleep)
+                except asyncio.TimeoutError:
+                    pass
+        finally:
+            self.wall_end = loop.time()
+            self.cpu_end = time.process_time()
+            self._flush()
+            for ep in self.endpoints.values():
+                ep.close()
+
+    async def _lockstep_wait(self, ms: int) -> None:
+        srv = self.server
+        self._flush()
+        if srv.ap.last_sp_stamp_ms >= ms:
+            return
+        self.stats["lockstep_waits"] += 1
+        self._want_ms = ms
+        self._sp_event.clear()
+        t0 = time.monotonic()
+        try:
+            await asyncio.wait_for(self._sp_event.wait(), LOCKSTEP_WAIT_S)
+        except asyncio.TimeoutError:
+            self.stats["lockstep_timeouts"] += 1
+        finally:
+            self._want_ms = None
+            self.stats["lockstep_wait_wall_s"] += time.monotonic() - t0
+
+    # ------------------------------------------------------------------ reporting
+    def timing(self) -> dict:
+        wall = max(self.wall_end - self.wall_start, 1e-9)
+        return {"wall_s": wall, "sim_s": self.server.t_s, "speed_achieved": self.server.t_s / wall,
+                "cpu_s": self.cpu_end - self.cpu_start,
+                "cpu_fraction_of_one_core": (self.cpu_end - self.cpu_start) / wall,
+                **self.stats}
+
+    def status_line(self) -> str:
+        s = self.stats
+        return (self.server.counters_line()
+                + f" | overruns={s['overruns']} rebases={s['rebases']} "
+                  f"lockstep_waits={s['lockstep_waits']} lockstep_timeouts={s['lockstep_timeouts']}")
+
+    def write_logs(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.log_dir is None:
+            return
+        m = self.server.metrics()
+        m["timing"] = self.timing()
+        (self.log_dir / "sitl_metrics.json").write_text(json.dumps(m, indent=1, default=_json))
+        tr = self.server.truth
+        np.savez(self.log_dir / "truth.npz",
+                 t_s=np.asarray(tr["t_s"], dtype=float),
+                 time_boot_ms=np.asarray(tr["time_boot_ms"], dtype=np.int64),
+                 pos_ned_m=np.asarray(tr["pos_ned_m"], dtype=float).reshape(-1, 3),
+                 vel_ned_m_s=np.asarray(tr["vel_ned_m_s"], dtype=float).reshape(-1, 3),
+                 q_ned_frd=np.asarray(tr["q_ned_frd"], dtype=float).reshape(-1, 4),
+                 armed=np.asarray(tr["armed"], dtype=bool),
+                 nav_state=np.asarray(tr["nav_state"], dtype=np.int64))
+
+
+def _json(o):
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return str(o)
+
+
+def run_blocking(runner: SitlRunner, out=None) -> int:
+    """Run until SIGINT/SIGTERM; print the ready line, then counters on exit. Returns 0."""
+    out = out or sys.stdout
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, runner.stop)
+
+        def ready(line):
+            print(line, file=out, flush=True)
+        await runner.run(ready)
+
+    asyncio.run(main())
+    runner.write_logs()
+    t = runner.timing()
+    print(f"plant-sitl stopped: sim={t['sim_s']:.3f}s wall={t['wall_s']:.3f}s "
+          f"speed={t['speed_achieved']:.3f} cpu={100 * t['cpu_fraction_of_one_core']:.1f}% | "
+          + runner.status_line(), file=out, flush=True)
+    return 0

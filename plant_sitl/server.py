@@ -1,0 +1,759 @@
+"""The SITL's MAVLink side, sans-I/O: datagrams and simulation time in, datagrams out.
+
+:class:`SitlServer` owns the simulated vehicle, the autopilot shell and one MAVLink endpoint
+(:class:`offboard.transport.codec.MavCodec`, so one sequence counter) per link:
+
+* ``offboard`` - PX4's onboard/API link (14580 -> 14540), MAVLINK_MODE_ONBOARD stream rates;
+* ``gcs``      - PX4's GCS link (18570 -> 14550), normal-mode rates as raised by PX4's SITL
+  startup script.
+
+``receive(link, datagram)`` handles one datagram at the current simulation time (each
+datagram is parsed on its own; every byte lands in the link's counters). ``step()`` advances
+one plant step and queues what falls due (streams, ACKs, STATUSTEXT); ``pop_out()`` hands the
+queued ``(link, datagram)`` pairs to whoever owns the sockets. Nothing here reads a clock or
+touches a socket: the runner (``runner.py``) and the tests drive it.
+
+Timestamps on the wire (time_boot_ms, time_usec, TIMESYNC ns) are the simulation's clock;
+SYSTEM_TIME.time_unix_usec is ``unix_epoch_us`` (the wall clock at boot) plus simulation time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import struct
+import zlib
+from typing import Callable, Iterable
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from offboard.control import AttitudeThrustCmd
+from offboard.transport.codec import MavCodec
+
+from . import wire
+from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot,
+                        Setpoint, SetpointKind)
+from .clock import SimClock
+from .noise import TelemetryModel
+from .vehicle import VehicleSim
+
+M = mavlink2
+NAN = float("nan")
+
+# message ids
+HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING = 0, 1, 2, 4
+ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
+VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED = 74, 83, 85
+HIGHRES_IMU, TIMESYNC, ALTITUDE, BATTERY_STATUS = 105, 111, 141, 147
+AUTOPILOT_VERSION, HOME_POSITION, EXTENDED_SYS_STATE, ODOMETRY = 148, 242, 245, 331
+
+# default rates (Hz) of PX4's MAVLINK_MODE_ONBOARD (mavlink_main.cpp) for what we implement
+ONBOARD_RATES_HZ = {
+    HEARTBEAT: 1.0, SYS_STATUS: 5.0, SYSTEM_TIME: 1.0, PING: 1.0, ATTITUDE: 100.0,
+    ATTITUDE_QUATERNION: 50.0, LOCAL_POSITION_NED: 30.0, GLOBAL_POSITION_INT: 50.0,
+    VFR_HUD: 10.0, ATTITUDE_TARGET: 10.0, POSITION_TARGET_LOCAL_NED: 10.0, HIGHRES_IMU: 50.0,
+    TIMESYNC: 10.0, ALTITUDE: 10.0, BATTERY_STATUS: 0.5, HOME_POSITION: 0.5,
+    EXTENDED_SYS_STATE: 5.0, ODOMETRY: 30.0,
+}
+# the GCS link (normal mode; px4-rc.mavlink raises the position/attitude streams to 50 Hz)
+GCS_RATES_HZ = {
+    HEARTBEAT: 1.0, SYS_STATUS: 1.0, SYSTEM_TIME: 1.0, ATTITUDE: 50.0, ATTITUDE_QUATERNION: 50.0,
+    LOCAL_POSITION_NED: 50.0, GLOBAL_POSITION_INT: 50.0, VFR_HUD: 4.0, ATTITUDE_TARGET: 50.0,
+    POSITION_TARGET_LOCAL_NED: 50.0, ALTITUDE: 1.0, BATTERY_STATUS: 0.5, HOME_POSITION: 0.5,
+    EXTENDED_SYS_STATE: 1.0,
+}
+STREAMABLE = frozenset(ONBOARD_RATES_HZ) | {HIGHRES_IMU, TIMESYNC, ODOMETRY}
+REQUESTABLE = STREAMABLE | {AUTOPILOT_VERSION}
+
+# MAV_PROTOCOL_CAPABILITY bits the SITL really implements
+CAPABILITIES = (2        # PARAM_FLOAT
+                | 8      # COMMAND_INT
+                | 16     # PARAM_ENCODE_BYTEWISE
+                | 64     # SET_ATTITUDE_TARGET
+                | 128    # SET_POSITION_TARGET_LOCAL_NED
+                | 2048   # FLIGHT_TERMINATION
+                | 8192)  # MAVLINK2
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0     # 0.1.0, type dev
+
+# SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude stab., yaw,
+# altitude control, xy control, motor outputs, AHRS, pre-arm check
+_SENSORS = 1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 0x200000
+_PREARM = 0x10000000
+
+# MAV_CMD
+CMD_NAV_RTL, CMD_NAV_LAND, CMD_NAV_TAKEOFF = 20, 21, 22
+CMD_DO_SET_MODE, CMD_DO_FLIGHTTERMINATION, CMD_DO_REPOSITION = 176, 185, 192
+CMD_ARM_DISARM, CMD_GET_HOME_POSITION = 400, 410
+CMD_GET_MESSAGE_INTERVAL, CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE = 510, 511, 512
+CMD_REQUEST_PROTOCOL_VERSION, CMD_REQUEST_AUTOPILOT_CAPABILITIES = 519, 520
+FORCE_MAGIC = 21196
+_BROADCAST_OK = {CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_PROTOCOL_VERSION}
+
+# PX4 accepts these unsigned even when signing is required
+_EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
+_EARTH_RADIUS_M = 6371000.0
+
+
+def _f(x) -> bool:
+    return isinstance(x, float) and math.isfinite(x) or isinstance(x, int)
+
+
+class Link:
+    def __init__(self, name: str, codec: MavCodec, default_rates_hz: dict[int, float]):
+        self.name = name
+        self.codec = codec
+        self.default_interval_us = {mid: int(round(1e6 / hz)) for mid, hz in default_rates_hz.items()}
+        self.interval_us: dict[int, int] = dict(self.default_interval_us)
+        self.next_us: dict[int, int] = {mid: 0 for mid in self.interval_us}
+        self.out: list[bytes] = []
+        self.peer_ids: tuple[int, int] | None = None
+
+    def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
+        if interval_us is None:
+            self.interval_us.pop(mid, None)
+            self.next_us.pop(mid, None)
+        else:
+            self.interval_us[mid] = interval_us
+            self.next_us[mid] = now_us + interval_us if mid in self.next_us else now_us
+
+
+class ParamTable:
+    """The SITL's parameters (PX4 names), INT32 values byte-wise in the float field."""
+    INT32, REAL32 = 6, 9
+
+    def __init__(self, server: "SitlServer"):
+        cfg = server.cfg
+        self.server = server
+        self.values: dict = {}
+        self.types: dict = {}
+        self.bounds: dict = {}
+        self.readonly: set = set()
+        for f in dataclasses.fields(cfg.sitl.px4):
+            v = getattr(cfg.sitl.px4, f.name)
+            self._add(f.name, v, self.INT32 if isinstance(v, int) else self.REAL32,
+                      (f.metadata.get("ge"), f.metadata.get("gt"), f.metadata.get("le"),
+                       f.metadata.get("lt")))
+        for name, v in (("MAV_SYS_ID", server.sysid), ("MAV_COMP_ID", server.compid),
+                        ("MAV_TYPE", 2), ("COM_RC_IN_MODE", 4), ("NAV_DLL_ACT", 0)):
+            self._add(name, v, self.INT32, (None,) * 4)
+            self.readonly.add(name)
+        ac = cfg.attitude_controller
+        axes = "RPY"
+        for key in ("alpha", "beta", "c1", "c2"):
+            for i, ax in enumerate(axes):
+                self._add(f"ATC_{key.upper()}_{ax}", float(getattr(ac, key)[i]), self.REAL32,
+                          (None, 0.0, 1.0 if key == "beta" else 1e5, None) if key != "c2"
+                          else (0.0, None, 1e5, None))
+        self._add("ATC_EPS", float(ac.eps), self.REAL32, (None, 0.0, 100.0, None))
+        self._add("ATC_RBF_GAMMA", float(ac.rbf.gamma), self.REAL32, (0.0, None, 1e6, None))
+        self.names = list(self.values)
+
+    def _add(self, name, value, ptype, bounds) -> None:
+        assert len(name) <= 16, name
+        self.values[name] = value
+        self.types[name] = ptype
+        self.bounds[name] = bounds
+
+    def wire_value(self, name: str) -> float:
+        v = self.values[name]
+        if self.types[name] == self.INT32:
+            return struct.unpack("<f", struct.pack("<i", int(v)))[0]
+        return float(v)
+
+    def from_wire(self, name: str, value: float, ptype: int):
+        if self.types[name] == self.INT32:
+            if ptype in (1, 2, 3, 4, 5, 6):        # integer types, byte-wise
+                return struct.unpack("<i", struct.pack("<f", value))[0]
+            return int(round(value)) if math.isfinite(value) else None
+        return float(value)
+
+    def set(self, name: str, value) -> bool:
+        if value is None or name in self.readonly:
+            return False
+        if isinstance(value, float) and not math.isfinite(value):
+            return False
+        ge, gt, le, lt = self.bounds[name]
+        if (ge is not None and value < ge) or (gt is not None and value <= gt) \
+                or (le is not None and value > le) or (lt is not None and value >= lt):
+            return False
+        self.values[name] = value
+        if name.startswith("ATC_"):
+            self.server._apply_attitude_gains()
+        return True
+
+    def hash_check(self) -> int:
+        h = 0
+        for n in self.names:
+            h = zlib.crc32(n.encode() + struct.pack("<f", self.wire_value(n)), h)
+        return struct.unpack("<i", struct.pack("<I", h))[0]
+
+
+class SitlServer:
+    LINKS = ("offboard", "gcs")
+
+    def __init__(self, cfg, *, unix_epoch_us: int = 1_700_000_000_000_000,
+                 packet_log: Callable[[str, str, bytes], None] | None = None):
+        self.cfg = cfg
+        sc = cfg.sitl
+        self.sysid = sc.sysid
+        self.compid = sc.compid
+        self.unix_epoch_us = int(unix_epoch_us)
+        self.packet_log = packet_log            # (direction 'in'/'out', link, frame bytes)
+        self.clock = SimClock(cfg.sim.plant_rate_hz)
+        yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(sc.initial_heading_ned_deg))
+        self.vehicle = VehicleSim(cfg, yaw0)
+        self.params = ParamTable(self)
+        self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self.links = {
+            "offboard": Link("offboard", MavCodec(self.sysid, self.compid), ONBOARD_RATES_HZ),
+            "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ),
+        }
+        self.ap_every = max(1, int(round(cfg.sim.plant_rate_hz / 100.0)))
+        self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
+        self.counters = {"refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
+                         "commands": 0, "unsupported_commands": 0, "param_sets": 0,
+                         "statustexts": 0, "pings_answered": 0, "timesync_answered": 0}
+        self.refused_reasons: dict[str, int] = {}
+        self.ignored_by_id: dict[int, int] = {}
+        self.pos_sample_ms: int | None = None     # set when the offboard link published a position
+        self.truth: dict[str, list] = {k: [] for k in ("t_s", "time_boot_ms", "pos_ned_m",
+                                                      "vel_ned_m_s", "q_ned_frd", "armed",
+                                                      "nav_state")}
+        self._ping_seq = 0
+        self._snap_k = -1
+        self._snap = None
+        self._next_due = 0
+        self._ev_sent = 0
+        self._att_target_mask = 0b111
+
+    # ------------------------------------------------------------------ time
+    @property
+    def t_s(self) -> float:
+        return self.clock.t_s
+
+    @property
+    def time_boot_ms(self) -> int:
+        return self.clock.time_boot_ms
+
+    # ------------------------------------------------------------------ output
+    def _send(self, link: Link, msg) -> None:
+        buf = link.codec.encode(msg)
+        link.out.append(buf)
+        if self.packet_log is not None:
+            self.packet_log("out", link.name, buf)
+
+    def _send_all(self, msg_factory) -> None:
+        for link in self.links.values():
+            self._send(link, msg_factory(link.codec.mav))
+
+    def pop_out(self) -> list[tuple[str, bytes]]:
+        out = []
+        for link in self.links.values():
+            if link.out:
+                out.extend((link.name, b) for b in link.out)
+                link.out.clear()
+        return out
+
+    # ------------------------------------------------------------------ stepping
+    def step(self) -> None:
+        """One plant step; then whatever falls due at the new simulation time."""
+        k = self.clock.k
+        if k % self.ap_every == 0:
+            self.ap.tick(self.clock.t_s, self.ap_every * self.clock.dt_s)
+        self.vehicle.step()
+        self.clock.advance()
+        self.telemetry.record(self.clock.k, self.vehicle)
+        self.pos_sample_ms = None
+        if len(self.ap.events) > self._ev_sent:
+            self._flush_events()
+        if self.clock.t_us >= self._next_due:
+            self._emit_streams()
+
+    def run_steps(self, n: int) -> None:
+        for _ in range(n):
+            self.step()
+
+    def run_until(self, t_s: float) -> None:
+        while self.clock.t_s < t_s - 1e-12:
+            self.step()
+
+    def _flush_events(self) -> None:
+        for ev in self.ap.events[self._ev_sent:]:
+            text = ev.text.encode()[:50]
+            self.counters["statustexts"] += 1
+            self._send_all(lambda mav: mav.statustext_encode(ev.severity, text))
+        self._ev_sent = len(self.ap.events)
+
+    def _emit_streams(self) -> None:
+        now = self.clock.t_us
+        nxt = math.inf
+        for link in self.links.values():
+            due = link.next_us
+            for mid, t_next in due.items():
+                if t_next <= now:
+                    iv = link.interval_us[mid]
+                    # drift-free schedule; skip missed periods instead of bursting
+                    t_next += iv
+                    if t_next <= now:
+                        t_next = now + iv
+                    due[mid] = t_next
+                    self._send(link, self._build(mid, link))
+                    if mid == LOCAL_POSITION_NED and link.name == "offboard":
+                        self.pos_sample_ms = self.clock.time_boot_ms
+                        self._record_truth()
+                if t_next < nxt:
+                    nxt = t_next
+        self._next_due = nxt
+
+    def _reschedule(self) -> None:
+        self._next_due = min((t for link in self.links.values() for t in link.next_us.values()),
+                             default=math.inf)
+
+    # ------------------------------------------------------------------ telemetry
+    def snapshot(self):
+        k = self.clock.k
+        if self._snap_k != k:
+            self._snap = self.telemetry.sample(k)
+            self._snap_k = k
+        return self._snap
+
+    def _record_truth(self) -> None:
+        v = self.vehicle
+        x = v.x
+        tr = self.truth
+        tr["t_s"].append(self.clock.t_s)
+        tr["time_boot_ms"].append(self.clock.time_boot_ms)
+        tr["pos_ned_m"].append((x[1], x[0], -x[2]))
+        tr["vel_ned_m_s"].append((x[4], x[3], -x[5]))
+        tr["q_ned_frd"].append(wire.q_ned_frd_from_euler_enu(x[6], x[7], x[8]))
+        tr["armed"].append(self.ap.armed)
+        tr["nav_state"].append(wire.custom_mode_of(self.ap.nav_state))
+
+    def _build(self, mid: int, link: Link):
+        mav = link.codec.mav
+        ms = self.clock.time_boot_ms
+        us = self.clock.t_us
+        ap = self.ap
+        if mid == HEARTBEAT:
+            mode = ap.nav_state
+            return mav.heartbeat_encode(2, 12, wire.base_mode_of(mode, ap.armed),
+                                        wire.custom_mode_of(mode), ap.system_status(self.t_s), 3)
+        if mid == SYS_STATUS:
+            health = _SENSORS | (_PREARM if ap.arming_check(self.t_s) is None else 0)
+            return mav.sys_status_encode(_SENSORS | _PREARM, _SENSORS | _PREARM, health, 150,
+                                         16200, -1, 100, 0, 0, 0, 0, 0, 0)
+        if mid == SYSTEM_TIME:
+            return mav.system_time_encode(self.unix_epoch_us + us, ms)
+        if mid == PING:
+            self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+            return mav.ping_encode(us, self._ping_seq, 0, 0)
+        if mid == TIMESYNC:
+            return mav.timesync_encode(0, us * 1000)
+        if mid == BATTERY_STATUS:
+            return mav.battery_status_encode(0, 1, 3, 2500, [4050, 4050, 4050, 4050] + [65535] * 6,
+                                             -1, -1, -1, 100)
+        if mid == HOME_POSITION:
+            h = self.cfg.sitl.home
+            return mav.home_position_encode(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)),
+                                            int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
+                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
+        if mid == EXTENDED_SYS_STATE:
+            return mav.extended_sys_state_encode(0, ap.landed_state())
+        if mid == ATTITUDE_TARGET:
+            c = self.vehicle.att_cmd
+            q = wire.q_ned_frd_from_euler_enu(c.roll_rad, c.pitch_rad, c.yaw_rad)
+            thr = wire.norm_from_thrust_n(c.thrust_n, self.cfg.plant)
+            return mav.attitude_target_encode(ms, 0b111 if True else 0, q, 0.0, 0.0,
+                                              -c.yaw_rate_rad_s, thr)
+        if mid == POSITION_TARGET_LOCAL_NED:
+            r = self.vehicle.pos_ref
+            if self.vehicle.source == "position" and r is not None:
+                p = wire.ned_from_enu(r.pos_enu_m)
+                vv = wire.ned_from_enu(r.vel_enu_m_s)
+                return mav.position_target_local_ned_encode(
+                    ms, 1, 0b0000_1001_1100_0000, p[0], p[1], p[2], vv[0], vv[1], vv[2],
+                    NAN, NAN, NAN, wire.yaw_ned_from_yaw_enu(r.yaw_rad), NAN)
+            return mav.position_target_local_ned_encode(ms, 1, 0x0DFF, NAN, NAN, NAN, NAN, NAN,
+                                                        NAN, NAN, NAN, NAN, NAN, NAN)
+        s = self.snapshot()
+        if mid == ATTITUDE:
+            r, p, y = s.euler_ned
+            w = s.rates_frd
+            return mav.attitude_encode(ms, r, p, y, w[0], w[1], w[2])
+        if mid == ATTITUDE_QUATERNION:
+            w = s.rates_frd
+            return mav.attitude_quaternion_encode(ms, *s.q_ned_frd, w[0], w[1], w[2])
+        if mid == LOCAL_POSITION_NED:
+            p, v = s.pos_ned, s.vel_ned
+            return mav.local_position_ned_encode(ms, p[0], p[1], p[2], v[0], v[1], v[2])
+        if mid == GLOBAL_POSITION_INT:
+            lat, lon, alt = self._global(s.pos_ned)
+            v = s.vel_ned
+            hdg = int(round(math.degrees(s.euler_ned[2]) * 100.0)) % 36000
+            return mav.global_position_int_encode(ms, lat, lon, int(round(alt * 1000)),
+                                                  int(round(-s.pos_ned[2] * 1000)),
+                                                  int(round(v[0] * 100)), int(round(v[1] * 100)),
+                                                  int(round(v[2] * 100)), hdg)
+        if mid == VFR_HUD:
+            v = s.vel_ned
+            hdg = int(round(math.degrees(s.euler_ned[2]))) % 360
+            thr = wire.norm_from_thrust_n(self.vehicle.u[0], self.cfg.plant)
+            return mav.vfr_hud_encode(math.hypot(v[0], v[1]), math.hypot(v[0], v[1]), hdg,
+                                      int(round(100 * max(0.0, min(1.0, thr)))),
+                                      self.cfg.sitl.home.alt_m - s.pos_ned[2], -v[2])
+        if mid == HIGHRES_IMU:
+            a, w = s.acc_frd, s.rates_frd
+            mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
+            alt = self.cfg.sitl.home.alt_m - s.pos_ned[2]
+            press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+            return mav.highres_imu_encode(us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1],
+                                          mag[2], press, 0.0, alt, 25.0, 0x1FFF)
+        if mid == ALTITUDE:
+            up = -s.pos_ned[2]
+            amsl = self.cfg.sitl.home.alt_m + up
+            return mav.altitude_encode(us, amsl, amsl, up, up, NAN, up)
+        if mid == ODOMETRY:
+            q = s.q_ned_frd
+            vb = wire.qrot(wire.qconj(q), s.vel_ned)
+            w = s.rates_frd
+            return mav.odometry_encode(us, 1, 12, *s.pos_ned, list(q), vb[0], vb[1], vb[2],
+                                       w[0], w[1], w[2], [NAN] * 21, [NAN] * 21, 0, 0, 100)
+        if mid == AUTOPILOT_VERSION:
+            return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
+                                                [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                0x5349544C00000000 + self.sysid - 1)
+        raise KeyError(mid)
+
+    def _global(self, pos_ned):
+        h = self.cfg.sitl.home
+        lat = h.lat_deg + math.degrees(pos_ned[0] / _EARTH_RADIUS_M)
+        lon = h.lon_deg + math.degrees(pos_ned[1] / (_EARTH_RADIUS_M * math.cos(math.radians(h.lat_deg))))
+        return int(round(lat * 1e7)), int(round(lon * 1e7)), h.alt_m - pos_ned[2]
+
+    # ------------------------------------------------------------------ receive
+    def receive(self, link_name: str, datagram: bytes) -> None:
+        """Handle one datagram heard on ``link_name`` at the current simulation time."""
+        link = self.links[link_name]
+        msgs = link.codec.decode(datagram)
+        for m in msgs:
+            if self.packet_log is not None:
+                self.packet_log("in", link_name, bytes(m.get_msgbuf()))
+            try:
+                self._handle(link, m)
+            except (ValueError, TypeError, OverflowError, struct.error) as exc:
+                # never crash on input: count it (a value pymavlink decoded but we cannot use)
+                self._refuse(f"unusable:{m.get_type()}:{type(exc).__name__}")
+
+    def _refuse(self, reason: str) -> None:
+        self.counters["refused_setpoints"] += 1
+        self.refused_reasons[reason] = self.refused_reasons.get(reason, 0) + 1
+        self.ap.counters["refused_setpoints"] += 1
+
+    def _ignore(self, mid: int) -> None:
+        self.counters["ignored_messages"] += 1
+        self.ignored_by_id[mid] = self.ignored_by_id.get(mid, 0) + 1
+
+    def _for_me(self, ts: int, tc: int) -> bool:
+        return ts in (self.sysid, 0) and tc in (self.compid, 0)
+
+    def _handle(self, link: Link, m) -> None:
+        mid = m.get_msgId()
+        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            link.peer_ids = (m.get_srcSystem(), m.get_srcComponent())
+        elif mid == M.MAVLINK_MSG_ID_COMMAND_LONG:
+            self._command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4, m.param5,
+                                               m.param6, m.param7), m.target_system, m.target_component)
+        elif mid == M.MAVLINK_MSG_ID_COMMAND_INT:
+            self._command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4,
+                                               m.x * 1e-7, m.y * 1e-7, m.z), m.target_system,
+                          m.target_component)
+        elif mid == M.MAVLINK_MSG_ID_SET_MODE:
+            if m.target_system != self.sysid:
+                self.counters["foreign_target"] += 1
+                return
+            main, sub = wire.mode_of_custom(m.custom_mode)
+            if not m.base_mode & wire.FLAG_CUSTOM:
+                result = TEMPORARILY_REJECTED
+            else:
+                result = self.ap.set_mode(self.t_s, wire.mode_from_set_mode(main, sub))
+            self._ack(link, m, CMD_DO_SET_MODE, result)
+        elif mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            self._set_attitude_target(m)
+        elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            self._set_position_target(m)
+        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            if self._for_me(m.target_system, m.target_component):
+                for i, n in enumerate(self.params.names):
+                    self._param_value(link, n, i)
+                self._send(link, link.codec.mav.param_value_encode(
+                    b"_HASH_CHECK", struct.unpack("<f", struct.pack("<i", self.params.hash_check()))[0],
+                    ParamTable.INT32, len(self.params.names), 65535))
+            else:
+                self.counters["foreign_target"] += 1
+        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if not self._for_me(m.target_system, m.target_component):
+                self.counters["foreign_target"] += 1
+                return
+            names = self.params.names
+            if m.param_index >= 0:
+                if m.param_index < len(names):
+                    self._param_value(link, names[m.param_index], m.param_index)
+            else:
+                name = _pid(m.param_id)
+                if name in self.params.values:
+                    self._param_value(link, name, names.index(name))
+        elif mid == M.MAVLINK_MSG_ID_PARAM_SET:
+            if not self._for_me(m.target_system, m.target_component):
+                self.counters["foreign_target"] += 1
+                return
+            name = _pid(m.param_id)
+            if name in self.params.values:
+                value = self.params.from_wire(name, m.param_value, m.param_type)
+                if self.params.set(name, value):
+                    self.counters["param_sets"] += 1
+                self._param_value(link, name, self.params.names.index(name))
+        elif mid == M.MAVLINK_MSG_ID_PING:
+            if m.target_system == 0 and m.target_component == 0:
+                self.counters["pings_answered"] += 1
+                self._send(link, link.codec.mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(),
+                                                            m.get_srcComponent()))
+        elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
+            if m.tc1 == 0:
+                self.counters["timesync_answered"] += 1
+                self._send(link, link.codec.mav.timesync_encode(self.clock.t_us * 1000, m.ts1))
+        elif mid == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
+            if self._for_me(m.target_system, m.target_component):
+                self._send(link, link.codec.mav.mission_count_encode(
+                    m.get_srcSystem(), m.get_srcComponent(), 0, m.mission_type))
+        elif mid == M.MAVLINK_MSG_ID_MISSION_COUNT:
+            if self._for_me(m.target_system, m.target_component):
+                self._send(link, link.codec.mav.mission_ack_encode(
+                    m.get_srcSystem(), m.get_srcComponent(), 3, m.mission_type))  # UNSUPPORTED
+        else:
+            self._ignore(mid)
+
+    def _param_value(self, link: Link, name: str, index: int) -> None:
+        self._send(link, link.codec.mav.param_value_encode(
+            name.encode(), self.params.wire_value(name), self.params.types[name],
+            len(self.params.names), index))
+
+    def _ack(self, link: Link, m, command: int, result: int) -> None:
+        self._send(link, link.codec.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(),
+                                                           m.get_srcComponent()))
+
+    # ------------------------------------------------------------------ commands
+    def _command(self, link: Link, m, cmd: int, p, ts: int, tc: int) -> None:
+        ok = (ts == self.sysid or (ts == 0 and cmd in _BROADCAST_OK)) and tc in (self.compid, 0)
+        if not ok:
+            self.counters["foreign_target"] += 1     # PX4 main: no answer at all
+            return
+        self.counters["commands"] += 1
+        t = self.t_s
+        ap = self.ap
+        if cmd == CMD_ARM_DISARM:
+            force = _f(p[1]) and int(round(p[1])) == FORCE_MAGIC
+            if p[0] == 1.0:
+                result = ap.arm(t, force)
+            elif p[0] == 0.0:
+                result = ap.disarm(t, force)
+            else:
+                result = UNSUPPORTED
+        elif cmd == CMD_DO_SET_MODE:
+            self._ack(link, m, cmd, ACCEPTED)          # PX4 main's mavlink receiver, at once
+            if not (_f(p[0]) and int(p[0]) & wire.FLAG_CUSTOM):
+                result = TEMPORARILY_REJECTED
+            else:
+                result = ap.set_mode(t, wire.mode_from_set_mode(p[1], p[2]))
+        elif cmd == CMD_NAV_LAND:
+            result = ap.set_mode(t, wire.LAND)
+        elif cmd == CMD_NAV_TAKEOFF:
+            alt = p[6] - self.cfg.sitl.home.alt_m if _f(p[6]) else None
+            result = ap.takeoff(t, alt)
+        elif cmd == CMD_NAV_RTL:
+            result = ap.set_mode(t, wire.RTL)
+        elif cmd == CMD_DO_REPOSITION:
+            result = ap.set_mode(t, wire.HOLD) if _f(p[1]) and int(p[1]) & 1 else DENIED
+        elif cmd == CMD_DO_FLIGHTTERMINATION:
+            if _f(p[0]) and p[0] > 0.5 and ap.armed:
+                ap._disarm(t, "flight termination")
+                result = ACCEPTED
+            else:
+                result = DENIED
+        elif cmd == CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(link, p[0], p[1])
+        elif cmd == CMD_GET_MESSAGE_INTERVAL:
+            mid = int(p[0]) if _f(p[0]) else -1
+            if mid in STREAMABLE:
+                self._ack(link, m, cmd, ACCEPTED)
+                iv = link.interval_us.get(mid, -1)
+                self._send(link, link.codec.mav.message_interval_encode(mid, iv))
+                return
+            result = FAILED
+        elif cmd in (CMD_REQUEST_MESSAGE, CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_GET_HOME_POSITION):
+            if cmd == CMD_REQUEST_MESSAGE:
+                mid = int(p[0]) if _f(p[0]) else -1
+            elif cmd == CMD_GET_HOME_POSITION:
+                mid = HOME_POSITION
+            else:
+                mid = AUTOPILOT_VERSION if p[0] == 1.0 else -1
+            if mid in REQUESTABLE:
+                self._ack(link, m, cmd, ACCEPTED)
+                self._send(link, self._build(mid, link))
+                return
+            result = DENIED
+        else:
+            self.counters["unsupported_commands"] += 1
+            result = UNSUPPORTED
+        self._ack(link, m, cmd, result)
+
+    def _set_interval(self, link: Link, p_id, p_iv) -> int:
+        if not (_f(p_id) and _f(p_iv)):
+            return FAILED
+        mid, iv = int(p_id), int(p_iv)
+        if mid not in STREAMABLE:
+            return FAILED
+        now = self.clock.t_us
+        if iv == -1:
+            link.set_interval(mid, None, now)
+        elif iv == 0:
+            d = link.default_interval_us.get(mid)
+            link.set_interval(mid, d, now)
+        elif iv > 0:
+            link.set_interval(mid, max(iv, self.clock.dt_us), now)
+        else:
+            return FAILED
+        self._reschedule()
+        return ACCEPTED
+
+    # ------------------------------------------------------------------ setpoints
+    def _set_attitude_target(self, m) -> None:
+        if not self._for_me(m.target_system, m.target_component):
+            self.counters["foreign_target"] += 1
+            return
+        mask = m.type_mask
+        if mask & 32:                               # THRUST_BODY_SET
+            tb = getattr(m, "thrust_body", None)
+            if tb is None:
+                return self._refuse("thrust_body_missing")
+            thrust = -float(tb[2])
+        elif mask & 64:                             # THROTTLE_IGNORE: no signal (PX4 #27627)
+            return self._refuse("throttle_ignore")
+        else:
+            thrust = float(m.thrust)
+        if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            return self._refuse("thrust")
+        thrust_n = wire.thrust_n_from_norm(thrust, self.cfg.plant)
+        if not mask & 128:
+            q = tuple(float(c) for c in m.q)
+            if not all(map(math.isfinite, q)):
+                return self._refuse("q_nonfinite")
+            n = wire.qnorm(q)
+            if abs(n - 1.0) > 1e-3:
+                return self._refuse("q_norm")
+            phi, theta, psi = wire.euler_enu_from_q_ned_frd(q)
+            yaw_rate = 0.0
+            if not mask & 4:
+                if not math.isfinite(m.body_yaw_rate):
+                    return self._refuse("yaw_rate")
+                yaw_rate = -float(m.body_yaw_rate)  # FRD z down -> paper yaw rate (up)
+            sp = Setpoint(SetpointKind.ATTITUDE, att=AttitudeThrustCmd(phi, theta, psi, thrust_n, yaw_rate),
+                          thrust_n=thrust_n)
+        else:
+            if mask & 3:
+                return self._refuse("rates_incomplete")
+            rates = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate if not mask & 4 else NAN)
+            if not (math.isfinite(rates[0]) and math.isfinite(rates[1])) or \
+                    (not mask & 4 and not math.isfinite(rates[2])):
+                return self._refuse("rates_nonfinite")
+            sp = Setpoint(SetpointKind.RATES, rates_flu=wire.flu_from_frd(rates), thrust_n=thrust_n)
+        self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
+
+    def _set_position_target(self, m) -> None:
+        if not self._for_me(m.target_system, m.target_component):
+            self.counters["foreign_target"] += 1
+            return
+        mask = m.type_mask
+        frame = m.coordinate_frame
+        if frame not in (1, 8):
+            self._refuse("frame")
+            self.ap._event(self.t_s, 2, f"SET_POSITION_TARGET_LOCAL_NED: frame {frame} unsupported")
+            return
+        if mask & 512:
+            return self._refuse("force")
+        pos_used = [not mask & b for b in (1, 2, 4)]
+        vel_used = [not mask & b for b in (8, 16, 32)]
+        if frame == 8:
+            pos_used = [False] * 3
+        if not any(pos_used) and not any(vel_used):
+            return self._refuse("acceleration_only")
+        pos = [float(v) if u else NAN for v, u in zip((m.x, m.y, m.z), pos_used)]
+        vel = [float(v) if u else NAN for v, u in zip((m.vx, m.vy, m.vz), vel_used)]
+        if any(u and not math.isfinite(v) for v, u in zip(pos + vel, pos_used + vel_used)):
+            return self._refuse("position_nonfinite")
+        if frame == 8:                               # body NED: rotate by the heading
+            yaw = wire.yaw_ned_from_yaw_enu(self.vehicle.x[8])
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx = vel[0] if vel_used[0] else 0.0
+            vy = vel[1] if vel_used[1] else 0.0
+            vel = [c * vx - s * vy, s * vx + c * vy, vel[2]]
+        yaw = yaw_rate = None
+        if not mask & 1024:
+            if not math.isfinite(m.yaw):
+                return self._refuse("yaw")
+            yaw = wire.yaw_enu_from_yaw_ned(float(m.yaw))
+        if not mask & 2048:
+            if not math.isfinite(m.yaw_rate):
+                return self._refuse("yaw_rate")
+            yaw_rate = -float(m.yaw_rate)
+        sp = Setpoint(SetpointKind.POSITION,
+                      pos_enu_m=wire.enu_from_ned(tuple(pos)) if any(pos_used) else None,
+                      vel_enu_m_s=wire.enu_from_ned(tuple(vel)) if any(vel_used) else None,
+                      yaw_enu_rad=yaw, yaw_rate_rad_s=yaw_rate)
+        self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
+
+    # ------------------------------------------------------------------ attitude gains
+    def _apply_attitude_gains(self) -> None:
+        v = self.params.values
+        ac = self.cfg.attitude_controller
+        new = dataclasses.replace(
+            ac, alpha=tuple(v[f"ATC_ALPHA_{a}"] for a in "RPY"), beta=tuple(v[f"ATC_BETA_{a}"] for a in "RPY"),
+            c1=tuple(v[f"ATC_C1_{a}"] for a in "RPY"), c2=tuple(v[f"ATC_C2_{a}"] for a in "RPY"),
+            eps=v["ATC_EPS"], rbf=dataclasses.replace(ac.rbf, gamma=v["ATC_RBF_GAMMA"]))
+        self.vehicle.set_attitude_gains(new)
+
+    # ------------------------------------------------------------------ lockstep + report
+    def lockstep_engaged(self) -> bool:
+        """Valid setpoints arrived within COM_OF_LOSS_T of simulation time."""
+        return self.ap.signal_fresh(self.t_s)
+
+    def link_counters(self) -> dict:
+        return {name: link.codec.counters.as_dict() for name, link in self.links.items()}
+
+    def metrics(self) -> dict:
+        out = dict(self.vehicle.stats.as_dict())
+        out["sim_time_s"] = self.t_s
+        out["diverged"] = not self.vehicle.finite()
+        out["counters"] = dict(self.counters)
+        out["refused_reasons"] = dict(self.refused_reasons)
+        out["ignored_by_id"] = {str(k): v for k, v in self.ignored_by_id.items()}
+        out["autopilot"] = dict(self.ap.counters)
+        out["links"] = self.link_counters()
+        out["events"] = [(round(e.t_s, 3), e.text) for e in self.ap.events[-200:]]
+        return out
+
+    def counters_line(self) -> str:
+        parts = [f"t={self.t_s:.2f}s"]
+        for name, link in self.links.items():
+            c = link.codec.counters
+            parts.append(f"{name}: datagrams={c.datagrams} frames_ok={c.frames_ok} bad_crc={c.bad_crc} "
+                         f"unknown_id={c.unknown_id} bytes_discarded={c.bytes_discarded} "
+                         f"truncated={c.truncated} unsigned_rejected={c.unsigned_rejected} "
+                         f"sent={c.sent_frames}")
+        parts.append(" ".join(f"{k}={v}" for k, v in self.counters.items()))
+        return " | ".join(parts)
+
+
+def _pid(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]

@@ -1,0 +1,171 @@
+"""The simulated vehicle: the paper's plant (eqs. 1-2, fixed-step RK4), the attitude ANN-TSMC
+as its onboard attitude controller, a PX4-style position controller for the autopilot's own
+modes, and ground contact. Paper frame (ENU / FLU); no wire meaning here.
+
+One :meth:`VehicleSim.step` is one plant step (``sim.plant_rate_hz``); the attitude law runs
+every ``plant_rate / attitude_controller.rate_hz`` steps, the position law (when the
+autopilot flies a position reference) every ``plant_rate / 100 Hz`` steps, as in
+``plant_sitl.sim``. What drives the attitude law is chosen by the autopilot:
+
+* ``motors_off()``            - disarmed or idle on the ground: no thrust, no torque;
+* ``set_attitude(cmd)``       - an AttitudeThrustCmd (angles in the paper frame, thrust in N);
+* ``set_position_ref(ref)``   - a RefSample flown by the position law.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from offboard.config import Px4CascadeConfig
+from offboard.control import AttitudeThrustCmd, Px4PositionControl, RefSample, build_attitude_law
+
+from .disturbance import Disturbance
+from .dynamics import Rk4Plant, ground_contact, mix, plant_params, tilt_rad
+
+POSITION_RATE_HZ = 100.0
+OFF, ATTITUDE, POSITION = "off", "attitude", "position"
+
+
+@dataclass
+class FlightStats:
+    """Ground-truth figures of the flight (for sitl_metrics.json)."""
+    tilt_max_rad: float = 0.0
+    torque_tv_nm: float = 0.0          # total variation of the torque command, summed over axes
+    att_steps: int = 0                 # attitude-law steps while the motors ran
+    rotor_sat_steps: int = 0
+    att_err_sq_sum: float = 0.0        # squared attitude error (roll, pitch, wrapped yaw) sums
+    att_err_max_rad: float = 0.0
+    max_altitude_m: float = 0.0
+    airborne_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        n = self.att_steps
+        return {
+            "tilt_max_rad": self.tilt_max_rad,
+            "torque_total_variation_nm": self.torque_tv_nm,
+            "rotor_saturation_fraction": (self.rotor_sat_steps / n) if n else 0.0,
+            "attitude_rms_error_rad": math.sqrt(self.att_err_sq_sum / n) if n else 0.0,
+            "attitude_max_error_rad": self.att_err_max_rad,
+            "attitude_law_steps": n,
+            "max_altitude_m": self.max_altitude_m,
+            "flight_time_s": self.airborne_s,
+        }
+
+
+class VehicleSim:
+    def __init__(self, cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-tsmc"):
+        self.cfg = cfg
+        hz = cfg.sim.plant_rate_hz
+        self.dt = 1.0 / hz
+        self.P = plant_params(cfg.plant)
+        self._plant_step = Rk4Plant(self.P, self.dt).step
+        self.controller = controller
+        self.att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
+        self.att_every = max(1, int(round(hz / cfg.attitude_controller.rate_hz)))
+        self.pos_every = max(1, int(round(hz / POSITION_RATE_HZ)))
+        self.dt_att = self.att_every * self.dt
+        self.dt_pos = self.pos_every * self.dt
+        # the autopilot's own position loop: PX4's cascade with PX4's default gains
+        self.pos_law = Px4PositionControl(Px4CascadeConfig(), cfg.plant)
+        self.dist = Disturbance(cfg.scenario.disturbance, self.dt)
+        self.x = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, initial_yaw_enu_rad, 0.0, 0.0, 0.0)
+        self.k = 0
+        self.on_ground = True
+        self.u = (0.0, 0.0, 0.0, 0.0, 0.0)
+        self.torque = (0.0, 0.0, 0.0)
+        self.rotor_sat = False
+        self.acc_enu = (0.0, 0.0, 0.0)          # last step's acceleration (finite difference)
+        self.source = OFF
+        self.att_cmd = AttitudeThrustCmd(0.0, 0.0, initial_yaw_enu_rad, 0.0, 0.0)
+        self.pos_ref: RefSample | None = None
+        self.astate = self.att_law.initial_state()
+        self.pstate = self.pos_law.initial_state()
+        self._att_cnt = 0
+        self._pos_cnt = 0
+        self.stats = FlightStats()
+
+    # ------------------------------------------------------------------ what drives it
+    def motors_off(self) -> None:
+        if self.source != OFF:
+            self.source = OFF
+            self.astate = self.att_law.initial_state()
+            self.pstate = self.pos_law.initial_state()
+            self.att_cmd = AttitudeThrustCmd(0.0, 0.0, self.x[8], 0.0, 0.0)
+
+    def set_attitude(self, cmd: AttitudeThrustCmd) -> None:
+        if self.source == POSITION:
+            self.pstate = self.pos_law.initial_state()
+        self.source = ATTITUDE
+        self.att_cmd = cmd
+
+    def set_position_ref(self, ref: RefSample) -> None:
+        if self.source != POSITION:
+            self.pstate = self.pos_law.initial_state()
+            self._pos_cnt = 0
+        self.source = POSITION
+        self.pos_ref = ref
+
+    def set_attitude_gains(self, attitude_cfg) -> None:
+        """New attitude-law parameters (PARAM_SET); the law's state is kept."""
+        self.att_law = build_attitude_law(self.controller, attitude_cfg, self.cfg.plant,
+                                          self.cfg.baselines)
+
+    # ------------------------------------------------------------------ one plant step
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def step(self) -> None:
+        x = self.x
+        st = self.stats
+        if self.source == OFF:
+            self.u = (0.0, 0.0, 0.0, 0.0, 0.0)
+            self._att_cnt = 0
+        else:
+            if self.source == POSITION and self.pos_ref is not None:
+                if self._pos_cnt == 0:
+                    self._pos_cnt = self.pos_every
+                    cmd, self.pstate, _ = self.pos_law.step(
+                        self.pstate, (x[0:3], x[3:6], x[8]), self.pos_ref, self.dt_pos)
+                    self.att_cmd = cmd
+                self._pos_cnt -= 1
+            if self._att_cnt == 0:
+                self._att_cnt = self.att_every
+                cmd = self.att_cmd
+                tau, self.astate, _ = self.att_law.step(self.astate, (x[6:9], x[9:12]), cmd,
+                                                        self.dt_att)
+                self.u, self.rotor_sat = mix(self.P, cmd.thrust_n, tau[0], tau[1], tau[2])
+                t0, t1, t2 = self.torque
+                st.torque_tv_nm += abs(tau[0] - t0) + abs(tau[1] - t1) + abs(tau[2] - t2)
+                self.torque = tau
+                st.att_steps += 1
+                if self.rotor_sat:
+                    st.rotor_sat_steps += 1
+                if not self.on_ground:
+                    e0 = x[6] - cmd.roll_rad
+                    e1 = x[7] - cmd.pitch_rad
+                    e2 = (x[8] - cmd.yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
+                    e2s = e0 * e0 + e1 * e1 + e2 * e2
+                    st.att_err_sq_sum += e2s
+                    if e2s > st.att_err_max_rad ** 2:
+                        st.att_err_max_rad = math.sqrt(e2s)
+            self._att_cnt -= 1
+        d = self.dist.at(self.k, self.k * self.dt)
+        xn = self._plant_step(x, self.u, d)
+        xn, self.on_ground = ground_contact(xn)
+        inv = 1.0 / self.dt
+        self.acc_enu = ((xn[3] - x[3]) * inv, (xn[4] - x[4]) * inv, (xn[5] - x[5]) * inv)
+        self.x = xn
+        self.k += 1
+        if not self.on_ground:
+            st.airborne_s += self.dt
+            if xn[2] > st.max_altitude_m:
+                st.max_altitude_m = xn[2]
+            tl = tilt_rad(xn[6], xn[7])
+            if tl > st.tilt_max_rad:
+                st.tilt_max_rad = tl
+
+    def finite(self) -> bool:
+        return all(map(math.isfinite, self.x))
