@@ -8,8 +8,9 @@ facts sheet (``shared/px4/INTERFACE.md`` section 13 first) describes it.
   a valid setpoint younger than COM_OF_LOSS_T; manual modes are refused (no RC).
 * Offboard loss: armed in OFFBOARD with no valid setpoint for COM_OF_LOSS_T (+ the delay PX4
   main shows, ``offboard_loss_delay_s``) -> the failsafe action (default RTL), system_status
-  CRITICAL. While a failsafe is active, mode commands redirect its action; it ends at disarm,
-  and the mode selected before it comes back (genuine PX4 main returns to OFFBOARD).
+  CRITICAL. A mode the user selects (DO_SET_MODE, SET_MODE) ends it; NAV_LAND / NAV_RTL
+  take over from it without changing the selected mode, which comes back at disarm (genuine
+  PX4 main: LAND during the failsafe, ACTIVE, then OFFBOARD again after the auto-disarm).
 * Land detector: ground contact for LNDMC_TRIG_TIME = landed (restarted by arming, so PX4's
   "in air for about a second after arming" shows). Auto-disarm COM_DISARM_LAND after landing,
   COM_DISARM_PRFLT after arming without take-off.
@@ -77,6 +78,7 @@ class Autopilot:
         self.armed = False
         self.user_mode = wire.HOLD if self.sc.mode_after_boot == "hold" else wire.OFFBOARD
         self.failsafe: tuple[int, int] | None = None
+        self.cmd_mode: tuple[int, int] | None = None   # NAV_LAND / NAV_RTL, until disarm
         self.last_sp_t = -math.inf           # sim time of the last valid setpoint
         self.last_sp_stamp_ms = -1           # its time_boot_ms
         self.sp: Setpoint | None = None
@@ -105,7 +107,9 @@ class Autopilot:
     # ------------------------------------------------------------------ state for the wire
     @property
     def nav_state(self) -> tuple[int, int]:
-        return self.failsafe if self.failsafe is not None else self.user_mode
+        if self.failsafe is not None:
+            return self.failsafe
+        return self.cmd_mode if self.cmd_mode is not None else self.user_mode
 
     def signal_fresh(self, t: float) -> bool:
         return t - self.last_sp_t <= self.p["COM_OF_LOSS_T"]
@@ -161,7 +165,9 @@ class Autopilot:
         self.contact_since = t
         self.counters["arm_accepted"] += 1
         self._event(t, SEV_INFO, "Armed by external command")
+        self._pending_tko_alt = self._takeoff_alt       # keep a NAV_TAKEOFF altitude
         self._enter(self.nav_state, t)
+        self._pending_tko_alt = None
         return ACCEPTED
 
     def disarm(self, t: float, force: bool = False, reason: str = "external command") -> int:
@@ -176,6 +182,7 @@ class Autopilot:
     def _disarm(self, t: float, reason: str) -> None:
         self.armed = False
         self.failsafe = None
+        self.cmd_mode = None
         self.counters["disarms"] += 1
         self.v.motors_off()
         self._event(t, SEV_INFO, f"Disarmed by {reason}")
@@ -198,18 +205,23 @@ class Autopilot:
                 self.counters["mode_refused"] += 1
                 self._event(t, SEV_CRITICAL, why)
                 return TEMPORARILY_REJECTED
-            if self.failsafe is not None:
-                if mode == wire.OFFBOARD:           # a fresh signal ends the failsafe
-                    self.failsafe = None
-                    self.user_mode = mode
-                else:
-                    self.failsafe = mode            # the user takes over the failsafe action
-                self.counters["mode_accepted"] += 1
-                self._enter(self.nav_state, t)
-                return ACCEPTED
         self.user_mode = mode
+        self.failsafe = None            # a mode the user selects takes over from a failsafe
+        self.cmd_mode = None
         self.counters["mode_accepted"] += 1
         self._enter(self.nav_state, t)
+        return ACCEPTED
+
+    def command_mode(self, t: float, mode: tuple[int, int]) -> int:
+        """NAV_LAND / NAV_RETURN_TO_LAUNCH. Armed, they take over (from a failsafe too) without
+        changing the mode the user selected, which comes back after disarming (genuine PX4
+        main: back to OFFBOARD after landing). Disarmed, they are a plain mode change."""
+        if not self.armed:
+            return self.set_mode(t, mode)
+        self.failsafe = None
+        self.cmd_mode = mode
+        self.counters["mode_accepted"] += 1
+        self._enter(mode, t)
         return ACCEPTED
 
     def takeoff(self, t: float, alt_m: float | None = None) -> int:
@@ -338,10 +350,12 @@ class Autopilot:
         self.v.set_position_ref(self._ref(pos, vel))
         if arrived and abs(x[2] - self._takeoff_alt) < 0.2:
             self._event(t, SEV_INFO, "Takeoff complete, holding")
-            if self.failsafe is None:
-                self.user_mode = wire.HOLD
-            else:
+            if self.failsafe is not None:
                 self.failsafe = wire.HOLD
+            elif self.cmd_mode is not None:
+                self.cmd_mode = wire.HOLD
+            else:
+                self.user_mode = wire.HOLD
             self._enter(wire.HOLD, t)
             self._hold_ground = False
 

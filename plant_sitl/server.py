@@ -443,6 +443,8 @@ class SitlServer:
             except (ValueError, TypeError, OverflowError, struct.error) as exc:
                 # never crash on input: count it (a value pymavlink decoded but we cannot use)
                 self._refuse(f"unusable:{m.get_type()}:{type(exc).__name__}")
+        if len(self.ap.events) > self._ev_sent:
+            self._flush_events()
 
     def _refuse(self, reason: str) -> None:
         self.counters["refused_setpoints"] += 1
@@ -565,12 +567,12 @@ class SitlServer:
             else:
                 result = ap.set_mode(t, wire.mode_from_set_mode(p[1], p[2]))
         elif cmd == CMD_NAV_LAND:
-            result = ap.set_mode(t, wire.LAND)
+            result = ap.command_mode(t, wire.LAND)
         elif cmd == CMD_NAV_TAKEOFF:
             alt = p[6] - self.cfg.sitl.home.alt_m if _f(p[6]) else None
             result = ap.takeoff(t, alt)
         elif cmd == CMD_NAV_RTL:
-            result = ap.set_mode(t, wire.RTL)
+            result = ap.command_mode(t, wire.RTL)
         elif cmd == CMD_DO_REPOSITION:
             result = ap.set_mode(t, wire.HOLD) if _f(p[1]) and int(p[1]) & 1 else DENIED
         elif cmd == CMD_DO_FLIGHTTERMINATION:

@@ -152,6 +152,12 @@ class VehicleSim:
                     if e2s > st.att_err_max_rad ** 2:
                         st.att_err_max_rad = math.sqrt(e2s)
             self._att_cnt -= 1
+        if self.source == OFF and self.on_ground and x[2] == 0.0 and not any(x[3:6]):
+            # at rest on the ground with the motors off: nothing moves (ground friction holds
+            # it against the disturbance), so the integrator is skipped
+            self.acc_enu = (0.0, 0.0, 0.0)
+            self.k += 1
+            return
         d = self.dist.at(self.k, self.k * self.dt)
         xn = self._plant_step(x, self.u, d)
         xn, self.on_ground = ground_contact(xn)
