@@ -512,6 +512,12 @@ class DaemonConfig:
     dt_min_s: float = param(0.002, unit="s", gt=0.0, le=1.0, doc="lower clamp of the loop's dt")
     dt_max_s: float = param(0.05, unit="s", gt=0.0, le=1.0,
                             doc="upper clamp of the loop's dt; a longer gap is a stale sample")
+    stop_streams: tuple[int, ...] = param(
+        (30, 33, 105, 331, 74, 83, 85, 141, 111), ge=0, le=65535,
+        doc="message ids the daemon does not use, switched off on its link with "
+            "SET_MESSAGE_INTERVAL -1 (ATTITUDE, GLOBAL_POSITION_INT, HIGHRES_IMU, ODOMETRY, "
+            "VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED, ALTITUDE, TIMESYNC): less to "
+            "decode per loop period; [] leaves the vehicle's streams alone")
     prime_vehicle_s: float = param(1.0, unit="s", ge=0.0, le=60.0,
                                    doc="stream setpoints this long before asking for OFFBOARD")
     command_timeout_s: float = param(0.5, unit="s", gt=0.0, le=30.0, doc="first ACK wait")
@@ -540,6 +546,12 @@ class DaemonConfig:
                                    doc="how long the trajectory is tracked")
     metrics_start_s: float = param(2.0, unit="s", ge=0.0, doc="metrics window starts this long "
                                                               "into the tracking phase")
+    descend_height_m: float | None = param(
+        1.0, unit="m", ge=0.0, le=100.0,
+        doc="after the trajectory, descend in OFFBOARD (quintic, peak descend_speed_m_s) to "
+            "this height above take-off, then NAV_LAND; null = NAV_LAND where it ended")
+    descend_speed_m_s: float = param(3.0, unit="m/s", gt=0.0, le=10.0,
+                                     doc="peak vertical speed of that descent")
     land_timeout_s: float = param(120.0, unit="s", gt=0.0, le=3600.0,
                                   doc="wait this long for the disarm after NAV_LAND")
     yaw_rate_feedforward: bool = param(False, doc="send body_yaw_rate as yaw feed-forward "

@@ -45,7 +45,7 @@ from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, Link
                    SessionConfig, StatusText)
 from .link.events import result_name
 from .setpoint import SetpointError, attitude_target_message, encode_attitude_target, idle_attitude_target
-from .takeoff import takeoff_reference
+from .takeoff import descent_duration_s, takeoff_reference, transition_reference
 from .trajectory import make_trajectory, offset
 from .transport.codec import MavCodec
 
@@ -71,6 +71,7 @@ class Phase(enum.Enum):
     ARM = "arm"
     TAKEOFF = "takeoff"
     TRACK = "track"
+    DESCEND = "descend"
     LAND = "land"
     FAILSAFE = "failsafe"
     DONE = "done"
@@ -145,6 +146,9 @@ class DaemonCore:
         self.track_t0_tb: Optional[int] = None
         self.track_ref = None
         self.hold_ref = None
+        self.descent_ref = None
+        self.descent_t0_tb: Optional[int] = None
+        self.descent_end_tb: Optional[int] = None
         self.airborne = False
         self.last_ref = None
         self.last_statustext: Optional[str] = None
@@ -196,7 +200,7 @@ class DaemonCore:
         if self.done:
             return None
         ds = [t for t in (self.session.next_deadline(), self._deadline, self._action_at) if t is not None]
-        if self.phase in (Phase.TAKEOFF, Phase.TRACK) and self.last_fresh_at is not None:
+        if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND) and self.last_fresh_at is not None:
             ds.append(self.last_fresh_at + TELEMETRY_LOST_S)
         return min(ds) if ds else None
 
@@ -205,7 +209,7 @@ class DaemonCore:
         wait for the disarm; otherwise stop at once. A second request stops at once."""
         if self.done:
             return []
-        in_flight = self.session.armed and self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK, Phase.LAND)
+        in_flight = self.session.armed and self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND, Phase.LAND)
         if self.phase is Phase.FAILSAFE or not in_flight:
             self._finish(now, ExitCode.SIGNAL, f"{why}: stopped in phase {self.phase.value}"
                          + (" (vehicle armed, not waiting for the disarm)" if self.session.armed else ""))
@@ -258,12 +262,12 @@ class DaemonCore:
             msg, code = self._deadline_msg, self._deadline_code
             if self.last_statustext and code in (ExitCode.REFUSED, ExitCode.FAILED):
                 msg += f" (last STATUSTEXT: {self.last_statustext!r})"
-            if self.phase in (Phase.TAKEOFF, Phase.TRACK):
+            if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
                 self._failsafe(now, "land", code, msg)
             else:
                 self._finish(now, code, msg)
             return
-        if (self.phase in (Phase.TAKEOFF, Phase.TRACK) and self.last_fresh_at is not None
+        if (self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND) and self.last_fresh_at is not None
                 and now - self.last_fresh_at >= TELEMETRY_LOST_S):
             self._failsafe(now, "land", ExitCode.FAILED,
                            f"no fresh position sample for {TELEMETRY_LOST_S:g} s in flight")
@@ -325,7 +329,10 @@ class DaemonCore:
                        f"{'armed' if ev.armed else 'disarmed'}, system_status {ev.system_status}")
             if self.phase is Phase.WAIT_HEARTBEAT:
                 self._set_phase(Phase.WAIT_TELEMETRY, now)
-                self.intervals_pending = [MSG_LOCAL_POSITION_NED, MSG_ATTITUDE_QUATERNION]
+                iv = round(1e6 / self.rate_hz)
+                self.intervals_pending = [(MSG_LOCAL_POSITION_NED, iv), (MSG_ATTITUDE_QUATERNION, iv)] + [
+                    (mid, -1) for mid in self.d.stop_streams
+                    if mid not in (MSG_LOCAL_POSITION_NED, MSG_ATTITUDE_QUATERNION, 0, 77, 253)]
                 self._next_interval(now)
                 self._set_deadline(now + self.d.telemetry_timeout_s,
                                    f"no fresh, finite LOCAL_POSITION_NED and ATTITUDE_QUATERNION "
@@ -347,8 +354,8 @@ class DaemonCore:
 
     def _next_interval(self, now: float) -> None:
         if self.intervals_pending:
-            mid = self.intervals_pending[0]
-            self._command(now, MAV_CMD_SET_MESSAGE_INTERVAL, [mid, round(1e6 / self.rate_hz), 0, 0, 0, 0, 0])
+            mid, iv = self.intervals_pending[0]
+            self._command(now, MAV_CMD_SET_MESSAGE_INTERVAL, [mid, iv, 0, 0, 0, 0, 0])
 
     def _on_command_result(self, ev: CommandResult, now: float) -> None:
         name = COMMAND_NAMES.get(ev.command, str(ev.command))
@@ -358,7 +365,7 @@ class DaemonCore:
         c = ev.command
         if c == MAV_CMD_SET_MESSAGE_INTERVAL:
             if self.intervals_pending:
-                mid = self.intervals_pending.pop(0)
+                mid, _ = self.intervals_pending.pop(0)
                 if not ev.accepted:
                     self._emit(now, "warning", f"SET_MESSAGE_INTERVAL({mid}) {ev.result_name}: "
                                f"going on with the vehicle's own rate")
@@ -474,7 +481,7 @@ class DaemonCore:
             self._finish(now, ExitCode.OK, "landed and disarmed")
         elif self.phase is Phase.FAILSAFE:
             self._finish(now, self.failsafe_code, f"{self.reason_pending}; landed and disarmed")
-        elif self.phase in (Phase.TAKEOFF, Phase.TRACK):
+        elif self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
             self._finish(now, ExitCode.FAILED, f"the vehicle disarmed during {self.phase.value} "
                          f"(not requested){self._st()}")
 
@@ -578,7 +585,7 @@ class DaemonCore:
                 self._set_deadline(now + d.telemetry_timeout_s,
                                    f"the setpoint stream could not run {d.prime_vehicle_s:g} s "
                                    f"(vehicle time) within {d.telemetry_timeout_s:g} s", ExitCode.FAILED)
-        if ph in (Phase.TAKEOFF, Phase.TRACK):
+        if ph in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
             self._fly(tb, now, pos, vel, dt)
         elif ph is Phase.LAND:
             if self.streaming:
@@ -625,11 +632,35 @@ class DaemonCore:
         if self.phase is Phase.TRACK:
             t = (tb - self.track_t0_tb) / 1000.0
             if t >= d.track_vehicle_s:
+                end = self.track_ref(d.track_vehicle_s)
+                h_end = end.pos_enu_m[2] - self.origin_enu[2]
+                if d.descend_height_m is not None and h_end > d.descend_height_m + 0.5:
+                    z1 = self.origin_enu[2] + d.descend_height_m
+                    target = end._replace(pos_enu_m=(end.pos_enu_m[0], end.pos_enu_m[1], z1),
+                                          vel_enu_m_s=(0.0, 0.0, 0.0), acc_enu_m_s2=(0.0, 0.0, 0.0),
+                                          yaw_rate_rad_s=0.0)
+                    T = descent_duration_s(h_end - d.descend_height_m, d.descend_speed_m_s)
+                    self.descent_ref = transition_reference(end, target, T)
+                    self.descent_t0_tb = self.track_t0_tb + int(round(d.track_vehicle_s * 1000.0))
+                    self.descent_end_tb = self.descent_t0_tb + int(round(T * 1000.0))
+                    self._set_phase(Phase.DESCEND, now)
+                    self._emit(now, "descend", f"descending {h_end - d.descend_height_m:.1f} m in "
+                               f"OFFBOARD over {T:.1f} s before NAV_LAND")
+                else:
+                    self._begin_land(now)
+                    if self.streaming:
+                        self._hold(tb, now, pos, vel, dt)
+                    return
+        if self.phase is Phase.DESCEND:
+            if tb >= self.descent_end_tb:
+                self.last_ref = self.descent_ref(1e9)
                 self._begin_land(now)
                 if self.streaming:
                     self._hold(tb, now, pos, vel, dt)
                 return
-            ref = self.track_ref(t)
+            ref = self.descent_ref((tb - self.descent_t0_tb) / 1000.0)
+        elif self.phase is Phase.TRACK:
+            ref = self.track_ref((tb - self.track_t0_tb) / 1000.0)
         else:
             ref = self.takeoff_ref((tb - self.takeoff_tb) / 1000.0)
         # safety around the take-off point

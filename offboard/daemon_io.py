@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
+import socket
 import statistics
 import time
 from dataclasses import dataclass
@@ -23,6 +24,9 @@ from typing import Callable, Optional
 
 from .transport.clock import MonotonicClock
 from .transport.endpoint import DatagramEndpoint
+
+
+RCVBUF_BYTES = 4 * 1024 * 1024
 
 
 class UrlError(ValueError):
@@ -122,6 +126,7 @@ class LoopStats:
         self.phase: list[int] = []
         self.record_cpu = record_cpu
         self.cpu_s: list[float] = []           # process CPU time at each setpoint
+        self.endpoint: dict = {}
 
     def summary(self, phases: Optional[set] = None) -> dict:
         idx = [i for i, p in enumerate(self.phase) if phases is None or p in phases]
@@ -232,6 +237,15 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         ep_holder["ep"] = await DatagramEndpoint.open(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0),
                                                       on_datagram, clock.now,
                                                       remote=(url.host, url.port), adopt_peer=False)
+    ep = ep_holder.get("ep")
+    if ep is not None and ep.transport is not None:
+        # a burst (or a descheduled moment on a loaded machine) must queue, not drop
+        sock = ep.transport.get_extra_info("socket")
+        if sock is not None:
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            except OSError:
+                pass
     sigs = []
     if handle_signals:
         for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
@@ -247,6 +261,10 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         after(None)
         return await done
     finally:
+        ep = ep_holder.get("ep")
+        if ep is not None:
+            stats.endpoint = {"received": ep.received, "sent": ep.sent, "send_errors": ep.send_errors,
+                              "last_error": repr(ep.last_error) if ep.last_error else None}
         if timer[0] is not None:
             timer[0].cancel()
         for sig in sigs:

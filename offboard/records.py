@@ -27,6 +27,7 @@ from .daemon import PHASE_CODES, TRACE_FIELDS, Phase
 from .metrics import tracking_metrics
 
 TRACK_CODE = PHASE_CODES[Phase.TRACK]
+MAX_PLOT_POINTS = 1000
 FLIGHT_CODES = {PHASE_CODES[Phase.TAKEOFF], PHASE_CODES[Phase.TRACK]}
 
 
@@ -118,7 +119,8 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
     write_trace_csv(out / "trace.csv", tr)
     m = telemetry_metrics(core, tr, wall_s)
     m["source"] = "telemetry (LOCAL_POSITION_NED, ATTITUDE_QUATERNION) of the tracking phase"
-    m["loop"] = {"tracking": loop_stats.summary({TRACK_CODE}), "all": loop_stats.summary(None)}
+    m["loop"] = {"tracking": loop_stats.summary({TRACK_CODE}), "all": loop_stats.summary(None),
+                 "endpoint": loop_stats.endpoint}
     m["daemon"] = {"exit_code": core.exit_code, "reason": core.reason, "connect": url,
                    "phases": core.phase_times, "track_t0_time_boot_ms": core.track_t0_tb,
                    "takeoff_point_enu_m": core.origin_enu, **core.stats()}
@@ -143,6 +145,8 @@ def write_figures(out: Path, core, tr: np.ndarray) -> list[str]:
     from . import plots as plotmod
     sel = np.isin(col(tr, "phase"), list(FLIGHT_CODES))
     fl = tr[sel]
+    if len(fl) > MAX_PLOT_POINTS:           # a figure needs no more: keeps plotting fast
+        fl = fl[::int(np.ceil(len(fl) / MAX_PLOT_POINTS))]
     if len(fl) < 2:
         return []
     t0 = core.track_t0_tb if core.track_t0_tb is not None else fl[0, 1]

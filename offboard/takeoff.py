@@ -26,11 +26,26 @@ def _quintic(p0, v0, a0, p1, v1, a1, T):
 
 def takeoff_reference(origin_enu_m, yaw0_rad: float, target: RefSample, duration_s: float):
     """sample(t) for t in [0, duration_s] (held at the ends outside)."""
+    start = RefSample(tuple(origin_enu_m), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw0_rad, 0.0)
+    return transition_reference(start, target, duration_s)
+
+
+def descent_duration_s(height_m: float, speed_max_m_s: float) -> float:
+    """Duration of a quintic rest-to-rest move of ``height_m`` whose peak speed is
+    ``speed_max_m_s`` (the quintic's peak is 1.875 x its mean speed)."""
+    return max(1.0, 1.875 * abs(height_m) / speed_max_m_s)
+
+
+def transition_reference(start: RefSample, target: RefSample, duration_s: float):
+    """Quintic per axis from ``start`` (position, velocity, acceleration) to ``target``;
+    sample(t) for t in [0, duration_s] (held at the ends outside)."""
     T = float(duration_s)
     if not T > 0.0:
-        raise ValueError("take-off duration must be > 0")
-    coeffs = [_quintic(origin_enu_m[i], 0.0, 0.0, target.pos_enu_m[i], target.vel_enu_m_s[i],
-                       target.acc_enu_m_s2[i], T) for i in range(3)]
+        raise ValueError("transition duration must be > 0")
+    yaw0_rad = start.yaw_rad
+    coeffs = [_quintic(start.pos_enu_m[i], start.vel_enu_m_s[i], start.acc_enu_m_s2[i],
+                       target.pos_enu_m[i], target.vel_enu_m_s[i], target.acc_enu_m_s2[i], T)
+              for i in range(3)]
     dyaw = math.atan2(math.sin(target.yaw_rad - yaw0_rad), math.cos(target.yaw_rad - yaw0_rad))
 
     def sample(t: float) -> RefSample:

@@ -85,9 +85,15 @@ class Sitl:
         self.stop()
         raise RuntimeError(f"plant-sitl was not ready within {timeout_s:g} s (see {self.log_path})")
 
+    def interrupt(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+
     def stop(self, timeout_s: float = SITL_STOP_TIMEOUT_S) -> int | None:
         if self.proc is None:
             return None
+        if self._log.closed:
+            return self.proc.returncode
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
@@ -125,16 +131,25 @@ def run(args) -> int:
     if not args.quiet:
         print(f"offboard demo: {config_path} ({mode}), run directory {out}", flush=True)
 
+    times = {"start": w0}
+
     def ready(_ep):
         # the daemon's port is bound: nothing the SITL sends from its boot on is lost
         line = sitl.start()
+        times["sitl_ready"] = time.monotonic()
         if not args.quiet:
             print(line, flush=True)
+
+    def after_flight(_core):
+        times["flight_done"] = time.monotonic()
+        sitl.interrupt()          # the SITL writes its logs while we write ours
 
     sitl_rc = None
     try:
         core, m = fly(cfg, cfg.daemon.connect, out, signing_key_file=key,
-                      plots=not args.no_plots, quiet=args.quiet, ready=ready)
+                      plots=not args.no_plots, quiet=args.quiet, ready=ready,
+                      after_flight=after_flight)
+        times["records_done"] = time.monotonic()
     except RuntimeError as exc:
         print(f"offboard demo: {exc}", file=sys.stderr)
         sitl.stop()
@@ -157,7 +172,12 @@ def run(args) -> int:
     m["_files"] = m["_files"] + sorted(f for f in ("sitl.tlog", "sitl_metrics.json", "truth.npz",
                                                    "truth_metrics.json", "sitl.log")
                                        if (out / f).is_file())
-    print(f"offboard demo: {mode}, {wall:.1f} s wall, SITL exit {sitl_rc}")
+    times["end"] = time.monotonic()
+    split = ", ".join(f"{a} {times[b] - times[a0]:.1f} s" for a, a0, b in (
+        ("start-up", "start", "sitl_ready"), ("flight", "sitl_ready", "flight_done"),
+        ("records", "flight_done", "records_done"), ("SITL stop + truth", "records_done", "end"))
+        if a0 in times and b in times)
+    print(f"offboard demo: {mode}, {wall:.1f} s wall ({split}), SITL exit {sitl_rc}")
     print_summary(m, out, truth)
     ok = core.exit_code == 0 and sitl_rc == 0 and truth is not None
     if not ok and core.exit_code == 0:

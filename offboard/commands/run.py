@@ -60,7 +60,7 @@ def printer(t0: list, file=sys.stdout):
 
 
 def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = True,
-        quiet: bool = False, ready=None, extra_after=None, stats=None):
+        quiet: bool = False, ready=None, extra_after=None, stats=None, after_flight=None):
     """Run one flight; returns (core, metrics). Writes the run directory."""
     from ..daemon import DaemonCore
     from ..daemon_io import LoopStats, parse_url, run_core
@@ -81,6 +81,8 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     with TlogWriter(out / "flight.tlog") as tlog:
         code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready))
     wall = time.monotonic() - w0
+    if after_flight is not None:
+        after_flight(core)
     extra = extra_after(core) if extra_after else None
     m = write_run_dir(out, core, stats, url=str(url), wall_s=wall, plots=plots, extra=extra)
     return core, m

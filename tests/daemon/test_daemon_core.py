@@ -29,7 +29,7 @@ def test_full_flight_lands_disarms_exit_0_and_tracks():
     run(core, fake, max_s=60)
     assert core.exit_code == ExitCode.OK, core.reason
     assert phases(core) == ["wait_heartbeat", "wait_telemetry", "prime", "request_offboard",
-                            "arm", "takeoff", "track", "land"]
+                            "arm", "takeoff", "track", "descend", "land"]
     # PX4 order: stream before OFFBOARD, OFFBOARD before arming, and never arm before streaming
     cmds = [c for _, c, *_ in fake.commands]
     assert cmds.index(176) < cmds.index(400) < cmds.index(21)
