@@ -60,7 +60,8 @@ def printer(t0: list, file=sys.stdout):
 
 
 def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = True,
-        quiet: bool = False, ready=None, extra_after=None, stats=None, after_flight=None):
+        quiet: bool = False, ready=None, extra_after=None, stats=None, after_flight=None,
+        log_hook=None):
     """Run one flight; returns (core, metrics). Writes the run directory."""
     from ..daemon import DaemonCore
     from ..daemon_io import LoopStats, parse_url, run_core
@@ -71,7 +72,21 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     url = parse_url(url_text)
     clock = MonotonicClock()
     t0: list = []
-    core = DaemonCore(cfg, log=None if quiet else printer(t0))
+    show = None if quiet else printer(t0)
+    plots = plots and _have_matplotlib()
+    fig_child: dict = {}
+
+    def log(now, level, text):
+        if show is not None:
+            show(now, level, text)
+        if log_hook is not None:
+            log_hook(now, level, text, core)
+        # the figures show take-off and tracking: draw them in a forked child while the
+        # vehicle descends and lands (matplotlib takes seconds)
+        if (plots and level == "phase" and text in ("descend", "land", "failsafe")
+                and "pid" not in fig_child and hasattr(os, "fork")):
+            fig_child["pid"] = _fork_figures(out, core)
+    core = DaemonCore(cfg, log=log)
     if signing_key_file:
         core.codec.setup_signing(read_signing_key_file(signing_key_file), now_us=clock.wall_us(),
                                  require_signing=True)
@@ -84,8 +99,40 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     if after_flight is not None:
         after_flight(core)
     extra = extra_after(core) if extra_after else None
-    m = write_run_dir(out, core, stats, url=str(url), wall_s=wall, plots=plots, extra=extra)
+    m = write_run_dir(out, core, stats, url=str(url), wall_s=wall,
+                      plots=plots and "pid" not in fig_child, extra=extra)
+    if "pid" in fig_child:
+        _, status = os.waitpid(fig_child["pid"], 0)
+        figs = sorted(p.name for p in out.glob("fig*.png"))
+        if status != 0 or not figs:
+            print(f"offboard: drawing the figures failed (status {status})", file=sys.stderr)
+        m["_files"] = m["_files"] + figs
     return core, m
+
+
+def _have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+        return True
+    except ImportError:
+        return False
+
+
+def _fork_figures(out: Path, core) -> int:
+    from ..records import trace_array, write_figures
+    tr = trace_array(core)
+    pid = os.fork()
+    if pid == 0:                        # child: draw, never return into the event loop
+        code = 1
+        try:
+            os.nice(5)
+            write_figures(out, core, tr)
+            code = 0
+        except BaseException:           # noqa: BLE001  (the parent reports the status)
+            pass
+        finally:
+            os._exit(code)
+    return pid
 
 
 def run(args) -> int:
@@ -107,7 +154,8 @@ def run(args) -> int:
     return int(core.exit_code)
 
 
-def print_summary(m: dict, out: Path, truth: dict | None = None, file=sys.stdout) -> None:
+def print_summary(m: dict, out: Path, truth: dict | None = None, file=None) -> None:
+    file = file if file is not None else sys.stdout
     def f(v, unit="", digits=4):
         if v is None:
             return "n/a"

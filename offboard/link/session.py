@@ -82,6 +82,7 @@ class MavlinkSession:
         self.link_lost = False
         self.duplicate_acks = 0
         self.stray_acks = 0
+        self._chunks: dict[int, list[str]] = {}
 
     # ------------------------------------------------------------------ sending
     def send(self, msg) -> None:
@@ -185,8 +186,16 @@ class MavlinkSession:
             if compid == self.target_component:
                 self._on_ack(m, now, ev)
             return
-        if mid == 253:                                 # STATUSTEXT
-            ev.append(StatusText(now, int(m.severity), _text(m.text)))
+        if mid == 253:                                 # STATUSTEXT (MAVLink 2 chunks joined)
+            text = _text(m.text)
+            sid = getattr(m, "id", 0) or 0
+            if sid:
+                buf = self._chunks.setdefault(sid, [])
+                buf.append(text)
+                if len(text) >= 50 and len(buf) < 32:
+                    return                             # more chunks follow
+                text = "".join(self._chunks.pop(sid))
+            ev.append(StatusText(now, int(m.severity), text))
             return
         ev.append(Message(now, m))
 

@@ -24,9 +24,15 @@ def phases(core):
     return [t for _, lvl, t in core.log if lvl == "phase"]
 
 
-def test_full_flight_lands_disarms_exit_0_and_tracks():
+@pytest.fixture(scope="module")
+def flown():
     core, fake = make(arm_refused_s=0.0)
     run(core, fake, max_s=60)
+    return core, fake
+
+
+def test_full_flight_lands_disarms_exit_0_and_tracks(flown):
+    core, fake = flown
     assert core.exit_code == ExitCode.OK, core.reason
     assert phases(core) == ["wait_heartbeat", "wait_telemetry", "prime", "request_offboard",
                             "arm", "takeoff", "track", "descend", "land"]
@@ -187,18 +193,16 @@ def test_stale_and_nonfinite_samples_are_not_stepped_on():
     assert (core.samples_stale, core.samples_nonfinite, core.samples_no_attitude) == (1, 1, 1)
 
 
-def test_dt_from_vehicle_timestamps_clamped():
-    core, fake = make()
-    run(core, fake, max_s=30)
+def test_dt_from_vehicle_timestamps_clamped(flown):
+    core, fake = flown
     tr = trace_array(core)
     dts = col(tr, "dt_s")
     assert np.all(dts >= core.d.dt_min_s) and np.all(dts <= core.d.dt_max_s)
     np.testing.assert_allclose(dts[1:], 0.01, atol=1e-12)
 
 
-def test_adaptation_frozen_and_reset_on_ground():
-    core, fake = make()
-    run(core, fake, max_s=60)
+def test_adaptation_frozen_and_reset_on_ground(flown):
+    core, fake = flown
     tr = trace_array(core)
     ph = col(tr, "phase")
     adapt = col(tr, "adapt")

@@ -129,6 +129,11 @@ def test_statustext_and_telemetry_events():
     s.receive_datagram(px4.hb(), 0.0)
     (st,) = s.receive_datagram(px4.pack(px4.mav.statustext_encode(4, b"Arming denied: x")), 0.1)
     assert isinstance(st, StatusText) and st.text == "Arming denied: x"
+    long = "Switching to Offboard is currently not available: no offboard signal"
+    a, b = long[:50], long[50:]
+    assert s.receive_datagram(px4.pack(px4.mav.statustext_encode(2, a.encode(), 7, 0)), 0.1) == []
+    (st,) = s.receive_datagram(px4.pack(px4.mav.statustext_encode(2, b.encode(), 7, 1)), 0.1)
+    assert st.text == long and st.severity == 2
     (m,) = s.receive_datagram(px4.pack(px4.mav.local_position_ned_encode(10, 1, 2, 3, 0, 0, 0)), 0.1)
     assert isinstance(m, Message) and m.msg.x == 1
 

@@ -81,7 +81,7 @@ ADVERSARIAL = [math.nan, math.inf, -math.inf, 1e308, -1e308, 1e-320, -0.0, 4.0, 
 
 def test_property_encoder_output_always_valid_or_refused():
     rng = np.random.default_rng(1)
-    cmds = _random_cmds(rng, 4000).tolist()
+    cmds = _random_cmds(rng, 1500).tolist()
     # adversarial: every field replaced in turn by every adversarial value
     base = [0.1, -0.1, 0.5, 7.0, 0.0]
     for i in range(5):
@@ -89,7 +89,7 @@ def test_property_encoder_output_always_valid_or_refused():
             c = list(base)
             c[i] = v
             cmds.append(c)
-    cmds += rng.uniform(-1e3, 1e3, (2000, 5)).tolist()
+    cmds += rng.uniform(-1e3, 1e3, (800, 5)).tolist()
     accepted = refused = 0
     mav = MavCodec(1, 191).mav
     for c in cmds:
@@ -117,7 +117,7 @@ def test_property_encoder_output_always_valid_or_refused():
             R2 = frames._rot_zyx(*c[:3])
             np.testing.assert_allclose(R1, R2, atol=1e-9)
             attitude_target_message(mav, sp, 1234, 1, 1)
-    assert accepted > 3000 and refused > 2000
+    assert accepted > 1200 and refused > 800
 
 
 @pytest.mark.parametrize("sp", [

@@ -1,0 +1,303 @@
+"""The daemon against plant-sitl over loopback UDP, in lockstep (the SITL advances one
+position period per setpoint; when the stream stops it runs free at --speed 5): one full
+`offboard demo` flight and each safety behaviour. Free ports, bounded in time."""
+
+import argparse
+import asyncio
+import json
+import math
+import os
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from offboard.commands import demo
+from offboard.commands.demo import Sitl
+from offboard.commands.run import fly
+from offboard.config import default_config_path, load_config
+from offboard.daemon import ExitCode
+from offboard.transport.endpoint import free_udp_port
+from offboard.transport.tlog import read_tlog
+
+FLIGHT = default_config_path("flight.yaml")
+SHORT = ["scenario.trajectory.name=hover", "daemon.track_vehicle_s=6", "daemon.takeoff_vehicle_s=3",
+         "daemon.metrics_start_s=1", "sitl.arming_refused_after_boot_s=1.0"]
+
+
+def ports4():
+    ps = []
+    while len(ps) < 4:
+        p = free_udp_port()
+        if p not in ps:
+            ps.append(p)
+    return ps
+
+
+def sitl_cmd(ports, log_dir, overrides, lockstep=True, speed=5.0):
+    a, b, c, d = ports
+    cmd = [sys.executable, "-m", "plant_sitl", "--config", str(FLIGHT)]
+    for ov in overrides + [f"sitl.offboard_local_port={a}", f"sitl.offboard_remote_port={b}",
+                           f"sitl.gcs_local_port={c}", f"sitl.gcs_remote_port={d}"]:
+        cmd += ["--set", ov]
+    cmd += (["--lockstep"] if lockstep else []) + ["--speed", str(speed), "--log-dir", str(log_dir)]
+    return cmd
+
+
+class Gcs:
+    """A ground station on the SITL's GCS link (someone else than the daemon)."""
+
+    def __init__(self, ports):
+        self.dest = ("127.0.0.1", ports[2])
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", ports[3]))
+        self.sock.settimeout(0.05)
+        self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.rx = mavlink2.MAVLink(None)
+
+    def command(self, cmd, *params):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.sock.sendto(bytes(self.mav.command_long_encode(1, 1, cmd, 0, *p).pack(self.mav)), self.dest)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def wait_ack(self, cmd, timeout_s=5.0):
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            try:
+                data = self.sock.recv(4096)
+            except socket.timeout:
+                continue
+            for m in self.rx.parse_buffer(data) or []:
+                if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+                    return m.result
+        return None
+
+    def close(self):
+        self.sock.close()
+
+
+def flight(tmp_path, overrides, on_phase=None, sitl_overrides=None, before=None, timeout_s=60.0):
+    """Fly the daemon against a fresh SITL; ``on_phase(phase, core, sitl, loop)`` is called at
+    each phase change. Returns (core, metrics, sitl return code, sitl)."""
+    ports = ports4()
+    cfg = load_config(FLIGHT, overrides + [f"daemon.connect=udpin:127.0.0.1:{ports[1]}"])
+    sitl = Sitl(sitl_cmd(ports, tmp_path, overrides + (sitl_overrides or [])), tmp_path / "sitl.log")
+    state = {"ports": ports}
+
+    def ready(_ep):
+        sitl.start()
+        if before is not None:
+            before(sitl, state)
+
+    def hook(now, level, text, core):
+        if level == "phase" and on_phase is not None:
+            on_phase(text, core, sitl, state)
+
+    t0 = time.monotonic()
+    try:
+        core, m = fly(cfg, cfg.daemon.connect, tmp_path, plots=False, quiet=True, ready=ready,
+                      log_hook=hook)
+    finally:
+        if sitl.proc is not None and sitl.proc.poll() is None:
+            try:
+                os.kill(sitl.proc.pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        rc = sitl.stop()
+    assert time.monotonic() - t0 < timeout_s
+    return core, m, rc, state
+
+
+def tlog_messages(path, src_comp):
+    rx = mavlink2.MAVLink(None)
+    out = []
+    for t_us, pkt in read_tlog(path):
+        for msg in rx.parse_buffer(pkt) or []:
+            if msg.get_srcComponent() == src_comp:
+                out.append((t_us, msg))
+    return out
+
+
+def truth(tmp_path):
+    with np.load(tmp_path / "truth.npz") as z:
+        return {k: z[k] for k in z.files}
+
+
+def later(delay_s, fn):
+    asyncio.get_running_loop().call_later(delay_s, fn)
+
+
+# ------------------------------------------------------------------------------------------
+
+def test_demo_full_flight_lands_disarms_and_tracks(tmp_path, capsys):
+    args = argparse.Namespace(config=None, overrides=[], out=str(tmp_path), lockstep=False,
+                              speed=None, trajectory=None, no_plots=False, quiet=True,
+                              signing_key=None)
+    t0 = time.monotonic()
+    rc = demo.run(args)
+    wall = time.monotonic() - t0
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert wall < 90.0
+    for f in ("flight.tlog", "trace.csv", "metrics.json", "config.yaml", "fig4_position.png",
+              "fig6_trajectory_3d.png", "sitl.tlog", "sitl_metrics.json", "truth.npz",
+              "truth_metrics.json"):
+        assert (tmp_path / f).is_file(), f
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["ground_truth"]["pos_rms_3d_m"] <= 0.005
+    assert m["pos_rms_3d_m"] <= 0.005
+    assert m["torque_tv_nm_s"] is None and "torque_tv_nm_s" in m["unavailable"]
+    assert m["loop"]["tracking"]["setpoints"] >= 1900
+    tr = truth(tmp_path)
+    assert not tr["armed"][-1]
+    # pymavlink's own reader takes the tlog
+    from pymavlink import mavutil
+    mlog = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    n = 0
+    while mlog.recv_match(type="SET_ATTITUDE_TARGET") is not None:
+        n += 1
+    assert n == m["daemon"]["setpoints_sent"]
+    assert "pos_rms_3d_m (ground truth)" in out
+
+
+def test_signal_during_tracking_lands_stops_streaming_exits_nonzero(tmp_path):
+    def on_phase(phase, core, sitl, st):
+        if phase == "track":
+            later(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    # the SITL stays in lockstep (<= 200 ms wall per sample) for COM_OF_LOSS_T of sim time
+    # after the last setpoint; a short one lets it run free at once when we stop streaming
+    core, m, rc, _ = flight(tmp_path, SHORT, on_phase, sitl_overrides=["sitl.px4.COM_OF_LOSS_T=0.1"])
+    assert core.exit_code == ExitCode.SIGNAL, core.reason
+    assert "SIGINT" in core.reason and "landed and disarmed" in core.reason
+    assert rc == 0
+    msgs = tlog_messages(tmp_path / "flight.tlog", 191)
+    t_land = next(t for t, msg in msgs if msg.get_type() == "COMMAND_LONG" and msg.command == 21)
+    assert not [t for t, msg in msgs if msg.get_type() == "SET_ATTITUDE_TARGET" and t > t_land]
+    tr = truth(tmp_path)
+    assert not tr["armed"][-1] and tr["pos_ned_m"][-1][2] > -0.1       # on the ground
+
+
+def test_heartbeat_loss_stops_streaming_and_exits_nonzero(tmp_path):
+    def on_phase(phase, core, sitl, st):
+        if phase == "track":
+            def freeze():
+                st["frozen_at"] = time.monotonic()
+                os.kill(sitl.proc.pid, signal.SIGSTOP)
+            later(0.3, freeze)
+    t0 = time.monotonic()
+    core, m, rc, st = flight(tmp_path, SHORT, on_phase)
+    assert core.exit_code == ExitCode.LINK_LOST, core.reason
+    assert "heartbeat lost" in core.reason
+    end = core.phase_times["done"]
+    assert 3.0 <= end - core.session.last_heartbeat_at < 3.5
+    msgs = tlog_messages(tmp_path / "flight.tlog", 191)
+    last_sp = max(t for t, msg in msgs if msg.get_type() == "SET_ATTITUDE_TARGET")
+    # nothing was sent after the loss was declared (the tlog is wall microseconds)
+    assert not [t for t, msg in msgs if t > last_sp and msg.get_type() == "SET_ATTITUDE_TARGET"]
+
+
+def test_mode_taken_away_stops_commanding_and_reports(tmp_path):
+    def on_phase(phase, core, sitl, st):
+        if phase == "track":
+            def take():
+                g = Gcs(st["ports"])
+                g.command(176, 1 | 128, 4, 3)          # an operator selects Hold
+                st["gcs"] = g
+            later(0.3, take)
+    core, m, rc, st = flight(tmp_path, SHORT, on_phase)
+    st["gcs"].close()
+    assert core.exit_code == ExitCode.MODE_TAKEN, core.reason
+    assert "AUTO.LOITER" in core.reason and "stopped commanding" in core.reason
+    msgs = tlog_messages(tmp_path / "flight.tlog", 191)
+    cmds = [msg.command for t, msg in msgs if msg.get_type() == "COMMAND_LONG"]
+    assert 21 not in cmds and cmds.count(176) == 1          # no fight: no landing, no re-request
+
+
+class DroppingProxy:
+    """A UDP relay between the daemon and the SITL's offboard link that drops the daemon's
+    SET_ATTITUDE_TARGET frames (a broken or filtered stream): the SITL never sees a signal."""
+
+    def __init__(self, sitl_local, listen_port):
+        import threading
+        self.to_sitl = ("127.0.0.1", sitl_local)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", listen_port))      # where the SITL sends (its remote)
+        self.sock.settimeout(0.05)
+        self.daemon_addr = None
+        self.dropped = 0
+        self.running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while self.running:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            if addr == self.to_sitl:
+                if self.daemon_addr is not None:
+                    self.sock.sendto(data, self.daemon_addr)
+            else:
+                self.daemon_addr = addr
+                if len(data) > 9 and data[0] == 0xFD and data[7] == 82 and data[8] == 0:
+                    self.dropped += 1
+                    continue
+                self.sock.sendto(data, self.to_sitl)
+
+    def close(self):
+        self.running = False
+        self.thread.join(2)
+        self.sock.close()
+
+
+def test_offboard_refused_reports_ack_and_statustext(tmp_path):
+    # an operator armed the vehicle (in Hold) and the daemon's setpoints do not reach the
+    # SITL: while armed, PX4 (and the SITL) refuse OFFBOARD without a signal
+    ports = ports4()
+    proxy_daemon_port = free_udp_port()
+    proxy = DroppingProxy(ports[0], ports[1])
+    cfg = load_config(FLIGHT, SHORT + ["daemon.offboard_retry_s=0.2",
+                                       f"daemon.connect=udpout:127.0.0.1:{ports[1]}"])
+    # real time: the relay is a Python thread and must keep up with every datagram
+    sitl = Sitl(sitl_cmd(ports, tmp_path, SHORT + ["sitl.px4.COM_DISARM_PRFLT=0"], speed=1.0),
+                tmp_path / "sitl.log")
+
+    def ready(_ep):
+        sitl.start()
+        g = Gcs(ports)
+        try:
+            for _ in range(20):         # refused for 1 s of sim time after boot
+                g.command(400, 1)
+                if g.wait_ack(400, 1.0) == 0:
+                    break
+                time.sleep(0.2)
+            else:
+                pytest.fail("could not arm the SITL from the GCS link")
+        finally:
+            g.close()
+    try:
+        core, m = fly(cfg, cfg.daemon.connect, tmp_path, plots=False, quiet=True, ready=ready)
+    finally:
+        rc = sitl.stop()
+        proxy.close()
+    assert core.exit_code == ExitCode.REFUSED, core.reason
+    assert "OFFBOARD refused after 3 attempts" in core.reason
+    assert "TEMPORARILY_REJECTED" in core.reason
+    # the autopilot's STATUSTEXT (the SITL cuts it at 50 characters, without MAVLink 2 chunks)
+    assert "Switching to Offboard is currently not available" in core.reason
+    assert proxy.dropped > 50
+    acks = [msg for t, msg in tlog_messages(tmp_path / "flight.tlog", 1)
+            if msg.get_type() == "COMMAND_ACK" and msg.command == 176]
+    results = [a.result for a in acks]
+    assert results.count(1) == 3 and results.count(0) >= 3      # ACCEPTED, then the verdict
+    cmds = [msg.command for t, msg in tlog_messages(tmp_path / "flight.tlog", 191)
+            if msg.get_type() == "COMMAND_LONG"]
+    assert 400 not in cmds
