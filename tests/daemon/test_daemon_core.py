@@ -251,3 +251,20 @@ def test_replay_of_recorded_inputs_reproduces_setpoints_bit_for_bit():
                 sent2.append((msg.time_boot_ms, tuple(msg.q), msg.thrust, msg.type_mask))
     assert sent2 == sent1 and len(sent1) > 1000
     assert core2.exit_code == ExitCode.OK
+
+
+def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
+    from offboard.config import default_config_path
+    from offboard.schema import to_dict
+    from offboard.thrust import newton_to_norm
+    sih = load_config(default_config_path("px4-sih.yaml"))
+    flight = load_config()
+    a, b = to_dict(sih), to_dict(flight)
+    assert sorted(k for k in a if a[k] != b[k]) == ["plant", "vehicle"]
+    assert newton_to_norm(sih.vehicle.weight_n, sih.vehicle) == pytest.approx(0.49, abs=0.001)
+    cfg = load_config(default_config_path("px4-sih.yaml"), SHORT)
+    core = DaemonCore(cfg)
+    fake = FakePx4(mass_kg=1.0, hover_norm=0.4905, arm_refused_s=0.0)
+    run(core, fake, max_s=40)
+    assert core.exit_code == ExitCode.OK, core.reason
+    assert telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"] < 0.005

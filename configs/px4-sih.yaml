@@ -1,0 +1,125 @@
+# The same daemon against a genuine PX4 SITL with its built-in SIH quadrotor (airframe 10040
+# sihsim_quadx, PX4 main): `make px4_sitl sihsim_quadx`, then
+#     offboard run --config configs/px4-sih.yaml --connect udpin:127.0.0.1:14540
+# Only the vehicle facts differ from flight.yaml; they are PX4's SIH defaults
+# (../shared/px4/INTERFACE.md section 12): SIH_MASS 1.0 kg, SIH_IXX/IYY 0.025, SIH_IZZ 0.030
+# kg m^2, SIH_T_MAX 5.0 N per rotor, SIH_Q_MAX 0.1 N m per rotor, SIH_L_ROLL 0.2 m, SIH_KDV
+# 1.0 N/(m/s), SIH_KDW 0.025. Hover in attitude offboard: 1 kg x g / (4 x 5 N) = 0.49, what
+# PX4's hover-thrust estimator reads there (0.491-0.494), hence the rotor_max thrust model.
+# (plant, attitude_controller, sim: only bundled-SITL sections; a real PX4 ignores them.)
+vehicle: &airframe
+  mass_kg: 1.0
+  inertia_kg_m2: [0.025, 0.025, 0.030]
+  rotor_inertia_kg_m2: 2.8385e-5
+  arm_length_m: 0.2
+  drag_lin_n_s_m: [1.0, 1.0, 1.0]           # SIH_KDV (linear)
+  drag_ang_n_s_rad: [0.025, 0.025, 0.025]   # SIH_KDW
+  thrust_coeff: 1.0
+  torque_coeff: 0.02                        # SIH_Q_MAX / SIH_T_MAX
+  gravity_m_s2: 9.81
+  rotor_thrust_max_n: 5.0                   # SIH_T_MAX
+  rotor_thrust_min_n: 0.0
+  thrust_model: {kind: rotor_max, hover_thrust_norm: 0.49}
+
+plant:
+  <<: *airframe
+  mass_scale: 1.0
+  inertia_scale: 1.0
+  drag_scale: 1.0
+
+position_controller:
+  # departure: 100 Hz, the LOCAL_POSITION_NED rate a companion computer gets from PX4,
+  # instead of 1 kHz; the attitude loop below runs 5x faster (ERRATA: the cascade needs it).
+  rate_hz: 100
+  # departure: a gentler position surface. With beta = 0.5 the surface is infinitely steep
+  # at e = 0, and at 100 Hz against a real attitude loop the cascade limit-cycles (ERRATA);
+  # beta = 0.75 keeps the terminal (finite-time) shape with a finite small-signal stiffness,
+  # and c1 = 5 (plus c2/eps = 10 inside the boundary layer) keeps the s-loop about 5x slower
+  # than the attitude loop.
+  alpha: 2.5
+  beta: 0.75
+  c1: 5.0
+  c2: 0.5
+  # departure: a boundary layer instead of sign(): sign() at 100 Hz makes the attitude
+  # reference chatter; sat(s/eps) is sign() for |s| > eps and linear inside.
+  switching: sat
+  eps: 0.05
+  e_min: 1.0e-3
+  rbf:
+    nodes: 5
+    width: 0.5
+    centre_range: [-2.0, 2.0]
+    # departure: the network sees the tracking errors [e, e_dot], normalised by 5 cm and
+    # 0.25 m/s, instead of the raw 15-dimensional state (ERRATA: as printed every Gaussian
+    # is zero). Its centre node is then active near the sliding manifold only, where it
+    # learns what the model lacks (mass error, disturbance, reference acceleration); large
+    # transients fall outside it and do not wind it up.
+    input: errors
+    input_scale: [0.25, 1.0]
+    gamma: 50.0           # effective integral gain gamma |phi|^2 ~ c_eff^2 / 4
+    leakage: 0.0
+    # departure: projection bound on the weights (the output stays below ~3 m/s^2), and no
+    # adaptation while the thrust or tilt limit is active (conditional-integration anti-windup)
+    weight_bound: 3.0
+    freeze_when_saturated: true
+  # departure: a tilt limit (PX4's MPC_TILTMAX_AIR plays this role)
+  tilt_max_rad: 0.5
+  # departure: thrust limits that leave the rotors torque headroom (12 N of the 14.5 N the
+  # rotors can give), keeping 3 N for horizontal control when the vertical saturates (PX4's
+  # MPC_THR_XY_MARG does the same)
+  thrust_min_n: 0.5
+  thrust_max_n: 12.0
+  thrust_xy_margin_n: 3.0
+
+attitude_controller:
+  # departure: 500 Hz and gains several times faster than the position loop (ERRATA: with
+  # the position gains the attitude settles into a limit cycle of a few tenths of a radian)
+  rate_hz: 500
+  alpha: 12.0
+  beta: 0.5
+  c1: 40.0
+  c2: 2.0
+  switching: sat
+  eps: 0.1
+  e_min: 1.0e-3
+  command_filter_rad_s: 200.0
+  # departure: torque limits (the arm and the motors bound them; leave thrust headroom)
+  torque_max_nm: [0.3, 0.3, 0.2]
+  rbf:
+    nodes: 7
+    width: 0.5
+    centre_range: [-3.0, 3.0]
+    # departure: as in the position loop, the network sees the errors [e, e_dot],
+    # normalised by 0.05 rad and 0.5 rad/s
+    input: errors
+    input_scale: [0.05, 0.5]
+    gamma: 100.0
+    leakage: 0.0
+    weight_bound: 5.0
+    freeze_when_saturated: true
+
+scenario:
+  trajectory:
+    name: paper
+    yaw_rad: 0.0
+  initial:
+    pos_m: [0.5, 0.5, 0.5]
+    vel_m_s: [0.0, 0.0, 0.0]
+    euler_rad: [0.0, 0.0, 0.0]
+    euler_rate_rad_s: [0.0, 0.0, 0.0]
+  duration_s: 20.0
+  metrics_start_s: 2.0
+  disturbance:
+    scale: 1.0
+    sinusoid:
+      pos_amp_m_s2: [0.1, 0.1, 0.1]
+      pos_freq_rad_s: 1.0
+      att_amp_rad_s2: [0.1, 0.1, 0.1]
+      att_freq_rad_s: 0.5
+    wind_m_s2: [0.0, 0.0, 0.0]
+    gusts: null
+
+sim:
+  plant_rate_hz: 1000
+  link_delay_s: 0.0
+  telemetry_delay_s: 0.0
