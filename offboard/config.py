@@ -507,6 +507,9 @@ class DaemonConfig:
                                        doc="wait this long for fresh, finite telemetry")
     telemetry_ready_samples: int = param(10, ge=1, le=10000,
                                          doc="consecutive fresh position samples before going on")
+    attitude_rate_hz: float = param(50.0, unit="Hz", gt=0.0, le=1000.0,
+                                    doc="ATTITUDE_QUATERNION rate asked for (PX4's onboard "
+                                        "default; the position law needs only the heading)")
     attitude_max_age_s: float = param(0.1, unit="s", gt=0.0, le=5.0,
                                       doc="attitude older than this (vehicle time) is stale")
     dt_min_s: float = param(0.002, unit="s", gt=0.0, le=1.0, doc="lower clamp of the loop's dt")

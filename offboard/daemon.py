@@ -184,7 +184,10 @@ class DaemonCore:
                 self._on_event(ev, now)
                 if self.done:
                     break
-        return self.on_timer(now)
+        dl = self.next_deadline()
+        if dl is not None and dl <= now:
+            return self.on_timer(now)
+        return self._flush(now)
 
     def on_timer(self, now: float) -> list[bytes]:
         if not self.done:
@@ -330,7 +333,8 @@ class DaemonCore:
             if self.phase is Phase.WAIT_HEARTBEAT:
                 self._set_phase(Phase.WAIT_TELEMETRY, now)
                 iv = round(1e6 / self.rate_hz)
-                self.intervals_pending = [(MSG_LOCAL_POSITION_NED, iv), (MSG_ATTITUDE_QUATERNION, iv)] + [
+                iv_att = round(1e6 / self.d.attitude_rate_hz)
+                self.intervals_pending = [(MSG_LOCAL_POSITION_NED, iv), (MSG_ATTITUDE_QUATERNION, iv_att)] + [
                     (mid, -1) for mid in self.d.stop_streams
                     if mid not in (MSG_LOCAL_POSITION_NED, MSG_ATTITUDE_QUATERNION, 0, 77, 253)]
                 self._next_interval(now)
@@ -703,20 +707,31 @@ class DaemonCore:
         if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
                               OffboardState.ACTIVE):
             self.osm.setpoint_sent(tb / 1000.0)
-        e = self.att_euler
+        # the raw (immutable) pieces; trace_rows() flattens them after the flight
+        self.trace.append((now, tb, PHASE_CODES[self.phase], dt, pos, vel, self.att_euler, ref,
+                           cmd, sp, diag, self.law_state, adapt))
+
+    def trace_rows(self) -> list[tuple]:
+        """The trace as flat rows of TRACE_FIELDS."""
         nan3 = (math.nan,) * 3
-        rp = ref.pos_enu_m if ref is not None else nan3
-        rv = ref.vel_enu_m_s if ref is not None else nan3
-        c = tuple(cmd[:4]) if cmd is not None else (0.0, 0.0, e[2], 0.0)
-        if diag is not None:
-            s, nn, sat = diag.s, diag.nn_out, diag.saturated
-            w = self.law_state[0]
-            wn = math.sqrt(sum(x * x for col in w for x in col))
-        else:
-            s, nn, sat, wn = nan3, nan3, False, 0.0
-        self.trace.append((now, tb, PHASE_CODES[self.phase], dt) + tuple(pos) + tuple(vel) + tuple(e)
-                          + tuple(rp) + tuple(rv) + c + (sp.thrust_norm,) + tuple(sp.q_ned_frd)
-                          + tuple(s) + tuple(nn) + (int(bool(sat)), int(bool(adapt)), wn))
+        rows = []
+        norms: dict[int, float] = {}
+        for now, tb, ph, dt, pos, vel, e, ref, cmd, sp, diag, law_state, adapt in self.trace:
+            rp = ref.pos_enu_m if ref is not None else nan3
+            rv = ref.vel_enu_m_s if ref is not None else nan3
+            c = tuple(cmd[:4]) if cmd is not None else (0.0, 0.0, e[2], 0.0)
+            if diag is not None:
+                s, nn, sat = diag.s, diag.nn_out, diag.saturated
+                w = law_state[0]
+                wn = norms.get(id(w))
+                if wn is None:
+                    wn = norms[id(w)] = math.sqrt(sum(x * x for col in w for x in col))
+            else:
+                s, nn, sat, wn = nan3, nan3, False, 0.0
+            rows.append((now, tb, ph, dt) + tuple(pos) + tuple(vel) + tuple(e) + tuple(rp)
+                        + tuple(rv) + c + (sp.thrust_norm,) + tuple(sp.q_ned_frd) + tuple(s)
+                        + tuple(nn) + (int(bool(sat)), int(bool(adapt)), wn))
+        return rows
 
     # ------------------------------------------------------------------ summary
     def stats(self) -> dict:

@@ -122,6 +122,8 @@ class LoopStats:
 
     def __init__(self, record_cpu: bool = False):
         self.latency_s: list[float] = []       # receipt of a sample -> sendto of its setpoint
+        self.latency_return_s: list[float] = []  # ... -> return from that sendto
+        self.cpu_user_s: list[float] = []
         self.sample_recv_s: list[float] = []   # receipt times of the samples that got a setpoint
         self.phase: list[int] = []
         self.record_cpu = record_cpu
@@ -143,8 +145,13 @@ class LoopStats:
             out["achieved_rate_hz"] = out["period_mean_ms"] = out["period_jitter_ms"] = None
         if self.record_cpu and len(idx) >= 2:
             c = [self.cpu_s[i] for i in idx]
+            u = [self.cpu_user_s[i] for i in idx]
             span = t[-1] - t[0]
             out["cpu_frac_one_core"] = (c[-1] - c[0]) / span if span > 0 else None
+            out["cpu_user_frac_one_core"] = (u[-1] - u[0]) / span if span > 0 else None
+        lr = sorted(self.latency_return_s[i] for i in idx)
+        out["latency_incl_sendto_p50_ms"] = _pct(lr, 50) * 1e3 if lr else None
+        out["latency_incl_sendto_p99_ms"] = _pct(lr, 99) * 1e3 if lr else None
         if lat:
             out["latency_p50_ms"] = _pct(lat, 50) * 1e3
             out["latency_p99_ms"] = _pct(lat, 99) * 1e3
@@ -172,25 +179,37 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     stats = stats if stats is not None else LoopStats()
     ep_holder: dict = {}
 
+    sent_at = [0.0]
+
     def send_all(datagrams):
         ep = ep_holder.get("ep")
         for d in datagrams:
-            if ep is not None and ep.sendto(d) and tlog is not None:
-                tlog.write(clock.wall_us(), d)
-            elif ep is None and "serial" in ep_holder:
+            if ep is not None:
+                sent_at[0] = clock.now()          # the moment the datagram goes to sendto
+                if ep.sendto(d) and tlog is not None:
+                    tlog.write(clock.wall_us(), d)
+            elif "serial" in ep_holder:
+                sent_at[0] = clock.now()
                 os.write(ep_holder["serial"], d)
                 if tlog is not None:
                     tlog.write(clock.wall_us(), d)
 
     def after(now_in: Optional[float]):
-        if core.done and not done.done():
-            done.set_result(core.exit_code)
+        if core.done:
+            if not done.done():
+                done.set_result(core.exit_code)
             return
-        if timer[0] is not None:
-            timer[0].cancel()
         dl = core.next_deadline()
-        if dl is not None:
-            timer[0] = loop.call_later(max(0.0, dl - clock.now()), on_timer)
+        if dl is None:
+            return
+        h = timer[0]
+        # keep a timer that fires no later than needed (firing early costs one idle call);
+        # re-arming on every datagram would churn the event loop's heap
+        if h is not None and not h.cancelled() and h.when() <= loop.time() + (dl - clock.now()) + 1e-6:
+            return
+        if h is not None:
+            h.cancel()
+        timer[0] = loop.call_later(max(0.0, dl - clock.now()), on_timer)
 
     def on_datagram(data: bytes, addr, now: float):
         if tlog is not None:
@@ -199,16 +218,24 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         out = core.on_datagram(data, now)
         send_all(out)
         if core.setpoints_sent != n0:
-            stats.latency_s.append(clock.now() - now)
+            done_at = clock.now()
+            stats.latency_s.append(sent_at[0] - now)
+            stats.latency_return_s.append(done_at - now)
             stats.sample_recv_s.append(now)
             stats.phase.append(core.trace[-1][2] if core.trace else -1)
             if stats.record_cpu:
-                stats.cpu_s.append(time.process_time())
+                t = os.times()
+                stats.cpu_s.append(t.user + t.system)
+                stats.cpu_user_s.append(t.user)
         after(now)
 
     def on_timer():
         timer[0] = None
         now = clock.now()
+        dl = core.next_deadline()
+        if dl is not None and dl > now:          # fired early: nothing is due yet
+            after(now)
+            return
         send_all(core.on_timer(now))
         after(now)
 

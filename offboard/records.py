@@ -34,7 +34,7 @@ FLIGHT_CODES = {PHASE_CODES[Phase.TAKEOFF], PHASE_CODES[Phase.TRACK]}
 def trace_array(core) -> np.ndarray:
     if not core.trace:
         return np.zeros((0, len(TRACE_FIELDS)))
-    return np.array(core.trace, dtype=float)
+    return np.array(core.trace_rows(), dtype=float)
 
 
 def col(tr: np.ndarray, *names) -> np.ndarray:

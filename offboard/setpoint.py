@@ -63,19 +63,34 @@ def encode_attitude_target(cmd, vehicle, *, yaw_rate_feedforward: bool = False,
         roll, pitch, yaw, thrust_n, yaw_rate = cmd
     except (TypeError, ValueError):
         raise SetpointError(f"not an AttitudeThrustCmd: {cmd!r}") from None
+    # fast path (NaN fails every comparison, so it falls through to the checks below)
+    if (type(roll) is float and type(pitch) is float and type(yaw) is float
+            and -TILT_ANGLE_MAX_RAD <= roll <= TILT_ANGLE_MAX_RAD
+            and -TILT_ANGLE_MAX_RAD <= pitch <= TILT_ANGLE_MAX_RAD
+            and -YAW_ANGLE_MAX_RAD <= yaw <= YAW_ANGLE_MAX_RAD
+            and type(yaw_rate) is float and -1e6 < yaw_rate < 1e6):
+        pass
+    else:
+        _slow_checks(roll, pitch, yaw, yaw_rate)
+    try:
+        thrust_norm = newton_to_norm(thrust_n, vehicle, clip=clip_thrust)
+    except ThrustRangeError as exc:
+        raise SetpointError(str(exc)) from None
+    return _encode(roll, pitch, yaw, thrust_norm, yaw_rate, yaw_rate_feedforward)
+
+
+def _slow_checks(roll, pitch, yaw, yaw_rate) -> None:
     roll = _finite("roll_rad", roll)
     pitch = _finite("pitch_rad", pitch)
     yaw = _finite("yaw_rad", yaw)
-    thrust_n = _finite("thrust_n", thrust_n)
     yaw_rate = _finite("yaw_rate_rad_s", yaw_rate)
     if abs(roll) > TILT_ANGLE_MAX_RAD or abs(pitch) > TILT_ANGLE_MAX_RAD:
         raise SetpointError(f"roll/pitch must be within +-pi/2 (got {roll!r}, {pitch!r})")
     if abs(yaw) > YAW_ANGLE_MAX_RAD:
         raise SetpointError(f"yaw_rad must be within +-2 pi (got {yaw!r})")
-    try:
-        thrust_norm = newton_to_norm(thrust_n, vehicle, clip=clip_thrust)
-    except ThrustRangeError as exc:
-        raise SetpointError(str(exc)) from None
+
+
+def _encode(roll, pitch, yaw, thrust_norm, yaw_rate, yaw_rate_feedforward) -> AttitudeTarget:
     q = frames.q_ned_frd_from_paper_euler(roll, pitch, yaw)
     if yaw_rate_feedforward:
         # the paper's yaw rate is about world up; PX4 wants it about body z (down, FRD)
@@ -97,6 +112,22 @@ def idle_attitude_target(yaw_paper_rad: float) -> AttitudeTarget:
 
 def check_attitude_target(sp: AttitudeTarget) -> AttitudeTarget:
     """``sp`` unchanged if every field is finite and in range, else SetpointError."""
+    try:                    # fast path; NaN and inf fail a comparison and take the long one
+        q0, q1, q2, q3 = sp.q_ned_frd
+        t = sp.thrust_norm
+        r = sp.body_yaw_rate_frd_rad_s
+        if (type(q0) is float and type(q1) is float and type(q2) is float and type(q3) is float
+                and abs(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3 - 1.0) <= QUAT_NORM_TOL
+                and type(t) is float and 0.0 <= t <= 1.0
+                and type(r) is float and -YAW_RATE_MAX_RAD_S <= r <= YAW_RATE_MAX_RAD_S
+                and sp.type_mask in _ALLOWED_MASKS):
+            return sp
+    except (TypeError, ValueError):
+        pass
+    return _check_slow(sp)
+
+
+def _check_slow(sp: AttitudeTarget) -> AttitudeTarget:
     q = sp.q_ned_frd
     if len(q) != 4:
         raise SetpointError(f"q_ned_frd must have 4 elements (got {q!r})")

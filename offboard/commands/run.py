@@ -5,6 +5,7 @@ from __future__ import annotations
 HELP = "fly the trajectory through MAVLink against PX4 or plant-sitl (the companion daemon)"
 
 import asyncio
+import gc
 import os
 import sys
 import time
@@ -93,8 +94,20 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     out.mkdir(parents=True, exist_ok=True)
     stats = stats if stats is not None else LoopStats()
     w0 = time.monotonic()
-    with TlogWriter(out / "flight.tlog") as tlog:
-        code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready))
+    # the trace grows by one tuple per sample and holds no cycles: keep the cyclic garbage
+    # collector from rescanning it (a full collection over a long flight costs milliseconds
+    # in the loop); garbage cycles, if any, are collected after the flight
+    gc_was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        with TlogWriter(out / "flight.tlog") as tlog:
+            code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready))
+    finally:
+        gc.unfreeze()
+        if gc_was_enabled:
+            gc.enable()
     wall = time.monotonic() - w0
     if after_flight is not None:
         after_flight(core)
