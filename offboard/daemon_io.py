@@ -16,7 +16,6 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import socket
 import statistics
 import time
 from dataclasses import dataclass
@@ -24,9 +23,6 @@ from typing import Callable, Optional
 
 from .transport.clock import MonotonicClock
 from .transport.endpoint import DatagramEndpoint
-
-
-RCVBUF_BYTES = 4 * 1024 * 1024
 
 
 class UrlError(ValueError):
@@ -264,15 +260,6 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         ep_holder["ep"] = await DatagramEndpoint.open(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0),
                                                       on_datagram, clock.now,
                                                       remote=(url.host, url.port), adopt_peer=False)
-    ep = ep_holder.get("ep")
-    if ep is not None and ep.transport is not None:
-        # a burst (or a descheduled moment on a loaded machine) must queue, not drop
-        sock = ep.transport.get_extra_info("socket")
-        if sock is not None:
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-            except OSError:
-                pass
     sigs = []
     if handle_signals:
         for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):

@@ -14,6 +14,7 @@ from typing import Callable, Optional
 
 Addr = tuple[str, int]
 OnDatagram = Callable[[bytes, Addr, float], None]
+RCVBUF_BYTES = 4 * 1024 * 1024     # capped by net.core.rmem_max
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -50,6 +51,12 @@ class DatagramEndpoint:
         loop = asyncio.get_running_loop()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            # a burst (or a moment descheduled on a loaded machine) must queue, not drop:
+            # the default ~200 kB holds only ~250 small datagrams (RcvbufErrors otherwise)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        except OSError:
+            pass
         sock.bind(local)
         sock.setblocking(False)
         transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(ep), sock=sock)
