@@ -133,7 +133,7 @@ sitl:
   initial_heading_ned_deg: 0.0   # boots nose north, like PX4's SIH
   arming_refused_after_boot_s: 4.0
   offboard_loss_action: rtl      # PX4 main without RC
-  offboard_loss_delay_s: 0.5     # genuine PX4 main fails safe COM_OF_LOSS_T + 0.5 s after the last setpoint
+  offboard_loss_delay_s: 0.03    # genuine PX4 main: failsafe EVENT stamped COM_OF_LOSS_T + 0.037 s after the last setpoint
   mode_after_boot: hold
   status_every_s: 10.0
   px4:                           # PX4 defaults

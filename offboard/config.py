@@ -450,9 +450,11 @@ class SitlConfig:
     offboard_loss_action: str = param("rtl", choices=("rtl", "land", "hold", "disarm"),
                                       doc="what the offboard-loss failsafe does without RC "
                                           "(PX4 main in SITL: Return)")
-    offboard_loss_delay_s: float = param(0.5, unit="s", ge=0.0, le=0.6,
+    offboard_loss_delay_s: float = param(0.03, unit="s", ge=0.0, le=0.6,
                                          doc="failsafe fires COM_OF_LOSS_T + this after the last "
-                                             "valid setpoint (genuine PX4 main: + 0.5 s)")
+                                             "valid setpoint (genuine PX4 main: its failsafe EVENT "
+                                             "is stamped + 0.037 s; the next 1 Hz heartbeat shows "
+                                             "it up to 1 s later)")
     mode_after_boot: str = param("hold", choices=("hold", "offboard"),
                                  doc="boot mode (PX4 SITL without RC reports Hold)")
     status_every_s: float = param(10.0, unit="s", ge=0.0, le=3600.0,

@@ -290,7 +290,7 @@ class Autopilot:
                     and t - self.landed_since >= p["COM_DISARM_LAND"]:
                 self.counters["auto_disarms"] += 1
                 self._disarm(t, "auto-disarm: landed")
-        if self.armed and self.failsafe is None and self.user_mode == wire.OFFBOARD \
+        if self.armed and self.nav_state == wire.OFFBOARD \
                 and t - self.last_sp_t > p["COM_OF_LOSS_T"] + self.sc.offboard_loss_delay_s:
             self.counters["failsafes"] += 1
             self._event(t, SEV_CRITICAL, "Failsafe activated: no offboard signal")

@@ -336,7 +336,7 @@ class SitlServer:
         ap = self.ap
         if mid == HEARTBEAT:
             mode = ap.nav_state
-            return mav.heartbeat_encode(2, 12, wire.base_mode_of(mode, ap.armed),
+            return mav.heartbeat_encode(2, 12, wire.base_mode_of(mode, ap.armed, ap.sp is not None),
                                         wire.custom_mode_of(mode), ap.system_status(self.t_s), 3)
         if mid == SYS_STATUS:
             health = _SENSORS | (_PREARM if ap.arming_check(self.t_s) is None else 0)

@@ -222,8 +222,12 @@ def mode_name(mode: tuple[int, int]) -> str:
     return MODE_NAMES.get(mode, f"UNKNOWN({mode[0]}.{mode[1]})")
 
 
-def base_mode_of(mode: tuple[int, int], armed: bool) -> int:
-    """PX4's base_mode for a nav state (streams/HEARTBEAT.hpp + commander's mode flags)."""
+def base_mode_of(mode: tuple[int, int], armed: bool, offboard_control: bool = True) -> int:
+    """PX4's base_mode for a nav state (streams/HEARTBEAT.hpp + commander's mode flags).
+
+    In OFFBOARD, STABILIZE_ENABLED follows PX4's control-mode flags, which come from the last
+    offboard setpoint ever received: genuine PX4 main reports 1 in OFFBOARD before any
+    setpoint, 17 (145 armed) once one has arrived (``offboard_control``)."""
     b = FLAG_CUSTOM
     if armed:
         b |= FLAG_ARMED
@@ -231,7 +235,8 @@ def base_mode_of(mode: tuple[int, int], armed: bool) -> int:
     if main == MAIN_AUTO:
         b |= FLAG_AUTO | FLAG_GUIDED | FLAG_STABILIZE
     elif main == MAIN_OFFBOARD:
-        b |= FLAG_STABILIZE          # genuine PX4 main: 17 disarmed, 145 armed
+        if offboard_control:
+            b |= FLAG_STABILIZE
     elif main in (MAIN_ALTCTL, MAIN_POSCTL, MAIN_STABILIZED):
         b |= FLAG_MANUAL | FLAG_STABILIZE
     elif main in (MAIN_MANUAL, MAIN_ACRO):

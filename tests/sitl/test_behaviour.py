@@ -46,7 +46,7 @@ def test_offboard_rules_disarmed_and_armed():
     h.set_mode(6, 0)
     assert h.acks()[n:] == [(176, 0, 245, 191), (176, 0, 245, 191)]
     h.run(5.6)
-    assert h.heartbeats()[-1][1:] == (17, OFFBOARD, 0)    # OFFBOARD, UNINIT (not armable)
+    assert h.heartbeats()[-1][1:] == (1, OFFBOARD, 0)     # OFFBOARD, UNINIT; no setpoint yet
     h.arm()
     assert h.acks()[-1][:2] == (400, 1)
     # armed in Hold, OFFBOARD without a stream: ACCEPTED then TEMPORARILY_REJECTED
