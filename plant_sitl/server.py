@@ -210,7 +210,7 @@ class SitlServer:
         }
         self.ap_every = max(1, int(round(cfg.sim.plant_rate_hz / 100.0)))
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
-        self.counters = {"refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
+        self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
                          "commands": 0, "unsupported_commands": 0, "param_sets": 0,
                          "statustexts": 0, "pings_answered": 0, "timesync_answered": 0}
         self.refused_reasons: dict[str, int] = {}
@@ -460,6 +460,8 @@ class SitlServer:
 
     def _handle(self, link: Link, m) -> None:
         mid = m.get_msgId()
+        if mid in _HANDLED:
+            self.counters["handled"] += 1
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             link.peer_ids = (m.get_srcSystem(), m.get_srcComponent())
         elif mid == M.MAVLINK_MSG_ID_COMMAND_LONG:
@@ -753,6 +755,14 @@ class SitlServer:
                          f"sent={c.sent_frames}")
         parts.append(" ".join(f"{k}={v}" for k, v in self.counters.items()))
         return " | ".join(parts)
+
+
+_HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT,
+                      M.MAVLINK_MSG_ID_SET_MODE, M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+                      M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+                      M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_PING,
+                      M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+                      M.MAVLINK_MSG_ID_MISSION_COUNT})
 
 
 def _pid(raw) -> str:
