@@ -14,6 +14,7 @@ class SimClock:
         self.rate_hz = float(plant_rate_hz)
         self.dt_s = 1.0 / self.rate_hz
         self.dt_us = max(1, int(round(1e6 / self.rate_hz)))
+        self._exact = abs(self.dt_us - 1e6 / self.rate_hz) < 1e-9
         self.k = 0
 
     def advance(self, steps: int = 1) -> None:
@@ -27,6 +28,8 @@ class SimClock:
 
     @property
     def t_us(self) -> int:
+        if self._exact:
+            return self.k * self.dt_us
         return int(round(self.k * 1e6 / self.rate_hz))
 
     @property

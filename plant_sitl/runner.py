@@ -169,10 +169,7 @@ class SitlRunner:
                     wall0, sim0 = loop.time(), srv.t_s
                 nd = srv._next_due / 1e6 - srv.t_s
                 sleep = min(MAX_SLEEP_S, max(MIN_SLEEP_S, nd / self.speed))
-                try:
-                    await asyncio.wait_for(self._stop.wait(), sleep)
-                except asyncio.TimeoutError:
-                    pass
+                await asyncio.sleep(sleep)          # stop() is seen within MAX_SLEEP_S
         finally:
             self.wall_end = loop.time()
             self.cpu_end = time.process_time()

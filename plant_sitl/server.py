@@ -99,9 +99,17 @@ def _f(x) -> bool:
 
 
 class Link:
-    def __init__(self, name: str, codec: MavCodec, default_rates_hz: dict[int, float]):
+    """One MAVLink link: its codec (sequence, signing, counters), its stream table and output.
+
+    ``quiet_until_heard``: only HEARTBEAT is sent until something arrives on the link (used for
+    the GCS link, so that nobody listening costs no CPU; a ground station that listens first
+    hears the heartbeat, answers with its own, and then gets every stream)."""
+
+    def __init__(self, name: str, codec: MavCodec, default_rates_hz: dict[int, float],
+                 quiet_until_heard: bool = False):
         self.name = name
         self.codec = codec
+        self.quiet = quiet_until_heard
         self.default_interval_us = {mid: int(round(1e6 / hz)) for mid, hz in default_rates_hz.items()}
         self.interval_us: dict[int, int] = dict(self.default_interval_us)
         self.next_us: dict[int, int] = {mid: 0 for mid in self.interval_us}
@@ -206,7 +214,7 @@ class SitlServer:
         self.ap = Autopilot(cfg, self.vehicle, self.params.values)
         self.links = {
             "offboard": Link("offboard", MavCodec(self.sysid, self.compid), ONBOARD_RATES_HZ),
-            "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ),
+            "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ, quiet_until_heard=True),
         }
         self.ap_every = max(1, int(round(cfg.sim.plant_rate_hz / 100.0)))
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
@@ -297,6 +305,8 @@ class SitlServer:
                     if t_next <= now:
                         t_next = now + iv
                     due[mid] = t_next
+                    if link.quiet and mid != HEARTBEAT:
+                        continue
                     self._send(link, self._build(mid, link))
                     if mid == LOCAL_POSITION_NED and link.name == "offboard":
                         self.pos_sample_ms = self.clock.time_boot_ms
@@ -435,6 +445,8 @@ class SitlServer:
         """Handle one datagram heard on ``link_name`` at the current simulation time."""
         link = self.links[link_name]
         msgs = link.codec.decode(datagram)
+        if msgs and link.quiet:
+            link.quiet = False
         for m in msgs:
             if self.packet_log is not None:
                 self.packet_log("in", link_name, bytes(m.get_msgbuf()))
