@@ -30,7 +30,10 @@ def _rate(c: Client, name):
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("sitl_udp")
-    p = SitlProcess("--lockstep", "--speed", "3", log_dir=log_dir)
+    # RTL climbs to 8 m first (cone 90 deg), so NAV_LAND reaches it in the air even if this
+    # client lags behind the free-running SITL on a loaded machine
+    p = SitlProcess("--lockstep", "--speed", "3", "--set", "sitl.px4.RTL_RETURN_ALT=8.0",
+                    "--set", "sitl.px4.RTL_CONE_ANG=90.0", log_dir=log_dir)
     c = Client(p.ports[1], p.offboard_local)
     rec = {"log_dir": log_dir, "proc": p}
     try:

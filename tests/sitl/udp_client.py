@@ -72,6 +72,9 @@ class Client:
     def __init__(self, port: int, sitl_addr, sysid=245, compid=191):
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
                                                source_component=compid, dialect="common")
+        # a large receive buffer: a client slowed down by a loaded machine lags, it does not lose
+        import socket
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         self.sitl_addr = sitl_addr
         self.rx: list[tuple[float, object]] = []     # (sim time s, msg)
         self.t = -1.0                                # no timestamped message seen yet
