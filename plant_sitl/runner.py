@@ -112,6 +112,8 @@ class SitlRunner:
     def stop(self) -> None:
         if self._stop is not None:
             self._stop.set()
+        if self._sp_event is not None:
+            self._sp_event.set()            # a lockstep wait ends at once
 
     # ------------------------------------------------------------------ the loop
     async def run(self, ready: Callable[[str], None] | None = None,
