@@ -34,6 +34,7 @@ from . import wire
 from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot,
                         Setpoint, SetpointKind)
 from .clock import SimClock
+from .framing import FastEncoder
 from .noise import TelemetryModel
 from .vehicle import VehicleSim
 
@@ -115,6 +116,7 @@ class Link:
         self.next_us: dict[int, int] = {mid: 0 for mid in self.interval_us}
         self.out: list[bytes] = []
         self.peer_ids: tuple[int, int] | None = None
+        self.fast = FastEncoder(codec)
 
     def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
         if interval_us is None:
@@ -245,7 +247,7 @@ class SitlServer:
 
     # ------------------------------------------------------------------ output
     def _send(self, link: Link, msg) -> None:
-        buf = link.codec.encode(msg)
+        buf = link.fast.encode(msg)
         link.out.append(buf)
         if self.packet_log is not None:
             self.packet_log("out", link.name, buf)

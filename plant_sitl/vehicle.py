@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from offboard.config import Px4CascadeConfig
 from offboard.control import AttitudeThrustCmd, Px4PositionControl, RefSample, build_attitude_law
 
@@ -85,6 +87,9 @@ class VehicleSim:
         self._att_cnt = 0
         self._pos_cnt = 0
         self.stats = FlightStats()
+        self._cos_tilt_min = 1.0
+        self._dtab = None
+        self._dk0 = 0
 
     # ------------------------------------------------------------------ what drives it
     def motors_off(self) -> None:
@@ -158,7 +163,7 @@ class VehicleSim:
             self.acc_enu = (0.0, 0.0, 0.0)
             self.k += 1
             return
-        d = self.dist.at(self.k, self.k * self.dt)
+        d = self._disturbance(self.k)
         xn = self._plant_step(x, self.u, d)
         xn, self.on_ground = ground_contact(xn)
         inv = 1.0 / self.dt
@@ -169,9 +174,35 @@ class VehicleSim:
             st.airborne_s += self.dt
             if xn[2] > st.max_altitude_m:
                 st.max_altitude_m = xn[2]
-            tl = tilt_rad(xn[6], xn[7])
-            if tl > st.tilt_max_rad:
-                st.tilt_max_rad = tl
+            c = math.cos(xn[6]) * math.cos(xn[7])
+            if c < self._cos_tilt_min:
+                self._cos_tilt_min = c
+                st.tilt_max_rad = tilt_rad(xn[6], xn[7])
+
+    _CHUNK = 1000
+
+    def _disturbance(self, k: int) -> tuple:
+        """The disturbance held over step k: ``Disturbance.at`` for gusts, else the same
+        formula evaluated a chunk of steps at a time."""
+        dist = self.dist
+        if not dist.active:
+            return dist._zero
+        if dist.gusts is not None:
+            return dist.at(k, k * self.dt)
+        i = k - self._dk0
+        if self._dtab is None or not 0 <= i < len(self._dtab):
+            self._dk0 = k
+            t = (k + np.arange(self._CHUNK)) * self.dt
+            d = np.zeros((self._CHUNK, 6))
+            d[:, 0:3] = dist.wind
+            sn = dist.sin
+            if sn is not None:
+                d[:, 0:3] += np.outer(np.sin(sn.pos_freq_rad_s * t), sn.pos_amp_m_s2)
+                d[:, 3:6] = np.outer(np.sin(sn.att_freq_rad_s * t), sn.att_amp_rad_s2)
+            d *= dist.scale
+            self._dtab = list(map(tuple, d.tolist()))
+            i = 0
+        return self._dtab[i]
 
     def finite(self) -> bool:
         return all(map(math.isfinite, self.x))
