@@ -156,7 +156,8 @@ def test_refused_setpoints_do_not_keep_offboard_alive():
 
 
 def test_takeoff_land_speeds_and_hold():
-    h = Harness()
+    # landing profile compressed (PX4's shape: fast above MPC_LAND_ALT1, slow below ALT2)
+    h = Harness(sitl_config("sitl.px4.MPC_LAND_ALT1=4.0", "sitl.px4.MPC_LAND_ALT2=2.0"))
     h.run(4.5)
     h.cmd(22, *([NAN] * 7))
     assert h.acks()[-1][:2] == (22, 0)
@@ -166,16 +167,16 @@ def test_takeoff_land_speeds_and_hold():
     assert x[2] == pytest.approx(2.5, abs=0.2)                    # MIS_TAKEOFF_ALT
     assert h.heartbeats()[-1][2] == HOLD                          # then Hold
     # climb higher with DO_REPOSITION-free means: TAKEOFF to 12 m via NAV_TAKEOFF p7 (AMSL)
-    h.cmd(22, NAN, NAN, NAN, NAN, NAN, NAN, 488.0 + 12.0)
-    h.run(h.t + 12.0)
-    assert h.srv.vehicle.x[2] == pytest.approx(12.0, abs=0.3)
+    h.cmd(22, NAN, NAN, NAN, NAN, NAN, NAN, 488.0 + 8.0)
+    h.run(h.t + 6.0)
+    assert h.srv.vehicle.x[2] == pytest.approx(8.0, abs=0.3)
     h.set_mode(4, 6)
     zs, ts = [], []
-    h.run(h.t + 20.0, every_s=0.1, each=lambda h: (zs.append(h.srv.vehicle.x[2]), ts.append(h.t)))
+    h.run(h.t + 13.0, every_s=0.1, each=lambda h: (zs.append(h.srv.vehicle.x[2]), ts.append(h.t)))
     zs, ts = np.array(zs), np.array(ts)
     v = -np.diff(zs) / np.diff(ts)
-    fast = v[(zs[1:] > 10.5) & (zs[1:] < 11.5)]
-    slow = v[(zs[1:] > 0.5) & (zs[1:] < 4.0)]
+    fast = v[(zs[1:] > 4.5) & (zs[1:] < 6.0)]
+    slow = v[(zs[1:] > 0.3) & (zs[1:] < 1.7)]
     assert np.median(fast) == pytest.approx(1.5, abs=0.15)        # MPC_Z_V_AUTO_DN
     assert np.median(slow) == pytest.approx(0.7, abs=0.1)         # MPC_LAND_SPEED
     assert zs.min() == 0.0 and h.srv.ap.armed is False            # landed and auto-disarmed

@@ -44,10 +44,10 @@ def _valid_frames(codec, rng):
                                       _rf(rng), _rf(rng), _rf(rng), _rf(rng),
                                       rng.randrange(-2**31, 2**31), rng.randrange(-2**31, 2**31), _rf(rng))
     if k == 4:
-        name = bytes(rng.randrange(256) for _ in range(rng.randrange(17)))
+        name = rng.randbytes(rng.randrange(17))
         return mav.param_set_encode(77, 1, name, _rf(rng), rng.randrange(256))
     if k == 5:
-        name = rng.choice([b"COM_OF_LOSS_T", b"ATC_C1_R", bytes(rng.randrange(256) for _ in range(16))])
+        name = rng.choice([b"COM_OF_LOSS_T", b"ATC_C1_R", rng.randbytes(16)])
         return mav.param_request_read_encode(1, 1, name, rng.randrange(-32768, 32768))
     if k == 6:
         return mav.set_mode_encode(77, rng.randrange(256), rng.randrange(2**32))
@@ -62,7 +62,7 @@ def _datagrams(rng, codec, n):
     for i in range(n):
         k = rng.randrange(8)
         if k == 0:                                   # random bytes
-            d = bytes(rng.randrange(256) for _ in range(rng.randrange(300)))
+            d = rng.randbytes(rng.randrange(300))
         elif k == 1:                                 # truncated valid frame
             f = rng.choice(ok_frames)
             d = f[:rng.randrange(len(f))]
@@ -78,7 +78,7 @@ def _datagrams(rng, codec, n):
         elif k == 4:                                 # a fresh well-formed hostile frame
             d = codec.encode(_valid_frames(codec, rng))
         elif k == 5:                                 # MAVLink 1 magic, lying lengths
-            d = bytes([0xFE, rng.randrange(256)]) + bytes(rng.randrange(256) for _ in range(rng.randrange(40)))
+            d = bytes([0xFE, rng.randrange(256)]) + rng.randbytes(rng.randrange(40))
         elif k == 6:                                 # unknown message id, valid framing
             b = bytearray(rng.choice(ok_frames))
             b[7:10] = struct.pack("<I", rng.randrange(2**24))[:3]

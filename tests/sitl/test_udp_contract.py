@@ -126,7 +126,11 @@ def session(tmp_path_factory):
         c.before_setpoint.clear()
         rec["junk"] = len(junk)
         rec["hold_alt"] = [-m.z for t, m in c.of("LOCAL_POSITION_NED", t_off + 4.0, t_off + 6.0)]
-        # silence: the offboard-loss failsafe
+        # silence: the offboard-loss failsafe. LOCAL_POSITION_NED at 5 Hz first, so the lockstep
+        # waits of the silent second (200 ms wall per sample at most) cost 1 s, not 6 s
+        i = len(c.rx)
+        c.cmd(511, 32.0, 200000.0)
+        c.until(lambda c: c.acks_since(i), what="interval ACK")
         c.stream = None
         last = c.last_stamp
         c.until(lambda c: any(m.custom_mode == RTL for t, m in c.of("HEARTBEAT", last)),
