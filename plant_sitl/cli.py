@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from offboard.config import ConfigError, default_config_path, load_config
@@ -60,7 +61,17 @@ def load(args) -> object:
     return load_config(path, overrides)
 
 
+_EARLY_STOP = {"requested": False}
+
+
+def _early_stop(signum, frame) -> None:
+    # a SIGINT/SIGTERM during start-up (imports, config) still ends in a clean exit 0
+    _EARLY_STOP["requested"] = True
+
+
 def main(argv: list[str] | None = None) -> int:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _early_stop)
     args = build_parser().parse_args(argv)
     try:
         cfg = load(args)
@@ -86,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         runner = SitlRunner(cfg, speed=args.speed, lockstep=args.lockstep, log_dir=args.log_dir,
                             signing_key=key, require_signing=args.require_signing)
-        return run_blocking(runner)
+        return run_blocking(runner, early_stop=_EARLY_STOP)
     except OSError as exc:
         print(f"plant-sitl: cannot open the UDP links: {exc}", file=sys.stderr)
         return 1

@@ -35,6 +35,7 @@ from .server import SitlServer
 
 LOCKSTEP_WAIT_S = 0.2
 OVERRUN_S = 0.02
+CATCHUP_S = 0.005
 REBASE_S = 0.5
 MAX_SLEEP_S = 0.01
 MIN_SLEEP_S = 0.001
@@ -162,16 +163,24 @@ class SitlRunner:
                     # after running locked, resume free-running pacing from here
                     wall0, sim0 = loop.time(), srv.t_s
                     continue
-                behind = target - srv.t_s
+                # how far behind the schedule the batch left us (the schedule moved on while
+                # it ran): an overrun; a backlog beyond REBASE_S is dropped, not caught up
+                behind = sim0 + (loop.time() - wall0) * self.speed - srv.t_s
                 if behind > OVERRUN_S:
                     self.stats["overruns"] += 1
                 if behind > REBASE_S:
                     self.stats["rebases"] += 1
                     self.stats["rebased_s"] += behind
                     wall0, sim0 = loop.time(), srv.t_s
-                nd = srv._next_due / 1e6 - srv.t_s
-                sleep = min(MAX_SLEEP_S, max(MIN_SLEEP_S, nd / self.speed))
-                await asyncio.sleep(sleep)          # stop() is seen within MAX_SLEEP_S
+                    behind = 0.0
+                if behind > CATCHUP_S:
+                    await asyncio.sleep(0)          # catch up at once (but let I/O in)
+                    continue
+                # wake on a fixed wall-clock grid (a wake-up costs about as much as 5 plant
+                # steps here): at most 1/MAX_SLEEP_S wake-ups per second, each stepping the
+                # plant up to the schedule and sending what fell due in simulation time
+                sleep = MAX_SLEEP_S - ((loop.time() - wall0) % MAX_SLEEP_S)
+                await asyncio.sleep(max(MIN_SLEEP_S, sleep))   # stop() is seen within MAX_SLEEP_S
         finally:
             self.wall_end = loop.time()
             self.cpu_end = time.process_time()
@@ -235,8 +244,9 @@ def _json(o):
     return str(o)
 
 
-def run_blocking(runner: SitlRunner, out=None) -> int:
-    """Run until SIGINT/SIGTERM; print the ready line, then counters on exit. Returns 0."""
+def run_blocking(runner: SitlRunner, out=None, early_stop: dict | None = None) -> int:
+    """Run until SIGINT/SIGTERM; print the ready line, then counters on exit. Returns 0.
+    ``early_stop["requested"]``: a signal already arrived during start-up."""
     out = out or sys.stdout
 
     async def main():
@@ -246,6 +256,8 @@ def run_blocking(runner: SitlRunner, out=None) -> int:
 
         def ready(line):
             print(line, file=out, flush=True)
+            if early_stop and early_stop.get("requested"):
+                runner.stop()
         await runner.run(ready)
 
     asyncio.run(main())
