@@ -321,6 +321,15 @@ class DaemonCore:
             self._on_link_lost(ev, now)
         elif isinstance(ev, LinkRegained):
             self._emit(now, "link", "autopilot heartbeat is back (not commanding)")
+            if self.phase is Phase.FAILSAFE and self.failsafe_action == "none":
+                # the vehicle's own failsafe has it; wait for its disarm, then report the loss
+                self.reason_pending += "; link regained"
+                if not self.session.armed:
+                    self._finish(now, self.failsafe_code, self.reason_pending + ", vehicle disarmed")
+                else:
+                    self._set_deadline(now + self.d.land_timeout_s,
+                                       self.reason_pending + f"; no disarm within {self.d.land_timeout_s:g} s",
+                                       self.failsafe_code)
 
     def _on_heartbeat(self, ev: HeartbeatSeen, now: float) -> None:
         if ev.first:

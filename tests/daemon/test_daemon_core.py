@@ -268,3 +268,22 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
     run(core, fake, max_s=40)
     assert core.exit_code == ExitCode.OK, core.reason
     assert telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"] < 0.005
+
+
+def test_heartbeat_loss_with_reconnect_waits_for_the_link_and_the_disarm():
+    core, fake = make(["daemon.reconnect_timeout_s=10"])
+    seen = {}
+
+    def hook(now, core, fake):
+        if core.phase is Phase.TRACK and "t" not in seen:
+            seen["t"] = now
+            fake.silent = True
+            seen["n"] = None
+        if "t" in seen and core.phase is Phase.FAILSAFE and seen["n"] is None:
+            seen["n"] = len(fake.setpoints)              # streaming stopped here
+            fake.silent = False
+    run(core, fake, max_s=60, on_step=hook)
+    assert core.exit_code == ExitCode.LINK_LOST
+    assert "link regained" in core.reason and "disarmed" in core.reason
+    assert len(fake.setpoints) == seen["n"]
+    assert not fake.armed                               # the vehicle's own failsafe landed it

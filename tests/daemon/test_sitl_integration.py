@@ -301,3 +301,24 @@ def test_offboard_refused_reports_ack_and_statustext(tmp_path):
     cmds = [msg.command for t, msg in tlog_messages(tmp_path / "flight.tlog", 191)
             if msg.get_type() == "COMMAND_LONG"]
     assert 400 not in cmds
+
+
+def test_signed_link_flies_with_a_sitl_that_requires_signing(tmp_path):
+    key = tmp_path / "key.txt"
+    key.write_text("correct horse battery staple\n")
+    ports = ports4()
+    ov = SHORT + ["daemon.track_vehicle_s=2"]
+    cfg = load_config(FLIGHT, ov + [f"daemon.connect=udpin:127.0.0.1:{ports[1]}"])
+    sitl = Sitl(sitl_cmd(ports, tmp_path, ov) + ["--signing-key", str(key), "--require-signing"],
+                tmp_path / "sitl.log")
+    try:
+        core, m = fly(cfg, cfg.daemon.connect, tmp_path, plots=False, quiet=True,
+                      signing_key_file=str(key), ready=lambda ep: sitl.start())
+    finally:
+        rc = sitl.stop()
+    assert core.exit_code == ExitCode.OK, core.reason
+    link = m["daemon"]["link"]
+    assert link["frames_ok"] > 500 and link["bad_signature"] == 0
+    # every frame the daemon sent is signed (MAVLink 2 incompat flag 0x01)
+    pkts = [p for _, p in read_tlog(tmp_path / "flight.tlog") if p[0] == 0xFD and p[6] == 191]
+    assert pkts and all(p[2] & 0x01 for p in pkts)
