@@ -34,7 +34,8 @@ def write_run_dir(out: Path, cfg, result, plots: bool) -> list[str]:
     return written
 
 
-def print_metrics(m: dict, file=sys.stdout) -> None:
+def print_metrics(m: dict, file=None) -> None:
+    file = sys.stdout if file is None else file   # resolved per call (stdout may be swapped)
     def fmt(v):
         if isinstance(v, float):
             return f"{v:.6g}"

@@ -1,0 +1,66 @@
+"""offboard sim / compare / bench sim from the command line."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from offboard.cli import main
+from tests.conftest import CONFIGS, REPO
+
+
+def test_sim_writes_the_run_directory(tmp_path, capsys):
+    out = tmp_path / "run"
+    mj = tmp_path / "m" / "metrics.json"
+    rc = main(["sim", "--config", str(CONFIGS / "flight.yaml"), "--set", "scenario.duration_s=4",
+               "--out", str(out), "--metrics-json", str(mj)])
+    assert rc == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"trace.npz", "metrics.json", "config.yaml"} <= names
+    # the paper's figures: weight norms of both loops (2-3), position (4), attitude (5), 3-D (6)
+    pngs = sorted(n for n in names if n.endswith(".png"))
+    assert [n[:4] for n in pngs] == ["fig2", "fig3", "fig4", "fig5", "fig6"], pngs
+    m = json.loads(mj.read_text())
+    assert m["sim_s"] == 4.0 and not m["diverged"]
+    tr = np.load(out / "trace.npz")
+    assert tr["state"].shape[1] == 12
+    # the recorded effective config reloads to the same run
+    from offboard.config import load_config
+    assert load_config(out / "config.yaml").scenario.duration_s == 4.0
+    assert "real time" in capsys.readouterr().out
+
+
+def test_sim_without_plots_and_a_diverging_controller_exits_zero(tmp_path):
+    rc = main(["sim", "--config", str(CONFIGS / "paper.yaml"), "--controller", "mb-tsmc",
+               "--no-plots", "--out", str(tmp_path)])
+    assert rc == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["diverged"] is True
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_bad_override_exits_2_naming_the_key():
+    r = subprocess.run([sys.executable, "-m", "offboard", "sim", "--config",
+                        str(CONFIGS / "flight.yaml"), "--set", "position_controller.eps=-1"],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert "position_controller.eps" in r.stderr and "> 0" in r.stderr
+
+
+def test_compare_prints_one_table(tmp_path, capsys):
+    rc = main(["compare", "--config", str(CONFIGS / "flight.yaml"), "--set", "scenario.duration_s=4",
+               "--out", str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    for c in ("ann-tsmc", "mb-tsmc", "linear-smc", "px4-cascade"):
+        assert c in out
+    data = json.loads((tmp_path / "compare.json").read_text())
+    assert {"ann-tsmc", "px4-cascade"} <= set(data)
+    assert (tmp_path / "compare.md").read_text().count("|") > 10
+
+
+def test_bench_sim_prints_figures(capsys):
+    rc = main(["bench", "sim", "--repeat", "1", "--configs", str(CONFIGS / "flight.yaml")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "real-time factor" in out and "per call: plant RK4" in out and "position law" in out
