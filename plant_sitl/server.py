@@ -222,7 +222,7 @@ class SitlServer:
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
         self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
                          "commands": 0, "unsupported_commands": 0, "param_sets": 0,
-                         "statustexts": 0, "pings_answered": 0, "timesync_answered": 0}
+                         "statustexts": 0, "pings_answered": 0, "timesync_answered": 0, "ftp_nak": 0}
         self.refused_reasons: dict[str, int] = {}
         self.ignored_by_id: dict[int, int] = {}
         self.pos_sample_ms: int | None = None     # set when the offboard link published a position
@@ -543,6 +543,16 @@ class SitlServer:
             if self._for_me(m.target_system, m.target_component):
                 self._send(link, link.codec.mav.mission_count_encode(
                     m.get_srcSystem(), m.get_srcComponent(), 0, m.mission_type))
+        elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            # MAVLink FTP is not implemented (and not advertised): every request gets a NAK
+            # "UnknownCommand", so clients (MAVProxy's parameter fetch) fall back at once
+            if m.target_system in (self.sysid, 0) and m.target_component in (self.compid, 0):
+                req = bytes(m.payload)
+                seq = int.from_bytes(req[0:2], "little")
+                nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, req[2], 129, 1, req[3], 0, 0, 0) + bytes([7])
+                self.counters["ftp_nak"] += 1
+                self._send(link, link.codec.mav.file_transfer_protocol_encode(
+                    0, m.get_srcSystem(), m.get_srcComponent(), list(nak.ljust(251, b"\0"))))
         elif mid == M.MAVLINK_MSG_ID_MISSION_COUNT:
             if self._for_me(m.target_system, m.target_component):
                 self._send(link, link.codec.mav.mission_ack_encode(
@@ -776,7 +786,7 @@ _HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG,
                       M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                       M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_PING,
                       M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
-                      M.MAVLINK_MSG_ID_MISSION_COUNT})
+                      M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL})
 
 
 def _pid(raw) -> str:

@@ -217,3 +217,15 @@ def test_param_round_trip_and_bytewise_int():
     count = lst[0].msg.param_count
     assert len(lst) == count + 1 and lst[-1].msg.param_id == "_HASH_CHECK"
     assert sorted(r.msg.param_index for r in lst[:-1]) == list(range(count))
+
+
+def test_ftp_requests_get_a_nak_so_clients_fall_back():
+    h = Harness()
+    h.run(0.2)
+    req = (7).to_bytes(2, "little") + bytes([0, 4, 0, 0, 0, 0]) + (0).to_bytes(4, "little") + b"@PARAM/param.pck"
+    h.send(h.mav.file_transfer_protocol_encode(0, 1, 1, list(req.ljust(251, b"\0"))))
+    r = h.of("FILE_TRANSFER_PROTOCOL")[-1].msg
+    p = bytes(r.payload)
+    assert (r.target_system, r.target_component) == (245, 191)
+    assert int.from_bytes(p[0:2], "little") == 8                  # seq + 1
+    assert (p[3], p[4], p[5], p[12]) == (129, 1, 4, 7)            # NAK, size 1, req OpenFileRO, UnknownCommand
