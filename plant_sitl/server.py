@@ -482,8 +482,11 @@ class SitlServer:
             self._command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4, m.param5,
                                                m.param6, m.param7), m.target_system, m.target_component)
         elif mid == M.MAVLINK_MSG_ID_COMMAND_INT:
+            z = float(m.z)
+            if m.frame in (3, 6):           # GLOBAL_RELATIVE_ALT(_INT): z above home -> AMSL
+                z += self.cfg.sitl.home.alt_m
             self._command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4,
-                                               m.x * 1e-7, m.y * 1e-7, m.z), m.target_system,
+                                               m.x * 1e-7, m.y * 1e-7, z), m.target_system,
                           m.target_component)
         elif mid == M.MAVLINK_MSG_ID_SET_MODE:
             if m.target_system != self.sysid:
