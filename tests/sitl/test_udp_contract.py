@@ -88,7 +88,8 @@ def session(tmp_path_factory):
         c.set_mode(4, 3)
         c.arm()
         c.until(lambda c: len(c.acks_since(i)) >= 3, what="Hold+arm ACKs")
-        t_arm = c.t
+        # the simulation time the arm ACK carries (the latest telemetry stamp before it)
+        t_arm = next(t for t, m in c.rx[i:] if m.get_type() == "COMMAND_ACK" and m.command == 400)
         rec["hold_arm_acks"] = c.acks_since(i)
         rec["armed_hold_hb"] = c.next_heartbeat(t_arm)
         i = len(c.rx)
