@@ -40,6 +40,50 @@ class FastEncoder:
             self._plans[cls] = plan
         return plan
 
+    def _plan_values(self, cls):
+        key = (cls, "values")
+        plan = self._plans.get(key)
+        if plan is None:
+            chars = {f for f, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char"}
+            idx = {name: i for i, name in enumerate(cls.fieldnames)}
+            order = tuple((idx[name], 0 if name in chars else n)
+                          for name, n in zip(cls.ordered_fieldnames, cls.array_lengths))
+            plan = (cls.id, bytes((cls.crc_extra,)), cls.unpacker.pack, order)
+            self._plans[key] = plan
+        return plan
+
+    def encode_values(self, cls, values) -> bytes:
+        """Encode a message of class ``cls`` from its field values in declaration order (the
+        order of pymavlink's ``xxx_encode`` arguments, every field given), without building a
+        pymavlink message object."""
+        codec = self.codec
+        if codec.mav.signing.sign_outgoing:
+            return codec.encode(cls(*values))
+        msgid, extra, pack, order = self._plan_values(cls)
+        vals = []
+        for i, n in order:
+            v = values[i]
+            if n:
+                vals.extend(v)
+            else:
+                vals.append(v)
+        return self._frame(msgid, extra, pack(*vals))
+
+    def _frame(self, msgid, extra, payload) -> bytes:
+        codec = self.codec
+        mav = codec.mav
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:
+            plen -= 1
+        body = _HDR.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                         msgid & 0xFFFF, msgid >> 16)[1:] + payload[:plen]
+        frame = b"\xfd" + body + struct.pack("<H", _crc(body + extra))
+        mav.seq = (mav.seq + 1) % 256
+        c = codec.counters
+        c.sent_frames += 1
+        c.sent_bytes += len(frame)
+        return frame
+
     def encode(self, msg) -> bytes:
         codec = self.codec
         mav = codec.mav

@@ -93,6 +93,8 @@ _BROADCAST_OK = {CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_PROTOCOL_VERSIO
 # PX4 accepts these unsigned even when signing is required
 _EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
 _EARTH_RADIUS_M = 6371000.0
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+_NAN21 = (float("nan"),) * 21
 
 
 def _f(x) -> bool:
@@ -247,7 +249,10 @@ class SitlServer:
 
     # ------------------------------------------------------------------ output
     def _send(self, link: Link, msg) -> None:
-        buf = link.fast.encode(msg)
+        if msg.__class__ is tuple:          # (message class, field values) from _build
+            buf = link.fast.encode_values(msg[0], msg[1])
+        else:
+            buf = link.fast.encode(msg)
         link.out.append(buf)
         if self.packet_log is not None:
             self.packet_log("out", link.name, buf)
@@ -391,21 +396,22 @@ class SitlServer:
         if mid == ATTITUDE:
             r, p, y = s.euler_ned
             w = s.rates_frd
-            return mav.attitude_encode(ms, r, p, y, w[0], w[1], w[2])
+            return (M.MAVLink_attitude_message, (ms, r, p, y, w[0], w[1], w[2]))
         if mid == ATTITUDE_QUATERNION:
             w = s.rates_frd
-            return mav.attitude_quaternion_encode(ms, *s.q_ned_frd, w[0], w[1], w[2])
+            q = s.q_ned_frd
+            return (M.MAVLink_attitude_quaternion_message,
+                    (ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], _ZERO4))
         if mid == LOCAL_POSITION_NED:
             p, v = s.pos_ned, s.vel_ned
-            return mav.local_position_ned_encode(ms, p[0], p[1], p[2], v[0], v[1], v[2])
+            return (M.MAVLink_local_position_ned_message, (ms, p[0], p[1], p[2], v[0], v[1], v[2]))
         if mid == GLOBAL_POSITION_INT:
             lat, lon, alt = self._global(s.pos_ned)
             v = s.vel_ned
             hdg = int(round(math.degrees(s.euler_ned[2]) * 100.0)) % 36000
-            return mav.global_position_int_encode(ms, lat, lon, int(round(alt * 1000)),
-                                                  int(round(-s.pos_ned[2] * 1000)),
-                                                  int(round(v[0] * 100)), int(round(v[1] * 100)),
-                                                  int(round(v[2] * 100)), hdg)
+            return (M.MAVLink_global_position_int_message,
+                    (ms, lat, lon, int(round(alt * 1000)), int(round(-s.pos_ned[2] * 1000)),
+                     int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), hdg))
         if mid == VFR_HUD:
             v = s.vel_ned
             hdg = int(round(math.degrees(s.euler_ned[2]))) % 360
@@ -418,8 +424,9 @@ class SitlServer:
             mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
             alt = self.cfg.sitl.home.alt_m - s.pos_ned[2]
             press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-            return mav.highres_imu_encode(us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1],
-                                          mag[2], press, 0.0, alt, 25.0, 0x1FFF)
+            return (M.MAVLink_highres_imu_message,
+                    (us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0,
+                     alt, 25.0, 0x1FFF, 0))
         if mid == ALTITUDE:
             up = -s.pos_ned[2]
             amsl = self.cfg.sitl.home.alt_m + up
@@ -428,8 +435,10 @@ class SitlServer:
             q = s.q_ned_frd
             vb = wire.qrot(wire.qconj(q), s.vel_ned)
             w = s.rates_frd
-            return mav.odometry_encode(us, 1, 12, *s.pos_ned, list(q), vb[0], vb[1], vb[2],
-                                       w[0], w[1], w[2], [NAN] * 21, [NAN] * 21, 0, 0, 100)
+            p = s.pos_ned
+            return (M.MAVLink_odometry_message,
+                    (us, 1, 12, p[0], p[1], p[2], q, vb[0], vb[1], vb[2], w[0], w[1], w[2],
+                     _NAN21, _NAN21, 0, 0, 100))
         if mid == AUTOPILOT_VERSION:
             return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0,
