@@ -67,6 +67,7 @@ class SitlRunner:
         self.stats = {"overruns": 0, "rebases": 0, "rebased_s": 0.0, "wakeups": 0,
                       "lockstep_waits": 0, "lockstep_timeouts": 0, "lockstep_wait_wall_s": 0.0,
                       "sent_datagrams": 0, "send_errors": 0}
+        self.timeout_sim_s: list[float] = []     # simulation times of lockstep timeouts
         self._want_ms: int | None = None
         self._sp_event: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
@@ -201,6 +202,8 @@ class SitlRunner:
             await asyncio.wait_for(self._sp_event.wait(), LOCKSTEP_WAIT_S)
         except asyncio.TimeoutError:
             self.stats["lockstep_timeouts"] += 1
+            if len(self.timeout_sim_s) < 1000:
+                self.timeout_sim_s.append(srv.t_s)
         finally:
             self._want_ms = None
             self.stats["lockstep_wait_wall_s"] += time.monotonic() - t0
@@ -226,6 +229,7 @@ class SitlRunner:
             return
         m = self.server.metrics()
         m["timing"] = self.timing()
+        m["timing"]["lockstep_timeout_sim_s"] = list(self.timeout_sim_s)
         (self.log_dir / "sitl_metrics.json").write_text(json.dumps(m, indent=1, default=_json))
         tr = self.server.truth
         np.savez(self.log_dir / "truth.npz",
