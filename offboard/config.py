@@ -373,22 +373,203 @@ class SimConfig:
 # daemon's sections and vice versa.
 
 @dataclass(frozen=True)
+class SitlHomeConfig:
+    """Where the SITL's local NED origin (and home) sits on the globe (GLOBAL_POSITION_INT)."""
+    lat_deg: float = param(47.397742, unit="deg", ge=-90.0, le=90.0, doc="PX4 SITL's default")
+    lon_deg: float = param(8.545594, unit="deg", ge=-180.0, le=180.0)
+    alt_m: float = param(488.0, unit="m", ge=-500.0, le=10000.0, doc="AMSL")
+
+
+@dataclass(frozen=True)
+class SitlPx4ParamsConfig:
+    """PX4 parameters the SITL implements, under PX4's names, with PX4's defaults. Also
+    readable and settable over the parameter protocol."""
+    COM_OF_LOSS_T: float = param(1.0, unit="s", ge=0.0, le=60.0,
+                                 doc="offboard signal timeout before the failsafe")
+    COM_OBL_RC_ACT: int = param(0, ge=0, le=7, doc="offboard-loss action with RC (0 Position: "
+                                "without RC, as in SITL, PX4 takes sitl.offboard_loss_action)")
+    COM_DISARM_LAND: float = param(2.0, unit="s", le=20.0, doc="auto-disarm after landing; <= 0 off")
+    COM_DISARM_PRFLT: float = param(10.0, unit="s", le=60.0,
+                                    doc="auto-disarm when no take-off follows arming; <= 0 off")
+    MPC_THR_HOVER: float = param(0.5, ge=0.1, le=0.8, doc="hover thrust the position loop assumes")
+    MPC_Z_V_AUTO_DN: float = param(1.5, unit="m/s", gt=0.0, le=8.0, doc="descent speed (auto)")
+    MPC_Z_V_AUTO_UP: float = param(3.0, unit="m/s", gt=0.0, le=8.0, doc="climb speed (auto)")
+    MPC_TKO_SPEED: float = param(1.5, unit="m/s", gt=0.0, le=5.0, doc="take-off climb speed")
+    MPC_LAND_SPEED: float = param(0.7, unit="m/s", gt=0.0, le=4.0, doc="final landing speed")
+    MPC_LAND_ALT1: float = param(10.0, unit="m", ge=0.0, le=122.0,
+                                 doc="below this height the descent slows down")
+    MPC_LAND_ALT2: float = param(5.0, unit="m", ge=0.0, le=122.0,
+                                 doc="below this height the descent is MPC_LAND_SPEED")
+    MPC_XY_CRUISE: float = param(5.0, unit="m/s", gt=0.0, le=20.0, doc="horizontal speed (auto)")
+    MIS_TAKEOFF_ALT: float = param(2.5, unit="m", ge=0.0, le=100.0, doc="take-off height")
+    RTL_RETURN_ALT: float = param(60.0, unit="m", ge=0.0, le=1000.0)
+    RTL_CONE_ANG: float = param(45.0, unit="deg", ge=0.0, le=90.0,
+                                doc="return height is min(RTL_RETURN_ALT, distance tan(angle))")
+    LNDMC_TRIG_TIME: float = param(1.0, unit="s", gt=0.0, le=10.0,
+                                   doc="ground contact this long = landed")
+
+    def _check(self) -> None:
+        if self.MPC_LAND_ALT2 > self.MPC_LAND_ALT1:
+            raise ConfigError("MPC_LAND_ALT2", f"must be <= MPC_LAND_ALT1 = {self.MPC_LAND_ALT1} m")
+
+
+@dataclass(frozen=True)
+class SitlNoiseConfig:
+    """Seeded sensor-noise and latency model on what the SITL reports (never on the truth it
+    flies). Standard deviations of white noise; ``delay_s`` delays every reported sample."""
+    enabled: bool = param(False)
+    seed: int = param(0, ge=0)
+    pos_std_m: Vec3 = param((0.02, 0.02, 0.03), unit="m", ge=0.0, le=10.0, doc="NED")
+    vel_std_m_s: Vec3 = param((0.03, 0.03, 0.04), unit="m/s", ge=0.0, le=10.0, doc="NED")
+    att_std_rad: float = param(0.003, unit="rad", ge=0.0, le=1.0, doc="per axis")
+    rate_std_rad_s: float = param(0.01, unit="rad/s", ge=0.0, le=10.0, doc="gyro, per axis")
+    acc_std_m_s2: float = param(0.05, unit="m/s^2", ge=0.0, le=10.0, doc="accelerometer, per axis")
+    delay_s: float = param(0.0, unit="s", ge=0.0, le=0.5, doc="reporting delay of every sample")
+
+
+@dataclass(frozen=True)
 class SitlConfig:
-    """plant-sitl: identity, ports and PX4 behaviour of the bundled SITL."""
+    """plant-sitl: identity, ports and PX4 behaviour of the bundled SITL.
+
+    Defaults are PX4 SITL instance 0. ``plant-sitl --instance N`` adds N to the offboard
+    link's two ports and to the GCS link's local port and makes the system id N + 1.
+    """
     bind_host: str = param("127.0.0.1", doc="address the SITL's UDP links bind to")
+    remote_host: str = param("127.0.0.1", doc="where it sends before a peer is heard")
+    offboard_local_port: int = param(14580, ge=1, le=65535, doc="onboard/API link, local")
+    offboard_remote_port: int = param(14540, ge=1, le=65535, doc="onboard/API link, remote")
+    gcs_local_port: int = param(18570, ge=1, le=65535, doc="GCS link, local")
+    gcs_remote_port: int = param(14550, ge=1, le=65535, doc="GCS link, remote")
+    sysid: int = param(1, ge=1, le=255, doc="MAV_SYS_ID")
+    compid: int = param(1, ge=1, le=255, doc="MAV_COMP_ID (MAVSDK needs 1 for an autopilot)")
+    initial_heading_ned_deg: float = param(0.0, unit="deg", ge=-180.0, le=360.0,
+                                           doc="heading it boots with, on the ground at home")
+    arming_refused_after_boot_s: float = param(4.0, unit="s", ge=0.0, le=600.0,
+                                               doc="arming refused this long after boot, as "
+                                                   "PX4's estimator settles")
+    offboard_loss_action: str = param("rtl", choices=("rtl", "land", "hold", "disarm"),
+                                      doc="what the offboard-loss failsafe does without RC "
+                                          "(PX4 main in SITL: Return)")
+    offboard_loss_delay_s: float = param(0.03, unit="s", ge=0.0, le=0.6,
+                                         doc="failsafe fires COM_OF_LOSS_T + this after the last "
+                                             "valid setpoint (genuine PX4 main: its failsafe EVENT "
+                                             "is stamped + 0.037 s; the next 1 Hz heartbeat shows "
+                                             "it up to 1 s later)")
+    mode_after_boot: str = param("hold", choices=("hold", "offboard"),
+                                 doc="boot mode (PX4 SITL without RC reports Hold)")
+    status_every_s: float = param(10.0, unit="s", ge=0.0, le=3600.0,
+                                  doc="period of the counters log line (wall time); 0 = off")
+    px4: SitlPx4ParamsConfig = param(default_factory=SitlPx4ParamsConfig)
+    home: SitlHomeConfig = param(default_factory=SitlHomeConfig)
+    noise: SitlNoiseConfig = param(default_factory=SitlNoiseConfig)
+
+    def _check(self) -> None:
+        if self.offboard_local_port == self.gcs_local_port:
+            raise ConfigError("gcs_local_port", f"must differ from offboard_local_port = "
+                                                f"{self.offboard_local_port}")
 
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """offboard run: limits around the take-off point and what to do on a breach."""
+    """offboard run: limits around the take-off point and what to do on a breach or a signal.
+
+    Actions: ``land`` (MAV_CMD_NAV_LAND -> AUTO.LAND), ``hold`` (DO_SET_MODE AUTO.LOITER),
+    ``rtl`` (MAV_CMD_NAV_RETURN_TO_LAUNCH). After the action the daemon stops streaming
+    setpoints, waits for the disarm (land, rtl) or the mode change (hold) and exits non-zero.
+    """
     max_altitude_m: float = param(30.0, unit="m", gt=0.0, doc="above the take-off point")
     geofence_radius_m: float = param(20.0, unit="m", gt=0.0, doc="horizontal, around take-off")
+    breach_action: str = param("land", choices=("land", "hold", "rtl"),
+                               doc="what a max-altitude or geofence breach does")
+    signal_action: str = param("land", choices=("land", "hold", "rtl"),
+                               doc="what SIGINT/SIGTERM in flight does")
 
 
 @dataclass(frozen=True)
 class DaemonConfig:
-    """offboard run: connection, timeouts and flight phases of the companion daemon."""
+    """offboard run: connection, timeouts and flight phases of the companion daemon.
+
+    The position loop steps once per new LOCAL_POSITION_NED sample (requested at
+    ``position_controller.rate_hz``), dt from the vehicle's ``time_boot_ms`` clamped to
+    [dt_min_s, dt_max_s]. Durations named ``*_vehicle_s`` run on the vehicle's clock
+    (time_boot_ms); the other timeouts on the daemon's monotonic clock.
+    """
     connect: str = param("udpin:127.0.0.1:14540", doc="pymavlink or MAVSDK connection URL")
+    source_system: int = param(1, ge=1, le=255, doc="our MAVLink system id")
+    source_component: int = param(191, ge=1, le=255, doc="our component id (191 = onboard computer)")
+    target_system: int = param(0, ge=0, le=255, doc="autopilot system id; 0 = the first heard")
+    heartbeat_timeout_s: float = param(15.0, unit="s", gt=0.0, le=3600.0,
+                                       doc="wait this long for the autopilot's first heartbeat")
+    link_lost_s: float = param(3.0, unit="s", gt=0.0, le=60.0,
+                               doc="no autopilot heartbeat this long = link lost")
+    reconnect_timeout_s: float = param(0.0, unit="s", ge=0.0, le=3600.0,
+                                       doc="after a link loss wait this long for it to return "
+                                           "(not commanding); 0 = exit at once")
+    telemetry_timeout_s: float = param(10.0, unit="s", gt=0.0, le=600.0,
+                                       doc="wait this long for fresh, finite telemetry")
+    telemetry_ready_samples: int = param(10, ge=1, le=10000,
+                                         doc="consecutive fresh position samples before going on")
+    attitude_rate_hz: float = param(50.0, unit="Hz", gt=0.0, le=1000.0,
+                                    doc="ATTITUDE_QUATERNION rate asked for (PX4's onboard "
+                                        "default; the position law needs only the heading)")
+    attitude_max_age_s: float = param(0.1, unit="s", gt=0.0, le=5.0,
+                                      doc="attitude older than this (vehicle time) is stale")
+    dt_min_s: float = param(0.002, unit="s", gt=0.0, le=1.0, doc="lower clamp of the loop's dt")
+    dt_max_s: float = param(0.05, unit="s", gt=0.0, le=1.0,
+                            doc="upper clamp of the loop's dt; a longer gap is a stale sample")
+    stop_streams: tuple[int, ...] = param(
+        (30, 33, 105, 331, 74, 83, 85, 141, 111), ge=0, le=65535,
+        doc="message ids the daemon does not use, switched off on its link with "
+            "SET_MESSAGE_INTERVAL -1 (ATTITUDE, GLOBAL_POSITION_INT, HIGHRES_IMU, ODOMETRY, "
+            "VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED, ALTITUDE, TIMESYNC): less to "
+            "decode per loop period; [] leaves the vehicle's streams alone")
+    prime_vehicle_s: float = param(1.0, unit="s", ge=0.0, le=60.0,
+                                   doc="stream setpoints this long before asking for OFFBOARD")
+    command_timeout_s: float = param(0.5, unit="s", gt=0.0, le=30.0, doc="first ACK wait")
+    command_retries: int = param(3, ge=0, le=20, doc="retransmissions without an ACK")
+    command_backoff: float = param(1.5, ge=1.0, le=10.0, doc="ACK wait multiplier per retry")
+    mode_ack_window_s: float = param(0.3, unit="s", ge=0.0, le=5.0,
+                                     doc="DO_SET_MODE verdict = last ACK this long after the first")
+    confirm_timeout_s: float = param(3.0, unit="s", gt=0.0, le=60.0,
+                                     doc="an accepted mode/arm must show in a heartbeat this soon")
+    offboard_attempts: int = param(3, ge=1, le=20, doc="OFFBOARD requests before giving up")
+    offboard_retry_s: float = param(1.0, unit="s", ge=0.0, le=60.0,
+                                    doc="first wait before re-requesting a refused OFFBOARD (x2 each)")
+    arm: bool = param(True, doc="arm the vehicle; false = wait for an operator to arm (--no-arm)")
+    arm_timeout_s: float = param(30.0, unit="s", gt=0.0, le=600.0,
+                                 doc="deadline for arming (retries while refused after boot)")
+    arm_retry_s: float = param(1.0, unit="s", gt=0.0, le=60.0, doc="wait between arming attempts")
+    operator_arm_timeout_s: float = param(300.0, unit="s", gt=0.0, le=86400.0,
+                                          doc="with arm: false, wait this long for an operator")
+    takeoff_vehicle_s: float = param(5.0, unit="s", gt=0.0, le=120.0,
+                                     doc="smooth (quintic) climb from the take-off point to the "
+                                         "trajectory's start, arriving with its velocity")
+    ground_height_m: float = param(0.15, unit="m", ge=0.0, le=5.0,
+                                   doc="below this height above take-off the vehicle is on the "
+                                       "ground: adaptation frozen, law state reset")
+    track_vehicle_s: float = param(20.0, unit="s", gt=0.0, le=86400.0,
+                                   doc="how long the trajectory is tracked")
+    metrics_start_s: float = param(2.0, unit="s", ge=0.0, doc="metrics window starts this long "
+                                                              "into the tracking phase")
+    descend_height_m: float | None = param(
+        1.0, unit="m", ge=0.0, le=100.0,
+        doc="after the trajectory, descend in OFFBOARD (quintic, peak descend_speed_m_s) to "
+            "this height above take-off, then NAV_LAND; null = NAV_LAND where it ended")
+    descend_speed_m_s: float = param(3.0, unit="m/s", gt=0.0, le=10.0,
+                                     doc="peak vertical speed of that descent")
+    land_timeout_s: float = param(120.0, unit="s", gt=0.0, le=3600.0,
+                                  doc="wait this long for the disarm after NAV_LAND")
+    yaw_rate_feedforward: bool = param(False, doc="send body_yaw_rate as yaw feed-forward "
+                                                  "(type_mask 0x03 instead of 0x07)")
+    stream_while_landing: bool = param(True, doc="keep a hold-position setpoint stream during "
+                                                 "the final NAV_LAND (PX4 ignores it outside "
+                                                 "OFFBOARD; a lockstep simulator steps on it)")
+
+    def _check(self) -> None:
+        if self.dt_min_s > self.dt_max_s:
+            raise ConfigError("dt_min_s", f"must be <= dt_max_s = {self.dt_max_s} s")
+        if self.metrics_start_s >= self.track_vehicle_s:
+            raise ConfigError("metrics_start_s", f"must be < track_vehicle_s = {self.track_vehicle_s} s")
 
 
 @dataclass(frozen=True)
