@@ -7,6 +7,7 @@
 # acceptance objective = worst pos_rms_3d_m + 0.001 x worst roll/pitch torque_tv_nm_s over the batch
 # changed keys: position_controller.eps=0.0358178; position_controller.rbf.gamma=31.4381; attitude_controller.eps=0.0708232; attitude_controller.rbf.gamma=81.825; position_controller.alpha=[1.85643, 1.85643, 2.63951]; position_controller.beta=[0.773547, 0.773547, 0.669625]; position_controller.c1=[6.49122, 6.49122, 8.58563]; position_controller.c2=[0.220026, 0.220026, 0.733982]; attitude_controller.alpha=[8.58681, 8.58681, 16.1492]; attitude_controller.beta=[0.574028, 0.574028, 0.52676]; attitude_controller.c1=[28.629, 28.629, 60.3029]; attitude_controller.c2=[1.7011, 1.7011, 4.50642]
 # held-out detail: worst pos_rms_3d_m 0.03031 -> 0.00515 m, worst roll/pitch torque_tv_nm_s 11.76 -> 4.88 N m/s, 0 diverged
+# Reproduced bit for bit by the compiled backend (plant_sitl.batch_jit): same search, same values.
 # Every other key is flight.yaml's (see its comments for the departures from the paper); this
 # file is the full effective configuration written by offboard.config.dump_config.
 vehicle:
@@ -136,9 +137,72 @@ scenario:
     wind_m_s2: [0.0, 0.0, 0.0]
     gusts: null
 sim: {plant_rate_hz: 1000.0, link_delay_s: 0.0, telemetry_delay_s: 0.0}
-sitl: {bind_host: 127.0.0.1}
-safety: {max_altitude_m: 30.0, geofence_radius_m: 20.0}
-daemon: {connect: 'udpin:127.0.0.1:14540'}
+sitl:
+  bind_host: 127.0.0.1
+  remote_host: 127.0.0.1
+  offboard_local_port: 14580
+  offboard_remote_port: 14540
+  gcs_local_port: 18570
+  gcs_remote_port: 14550
+  sysid: 1
+  compid: 1
+  initial_heading_ned_deg: 0.0
+  arming_refused_after_boot_s: 4.0
+  offboard_loss_action: rtl
+  offboard_loss_delay_s: 0.03
+  mode_after_boot: hold
+  status_every_s: 10.0
+  px4: {COM_OF_LOSS_T: 1.0, COM_OBL_RC_ACT: 0, COM_DISARM_LAND: 2.0, COM_DISARM_PRFLT: 10.0,
+    MPC_THR_HOVER: 0.5, MPC_Z_V_AUTO_DN: 1.5, MPC_Z_V_AUTO_UP: 3.0, MPC_TKO_SPEED: 1.5,
+    MPC_LAND_SPEED: 0.7, MPC_LAND_ALT1: 10.0, MPC_LAND_ALT2: 5.0, MPC_XY_CRUISE: 5.0,
+    MIS_TAKEOFF_ALT: 2.5, RTL_RETURN_ALT: 60.0, RTL_CONE_ANG: 45.0, LNDMC_TRIG_TIME: 1.0}
+  home: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
+  noise:
+    enabled: false
+    seed: 0
+    pos_std_m: [0.02, 0.02, 0.03]
+    vel_std_m_s: [0.03, 0.03, 0.04]
+    att_std_rad: 0.003
+    rate_std_rad_s: 0.01
+    acc_std_m_s2: 0.05
+    delay_s: 0.0
+safety: {max_altitude_m: 30.0, geofence_radius_m: 20.0, breach_action: land, signal_action: land}
+daemon:
+  connect: udpin:127.0.0.1:14540
+  source_system: 1
+  source_component: 191
+  target_system: 0
+  heartbeat_timeout_s: 15.0
+  link_lost_s: 3.0
+  reconnect_timeout_s: 0.0
+  telemetry_timeout_s: 10.0
+  telemetry_ready_samples: 10
+  attitude_rate_hz: 50.0
+  attitude_max_age_s: 0.1
+  dt_min_s: 0.002
+  dt_max_s: 0.05
+  stop_streams: [30, 33, 105, 331, 74, 83, 85, 141, 111]
+  prime_vehicle_s: 1.0
+  command_timeout_s: 0.5
+  command_retries: 3
+  command_backoff: 1.5
+  mode_ack_window_s: 0.3
+  confirm_timeout_s: 3.0
+  offboard_attempts: 3
+  offboard_retry_s: 1.0
+  arm: true
+  arm_timeout_s: 30.0
+  arm_retry_s: 1.0
+  operator_arm_timeout_s: 300.0
+  takeoff_vehicle_s: 5.0
+  ground_height_m: 0.15
+  track_vehicle_s: 20.0
+  metrics_start_s: 2.0
+  descend_height_m: 1.0
+  descend_speed_m_s: 3.0
+  land_timeout_s: 120.0
+  yaw_rate_feedforward: false
+  stream_while_landing: true
 montecarlo:
   mass_scale: [1.0, 1.3]
   inertia_scale: [1.0, 1.3]
