@@ -1,0 +1,455 @@
+"""Reading .tlog recordings: what systems talked, how much, and what happened when.
+
+:func:`scan_tlog` walks a .tlog record by record (8-byte big-endian microseconds + one MAVLink
+frame) and also reports the bytes that are not part of any record (noise, padding), which
+:func:`offboard.transport.tlog.read_tlog` skips silently. :func:`inspect_tlog` decodes every
+record with :class:`~offboard.transport.codec.MavCodec` (so a corrupt or unknown frame is
+counted, never fatal) and builds the summary that ``offboard inspect`` prints:
+
+* ``systems``: every (sysid, compid) seen, with its HEARTBEAT type/autopilot and frame count;
+* ``messages``: count and mean rate (count / log duration) by message name, per source too;
+  frames of message ids the dialect does not know appear as ``UNKNOWN_<id>``;
+* ``corrupt_frames`` (bad CRC / length / header / signature), ``unknown_frames``,
+  ``noise_bytes``;
+* ``timeline``: a list of dicts ``{"t_s", "sysid", "compid", "kind", ...}`` where ``t_s`` is
+  seconds from the first record and ``kind`` is one of :data:`TIMELINE_KINDS`.
+
+Heartbeat-derived entries (arm, disarm, mode, system_status) come only from autopilots
+(HEARTBEAT.autopilot != MAV_AUTOPILOT_INVALID); a ground station's or companion's heartbeat
+carries no vehicle state. ``command`` entries (COMMAND_LONG / COMMAND_INT sent by anyone) are
+kept so that an ACK can be read next to the request it answers.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from . import px4_modes
+from .transport.codec import MavCodec
+
+TIMELINE_KINDS = ("arm", "disarm", "mode", "system_status", "landed_state", "ack", "command",
+                  "statustext", "event", "invalid_setpoint")
+
+MAV_AUTOPILOT_INVALID = 8
+MSG_ID_EVENT = 410            # PX4's EVENT; pymavlink 2.4.50's common dialect lacks it
+QUAT_NORM_TOL = 1e-3
+# PX4 events: log_levels = internal << 4 | external (src/lib/events, LogLevel)
+PX4_EVENT_LOG_LEVELS = {0: "EMERGENCY", 1: "ALERT", 2: "CRITICAL", 3: "ERROR", 4: "WARNING",
+                        5: "NOTICE", 6: "INFO", 7: "DEBUG", 8: "PROTOCOL", 9: "DISABLED"}
+
+_TS = struct.Struct(">Q")
+
+# SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK)
+_ATT_ROLL_RATE_IGNORE = 1
+_ATT_PITCH_RATE_IGNORE = 2
+_ATT_YAW_RATE_IGNORE = 4
+_ATT_THROTTLE_IGNORE = 64
+_ATT_ATTITUDE_IGNORE = 128
+
+# SET_POSITION_TARGET_* type_mask bits (POSITION_TARGET_TYPEMASK) -> the fields they cover
+_POS_TARGET_FIELDS_LOCAL = ((1, "x"), (2, "y"), (4, "z"), (8, "vx"), (16, "vy"), (32, "vz"),
+                            (64, "afx"), (128, "afy"), (256, "afz"), (1024, "yaw"),
+                            (2048, "yaw_rate"))
+_POS_TARGET_FIELDS_GLOBAL = ((8, "vx"), (16, "vy"), (32, "vz"), (64, "afx"), (128, "afy"),
+                             (256, "afz"), (1024, "yaw"), (2048, "yaw_rate"), (4, "alt"))
+
+
+def _enum_name(enum: str, value: int, prefix: str | None = None) -> str:
+    entry = mavlink2.enums.get(enum, {}).get(int(value))
+    if entry is None:
+        return str(value)
+    name = entry.name
+    p = prefix if prefix is not None else enum + "_"
+    return name[len(p):] if name.startswith(p) else name
+
+
+@dataclass(frozen=True)
+class Record:
+    t_us: int
+    packet: bytes
+    offset: int          # byte offset of the record's timestamp in the file
+
+
+@dataclass(frozen=True)
+class Noise:
+    offset: int
+    length: int
+
+
+def _frame_len(buf: bytes, i: int) -> int | None:
+    n = len(buf) - i
+    if n < 2:
+        return None
+    if buf[i] == 0xFD:
+        if n < 3:
+            return None
+        return 12 + buf[i + 1] + (13 if buf[i + 2] & 0x01 else 0)
+    if buf[i] == 0xFE:
+        return 8 + buf[i + 1]
+    return None
+
+
+_MAX_GAP_US = 24 * 3600 * 1_000_000
+
+
+def _crc_ok(mav, frame: bytes) -> bool:
+    try:
+        mav.decode(bytearray(frame))
+    except Exception:                 # pymavlink's MAVError: not a frame here
+        return False
+    return True
+
+
+def scan_tlog(data: bytes) -> Iterator[Record | Noise]:
+    """Records and the noise between them, in file order.
+
+    A record is 8 timestamp bytes followed by a frame whose length its header gives (the
+    framing of ``read_tlog``). Noise can imitate that, so after the first record a candidate
+    is taken only if its timestamp is within a day of the previous record's and either the
+    next record (or the end of the file) follows it or its frame decodes (CRC checked)."""
+    i = 0
+    n = len(data)
+    noise_start = None
+    t_prev = None
+    checker = None
+    while i < n:
+        ln = _frame_len(data, i + 8) if i + 8 < n else None
+        ok = ln is not None and i + 8 + ln <= n
+        if ok and t_prev is not None:
+            t = _TS.unpack_from(data, i)[0]
+            j = i + 8 + ln
+            ok = abs(t - t_prev) <= _MAX_GAP_US
+            if ok and noise_start is not None and not (j == n or _frame_len(data, j + 8) is not None):
+                if checker is None:
+                    checker = mavlink2.MAVLink(None)
+                ok = _crc_ok(checker, data[i + 8:j])
+        if not ok:
+            if noise_start is None:
+                noise_start = i
+            i += 1
+            continue
+        if noise_start is not None:
+            yield Noise(noise_start, i - noise_start)
+            noise_start = None
+        t_prev = _TS.unpack_from(data, i)[0]
+        yield Record(t_prev, data[i + 8:i + 8 + ln], i)
+        i += 8 + ln
+    if noise_start is not None:
+        yield Noise(noise_start, n - noise_start)
+
+
+def frame_header(packet: bytes) -> tuple[int, int, int] | None:
+    """(sysid, compid, msgid) read from a frame's header, without checking it."""
+    if len(packet) >= 10 and packet[0] == 0xFD:
+        return packet[5], packet[6], packet[7] | (packet[8] << 8) | (packet[9] << 16)
+    if len(packet) >= 6 and packet[0] == 0xFE:
+        return packet[3], packet[4], packet[5]
+    return None
+
+
+def decode_px4_event(packet: bytes) -> dict | None:
+    """PX4's EVENT (410) payload: id u32, event_time_boot_ms u32, sequence u16,
+    destination_component u8, destination_system u8, log_levels u8, arguments u8[40]
+    (MAVLink 2 truncates trailing zero bytes; they are restored here)."""
+    if len(packet) < 12 or packet[0] != 0xFD:
+        return None
+    plen = packet[1]
+    payload = bytes(packet[10:10 + plen]).ljust(53, b"\0")
+    ev_id, t_ms, seq, dcomp, dsys, levels = struct.unpack_from("<IIHBBB", payload)
+    args = payload[15:53].rstrip(b"\0")
+    return {"event_id": ev_id, "event_time_boot_ms": t_ms, "sequence": seq,
+            "log_level": PX4_EVENT_LOG_LEVELS.get(levels & 0x0F, str(levels & 0x0F)),
+            "args_hex": args.hex()}
+
+
+def _finite(*xs) -> bool:
+    return all(math.isfinite(float(x)) for x in xs)
+
+
+def setpoint_problems(msg) -> list[str]:
+    """Why a setpoint message must not be flown (empty when it is valid). Only the fields its
+    type_mask says are used are judged."""
+    name = msg.get_type()
+    out: list[str] = []
+    if name == "SET_ATTITUDE_TARGET":
+        tm = int(msg.type_mask)
+        if not tm & _ATT_ATTITUDE_IGNORE:
+            q = [float(x) for x in msg.q]
+            if not _finite(*q):
+                out.append("q not finite")
+            else:
+                norm = math.sqrt(sum(x * x for x in q))
+                if abs(norm - 1.0) > QUAT_NORM_TOL:
+                    out.append(f"|q| = {norm:.6g}" + (" (zero quaternion)" if norm == 0.0 else ""))
+        if not tm & _ATT_THROTTLE_IGNORE:
+            t = float(msg.thrust)
+            if not math.isfinite(t):
+                out.append("thrust not finite")
+            elif not 0.0 <= t <= 1.0:
+                out.append(f"thrust {t:.6g} outside 0..1")
+        for bit, field in ((_ATT_ROLL_RATE_IGNORE, "body_roll_rate"),
+                           (_ATT_PITCH_RATE_IGNORE, "body_pitch_rate"),
+                           (_ATT_YAW_RATE_IGNORE, "body_yaw_rate")):
+            if not tm & bit and not _finite(getattr(msg, field)):
+                out.append(f"{field} not finite")
+    elif name in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+        tm = int(msg.type_mask)
+        fields = (_POS_TARGET_FIELDS_LOCAL if name.endswith("LOCAL_NED")
+                  else _POS_TARGET_FIELDS_GLOBAL)
+        for bit, field in fields:
+            if not tm & bit and not _finite(getattr(msg, field)):
+                out.append(f"{field} not finite")
+    return out
+
+
+def _fmt_params(msg) -> list:
+    out = []
+    for k in ("param1", "param2", "param3", "param4", "param5", "param6", "param7"):
+        v = getattr(msg, k, None)
+        if v is None:
+            continue
+        v = float(v)
+        out.append(None if math.isnan(v) else v)
+    return out
+
+
+def inspect_tlog(path: str | Path) -> dict:
+    """The summary ``offboard inspect --json`` prints (see the module docstring)."""
+    data = Path(path).read_bytes()
+    codec = MavCodec(255, 190)
+    c = codec.counters
+    systems: dict[tuple[int, int], dict] = {}
+    messages: dict[str, dict] = {}
+    timeline: list[dict] = []
+    noise_bytes = 0
+    noise_segments = []
+    corrupt = 0
+    unknown = 0
+    records = 0
+    t0 = None
+    t_last = None
+    hb_state: dict[tuple[int, int], dict] = {}
+    landed: dict[tuple[int, int], int] = {}
+    alt: dict[tuple[int, int], dict] = {}
+
+    def sysentry(key):
+        s = systems.get(key)
+        if s is None:
+            s = systems[key] = {"sysid": key[0], "compid": key[1], "frames": 0,
+                                "heartbeats": 0, "type": None, "autopilot": None}
+        return s
+
+    def count(name, key):
+        m = messages.setdefault(name, {"count": 0, "by_source": {}})
+        m["count"] += 1
+        src = f"{key[0]}/{key[1]}"
+        m["by_source"][src] = m["by_source"].get(src, 0) + 1
+
+    for item in scan_tlog(data):
+        if isinstance(item, Noise):
+            noise_bytes += item.length
+            noise_segments.append({"offset": item.offset, "length": item.length})
+            continue
+        records += 1
+        if t0 is None:
+            t0 = item.t_us
+        t_last = item.t_us
+        t_s = round((item.t_us - t0) / 1e6, 6)
+        bad_before = c.bad_crc + c.bad_length + c.bad_header + c.bad_signature + c.unsigned_rejected
+        unknown_before = c.unknown_id
+        msgs = codec.decode(item.packet)
+        hdr = frame_header(item.packet)
+        if c.unknown_id > unknown_before and hdr is not None:
+            unknown += 1
+            key = (hdr[0], hdr[1])
+            sysentry(key)["frames"] += 1
+            count(f"UNKNOWN_{hdr[2]}", key)
+            if hdr[2] == MSG_ID_EVENT:
+                ev = decode_px4_event(item.packet)
+                if ev is not None:
+                    timeline.append({"t_s": t_s, "sysid": key[0], "compid": key[1],
+                                     "kind": "event", **ev})
+        if not msgs:
+            bad_after = c.bad_crc + c.bad_length + c.bad_header + c.bad_signature + c.unsigned_rejected
+            if bad_after > bad_before or c.unknown_id == unknown_before:
+                corrupt += 1
+            continue
+        for m in msgs:
+            key = (m.get_srcSystem(), m.get_srcComponent())
+            name = m.get_type()
+            s = sysentry(key)
+            s["frames"] += 1
+            count(name, key)
+            base = {"t_s": t_s, "sysid": key[0], "compid": key[1]}
+            if name == "HEARTBEAT":
+                s["heartbeats"] += 1
+                s["type"] = _enum_name("MAV_TYPE", m.type)
+                s["autopilot"] = _enum_name("MAV_AUTOPILOT", m.autopilot)
+                if m.autopilot == MAV_AUTOPILOT_INVALID:
+                    continue
+                _heartbeat_entries(m, base, hb_state.setdefault(key, {}), timeline)
+            elif name == "LOCAL_POSITION_NED":
+                _altitude_sample(alt.setdefault(key, {}), t_s, -float(m.z),
+                                 hb_state.get(key, {}).get("armed"))
+            elif name == "EXTENDED_SYS_STATE":
+                if landed.get(key) != m.landed_state:
+                    landed[key] = m.landed_state
+                    timeline.append({**base, "kind": "landed_state",
+                                     "landed_state": _enum_name("MAV_LANDED_STATE", m.landed_state)})
+            elif name == "COMMAND_ACK":
+                timeline.append({**base, "kind": "ack", "command": int(m.command),
+                                 "name": _enum_name("MAV_CMD", m.command),
+                                 "result": int(m.result),
+                                 "result_name": _enum_name("MAV_RESULT", m.result),
+                                 "target": f"{m.target_system}/{m.target_component}"})
+            elif name in ("COMMAND_LONG", "COMMAND_INT"):
+                timeline.append({**base, "kind": "command", "command": int(m.command),
+                                 "name": _enum_name("MAV_CMD", m.command),
+                                 "params": _fmt_params(m),
+                                 "target": f"{m.target_system}/{m.target_component}"})
+            elif name == "STATUSTEXT":
+                timeline.append({**base, "kind": "statustext", "text": m.text,
+                                 "severity": _enum_name("MAV_SEVERITY", m.severity)})
+            elif name in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
+                          "SET_POSITION_TARGET_GLOBAL_INT"):
+                problems = setpoint_problems(m)
+                if problems:
+                    timeline.append({**base, "kind": "invalid_setpoint", "message": name,
+                                     "problems": problems, "time_boot_ms": int(m.time_boot_ms)})
+
+    duration_s = (t_last - t0) / 1e6 if records else 0.0
+    for m in messages.values():
+        m["rate_hz"] = round(m["count"] / duration_s, 4) if duration_s > 0 else None
+    return {
+        "file": str(path),
+        "bytes": len(data),
+        "records": records,
+        "start_us": t0,
+        "duration_s": round(duration_s, 6),
+        "systems": [systems[k] for k in sorted(systems)],
+        "altitude": [{"sysid": k[0], "compid": k[1], **alt[k]} for k in sorted(alt)],
+        "messages": dict(sorted(messages.items())),
+        "corrupt_frames": corrupt,
+        "unknown_frames": unknown,
+        "noise_bytes": noise_bytes,
+        "noise_segments": noise_segments,
+        "timeline": timeline,
+    }
+
+
+def _altitude_sample(a: dict, t_s: float, up_m: float, armed: bool | None) -> None:
+    """Height above the local origin (-LOCAL_POSITION_NED.z): first sample, highest sample,
+    and the climb from the height at the first armed sample to the highest one after it."""
+    if not math.isfinite(up_m):
+        return
+    if not a:
+        a.update(source="LOCAL_POSITION_NED", up_m_first=up_m, up_m_max=up_m, t_max_s=t_s,
+                 up_m_at_first_arm=None, t_first_arm_s=None, climb_after_arm_m=None,
+                 t_climb_max_s=None)
+    if up_m > a["up_m_max"]:
+        a["up_m_max"], a["t_max_s"] = up_m, t_s
+    if armed and a["up_m_at_first_arm"] is None:
+        a["up_m_at_first_arm"], a["t_first_arm_s"] = up_m, t_s
+    if a["up_m_at_first_arm"] is not None:
+        climb = up_m - a["up_m_at_first_arm"]
+        if a["climb_after_arm_m"] is None or climb > a["climb_after_arm_m"]:
+            a["climb_after_arm_m"], a["t_climb_max_s"] = climb, t_s
+
+
+def _heartbeat_entries(m, base: dict, st: dict, timeline: list) -> None:
+    armed = px4_modes.heartbeat_armed(m.base_mode)
+    if st.get("armed") is None:
+        if armed:
+            timeline.append({**base, "kind": "arm"})
+    elif armed != st["armed"]:
+        timeline.append({**base, "kind": "arm" if armed else "disarm"})
+    st["armed"] = armed
+    mode = px4_modes.heartbeat_mode(m.base_mode, m.custom_mode)
+    mkey = (mode, int(m.custom_mode))
+    if st.get("mode") != mkey:
+        st["mode"] = mkey
+        entry = {**base, "kind": "mode", "custom_mode": int(m.custom_mode),
+                 "base_mode": int(m.base_mode)}
+        if mode is None:
+            entry.update(main_mode=None, sub_mode=None, mode="UNKNOWN (no CUSTOM_MODE_ENABLED)")
+        else:
+            entry.update(main_mode=mode.main, sub_mode=mode.sub, mode=mode.name)
+        timeline.append(entry)
+    if st.get("status") != m.system_status:
+        st["status"] = m.system_status
+        timeline.append({**base, "kind": "system_status", "status": int(m.system_status),
+                         "name": _enum_name("MAV_STATE", m.system_status)})
+
+
+def armed_spells(summary: dict, sysid: int, compid: int = 1) -> list[tuple[float, float | None]]:
+    """(arm t_s, disarm t_s or None) pairs of one vehicle, from the timeline."""
+    spells = []
+    start = None
+    for e in summary["timeline"]:
+        if (e["sysid"], e["compid"]) != (sysid, compid):
+            continue
+        if e["kind"] == "arm":
+            start = e["t_s"]
+        elif e["kind"] == "disarm" and start is not None:
+            spells.append((start, e["t_s"]))
+            start = None
+    if start is not None:
+        spells.append((start, None))
+    return spells
+
+
+def describe(e: dict) -> str:
+    """One line of human text for a timeline entry."""
+    k = e["kind"]
+    if k == "mode":
+        return f"mode {e['mode']} (main {e['main_mode']}, sub {e['sub_mode']}, base_mode {e['base_mode']})"
+    if k == "system_status":
+        return f"system_status {e['name']}"
+    if k == "landed_state":
+        return f"landed_state {e['landed_state']}"
+    if k == "ack":
+        return f"ACK {e['name']} ({e['command']}) -> {e['result_name']} to {e['target']}"
+    if k == "command":
+        ps = ", ".join("nan" if p is None else f"{p:g}" for p in e["params"])
+        return f"command {e['name']} ({e['command']}) [{ps}] to {e['target']}"
+    if k == "statustext":
+        return f"STATUSTEXT [{e['severity']}] {e['text']}"
+    if k == "event":
+        return f"EVENT id 0x{e['event_id']:08x} [{e['log_level']}] seq {e['sequence']}"
+    if k == "invalid_setpoint":
+        return f"INVALID {e['message']}: {'; '.join(e['problems'])}"
+    return k
+
+
+def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
+    lines = [f"{s['file']}: {s['records']} records over {s['duration_s']:.1f} s, "
+             f"{s['corrupt_frames']} corrupt frames, {s['unknown_frames']} unknown-id frames, "
+             f"{s['noise_bytes']} noise bytes", "", "systems:"]
+    lines.append(f"  {'sys/comp':9s} {'frames':>7s} {'hb':>5s}  type / autopilot")
+    for sy in s["systems"]:
+        lines.append(f"  {sy['sysid']:>3d}/{sy['compid']:<5d} {sy['frames']:>7d} {sy['heartbeats']:>5d}  "
+                     f"{sy['type'] or '-'} / {sy['autopilot'] or '-'}")
+    lines += ["", "messages:", f"  {'name':32s} {'count':>7s} {'rate_hz':>9s}  sources"]
+    for name, m in sorted(s["messages"].items(), key=lambda kv: -kv[1]["count"]):
+        rate = "-" if m["rate_hz"] is None else f"{m['rate_hz']:.2f}"
+        srcs = " ".join(f"{k}:{v}" for k, v in m["by_source"].items())
+        lines.append(f"  {name:32s} {m['count']:>7d} {rate:>9s}  {srcs}")
+    for a in s["altitude"]:
+        climb = ("-" if a["climb_after_arm_m"] is None else
+                 f"{a['climb_after_arm_m']:.2f} m after the first arm (highest at {a['t_climb_max_s']:.2f} s)")
+        lines += ["", f"altitude of {a['sysid']}/{a['compid']} ({a['source']}): first {a['up_m_first']:.2f} m, "
+                      f"highest {a['up_m_max']:.2f} m at {a['t_max_s']:.2f} s, climb {climb}"]
+    tl = s["timeline"]
+    lines += ["", f"timeline ({len(tl)} entries):"]
+    shown = tl if max_timeline is None else tl[:max_timeline]
+    for e in shown:
+        lines.append(f"  {e['t_s']:9.3f}  {e['sysid']:>3d}/{e['compid']:<3d} {describe(e)}")
+    if len(shown) < len(tl):
+        lines.append(f"  ... {len(tl) - len(shown)} more (use --json or --max-timeline)")
+    return "\n".join(lines)
