@@ -1,0 +1,282 @@
+"""Replaying a recorded flight through a sans-I/O core, and comparing what it sends.
+
+A run directory's ``flight.tlog`` holds every packet the daemon received (stamped when it was
+received) and sent. :func:`drive` feeds the received ones, in file order and with their
+recorded times, into a core that has
+
+* ``on_datagram(data, now) -> list[bytes]``: one received datagram at time ``now``;
+* ``on_timer(now) -> list[bytes]``: a timer that fired at ``now``;
+* ``next_deadline() -> float | None``: when it next wants ``on_timer``,
+
+firing the core's timers at their deadlines in between (no sockets, no wall clock), and
+collects what it sends. :func:`compare_outputs` then compares the setpoints the core produced
+with the recorded ones, field by field and bit by bit, and the other outgoing frames by
+payload.
+
+Setpoints are matched by ``(message, time_boot_ms, k)``: the k-th setpoint carrying the
+``time_boot_ms`` of a given position sample (each setpoint names the sample it was computed
+from), so a resend or a missing setpoint does not shift every later comparison.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Optional, Protocol
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .logtools import Record, frame_header, scan_tlog
+
+SETPOINT_MESSAGES = ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
+                     "SET_POSITION_TARGET_GLOBAL_INT")
+
+
+class ReplayCore(Protocol):
+    def on_datagram(self, data: bytes, now: float) -> list[bytes]: ...
+    def on_timer(self, now: float) -> list[bytes]: ...
+    def next_deadline(self) -> Optional[float]: ...
+
+
+@dataclass
+class Recording:
+    """A tlog split by direction: ``incoming`` (what the core received) and ``outgoing``."""
+    incoming: list[tuple[int, bytes]]
+    outgoing: list[tuple[int, bytes]]
+    noise_bytes: int = 0
+
+
+def split_tlog(data: bytes, own: tuple[int, int]) -> Recording:
+    """Records whose source is ``own`` = (sysid, compid) are outgoing; the rest incoming."""
+    rec = Recording([], [])
+    for item in scan_tlog(data):
+        if not isinstance(item, Record):
+            rec.noise_bytes += item.length
+            continue
+        hdr = frame_header(item.packet)
+        if hdr is not None and (hdr[0], hdr[1]) == own:
+            rec.outgoing.append((item.t_us, item.packet))
+        else:
+            rec.incoming.append((item.t_us, item.packet))
+    return rec
+
+
+def drive(core: ReplayCore, incoming: Iterable[tuple[float, bytes]],
+          until: Optional[float] = None, max_timer_calls: int = 10_000_000) -> list[tuple[float, bytes]]:
+    """Feed (now, datagram) pairs in order, firing timers in between; returns (now, sent)."""
+    out: list[tuple[float, bytes]] = []
+    calls = 0
+
+    def timers_until(t: float) -> None:
+        nonlocal calls
+        while True:
+            d = core.next_deadline()
+            if d is None or d > t:
+                return
+            calls += 1
+            if calls > max_timer_calls:
+                raise RuntimeError("the core keeps asking for timers (a deadline that never advances?)")
+            out.extend((d, b) for b in core.on_timer(d))
+
+    for now, data in incoming:
+        timers_until(now)
+        out.extend((now, b) for b in core.on_datagram(data, now))
+    if until is not None:
+        timers_until(until)
+    return out
+
+
+# ---------------------------------------------------------------------------- comparison
+def _f32_bits(x: float) -> bytes:
+    return struct.pack("<f", x)
+
+
+def setpoint_fields(m) -> dict[str, float]:
+    name = m.get_type()
+    d: dict[str, float] = {"target_system": m.target_system,
+                           "target_component": m.target_component, "type_mask": m.type_mask}
+    if name == "SET_ATTITUDE_TARGET":
+        for i, q in enumerate(m.q):
+            d[f"q{i}"] = q
+        for k in ("body_roll_rate", "body_pitch_rate", "body_yaw_rate", "thrust"):
+            d[k] = getattr(m, k)
+    else:
+        for k in m.get_fieldnames():
+            if k not in ("time_boot_ms", "target_system", "target_component", "type_mask"):
+                d[k] = getattr(m, k)
+    return d
+
+
+def _decode_all(packets: Iterable[bytes]) -> list:
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    out = []
+    for p in packets:
+        try:
+            out.append(mav.decode(bytearray(p)))
+        except Exception:                     # pymavlink MAVError: count as undecodable
+            out.append(None)
+    return out
+
+
+def _keyed_setpoints(msgs) -> dict:
+    seen: dict = {}
+    keyed: dict = {}
+    for m in msgs:
+        if m is None or m.get_type() not in SETPOINT_MESSAGES:
+            continue
+        base = (m.get_type(), int(m.time_boot_ms))
+        k = seen.get(base, 0)
+        seen[base] = k + 1
+        keyed[base + (k,)] = m
+    return keyed
+
+
+@dataclass
+class FieldDiff:
+    compared: int = 0
+    differing: int = 0
+    max_abs: float = 0.0
+    sum_sq: float = 0.0
+    at_time_boot_ms: Optional[int] = None
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(self.sum_sq / self.compared) if self.compared else 0.0
+
+
+@dataclass
+class Comparison:
+    setpoints_recorded: int = 0
+    setpoints_replayed: int = 0
+    matched: int = 0
+    only_recorded: int = 0
+    only_replayed: int = 0
+    identical_setpoints: int = 0
+    fields: dict[str, FieldDiff] = field(default_factory=dict)
+    other_recorded: dict[str, int] = field(default_factory=dict)
+    other_replayed: dict[str, int] = field(default_factory=dict)
+    other_identical: bool = True
+    first_difference: Optional[str] = None
+
+    @property
+    def bit_identical(self) -> bool:
+        return (self.only_recorded == 0 and self.only_replayed == 0
+                and self.identical_setpoints == self.matched and self.matched > 0)
+
+    @property
+    def max_abs_diff(self) -> float:
+        return max((f.max_abs for f in self.fields.values()), default=0.0)
+
+    def within(self, tolerance: float) -> bool:
+        if self.only_recorded or self.only_replayed or self.matched == 0:
+            return False
+        return self.max_abs_diff <= tolerance
+
+    def report(self) -> str:
+        lines = [f"setpoints: recorded {self.setpoints_recorded}, replayed {self.setpoints_replayed}, "
+                 f"matched {self.matched} (by time_boot_ms), only recorded {self.only_recorded}, "
+                 f"only replayed {self.only_replayed}, bit-identical {self.identical_setpoints}"]
+        if self.bit_identical:
+            lines.append("setpoints: bit-identical")
+        else:
+            lines.append(f"  {'field':18s} {'compared':>8s} {'differing':>9s} {'max_abs':>12s} "
+                         f"{'rms':>12s}  at time_boot_ms")
+            for name, f in self.fields.items():
+                lines.append(f"  {name:18s} {f.compared:>8d} {f.differing:>9d} {f.max_abs:>12.6g} "
+                             f"{f.rms:>12.6g}  {'' if f.at_time_boot_ms is None else f.at_time_boot_ms}")
+            if self.first_difference:
+                lines.append(f"first difference: {self.first_difference}")
+        names = sorted(set(self.other_recorded) | set(self.other_replayed))
+        other = ", ".join(f"{n} {self.other_recorded.get(n, 0)}/{self.other_replayed.get(n, 0)}"
+                          for n in names)
+        lines.append(f"other frames (recorded/replayed): {other or 'none'}; payloads "
+                     f"{'identical' if self.other_identical else 'differ'}")
+        return "\n".join(lines)
+
+    def as_dict(self) -> dict:
+        return {
+            "setpoints_recorded": self.setpoints_recorded, "setpoints_replayed": self.setpoints_replayed,
+            "matched": self.matched, "only_recorded": self.only_recorded,
+            "only_replayed": self.only_replayed, "identical_setpoints": self.identical_setpoints,
+            "bit_identical": self.bit_identical, "max_abs_diff": self.max_abs_diff,
+            "fields": {k: {"compared": f.compared, "differing": f.differing, "max_abs": f.max_abs,
+                           "rms": f.rms, "at_time_boot_ms": f.at_time_boot_ms}
+                       for k, f in self.fields.items()},
+            "other_recorded": self.other_recorded, "other_replayed": self.other_replayed,
+            "other_identical": self.other_identical,
+        }
+
+
+def _payload(p: bytes) -> bytes:
+    """msgid + seq + payload of a frame (not the flags, CRC or signature, which signing changes)."""
+    hdr = frame_header(p)
+    if p[0] == 0xFD:
+        return bytes([p[4]]) + p[7:10] + p[10:10 + p[1]]
+    return bytes([p[2], p[5]]) + p[6:6 + p[1]] if hdr else p
+
+
+def compare_outputs(recorded: list[bytes], replayed: list[bytes]) -> Comparison:
+    rec_msgs = _decode_all(recorded)
+    rep_msgs = _decode_all(replayed)
+    rec = _keyed_setpoints(rec_msgs)
+    rep = _keyed_setpoints(rep_msgs)
+    c = Comparison(setpoints_recorded=len(rec), setpoints_replayed=len(rep))
+    for key in sorted(set(rec) | set(rep), key=lambda k: (k[1], k[0], k[2])):
+        a, b = rec.get(key), rep.get(key)
+        if a is None:
+            c.only_replayed += 1
+            c.first_difference = c.first_difference or f"{key[0]} of time_boot_ms {key[1]} only in the replay"
+            continue
+        if b is None:
+            c.only_recorded += 1
+            c.first_difference = c.first_difference or f"{key[0]} of time_boot_ms {key[1]} only in the recording"
+            continue
+        c.matched += 1
+        fa, fb = setpoint_fields(a), setpoint_fields(b)
+        same = True
+        for name in fa:
+            x, y = float(fa[name]), float(fb[name])
+            f = c.fields.setdefault(name, FieldDiff())
+            f.compared += 1
+            if _f32_bits(x) == _f32_bits(y):
+                continue
+            same = False
+            f.differing += 1
+            d = abs(x - y) if math.isfinite(x) and math.isfinite(y) else math.inf
+            f.sum_sq += d * d if math.isfinite(d) else 0.0
+            if d > f.max_abs or f.at_time_boot_ms is None:
+                f.max_abs = max(f.max_abs, d)
+                f.at_time_boot_ms = key[1]
+            if c.first_difference is None:
+                c.first_difference = f"{name} at time_boot_ms {key[1]}: recorded {x!r}, replayed {y!r}"
+        c.identical_setpoints += same
+
+    def others(msgs, raw):
+        counts: dict[str, int] = {}
+        payloads = []
+        for m, p in zip(msgs, raw):
+            name = m.get_type() if m is not None else "UNDECODABLE"
+            if name in SETPOINT_MESSAGES:
+                continue
+            counts[name] = counts.get(name, 0) + 1
+            payloads.append(_payload(p))
+        return counts, payloads
+
+    c.other_recorded, pa = others(rec_msgs, recorded)
+    c.other_replayed, pb = others(rep_msgs, replayed)
+    c.other_identical = pa == pb
+    return c
+
+
+def replay_recording(core: ReplayCore, rec: Recording, to_now: Callable[[int], float],
+                     run_out_s: float = 0.0) -> tuple[list[tuple[float, bytes]], Comparison]:
+    """Drive ``core`` with ``rec.incoming`` (times mapped by ``to_now``) and compare."""
+    incoming = [(to_now(t), d) for t, d in rec.incoming]
+    until = None
+    if rec.incoming or rec.outgoing:
+        last = max([t for t, _ in rec.incoming] + [t for t, _ in rec.outgoing])
+        until = to_now(last) + run_out_s
+    sent = drive(core, incoming, until=until)
+    return sent, compare_outputs([p for _, p in rec.outgoing], [p for _, p in sent])
