@@ -147,9 +147,14 @@ class MavCodec:
                 i += 1
                 continue
             frame = bytearray(data[i:i + ln])
+            stream = self._stream_key(frame)
+            if stream is not None:
+                ts_before = self.mav.signing.stream_timestamps.get(stream)
             try:
                 m = decode(frame)
             except Exception as exc:            # pymavlink's MAVError (CRC, length, signature)
+                if stream is not None:
+                    self._restore_stream(stream, ts_before)
                 self._reject(str(exc), frame)
                 c.bytes_discarded += 1          # resynchronise on the next byte
                 i += 1
@@ -169,6 +174,22 @@ class MavCodec:
         else:
             c.useless += 1
         return out
+
+    def _stream_key(self, frame: bytearray):
+        """(link_id, sysid, compid) of a signed MAVLink 2 frame when we check signatures."""
+        if self.mav.signing.secret_key is None or frame[0] != 0xFD or not frame[2] & 0x01:
+            return None
+        return (frame[-13], frame[5], frame[6])
+
+    def _restore_stream(self, stream, ts_before) -> None:
+        # pymavlink (2.4.50) records a stream's timestamp before it checks the signature, so
+        # one forged frame with a far-future timestamp would make every genuine frame of that
+        # stream "old" afterwards; a rejected frame must not move the stream's timestamp.
+        st = self.mav.signing.stream_timestamps
+        if ts_before is None:
+            st.pop(stream, None)
+        else:
+            st[stream] = ts_before
 
     def _reject(self, reason: str, frame: bytearray) -> None:
         c = self.counters
