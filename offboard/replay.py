@@ -62,28 +62,38 @@ def split_tlog(data: bytes, own: tuple[int, int]) -> Recording:
     return rec
 
 
+def fire_due(core: ReplayCore, now: float, emit: Callable[[float, list[bytes]], None],
+             max_calls: int = 1000) -> int:
+    """Fire every timer due at or before ``now``, each at its own deadline, in order.
+
+    This is the timer rule of both the live adapter and the replay: a timer fires at the
+    time it asked for (not when the event loop got round to it), and before a datagram
+    received after that time. A deadline that does not move after firing is fired once."""
+    calls = 0
+    last = None
+    while calls < max_calls:
+        d = core.next_deadline()
+        if d is None or d > now or (last is not None and d <= last):
+            break
+        calls += 1
+        last = d
+        emit(d, core.on_timer(d))
+    return calls
+
+
 def drive(core: ReplayCore, incoming: Iterable[tuple[float, bytes]],
-          until: Optional[float] = None, max_timer_calls: int = 10_000_000) -> list[tuple[float, bytes]]:
+          until: Optional[float] = None) -> list[tuple[float, bytes]]:
     """Feed (now, datagram) pairs in order, firing timers in between; returns (now, sent)."""
     out: list[tuple[float, bytes]] = []
-    calls = 0
 
-    def timers_until(t: float) -> None:
-        nonlocal calls
-        while True:
-            d = core.next_deadline()
-            if d is None or d > t:
-                return
-            calls += 1
-            if calls > max_timer_calls:
-                raise RuntimeError("the core keeps asking for timers (a deadline that never advances?)")
-            out.extend((d, b) for b in core.on_timer(d))
+    def emit(t: float, datagrams: list[bytes]) -> None:
+        out.extend((t, b) for b in datagrams)
 
     for now, data in incoming:
-        timers_until(now)
-        out.extend((now, b) for b in core.on_datagram(data, now))
+        fire_due(core, now, emit)
+        emit(now, core.on_datagram(data, now))
     if until is not None:
-        timers_until(until)
+        fire_due(core, until, emit, max_calls=10_000_000)
     return out
 
 
@@ -280,3 +290,50 @@ def replay_recording(core: ReplayCore, rec: Recording, to_now: Callable[[int], f
         until = to_now(last) + run_out_s
     sent = drive(core, incoming, until=until)
     return sent, compare_outputs([p for _, p in rec.outgoing], [p for _, p in sent])
+
+
+# ---------------------------------------------------------------------------- the daemon
+class ReplayError(ValueError):
+    pass
+
+
+@dataclass
+class DaemonReplay:
+    comparison: Comparison
+    sent: list[tuple[float, bytes]]
+    incoming: list[tuple[float, bytes]]
+    span_s: float
+    exit_code: Optional[int]
+    reason: str
+    core: object
+
+
+def daemon_time_base(rec: Recording) -> int:
+    """The tlog stamp of the daemon's time 0: its first record, the heartbeat that
+    ``DaemonCore.start`` sends (the adapter stamps it with the start time itself)."""
+    if not rec.outgoing:
+        raise ReplayError("the tlog holds no packet from the daemon's ids (wrong config?)")
+    t0 = rec.outgoing[0][0]
+    if rec.incoming and rec.incoming[0][0] < t0:
+        raise ReplayError("the tlog does not start with the daemon's start (not a flight.tlog "
+                          "of offboard run/demo?)")
+    return t0
+
+
+def replay_daemon_flight(cfg, data: bytes, signing_key: Optional[bytes] = None) -> DaemonReplay:
+    """Feed a daemon flight.tlog's received packets through a fresh ``DaemonCore(cfg)``."""
+    from .daemon import DaemonCore
+    from .transport.codec import MavCodec
+    own = (cfg.daemon.source_system, cfg.daemon.source_component)
+    rec = split_tlog(data, own)
+    t0 = daemon_time_base(rec)
+    codec = MavCodec(*own)
+    if signing_key is not None:
+        codec.setup_signing(signing_key, now_us=t0, require_signing=True)
+    core = DaemonCore(cfg, codec=codec)
+    incoming = [((t - t0) / 1e6, d) for t, d in rec.incoming]
+    last = max([t for t, _ in rec.incoming] + [t for t, _ in rec.outgoing])
+    sent = [(0.0, b) for b in core.start(0.0)]
+    sent += drive(core, incoming, until=(last - t0) / 1e6)
+    c = compare_outputs([p for _, p in rec.outgoing], [p for _, p in sent])
+    return DaemonReplay(c, sent, incoming, (last - t0) / 1e6, core.exit_code, core.reason, core)
