@@ -122,6 +122,7 @@ class LoopStats:
         self.phase: list[int] = []
         self.record_cpu = record_cpu
         self.cpu_s: list[float] = []           # process CPU time at each setpoint
+        self.time_base_us: Optional[int] = None  # .tlog stamp of the core's time 0 (replay)
 
     def summary(self, phases: Optional[set] = None) -> dict:
         idx = [i for i, p in enumerate(self.phase) if phases is None or p in phases]
@@ -159,13 +160,26 @@ def _pct(sorted_vals, p):
 async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                    stats: Optional[LoopStats] = None, ready: Optional[Callable] = None,
                    handle_signals: bool = True) -> int:
-    """Run ``core`` on ``url`` until it is done; returns its exit code."""
+    """Run ``core`` on ``url`` until it is done; returns its exit code.
+
+    Replayable time: the core's time is ``(t_us - time_base_us) / 1e6`` where ``t_us`` is the
+    .tlog stamp of the received record (one clock reading serves both) and ``time_base_us``
+    the stamp of ``core.start(0.0)`` (kept in ``stats.time_base_us``, written to
+    metrics.json); timers fire at the deadline they asked for and before any datagram
+    received after it (:func:`offboard.replay.fire_due`), so ``offboard replay`` can feed the
+    same calls to a fresh core."""
+    from .replay import fire_due
     clock = clock or MonotonicClock()
     loop = asyncio.get_running_loop()
     done = loop.create_future()
     timer = [None]
     stats = stats if stats is not None else LoopStats()
     ep_holder: dict = {}
+    t0_us = clock.wall_us()
+    stats.time_base_us = t0_us
+
+    def rel(t_us: int) -> float:
+        return (t_us - t0_us) / 1e6
 
     def send_all(datagrams):
         ep = ep_holder.get("ep")
@@ -177,6 +191,9 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                 if tlog is not None:
                     tlog.write(clock.wall_us(), d)
 
+    def emit(_t, datagrams):
+        send_all(datagrams)
+
     def after(now_in: Optional[float]):
         if core.done and not done.done():
             done.set_result(core.exit_code)
@@ -185,30 +202,38 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
             timer[0].cancel()
         dl = core.next_deadline()
         if dl is not None:
-            timer[0] = loop.call_later(max(0.0, dl - clock.now()), on_timer)
+            timer[0] = loop.call_later(max(0.0, dl - rel(clock.wall_us())), on_timer)
 
-    def on_datagram(data: bytes, addr, now: float):
+    def handle(data: bytes, t_us: int):
+        recv_mono = clock.now()
+        now = rel(t_us)
         if tlog is not None:
-            tlog.write(clock.wall_us(), data)
+            tlog.write(t_us, data)
+        fire_due(core, now, emit)
         n0 = core.setpoints_sent
         out = core.on_datagram(data, now)
         send_all(out)
         if core.setpoints_sent != n0:
-            stats.latency_s.append(clock.now() - now)
+            stats.latency_s.append(clock.now() - recv_mono)
             stats.sample_recv_s.append(now)
             stats.phase.append(core.trace[-1][2] if core.trace else -1)
             if stats.record_cpu:
                 stats.cpu_s.append(time.process_time())
         after(now)
 
+    def on_datagram(data: bytes, addr, _now: float):
+        handle(data, clock.wall_us())
+
     def on_timer():
         timer[0] = None
-        now = clock.now()
-        send_all(core.on_timer(now))
+        now = rel(clock.wall_us())
+        fire_due(core, now, emit)
         after(now)
 
     def on_signal(name):
-        send_all(core.request_stop(clock.now(), name))
+        now = rel(clock.wall_us())
+        fire_due(core, now, emit)
+        send_all(core.request_stop(now, name))
         after(None)
 
     if url.kind == "serial":
@@ -221,9 +246,9 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                 chunk = os.read(fd, 4096)
             except OSError:
                 return
-            now = clock.now()
+            t_us = clock.wall_us()
             for frame in framer.feed(chunk):
-                on_datagram(frame, None, now)
+                handle(frame, t_us)
         loop.add_reader(fd, on_readable)
     elif url.kind == "udpin":
         ep_holder["ep"] = await DatagramEndpoint.open((url.host, url.port), on_datagram, clock.now,
@@ -243,7 +268,7 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     try:
         if ready is not None:
             ready(ep_holder.get("ep"))
-        send_all(core.start(clock.now()))
+        send_all(core.start(0.0))
         after(None)
         return await done
     finally:

@@ -121,7 +121,8 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
     m["loop"] = {"tracking": loop_stats.summary({TRACK_CODE}), "all": loop_stats.summary(None)}
     m["daemon"] = {"exit_code": core.exit_code, "reason": core.reason, "connect": url,
                    "phases": core.phase_times, "track_t0_time_boot_ms": core.track_t0_tb,
-                   "takeoff_point_enu_m": core.origin_enu, **core.stats()}
+                   "takeoff_point_enu_m": core.origin_enu,
+                   "time_base_us": getattr(loop_stats, "time_base_us", None), **core.stats()}
     if extra:
         m.update(extra)
     m = _clean(m)

@@ -280,18 +280,6 @@ def compare_outputs(recorded: list[bytes], replayed: list[bytes]) -> Comparison:
     return c
 
 
-def replay_recording(core: ReplayCore, rec: Recording, to_now: Callable[[int], float],
-                     run_out_s: float = 0.0) -> tuple[list[tuple[float, bytes]], Comparison]:
-    """Drive ``core`` with ``rec.incoming`` (times mapped by ``to_now``) and compare."""
-    incoming = [(to_now(t), d) for t, d in rec.incoming]
-    until = None
-    if rec.incoming or rec.outgoing:
-        last = max([t for t, _ in rec.incoming] + [t for t, _ in rec.outgoing])
-        until = to_now(last) + run_out_s
-    sent = drive(core, incoming, until=until)
-    return sent, compare_outputs([p for _, p in rec.outgoing], [p for _, p in sent])
-
-
 # ---------------------------------------------------------------------------- the daemon
 class ReplayError(ValueError):
     pass
@@ -308,25 +296,48 @@ class DaemonReplay:
     core: object
 
 
-def daemon_time_base(rec: Recording) -> int:
-    """The tlog stamp of the daemon's time 0: its first record, the heartbeat that
-    ``DaemonCore.start`` sends (the adapter stamps it with the start time itself)."""
+def daemon_time_base(rec: Recording, time_base_us: Optional[int] = None) -> int:
+    """The tlog stamp of the daemon's time 0 (``DaemonCore.start(0.0)``): ``time_base_us``
+    from the run directory's metrics.json when known, else the first record if it is the
+    daemon's own (with ``udpout`` the start heartbeat is sent and stamped then)."""
     if not rec.outgoing:
         raise ReplayError("the tlog holds no packet from the daemon's ids (wrong config?)")
+    if time_base_us is not None:
+        first = min(rec.outgoing[0][0], rec.incoming[0][0] if rec.incoming else rec.outgoing[0][0])
+        if time_base_us > first:
+            raise ReplayError(f"time base {time_base_us} is after the first record {first}")
+        return int(time_base_us)
     t0 = rec.outgoing[0][0]
     if rec.incoming and rec.incoming[0][0] < t0:
-        raise ReplayError("the tlog does not start with the daemon's start (not a flight.tlog "
-                          "of offboard run/demo?)")
+        raise ReplayError("the daemon's start time is unknown: no metrics.json with "
+                          "daemon.time_base_us beside the tlog, and its first record is not the "
+                          "daemon's start heartbeat")
     return t0
 
 
-def replay_daemon_flight(cfg, data: bytes, signing_key: Optional[bytes] = None) -> DaemonReplay:
-    """Feed a daemon flight.tlog's received packets through a fresh ``DaemonCore(cfg)``."""
+def read_time_base(tlog_path) -> Optional[int]:
+    """``daemon.time_base_us`` from the metrics.json beside a run directory's tlog."""
+    import json
+    from pathlib import Path
+    p = Path(tlog_path).with_name("metrics.json")
+    if not p.is_file():
+        return None
+    try:
+        v = json.loads(p.read_text()).get("daemon", {}).get("time_base_us")
+    except (ValueError, AttributeError):
+        return None
+    return int(v) if isinstance(v, (int, float)) else None
+
+
+def replay_daemon_flight(cfg, data: bytes, signing_key: Optional[bytes] = None,
+                         time_base_us: Optional[int] = None) -> DaemonReplay:
+    """Feed a daemon flight.tlog's received packets through a fresh ``DaemonCore(cfg)`` with
+    the adapter's rules (time 0 = start; timers at their deadlines, before later datagrams)."""
     from .daemon import DaemonCore
     from .transport.codec import MavCodec
     own = (cfg.daemon.source_system, cfg.daemon.source_component)
     rec = split_tlog(data, own)
-    t0 = daemon_time_base(rec)
+    t0 = daemon_time_base(rec, time_base_us)
     codec = MavCodec(*own)
     if signing_key is not None:
         codec.setup_signing(signing_key, now_us=t0, require_signing=True)
@@ -335,5 +346,8 @@ def replay_daemon_flight(cfg, data: bytes, signing_key: Optional[bytes] = None) 
     last = max([t for t, _ in rec.incoming] + [t for t, _ in rec.outgoing])
     sent = [(0.0, b) for b in core.start(0.0)]
     sent += drive(core, incoming, until=(last - t0) / 1e6)
+    if incoming and rec.outgoing[0][0] > rec.incoming[0][0]:
+        # listening (udpin): nothing could be sent before the peer was heard
+        sent = [(t, b) for t, b in sent if t >= incoming[0][0]]
     c = compare_outputs([p for _, p in rec.outgoing], [p for _, p in sent])
     return DaemonReplay(c, sent, incoming, (last - t0) / 1e6, core.exit_code, core.reason, core)

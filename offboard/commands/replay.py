@@ -27,7 +27,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..config import load_config
-    from ..replay import replay_daemon_flight, ReplayError
+    from ..replay import ReplayError, read_time_base, replay_daemon_flight
     tlog = Path(args.tlog)
     cfg_path = Path(args.config) if args.config else tlog.with_name("config.yaml")
     if not tlog.is_file():
@@ -42,7 +42,8 @@ def run(args) -> int:
         from ..transport.codec import read_signing_key_file
         key = read_signing_key_file(args.signing_key)
     try:
-        result = replay_daemon_flight(cfg, tlog.read_bytes(), signing_key=key)
+        result = replay_daemon_flight(cfg, tlog.read_bytes(), signing_key=key,
+                                      time_base_us=read_time_base(tlog))
     except ReplayError as exc:
         print(f"offboard replay: {exc}", file=sys.stderr)
         return 2
