@@ -175,8 +175,7 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     timer = [None]
     stats = stats if stats is not None else LoopStats()
     ep_holder: dict = {}
-    t0_us = clock.wall_us()
-    stats.time_base_us = t0_us
+    t0_us = 0              # set when the core starts (below), before any datagram is handled
 
     def rel(t_us: int) -> float:
         return (t_us - t0_us) / 1e6
@@ -268,6 +267,8 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     try:
         if ready is not None:
             ready(ep_holder.get("ep"))
+        t0_us = clock.wall_us()
+        stats.time_base_us = t0_us
         send_all(core.start(0.0))
         after(None)
         return await done
