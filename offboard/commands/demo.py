@@ -41,6 +41,10 @@ def add_arguments(p) -> None:
     p.add_argument("--no-plots", action="store_true", help="do not draw the figures")
     p.add_argument("--quiet", action="store_true", help="only the summary")
     add_signing_arg(p)
+    p.add_argument("--proxy", default=None, metavar="SPEC",
+                   help="put a fault-injection proxy between the SITL and the daemon, e.g. "
+                        "loss=0.1,delay=0.02,jitter=0.005,seed=1 (times in simulation seconds; "
+                        "implies --speed 1 unless --speed/--lockstep is given)")
 
 
 def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_key=None) -> list[str]:
@@ -119,14 +123,33 @@ def run(args) -> int:
     out = Path(args.out) if args.out else default_out("demo")
     out.mkdir(parents=True, exist_ok=True)
     key = signing_key_path(args)
-    sitl = Sitl(sitl_command(config_path, overrides, ports, out, speed=args.speed, signing_key=key),
+    proxy = None
+    sitl_ports = ports
+    if args.proxy:
+        from ..demo_proxy import ProxyProcess, parse_proxy_spec, wall_spec
+        spec, seed = parse_proxy_spec(args.proxy)
+        if args.speed is None and not args.lockstep:
+            args.speed = 1.0          # the proxy delays in wall time: lockstep would hide it
+        pport = free_udp_port()
+        while pport in ports:
+            pport = free_udp_port()
+        sitl_ports = (ports[0], pport, ports[2], ports[3])   # SITL -> proxy -> daemon
+        proxy = ProxyProcess(wall_spec(spec, args.speed or 1.0), seed, pport, ports[1], out)
+    sitl = Sitl(sitl_command(config_path, overrides, sitl_ports, out, speed=args.speed,
+                             signing_key=key),
                 out / "sitl.log")
     mode = "lockstep" if args.speed is None else f"speed x{args.speed:g}"
+    if proxy is not None:
+        mode += f", through a proxy ({spec.describe()}, seed {seed})"
     if not args.quiet:
         print(f"offboard demo: {config_path} ({mode}), run directory {out}", flush=True)
 
     def ready(_ep):
         # the daemon's port is bound: nothing the SITL sends from its boot on is lost
+        if proxy is not None:
+            pline = proxy.start()
+            if not args.quiet:
+                print(pline, flush=True)
         line = sitl.start()
         if not args.quiet:
             print(line, flush=True)
@@ -141,6 +164,8 @@ def run(args) -> int:
         return 1
     finally:
         sitl_rc = sitl.stop()
+        if proxy is not None:
+            proxy.stop()
     truth = None
     truth_path = out / "truth.npz"
     if truth_path.is_file():
@@ -155,7 +180,8 @@ def run(args) -> int:
     wall = time.monotonic() - w0
     m.setdefault("_files", [])
     m["_files"] = m["_files"] + sorted(f for f in ("sitl.tlog", "sitl_metrics.json", "truth.npz",
-                                                   "truth_metrics.json", "sitl.log")
+                                                   "truth_metrics.json", "sitl.log", "proxy.json",
+                                                   "proxy.log")
                                        if (out / f).is_file())
     print(f"offboard demo: {mode}, {wall:.1f} s wall, SITL exit {sitl_rc}")
     print_summary(m, out, truth)
