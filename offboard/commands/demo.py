@@ -45,9 +45,13 @@ def add_arguments(p) -> None:
                    help="put a fault-injection proxy between the SITL and the daemon, e.g. "
                         "loss=0.1,delay=0.02,jitter=0.005,seed=1 (times in simulation seconds; "
                         "implies --speed 1 unless --speed/--lockstep is given)")
+    p.add_argument("--require-signing", action="store_true",
+                   help="start the SITL with --require-signing (with --signing-key: unsigned "
+                        "frames are dropped, as PX4 with signing required)")
 
 
-def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_key=None) -> list[str]:
+def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_key=None,
+                 require_signing=False) -> list[str]:
     a, b, c, d = ports
     cmd = [sys.executable, "-m", "plant_sitl", "--config", str(config_path)]
     for ov in overrides:
@@ -58,6 +62,8 @@ def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_
     cmd += ["--log-dir", str(log_dir)]
     if signing_key:
         cmd += ["--signing-key", str(signing_key)]
+    if require_signing:
+        cmd += ["--require-signing"]
     return cmd
 
 
@@ -135,8 +141,12 @@ def run(args) -> int:
             pport = free_udp_port()
         sitl_ports = (ports[0], pport, ports[2], ports[3])   # SITL -> proxy -> daemon
         proxy = ProxyProcess(wall_spec(spec, args.speed or 1.0), seed, pport, ports[1], out)
+    if args.require_signing and not key:
+        print("offboard demo: --require-signing needs --signing-key (or $MAVLINK_SIGNING_KEY_FILE)",
+              file=sys.stderr)
+        return 2
     sitl = Sitl(sitl_command(config_path, overrides, sitl_ports, out, speed=args.speed,
-                             signing_key=key),
+                             signing_key=key, require_signing=args.require_signing),
                 out / "sitl.log")
     mode = "lockstep" if args.speed is None else f"speed x{args.speed:g}"
     if proxy is not None:
