@@ -62,6 +62,8 @@ class SigningInstaller:
         self._next_send: Optional[float] = None
         self._next_hb: Optional[float] = None
         self._out: list[bytes] = []
+        self.setpoints_sent = 0           # (the adapter's loop statistics: none here)
+        self.trace: list = []
 
     # ----------------------------------------------------------------- API
     def start(self, now: float) -> list[bytes]:
@@ -94,6 +96,11 @@ class SigningInstaller:
                        if self.unsigned_heartbeats_after else "no heartbeat from it since")
                 self._finish(InstallExit.FAILED, f"SETUP_SIGNING sent {self.sent_setup}x but no "
                              f"heartbeat signed with the key within {self.verify_timeout_s:g} s ({why})")
+        return self._flush()
+
+    def request_stop(self, now: float, why: str = "signal") -> list[bytes]:
+        if not self.done:
+            self._finish(InstallExit.FAILED, f"{why}: stopped after {self.sent_setup} SETUP_SIGNING")
         return self._flush()
 
     def next_deadline(self) -> Optional[float]:

@@ -39,6 +39,7 @@ def add_arguments(p) -> None:
     p.add_argument("--rows", default=None,
                    help="only these rows, e.g. '0.1:0.02,0.3:0' (loss:delay_s)")
     p.add_argument("--json", default=None, metavar="PATH", help="also write the table as JSON")
+    p.add_argument("--keep", default=None, metavar="DIR", help="keep the run directories here")
 
 
 def fly(loss: float, delay: float, args, workdir: Path) -> dict:
@@ -85,7 +86,7 @@ def run(args) -> int:
     table = []
     with tempfile.TemporaryDirectory() as tmp:
         for loss, delay in rows:
-            row = fly(loss, delay, args, Path(tmp))
+            row = fly(loss, delay, args, Path(args.keep or tmp))
             table.append(row)
             f = lambda v: "n/a" if v is None else f"{v:.5f}"
             lost = (f"{row['telemetry_lost']}/{row['setpoints_lost']}"

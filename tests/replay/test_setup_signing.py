@@ -92,3 +92,46 @@ def test_arming_during_installation_stops_it():
     fly(v, inst)
     assert inst.exit_code == InstallExit.ARMED and "during the installation" in inst.reason
     assert inst.sent_setup == 1
+
+
+def test_cli_over_udp_refuses_an_armed_vehicle(tmp_path, capsys):
+    """offboard setup-signing against an armed vehicle on loopback UDP: exit 3, no key sent."""
+    import socket
+    import threading
+
+    from offboard import cli
+    from offboard.transport.endpoint import free_udp_port
+    port = free_udp_port()
+    key = tmp_path / "key"
+    key.write_text("install me\n")
+    seen = []
+    stop = threading.Event()
+
+    def vehicle():
+        v = FakeVehicle(armed=True)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.05)
+        try:
+            while not stop.is_set():
+                s.sendto(v.heartbeat(0.0), ("127.0.0.1", port))
+                try:
+                    data, _ = s.recvfrom(4096)
+                    seen.extend(m.get_type() for m in v.codec.decode(data))
+                except socket.timeout:
+                    pass
+                stop.wait(0.2)
+        finally:
+            s.close()
+
+    th = threading.Thread(target=vehicle, daemon=True)
+    th.start()
+    try:
+        rc = cli.main(["setup-signing", "--connect", f"udpin:127.0.0.1:{port}",
+                       "--signing-key", str(key), "--timeout", "5"])
+    finally:
+        stop.set()
+        th.join(5)
+    assert rc == InstallExit.ARMED
+    assert "armed: SETUP_SIGNING refused" in capsys.readouterr().err
+    assert "SETUP_SIGNING" not in seen
