@@ -115,3 +115,12 @@ def test_key_file_is_sha256_of_passphrase(tmp_path):
     with pytest.raises(ValueError, match="empty"):
         read_signing_key_file(tmp_path / "empty")
     assert len(KEY) == 32
+
+
+def test_mavlink1_frames_cannot_be_signed_and_are_dropped():
+    from pymavlink.dialects.v10 import common as mavlink1
+    mav = mavlink1.MAVLink(None, srcSystem=9, srcComponent=1)
+    frame = bytes(mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav))
+    assert frame[0] == 0xFE
+    rx = vehicle()
+    assert rx.decode(frame) == [] and rx.counters.unsigned_rejected == 1
