@@ -24,12 +24,18 @@ def phases(core):
     return [t for _, lvl, t in core.log if lvl == "phase"]
 
 
-def test_full_flight_lands_disarms_exit_0_and_tracks():
+@pytest.fixture(scope="module")
+def flown():
     core, fake = make(arm_refused_s=0.0)
     run(core, fake, max_s=60)
+    return core, fake
+
+
+def test_full_flight_lands_disarms_exit_0_and_tracks(flown):
+    core, fake = flown
     assert core.exit_code == ExitCode.OK, core.reason
     assert phases(core) == ["wait_heartbeat", "wait_telemetry", "prime", "request_offboard",
-                            "arm", "takeoff", "track", "land"]
+                            "arm", "takeoff", "track", "descend", "land"]
     # PX4 order: stream before OFFBOARD, OFFBOARD before arming, and never arm before streaming
     cmds = [c for _, c, *_ in fake.commands]
     assert cmds.index(176) < cmds.index(400) < cmds.index(21)
@@ -187,18 +193,16 @@ def test_stale_and_nonfinite_samples_are_not_stepped_on():
     assert (core.samples_stale, core.samples_nonfinite, core.samples_no_attitude) == (1, 1, 1)
 
 
-def test_dt_from_vehicle_timestamps_clamped():
-    core, fake = make()
-    run(core, fake, max_s=30)
+def test_dt_from_vehicle_timestamps_clamped(flown):
+    core, fake = flown
     tr = trace_array(core)
     dts = col(tr, "dt_s")
     assert np.all(dts >= core.d.dt_min_s) and np.all(dts <= core.d.dt_max_s)
     np.testing.assert_allclose(dts[1:], 0.01, atol=1e-12)
 
 
-def test_adaptation_frozen_and_reset_on_ground():
-    core, fake = make()
-    run(core, fake, max_s=60)
+def test_adaptation_frozen_and_reset_on_ground(flown):
+    core, fake = flown
     tr = trace_array(core)
     ph = col(tr, "phase")
     adapt = col(tr, "adapt")
@@ -247,3 +251,20 @@ def test_replay_of_recorded_inputs_reproduces_setpoints_bit_for_bit():
                 sent2.append((msg.time_boot_ms, tuple(msg.q), msg.thrust, msg.type_mask))
     assert sent2 == sent1 and len(sent1) > 1000
     assert core2.exit_code == ExitCode.OK
+
+
+def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
+    from offboard.config import default_config_path
+    from offboard.schema import to_dict
+    from offboard.thrust import newton_to_norm
+    sih = load_config(default_config_path("px4-sih.yaml"))
+    flight = load_config()
+    a, b = to_dict(sih), to_dict(flight)
+    assert sorted(k for k in a if a[k] != b[k]) == ["plant", "vehicle"]
+    assert newton_to_norm(sih.vehicle.weight_n, sih.vehicle) == pytest.approx(0.49, abs=0.001)
+    cfg = load_config(default_config_path("px4-sih.yaml"), SHORT)
+    core = DaemonCore(cfg)
+    fake = FakePx4(mass_kg=1.0, hover_norm=0.4905, arm_refused_s=0.0)
+    run(core, fake, max_s=40)
+    assert core.exit_code == ExitCode.OK, core.reason
+    assert telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"] < 0.005
