@@ -34,6 +34,7 @@ from . import wire
 from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot,
                         Setpoint, SetpointKind)
 from .clock import SimClock
+from .framing import FastEncoder
 from .noise import TelemetryModel
 from .vehicle import VehicleSim
 
@@ -99,14 +100,23 @@ def _f(x) -> bool:
 
 
 class Link:
-    def __init__(self, name: str, codec: MavCodec, default_rates_hz: dict[int, float]):
+    """One MAVLink link: its codec (sequence, signing, counters), its stream table and output.
+
+    ``quiet_until_heard``: only HEARTBEAT is sent until something arrives on the link (used for
+    the GCS link, so that nobody listening costs no CPU; a ground station that listens first
+    hears the heartbeat, answers with its own, and then gets every stream)."""
+
+    def __init__(self, name: str, codec: MavCodec, default_rates_hz: dict[int, float],
+                 quiet_until_heard: bool = False):
         self.name = name
         self.codec = codec
+        self.quiet = quiet_until_heard
         self.default_interval_us = {mid: int(round(1e6 / hz)) for mid, hz in default_rates_hz.items()}
         self.interval_us: dict[int, int] = dict(self.default_interval_us)
         self.next_us: dict[int, int] = {mid: 0 for mid in self.interval_us}
         self.out: list[bytes] = []
         self.peer_ids: tuple[int, int] | None = None
+        self.fast = FastEncoder(codec)
 
     def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
         if interval_us is None:
@@ -206,11 +216,11 @@ class SitlServer:
         self.ap = Autopilot(cfg, self.vehicle, self.params.values)
         self.links = {
             "offboard": Link("offboard", MavCodec(self.sysid, self.compid), ONBOARD_RATES_HZ),
-            "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ),
+            "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ, quiet_until_heard=True),
         }
         self.ap_every = max(1, int(round(cfg.sim.plant_rate_hz / 100.0)))
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
-        self.counters = {"refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
+        self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
                          "commands": 0, "unsupported_commands": 0, "param_sets": 0,
                          "statustexts": 0, "pings_answered": 0, "timesync_answered": 0}
         self.refused_reasons: dict[str, int] = {}
@@ -237,7 +247,7 @@ class SitlServer:
 
     # ------------------------------------------------------------------ output
     def _send(self, link: Link, msg) -> None:
-        buf = link.codec.encode(msg)
+        buf = link.fast.encode(msg)
         link.out.append(buf)
         if self.packet_log is not None:
             self.packet_log("out", link.name, buf)
@@ -297,6 +307,8 @@ class SitlServer:
                     if t_next <= now:
                         t_next = now + iv
                     due[mid] = t_next
+                    if link.quiet and mid != HEARTBEAT:
+                        continue
                     self._send(link, self._build(mid, link))
                     if mid == LOCAL_POSITION_NED and link.name == "offboard":
                         self.pos_sample_ms = self.clock.time_boot_ms
@@ -336,7 +348,7 @@ class SitlServer:
         ap = self.ap
         if mid == HEARTBEAT:
             mode = ap.nav_state
-            return mav.heartbeat_encode(2, 12, wire.base_mode_of(mode, ap.armed),
+            return mav.heartbeat_encode(2, 12, wire.base_mode_of(mode, ap.armed, ap.sp is not None),
                                         wire.custom_mode_of(mode), ap.system_status(self.t_s), 3)
         if mid == SYS_STATUS:
             health = _SENSORS | (_PREARM if ap.arming_check(self.t_s) is None else 0)
@@ -435,6 +447,8 @@ class SitlServer:
         """Handle one datagram heard on ``link_name`` at the current simulation time."""
         link = self.links[link_name]
         msgs = link.codec.decode(datagram)
+        if msgs and link.quiet:
+            link.quiet = False
         for m in msgs:
             if self.packet_log is not None:
                 self.packet_log("in", link_name, bytes(m.get_msgbuf()))
@@ -460,6 +474,8 @@ class SitlServer:
 
     def _handle(self, link: Link, m) -> None:
         mid = m.get_msgId()
+        if mid in _HANDLED:
+            self.counters["handled"] += 1
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             link.peer_ids = (m.get_srcSystem(), m.get_srcComponent())
         elif mid == M.MAVLINK_MSG_ID_COMMAND_LONG:
@@ -753,6 +769,14 @@ class SitlServer:
                          f"sent={c.sent_frames}")
         parts.append(" ".join(f"{k}={v}" for k, v in self.counters.items()))
         return " | ".join(parts)
+
+
+_HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT,
+                      M.MAVLINK_MSG_ID_SET_MODE, M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+                      M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+                      M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_PING,
+                      M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+                      M.MAVLINK_MSG_ID_MISSION_COUNT})
 
 
 def _pid(raw) -> str:
