@@ -98,6 +98,7 @@ class Sitl:
     def interrupt(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
+            self._interrupted = True
 
     def stop(self, timeout_s: float = SITL_STOP_TIMEOUT_S) -> int | None:
         if self.proc is None:
@@ -105,7 +106,9 @@ class Sitl:
         if self._log.closed:
             return self.proc.returncode
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            if not getattr(self, "_interrupted", False):
+                # a second SIGINT while it writes its logs (its handler is gone) would kill it
+                self.proc.send_signal(signal.SIGINT)
             try:
                 self.proc.wait(timeout_s)
             except subprocess.TimeoutExpired:

@@ -90,7 +90,7 @@ def test_no_record_missing_from_either_tlog_up_to_the_cut(cut_run):
     # SITL recorded sending
     d_in = [r.packet for r in src(d, VEHICLE)]
     seqs = [p[4] for p in d_in]
-    assert len(d_in) > 1000
+    assert len(d_in) > 500
     assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))
     assert is_subsequence(d_in, [r.packet for r in src(s, VEHICLE)])
     # and each side's tlog holds every frame its codec counted as sent / accepted

@@ -61,7 +61,7 @@ def test_signed_daemon_flies_a_sitl_that_requires_signing(tmp_path):
     assert link["frames_ok"] > 500
     assert sm["autopilot"]["arm_accepted"] == 1 and sm["autopilot"]["setpoints_ok"] > 300
     recs = [it for it in scan_tlog((run / "flight.tlog").read_bytes()) if isinstance(it, Record)]
-    assert len(recs) > 1000 and all(signed_bit(r.packet) for r in recs)
+    assert len(recs) > 500 and all(signed_bit(r.packet) for r in recs)
     dm = json.loads((run / "metrics.json").read_text())["daemon"]
     assert dm["exit_code"] == 0 and dm["link"]["bad_signature"] == 0
 

@@ -137,7 +137,7 @@ sitl:
   initial_heading_ned_deg: 0.0
   arming_refused_after_boot_s: 0.5
   offboard_loss_action: rtl
-  offboard_loss_delay_s: 0.5
+  offboard_loss_delay_s: 0.03
   mode_after_boot: hold
   status_every_s: 10.0
   px4: {COM_OF_LOSS_T: 1.0, COM_OBL_RC_ACT: 0, COM_DISARM_LAND: 0.5, COM_DISARM_PRFLT: 10.0,
@@ -155,11 +155,38 @@ sitl:
     acc_std_m_s2: 0.05
     delay_s: 0.0
 safety: {max_altitude_m: 30.0, geofence_radius_m: 20.0, breach_action: land, signal_action: land}
-daemon: {connect: 'udpin:127.0.0.1:46276', source_system: 1, source_component: 191,
-  target_system: 0, heartbeat_timeout_s: 15.0, link_lost_s: 3.0, reconnect_timeout_s: 0.0,
-  telemetry_timeout_s: 10.0, telemetry_ready_samples: 10, attitude_max_age_s: 0.1,
-  dt_min_s: 0.002, dt_max_s: 0.05, prime_vehicle_s: 0.5, command_timeout_s: 0.5, command_retries: 3,
-  command_backoff: 1.5, mode_ack_window_s: 0.3, confirm_timeout_s: 3.0, offboard_attempts: 3,
-  offboard_retry_s: 1.0, arm: true, arm_timeout_s: 30.0, arm_retry_s: 1.0, operator_arm_timeout_s: 300.0,
-  takeoff_vehicle_s: 1.5, ground_height_m: 0.15, track_vehicle_s: 2.5, metrics_start_s: 0.5,
-  land_timeout_s: 120.0, yaw_rate_feedforward: false, stream_while_landing: true}
+daemon:
+  connect: udpin:127.0.0.1:56194
+  source_system: 1
+  source_component: 191
+  target_system: 0
+  heartbeat_timeout_s: 15.0
+  link_lost_s: 3.0
+  reconnect_timeout_s: 0.0
+  telemetry_timeout_s: 10.0
+  telemetry_ready_samples: 10
+  attitude_max_age_s: 0.1
+  dt_min_s: 0.002
+  dt_max_s: 0.05
+  stop_streams: [30, 33, 105, 331, 74, 83, 85, 141, 111]
+  prime_vehicle_s: 0.5
+  command_timeout_s: 0.5
+  command_retries: 3
+  command_backoff: 1.5
+  mode_ack_window_s: 0.3
+  confirm_timeout_s: 3.0
+  offboard_attempts: 3
+  offboard_retry_s: 1.0
+  arm: true
+  arm_timeout_s: 30.0
+  arm_retry_s: 1.0
+  operator_arm_timeout_s: 300.0
+  takeoff_vehicle_s: 1.5
+  ground_height_m: 0.15
+  track_vehicle_s: 2.5
+  metrics_start_s: 0.5
+  descend_height_m: 1.0
+  descend_speed_m_s: 3.0
+  land_timeout_s: 120.0
+  yaw_rate_feedforward: false
+  stream_while_landing: true
