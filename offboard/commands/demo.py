@@ -140,7 +140,7 @@ def run(args) -> int:
     key = signing_key_path(args)
     proxy = None
     sitl_ports = ports
-    if args.proxy:
+    if getattr(args, "proxy", None):
         from ..demo_proxy import ProxyProcess, parse_proxy_spec, wall_spec
         spec, seed = parse_proxy_spec(args.proxy)
         if args.speed is None and not args.lockstep:
@@ -150,12 +150,12 @@ def run(args) -> int:
             pport = free_udp_port()
         sitl_ports = (ports[0], pport, ports[2], ports[3])   # SITL -> proxy -> daemon
         proxy = ProxyProcess(wall_spec(spec, args.speed or 1.0), seed, pport, ports[1], out)
-    if args.require_signing and not key:
+    if getattr(args, "require_signing", False) and not key:
         print("offboard demo: --require-signing needs --signing-key (or $MAVLINK_SIGNING_KEY_FILE)",
               file=sys.stderr)
         return 2
     sitl = Sitl(sitl_command(config_path, overrides, sitl_ports, out, speed=args.speed,
-                             signing_key=key, require_signing=args.require_signing),
+                             signing_key=key, require_signing=getattr(args, "require_signing", False)),
                 out / "sitl.log")
     mode = "lockstep" if args.speed is None else f"speed x{args.speed:g}"
     if proxy is not None:

@@ -37,13 +37,13 @@ def is_subsequence(short, long) -> bool:
 def cut_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("cut") / "run"
     cmd = [sys.executable, "-m", "offboard.cli", "demo", "--out", str(run), "--no-plots",
-           "--proxy", "cut_at=6,seed=1",
+           "--proxy", "cut_at=8,seed=1",
            "--set", "daemon.prime_vehicle_s=0.5", "--set", "daemon.takeoff_vehicle_s=1.5",
-           "--set", "daemon.metrics_start_s=0.5", "--set", "daemon.track_vehicle_s=8",
+           "--set", "daemon.metrics_start_s=0.5", "--set", "daemon.track_vehicle_s=12",
            "--set", "sitl.arming_refused_after_boot_s=0.5",
            "--set", "scenario.trajectory.name=hover",
            "--set", "scenario.trajectory.hover.position_m=[0,0,1]"]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
     return run, r
 
 
@@ -54,7 +54,7 @@ def test_daemon_reports_the_loss_within_3_s(cut_run):
     phases = m["phases"]
     t0 = m["time_base_us"]
     last_rx = (src(frames(run / "flight.tlog"), VEHICLE)[-1].t_us - t0) / 1e6
-    assert phases["track"] < last_rx < phases["track"] + 8.0      # the cut came while tracking
+    assert phases["track"] < last_rx < phases["track"] + 12.0     # the cut came while tracking
     t_report = phases.get("failsafe", phases["done"])
     assert 0.0 < t_report - last_rx <= 3.0
     assert "no fresh position sample" in r.stdout or "heartbeat lost" in r.stdout
