@@ -16,7 +16,6 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import socket
 import statistics
 import time
 from dataclasses import dataclass
@@ -24,9 +23,6 @@ from typing import Callable, Optional
 
 from .transport.clock import MonotonicClock
 from .transport.endpoint import DatagramEndpoint
-
-
-RCVBUF_BYTES = 4 * 1024 * 1024
 
 
 class UrlError(ValueError):
@@ -122,6 +118,8 @@ class LoopStats:
 
     def __init__(self, record_cpu: bool = False):
         self.latency_s: list[float] = []       # receipt of a sample -> sendto of its setpoint
+        self.latency_return_s: list[float] = []  # ... -> return from that sendto
+        self.cpu_user_s: list[float] = []
         self.sample_recv_s: list[float] = []   # receipt times of the samples that got a setpoint
         self.phase: list[int] = []
         self.record_cpu = record_cpu
@@ -144,8 +142,13 @@ class LoopStats:
             out["achieved_rate_hz"] = out["period_mean_ms"] = out["period_jitter_ms"] = None
         if self.record_cpu and len(idx) >= 2:
             c = [self.cpu_s[i] for i in idx]
+            u = [self.cpu_user_s[i] for i in idx]
             span = t[-1] - t[0]
             out["cpu_frac_one_core"] = (c[-1] - c[0]) / span if span > 0 else None
+            out["cpu_user_frac_one_core"] = (u[-1] - u[0]) / span if span > 0 else None
+        lr = sorted(self.latency_return_s[i] for i in idx)
+        out["latency_incl_sendto_p50_ms"] = _pct(lr, 50) * 1e3 if lr else None
+        out["latency_incl_sendto_p99_ms"] = _pct(lr, 99) * 1e3 if lr else None
         if lat:
             out["latency_p50_ms"] = _pct(lat, 50) * 1e3
             out["latency_p99_ms"] = _pct(lat, 99) * 1e3
@@ -185,12 +188,17 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     def rel(t_us: int) -> float:
         return (t_us - t0_us) / 1e6
 
+    sent_at = [0.0]
+
     def send_all(datagrams):
         ep = ep_holder.get("ep")
         for d in datagrams:
-            if ep is not None and ep.sendto(d) and tlog is not None:
-                tlog.write(clock.wall_us(), d)
-            elif ep is None and "serial" in ep_holder:
+            if ep is not None:
+                sent_at[0] = clock.now()          # the moment the datagram goes to sendto
+                if ep.sendto(d) and tlog is not None:
+                    tlog.write(clock.wall_us(), d)
+            elif "serial" in ep_holder:
+                sent_at[0] = clock.now()
                 os.write(ep_holder["serial"], d)
                 if tlog is not None:
                     tlog.write(clock.wall_us(), d)
@@ -199,17 +207,24 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         send_all(datagrams)
 
     def after(now_in: Optional[float]):
-        if core.done and not done.done():
-            done.set_result(core.exit_code)
+        if core.done:
+            if not done.done():
+                done.set_result(core.exit_code)
             return
-        if timer[0] is not None:
-            timer[0].cancel()
         dl = core.next_deadline()
-        if dl is not None:
-            timer[0] = loop.call_later(max(0.0, dl - rel(clock.wall_us())), on_timer)
+        if dl is None:
+            return
+        delay = max(0.0, dl - rel(clock.wall_us()))
+        h = timer[0]
+        # keep a timer that fires no later than needed (firing early costs one idle call);
+        # re-arming on every datagram would churn the event loop's heap
+        if h is not None and not h.cancelled() and h.when() <= loop.time() + delay + 1e-6:
+            return
+        if h is not None:
+            h.cancel()
+        timer[0] = loop.call_later(delay, on_timer)
 
-    def handle(data: bytes, t_us: int):
-        recv_mono = clock.now()
+    def handle(data: bytes, t_us: int, recv_mono: float):
         now = rel(t_us)
         if tlog is not None:
             tlog.write(t_us, data)
@@ -218,20 +233,24 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         out = core.on_datagram(data, now)
         send_all(out)
         if core.setpoints_sent != n0:
-            stats.latency_s.append(clock.now() - recv_mono)
+            done_at = clock.now()
+            stats.latency_s.append(sent_at[0] - recv_mono)
+            stats.latency_return_s.append(done_at - recv_mono)
             stats.sample_recv_s.append(now)
             stats.phase.append(core.trace[-1][2] if core.trace else -1)
             if stats.record_cpu:
-                stats.cpu_s.append(time.process_time())
+                t = os.times()
+                stats.cpu_s.append(t.user + t.system)
+                stats.cpu_user_s.append(t.user)
         after(now)
 
     def on_datagram(data: bytes, addr, _now: float):
-        handle(data, clock.wall_us())
+        handle(data, clock.wall_us(), _now)
 
     def on_timer():
         timer[0] = None
         now = rel(clock.wall_us())
-        fire_due(core, now, emit)
+        fire_due(core, now, emit)          # nothing is due if it fired early
         after(now)
 
     def on_signal(name):
@@ -251,8 +270,9 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
             except OSError:
                 return
             t_us = clock.wall_us()
+            recv_mono = clock.now()
             for frame in framer.feed(chunk):
-                handle(frame, t_us)
+                handle(frame, t_us, recv_mono)
         loop.add_reader(fd, on_readable)
     elif url.kind == "udpin":
         ep_holder["ep"] = await DatagramEndpoint.open((url.host, url.port), on_datagram, clock.now,
@@ -261,15 +281,6 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         ep_holder["ep"] = await DatagramEndpoint.open(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0),
                                                       on_datagram, clock.now,
                                                       remote=(url.host, url.port), adopt_peer=False)
-    ep = ep_holder.get("ep")
-    if ep is not None and ep.transport is not None:
-        # a burst (or a descheduled moment on a loaded machine) must queue, not drop
-        sock = ep.transport.get_extra_info("socket")
-        if sock is not None:
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-            except OSError:
-                pass
     sigs = []
     if handle_signals:
         for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
