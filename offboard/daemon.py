@@ -271,7 +271,7 @@ class DaemonCore:
                 self._finish(now, code, msg)
             return
         if (self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND) and self.last_fresh_at is not None
-                and now - self.last_fresh_at >= TELEMETRY_LOST_S):
+                and now >= self.last_fresh_at + TELEMETRY_LOST_S):   # as next_deadline (no rounding gap)
             self._failsafe(now, "land", ExitCode.FAILED,
                            f"no fresh position sample for {TELEMETRY_LOST_S:g} s in flight")
 

@@ -153,7 +153,7 @@ class MavlinkSession:
                     del self._tx[cmd]
                     ev.append(CommandResult(now, cmd, None, tx.attempts, tuple(tx.acks)))
         if (self.last_heartbeat_at is not None and not self.link_lost
-                and now - self.last_heartbeat_at >= self.cfg.link_lost_s):
+                and now >= self.last_heartbeat_at + self.cfg.link_lost_s):   # as next_deadline
             self.link_lost = True
             ev.append(LinkLost(now, now - self.last_heartbeat_at))
         return ev

@@ -129,3 +129,23 @@ def test_split_by_source():
     r = split_tlog(data + b"\0" * 5, own=(7, 191))
     assert isinstance(r, Recording)
     assert len(r.outgoing) == 1 and len(r.incoming) == 1 and r.noise_bytes == 5
+
+
+def test_daemon_timers_fire_at_their_exact_deadlines():
+    """Fired at exactly the deadline it asked for (the adapter's and the replay's rule), the
+    core must act: (h + 3.0) - h < 3.0 in floating point for h = 6.981955, so a check written
+    as ``now - last >= 3.0`` would leave the deadline due for ever and block every later timer."""
+    from pathlib import Path
+
+    from offboard.config import load_config
+    from offboard.daemon import DaemonCore
+    from offboard.replay import fire_due
+    h = 6.981955
+    assert (h + 3.0) - h < 3.0
+    cfg = load_config(Path(__file__).resolve().parents[2] / "configs" / "flight.yaml")
+    core = DaemonCore(cfg)
+    core.start(0.0)
+    v = MavCodec(1, 1)
+    core.on_datagram(v.encode(v.mav.heartbeat_encode(2, 12, 29, 0x03040000, 3, 3)), h)
+    fire_due(core, h + 10.0, lambda t, d: None, max_calls=100)
+    assert core.session.link_lost or core.done

@@ -156,7 +156,7 @@ sitl:
     delay_s: 0.0
 safety: {max_altitude_m: 30.0, geofence_radius_m: 20.0, breach_action: land, signal_action: land}
 daemon:
-  connect: udpin:127.0.0.1:56194
+  connect: udpin:127.0.0.1:50982
   source_system: 1
   source_component: 191
   target_system: 0
@@ -165,6 +165,7 @@ daemon:
   reconnect_timeout_s: 0.0
   telemetry_timeout_s: 10.0
   telemetry_ready_samples: 10
+  attitude_rate_hz: 50.0
   attitude_max_age_s: 0.1
   dt_min_s: 0.002
   dt_max_s: 0.05
