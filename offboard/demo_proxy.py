@@ -50,7 +50,8 @@ class ProxyProcess:
                     "--jitter", repr(spec.jitter), "--duplicate", repr(spec.duplicate),
                     "--reorder", repr(spec.reorder), "--reorder-s", repr(spec.reorder_s),
                     "--corrupt", repr(spec.corrupt), "--seed", str(seed),
-                    "--stats-json", str(out / "proxy.json")]
+                    "--stats-json", str(out / "proxy.json"),
+                    "--exit-with-parent", str(os.getpid())]
         if spec.cut_at is not None:
             self.cmd += ["--cut-after", repr(spec.cut_at)]
         self.log_path = out / "proxy.log"

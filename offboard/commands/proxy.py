@@ -30,9 +30,24 @@ def add_arguments(p) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds (default: until SIGINT/SIGTERM)")
     p.add_argument("--stats-json", default=None, metavar="PATH", help="write the final counters here")
+    p.add_argument("--exit-with-parent", type=int, default=None, metavar="PID",
+                   help="stop when process PID (the one that started it) is gone: no orphans")
 
 
-async def _serve(proxy, duration) -> None:
+async def _watch_parent(stop, pid) -> None:
+    import os
+    while not stop.is_set():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            stop.set()
+            return
+        except PermissionError:
+            pass
+        await asyncio.sleep(0.5)
+
+
+async def _serve(proxy, duration, exit_with_parent=None) -> None:
     await proxy.start()
     print(f"offboard proxy: listening on {proxy.local[0]}:{proxy.local[1]} -> {proxy.to[0]}:{proxy.to[1]} "
           f"faults {proxy.spec.describe()} seed {proxy.seed}", flush=True)
@@ -43,11 +58,16 @@ async def _serve(proxy, duration) -> None:
             loop.add_signal_handler(sig, stop.set)
         except (NotImplementedError, RuntimeError):
             pass
+    watch = None
+    if exit_with_parent is not None:
+        watch = asyncio.ensure_future(_watch_parent(stop, exit_with_parent))
     try:
         await asyncio.wait_for(stop.wait(), timeout=duration)
     except asyncio.TimeoutError:
         pass
     finally:
+        if watch is not None:
+            watch.cancel()
         proxy.close()
 
 
@@ -65,7 +85,7 @@ def run(args) -> int:
         return 2
     proxy = UdpFaultProxy(listen, to, spec, seed=args.seed)
     try:
-        asyncio.run(_serve(proxy, args.duration))
+        asyncio.run(_serve(proxy, args.duration, args.exit_with_parent))
     except OSError as exc:
         print(f"offboard proxy: cannot bind {listen[0]}:{listen[1]}: {exc}", file=sys.stderr)
         return 2

@@ -201,3 +201,24 @@ def test_cli_proxy_runs_for_duration(capsys):
                      "--to", f"127.0.0.1:{free_udp_port()}", "--loss", "0.1", "--duration", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "listening on 127.0.0.1:" in out and "faults loss=0.1" in out and '"from_client": 0' in out
+
+
+def test_cli_proxy_exits_with_its_parent():
+    """A proxy started for a demo must not outlive it (no orphans after a crash or a kill)."""
+    import subprocess
+    import sys
+    import time
+    parent = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    proxy = subprocess.Popen([sys.executable, "-m", "offboard.cli", "proxy", "--listen", "127.0.0.1:0",
+                              "--to", "127.0.0.1:9", "--exit-with-parent", str(parent.pid)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        assert proxy.poll() is None
+        parent.kill()
+        parent.wait(5)
+        assert proxy.wait(10) == 0
+    finally:
+        for p in (parent, proxy):
+            if p.poll() is None:
+                p.kill()
