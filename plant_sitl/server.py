@@ -93,6 +93,8 @@ _BROADCAST_OK = {CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_PROTOCOL_VERSIO
 # PX4 accepts these unsigned even when signing is required
 _EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
 _EARTH_RADIUS_M = 6371000.0
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+_NAN21 = (float("nan"),) * 21
 
 
 def _f(x) -> bool:
@@ -222,7 +224,7 @@ class SitlServer:
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
         self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
                          "commands": 0, "unsupported_commands": 0, "param_sets": 0,
-                         "statustexts": 0, "pings_answered": 0, "timesync_answered": 0}
+                         "statustexts": 0, "pings_answered": 0, "timesync_answered": 0, "ftp_nak": 0}
         self.refused_reasons: dict[str, int] = {}
         self.ignored_by_id: dict[int, int] = {}
         self.pos_sample_ms: int | None = None     # set when the offboard link published a position
@@ -247,7 +249,10 @@ class SitlServer:
 
     # ------------------------------------------------------------------ output
     def _send(self, link: Link, msg) -> None:
-        buf = link.fast.encode(msg)
+        if msg.__class__ is tuple:          # (message class, field values) from _build
+            buf = link.fast.encode_values(msg[0], msg[1])
+        else:
+            buf = link.fast.encode(msg)
         link.out.append(buf)
         if self.packet_log is not None:
             self.packet_log("out", link.name, buf)
@@ -391,21 +396,22 @@ class SitlServer:
         if mid == ATTITUDE:
             r, p, y = s.euler_ned
             w = s.rates_frd
-            return mav.attitude_encode(ms, r, p, y, w[0], w[1], w[2])
+            return (M.MAVLink_attitude_message, (ms, r, p, y, w[0], w[1], w[2]))
         if mid == ATTITUDE_QUATERNION:
             w = s.rates_frd
-            return mav.attitude_quaternion_encode(ms, *s.q_ned_frd, w[0], w[1], w[2])
+            q = s.q_ned_frd
+            return (M.MAVLink_attitude_quaternion_message,
+                    (ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], _ZERO4))
         if mid == LOCAL_POSITION_NED:
             p, v = s.pos_ned, s.vel_ned
-            return mav.local_position_ned_encode(ms, p[0], p[1], p[2], v[0], v[1], v[2])
+            return (M.MAVLink_local_position_ned_message, (ms, p[0], p[1], p[2], v[0], v[1], v[2]))
         if mid == GLOBAL_POSITION_INT:
             lat, lon, alt = self._global(s.pos_ned)
             v = s.vel_ned
             hdg = int(round(math.degrees(s.euler_ned[2]) * 100.0)) % 36000
-            return mav.global_position_int_encode(ms, lat, lon, int(round(alt * 1000)),
-                                                  int(round(-s.pos_ned[2] * 1000)),
-                                                  int(round(v[0] * 100)), int(round(v[1] * 100)),
-                                                  int(round(v[2] * 100)), hdg)
+            return (M.MAVLink_global_position_int_message,
+                    (ms, lat, lon, int(round(alt * 1000)), int(round(-s.pos_ned[2] * 1000)),
+                     int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), hdg))
         if mid == VFR_HUD:
             v = s.vel_ned
             hdg = int(round(math.degrees(s.euler_ned[2]))) % 360
@@ -418,8 +424,9 @@ class SitlServer:
             mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
             alt = self.cfg.sitl.home.alt_m - s.pos_ned[2]
             press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-            return mav.highres_imu_encode(us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1],
-                                          mag[2], press, 0.0, alt, 25.0, 0x1FFF)
+            return (M.MAVLink_highres_imu_message,
+                    (us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0,
+                     alt, 25.0, 0x1FFF, 0))
         if mid == ALTITUDE:
             up = -s.pos_ned[2]
             amsl = self.cfg.sitl.home.alt_m + up
@@ -428,8 +435,10 @@ class SitlServer:
             q = s.q_ned_frd
             vb = wire.qrot(wire.qconj(q), s.vel_ned)
             w = s.rates_frd
-            return mav.odometry_encode(us, 1, 12, *s.pos_ned, list(q), vb[0], vb[1], vb[2],
-                                       w[0], w[1], w[2], [NAN] * 21, [NAN] * 21, 0, 0, 100)
+            p = s.pos_ned
+            return (M.MAVLink_odometry_message,
+                    (us, 1, 12, p[0], p[1], p[2], q, vb[0], vb[1], vb[2], w[0], w[1], w[2],
+                     _NAN21, _NAN21, 0, 0, 100))
         if mid == AUTOPILOT_VERSION:
             return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0,
@@ -482,8 +491,11 @@ class SitlServer:
             self._command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4, m.param5,
                                                m.param6, m.param7), m.target_system, m.target_component)
         elif mid == M.MAVLINK_MSG_ID_COMMAND_INT:
+            z = float(m.z)
+            if m.frame in (3, 6):           # GLOBAL_RELATIVE_ALT(_INT): z above home -> AMSL
+                z += self.cfg.sitl.home.alt_m
             self._command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4,
-                                               m.x * 1e-7, m.y * 1e-7, m.z), m.target_system,
+                                               m.x * 1e-7, m.y * 1e-7, z), m.target_system,
                           m.target_component)
         elif mid == M.MAVLINK_MSG_ID_SET_MODE:
             if m.target_system != self.sysid:
@@ -543,6 +555,16 @@ class SitlServer:
             if self._for_me(m.target_system, m.target_component):
                 self._send(link, link.codec.mav.mission_count_encode(
                     m.get_srcSystem(), m.get_srcComponent(), 0, m.mission_type))
+        elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            # MAVLink FTP is not implemented (and not advertised): every request gets a NAK
+            # "UnknownCommand", so clients (MAVProxy's parameter fetch) fall back at once
+            if m.target_system in (self.sysid, 0) and m.target_component in (self.compid, 0):
+                req = bytes(m.payload)
+                seq = int.from_bytes(req[0:2], "little")
+                nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, req[2], 129, 1, req[3], 0, 0, 0) + bytes([7])
+                self.counters["ftp_nak"] += 1
+                self._send(link, link.codec.mav.file_transfer_protocol_encode(
+                    0, m.get_srcSystem(), m.get_srcComponent(), list(nak.ljust(251, b"\0"))))
         elif mid == M.MAVLINK_MSG_ID_MISSION_COUNT:
             if self._for_me(m.target_system, m.target_component):
                 self._send(link, link.codec.mav.mission_ack_encode(
@@ -776,7 +798,7 @@ _HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG,
                       M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                       M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_PING,
                       M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
-                      M.MAVLINK_MSG_ID_MISSION_COUNT})
+                      M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL})
 
 
 def _pid(raw) -> str:
