@@ -124,6 +124,7 @@ class LoopStats:
         self.phase: list[int] = []
         self.record_cpu = record_cpu
         self.cpu_s: list[float] = []           # process CPU time at each setpoint
+        self.time_base_us: Optional[int] = None  # .tlog stamp of the core's time 0 (replay)
         self.endpoint: dict = {}
 
     def summary(self, phases: Optional[set] = None) -> dict:
@@ -167,13 +168,25 @@ def _pct(sorted_vals, p):
 async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                    stats: Optional[LoopStats] = None, ready: Optional[Callable] = None,
                    handle_signals: bool = True) -> int:
-    """Run ``core`` on ``url`` until it is done; returns its exit code."""
+    """Run ``core`` on ``url`` until it is done; returns its exit code.
+
+    Replayable time: the core's time is ``(t_us - time_base_us) / 1e6`` where ``t_us`` is the
+    .tlog stamp of the received record (one clock reading serves both) and ``time_base_us``
+    the stamp of ``core.start(0.0)`` (kept in ``stats.time_base_us``, written to
+    metrics.json); timers fire at the deadline they asked for and before any datagram
+    received after it (:func:`offboard.replay.fire_due`), so ``offboard replay`` can feed the
+    same calls to a fresh core."""
+    from .replay import fire_due
     clock = clock or MonotonicClock()
     loop = asyncio.get_running_loop()
     done = loop.create_future()
     timer = [None]
     stats = stats if stats is not None else LoopStats()
     ep_holder: dict = {}
+    t0_us = 0              # set when the core starts (below), before any datagram is handled
+
+    def rel(t_us: int) -> float:
+        return (t_us - t0_us) / 1e6
 
     sent_at = [0.0]
 
@@ -190,6 +203,9 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                 if tlog is not None:
                     tlog.write(clock.wall_us(), d)
 
+    def emit(_t, datagrams):
+        send_all(datagrams)
+
     def after(now_in: Optional[float]):
         if core.done:
             if not done.done():
@@ -198,25 +214,28 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         dl = core.next_deadline()
         if dl is None:
             return
+        delay = max(0.0, dl - rel(clock.wall_us()))
         h = timer[0]
         # keep a timer that fires no later than needed (firing early costs one idle call);
         # re-arming on every datagram would churn the event loop's heap
-        if h is not None and not h.cancelled() and h.when() <= loop.time() + (dl - clock.now()) + 1e-6:
+        if h is not None and not h.cancelled() and h.when() <= loop.time() + delay + 1e-6:
             return
         if h is not None:
             h.cancel()
-        timer[0] = loop.call_later(max(0.0, dl - clock.now()), on_timer)
+        timer[0] = loop.call_later(delay, on_timer)
 
-    def on_datagram(data: bytes, addr, now: float):
+    def handle(data: bytes, t_us: int, recv_mono: float):
+        now = rel(t_us)
         if tlog is not None:
-            tlog.write(clock.wall_us(), data)
+            tlog.write(t_us, data)
+        fire_due(core, now, emit)
         n0 = core.setpoints_sent
         out = core.on_datagram(data, now)
         send_all(out)
         if core.setpoints_sent != n0:
             done_at = clock.now()
-            stats.latency_s.append(sent_at[0] - now)
-            stats.latency_return_s.append(done_at - now)
+            stats.latency_s.append(sent_at[0] - recv_mono)
+            stats.latency_return_s.append(done_at - recv_mono)
             stats.sample_recv_s.append(now)
             stats.phase.append(core.trace[-1][2] if core.trace else -1)
             if stats.record_cpu:
@@ -225,18 +244,19 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                 stats.cpu_user_s.append(t.user)
         after(now)
 
+    def on_datagram(data: bytes, addr, _now: float):
+        handle(data, clock.wall_us(), _now)
+
     def on_timer():
         timer[0] = None
-        now = clock.now()
-        dl = core.next_deadline()
-        if dl is not None and dl > now:          # fired early: nothing is due yet
-            after(now)
-            return
-        send_all(core.on_timer(now))
+        now = rel(clock.wall_us())
+        fire_due(core, now, emit)          # nothing is due if it fired early
         after(now)
 
     def on_signal(name):
-        send_all(core.request_stop(clock.now(), name))
+        now = rel(clock.wall_us())
+        fire_due(core, now, emit)
+        send_all(core.request_stop(now, name))
         after(None)
 
     if url.kind == "serial":
@@ -249,9 +269,10 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                 chunk = os.read(fd, 4096)
             except OSError:
                 return
-            now = clock.now()
+            t_us = clock.wall_us()
+            recv_mono = clock.now()
             for frame in framer.feed(chunk):
-                on_datagram(frame, None, now)
+                handle(frame, t_us, recv_mono)
         loop.add_reader(fd, on_readable)
     elif url.kind == "udpin":
         ep_holder["ep"] = await DatagramEndpoint.open((url.host, url.port), on_datagram, clock.now,
@@ -271,7 +292,9 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     try:
         if ready is not None:
             ready(ep_holder.get("ep"))
-        send_all(core.start(clock.now()))
+        t0_us = clock.wall_us()
+        stats.time_base_us = t0_us
+        send_all(core.start(0.0))
         after(None)
         return await done
     finally:

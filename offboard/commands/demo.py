@@ -41,9 +41,17 @@ def add_arguments(p) -> None:
     p.add_argument("--no-plots", action="store_true", help="do not draw the figures")
     p.add_argument("--quiet", action="store_true", help="only the summary")
     add_signing_arg(p)
+    p.add_argument("--proxy", default=None, metavar="SPEC",
+                   help="put a fault-injection proxy between the SITL and the daemon, e.g. "
+                        "loss=0.1,delay=0.02,jitter=0.005,seed=1 (times in simulation seconds; "
+                        "implies --speed 1 unless --speed/--lockstep is given)")
+    p.add_argument("--require-signing", action="store_true",
+                   help="start the SITL with --require-signing (with --signing-key: unsigned "
+                        "frames are dropped, as PX4 with signing required)")
 
 
-def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_key=None) -> list[str]:
+def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_key=None,
+                 require_signing=False) -> list[str]:
     a, b, c, d = ports
     cmd = [sys.executable, "-m", "plant_sitl", "--config", str(config_path)]
     for ov in overrides:
@@ -54,6 +62,8 @@ def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_
     cmd += ["--log-dir", str(log_dir)]
     if signing_key:
         cmd += ["--signing-key", str(signing_key)]
+    if require_signing:
+        cmd += ["--require-signing"]
     return cmd
 
 
@@ -88,6 +98,7 @@ class Sitl:
     def interrupt(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
+            self._interrupted = True
 
     def stop(self, timeout_s: float = SITL_STOP_TIMEOUT_S) -> int | None:
         if self.proc is None:
@@ -95,7 +106,9 @@ class Sitl:
         if self._log.closed:
             return self.proc.returncode
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            if not getattr(self, "_interrupted", False):
+                # a second SIGINT while it writes its logs (its handler is gone) would kill it
+                self.proc.send_signal(signal.SIGINT)
             try:
                 self.proc.wait(timeout_s)
             except subprocess.TimeoutExpired:
@@ -125,9 +138,28 @@ def run(args) -> int:
     out = Path(args.out) if args.out else default_out("demo")
     out.mkdir(parents=True, exist_ok=True)
     key = signing_key_path(args)
-    sitl = Sitl(sitl_command(config_path, overrides, ports, out, speed=args.speed, signing_key=key),
+    proxy = None
+    sitl_ports = ports
+    if getattr(args, "proxy", None):
+        from ..demo_proxy import ProxyProcess, parse_proxy_spec, wall_spec
+        spec, seed = parse_proxy_spec(args.proxy)
+        if args.speed is None and not args.lockstep:
+            args.speed = 1.0          # the proxy delays in wall time: lockstep would hide it
+        pport = free_udp_port()
+        while pport in ports:
+            pport = free_udp_port()
+        sitl_ports = (ports[0], pport, ports[2], ports[3])   # SITL -> proxy -> daemon
+        proxy = ProxyProcess(wall_spec(spec, args.speed or 1.0), seed, pport, ports[1], out)
+    if getattr(args, "require_signing", False) and not key:
+        print("offboard demo: --require-signing needs --signing-key (or $MAVLINK_SIGNING_KEY_FILE)",
+              file=sys.stderr)
+        return 2
+    sitl = Sitl(sitl_command(config_path, overrides, sitl_ports, out, speed=args.speed,
+                             signing_key=key, require_signing=getattr(args, "require_signing", False)),
                 out / "sitl.log")
     mode = "lockstep" if args.speed is None else f"speed x{args.speed:g}"
+    if proxy is not None:
+        mode += f", through a proxy ({spec.describe()}, seed {seed})"
     if not args.quiet:
         print(f"offboard demo: {config_path} ({mode}), run directory {out}", flush=True)
 
@@ -135,6 +167,10 @@ def run(args) -> int:
 
     def ready(_ep):
         # the daemon's port is bound: nothing the SITL sends from its boot on is lost
+        if proxy is not None:
+            pline = proxy.start()
+            if not args.quiet:
+                print(pline, flush=True)
         line = sitl.start()
         times["sitl_ready"] = time.monotonic()
         if not args.quiet:
@@ -156,6 +192,8 @@ def run(args) -> int:
         return 1
     finally:
         sitl_rc = sitl.stop()
+        if proxy is not None:
+            proxy.stop()
     truth = None
     truth_path = out / "truth.npz"
     if truth_path.is_file():
@@ -170,7 +208,8 @@ def run(args) -> int:
     wall = time.monotonic() - w0
     m.setdefault("_files", [])
     m["_files"] = m["_files"] + sorted(f for f in ("sitl.tlog", "sitl_metrics.json", "truth.npz",
-                                                   "truth_metrics.json", "sitl.log")
+                                                   "truth_metrics.json", "sitl.log", "proxy.json",
+                                                   "proxy.log")
                                        if (out / f).is_file())
     times["end"] = time.monotonic()
     split = ", ".join(f"{a} {times[b] - times[a0]:.1f} s" for a, a0, b in (
