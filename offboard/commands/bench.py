@@ -10,7 +10,7 @@ def add_arguments(p) -> None:
     sub = p.add_subparsers(dest="benchmark", metavar="BENCHMARK")
     sub.required = True
     for name, mod in discover("offboard.benchmarks").items():
-        bp = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        bp = sub.add_parser(name, help=mod.HELP.replace("%", "%%"), description=mod.HELP)
         bp.set_defaults(_bench=mod.run)
         mod.add_arguments(bp)
 

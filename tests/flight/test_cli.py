@@ -64,3 +64,24 @@ def test_bench_sim_prints_figures(capsys):
     out = capsys.readouterr().out
     assert rc == 0
     assert "real-time factor" in out and "per call: plant RK4" in out and "position law" in out
+
+
+def _commands():
+    from offboard.cli import discover
+    cmds = [[c] for c in discover("offboard.commands")]
+    cmds += [["bench", b] for b in discover("offboard.benchmarks")]
+    return cmds
+
+
+def test_every_command_has_working_help():
+    """argparse %-formats help strings: a stray '%' in one breaks --help of all."""
+    import contextlib
+    import io
+    for argv in [[]] + _commands():
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            try:
+                main(argv + ["--help"])
+            except SystemExit as e:
+                assert e.code == 0, argv
+        assert "usage:" in buf.getvalue(), argv
