@@ -39,7 +39,7 @@ import math
 from typing import Callable, Optional
 
 from . import frames, px4_modes
-from .control import build_position_law
+from .control import RbfNetwork, build_position_law
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -161,6 +161,8 @@ class DaemonCore:
         self.reason_pending = ""
         # records
         self.trace: list[tuple] = []
+        self._norm_of = None        # the weights whose norm is _w_norm
+        self._w_norm = 0.0
         self.setpoints_sent = 0
         self.setpoints_refused = 0
         self.samples = 0
@@ -716,25 +718,24 @@ class DaemonCore:
         if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
                               OffboardState.ACTIVE):
             self.osm.setpoint_sent(tb / 1000.0)
+        # the weight norm, not the weights: the trace must not keep every step's weights alive
+        w = self.law_state[0]
+        if w is not self._norm_of:
+            self._norm_of, self._w_norm = w, RbfNetwork.norm(w)
         # the raw (immutable) pieces; trace_rows() flattens them after the flight
         self.trace.append((now, tb, PHASE_CODES[self.phase], dt, pos, vel, self.att_euler, ref,
-                           cmd, sp, diag, self.law_state, adapt))
+                           cmd, sp, diag, self._w_norm, adapt))
 
     def trace_rows(self) -> list[tuple]:
         """The trace as flat rows of TRACE_FIELDS."""
         nan3 = (math.nan,) * 3
         rows = []
-        norms: dict[int, float] = {}
-        for now, tb, ph, dt, pos, vel, e, ref, cmd, sp, diag, law_state, adapt in self.trace:
+        for now, tb, ph, dt, pos, vel, e, ref, cmd, sp, diag, w_norm, adapt in self.trace:
             rp = ref.pos_enu_m if ref is not None else nan3
             rv = ref.vel_enu_m_s if ref is not None else nan3
             c = tuple(cmd[:4]) if cmd is not None else (0.0, 0.0, e[2], 0.0)
             if diag is not None:
-                s, nn, sat = diag.s, diag.nn_out, diag.saturated
-                w = law_state[0]
-                wn = norms.get(id(w))
-                if wn is None:
-                    wn = norms[id(w)] = math.sqrt(sum(x * x for col in w for x in col))
+                s, nn, sat, wn = diag.s, diag.nn_out, diag.saturated, w_norm
             else:
                 s, nn, sat, wn = nan3, nan3, False, 0.0
             rows.append((now, tb, ph, dt) + tuple(pos) + tuple(vel) + tuple(e) + tuple(rp)

@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from . import batch as _batch
+
 try:
     import numba
     from numba import njit
@@ -75,14 +77,7 @@ def pack(bs) -> tuple[np.ndarray, np.ndarray]:
 if AVAILABLE:
     _opts = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
 
-    @njit(**_opts)
-    def _two_square(x):
-        hi = x * x
-        c = x * 134217729.0
-        xh = c - (c - x)
-        xl = x - xh
-        lo = xl * xl - (((hi - xh * xh) - xl * xh) - xh * xl)
-        return hi, lo
+    _two_square = njit(**_opts)(_batch._two_square)     # the same Veltkamp-Dekker split
 
     @njit(**_opts)
     def _hypot(z, n):

@@ -99,15 +99,4 @@ class FastEncoder:
                 vals.append(v.encode())
             else:
                 vals.append(v)
-        payload = pack(*vals)
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
-        body = _HDR.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                         msgid & 0xFFFF, msgid >> 16)[1:] + payload[:plen]
-        frame = b"\xfd" + body + struct.pack("<H", _crc(body + extra))
-        mav.seq = (mav.seq + 1) % 256
-        c = codec.counters
-        c.sent_frames += 1
-        c.sent_bytes += len(frame)
-        return frame
+        return self._frame(msgid, extra, pack(*vals))

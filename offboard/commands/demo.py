@@ -16,12 +16,11 @@ from __future__ import annotations
 HELP = "start plant-sitl, fly the paper's helix through MAVLink/UDP, land, write the run directory"
 
 import json
-import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from ..childproc import ReadyProcess
 
 READY_PREFIX = "plant-sitl ready"
 SITL_READY_TIMEOUT_S = 30.0
@@ -67,55 +66,16 @@ def sitl_command(config_path, overrides, ports, log_dir, *, speed=None, signing_
     return cmd
 
 
-class Sitl:
+class Sitl(ReadyProcess):
     """The SITL subprocess: started, waited for (its ready line), stopped with SIGINT."""
-
-    def __init__(self, cmd, log_path: Path):
-        self.cmd = cmd
-        self.log_path = log_path
-        self.proc = None
-        self.ready_line = None
+    name = "plant-sitl"
+    ready_prefix = READY_PREFIX
 
     def start(self, timeout_s: float = SITL_READY_TIMEOUT_S) -> str:
-        self._log = open(self.log_path, "w")
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(self.cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
-            text = self.log_path.read_text(errors="replace")
-            for line in text.splitlines():
-                if line.startswith(READY_PREFIX):
-                    self.ready_line = line
-                    return line
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"plant-sitl exited with {self.proc.returncode} before it was "
-                                   f"ready:\n{text[-2000:]}")
-            time.sleep(0.02)
-        self.stop()
-        raise RuntimeError(f"plant-sitl was not ready within {timeout_s:g} s (see {self.log_path})")
-
-    def interrupt(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            self._interrupted = True
+        return super().start(timeout_s)
 
     def stop(self, timeout_s: float = SITL_STOP_TIMEOUT_S) -> int | None:
-        if self.proc is None:
-            return None
-        if self._log.closed:
-            return self.proc.returncode
-        if self.proc.poll() is None:
-            if not getattr(self, "_interrupted", False):
-                # a second SIGINT while it writes its logs (its handler is gone) would kill it
-                self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self._log.close()
-        return self.proc.returncode
+        return super().stop(timeout_s)
 
 
 def run(args) -> int:

@@ -10,8 +10,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
 import socket
 import subprocess
 import sys
@@ -20,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from offboard.commands.demo import Sitl as DemoSitl, sitl_command
 from offboard.config import load_config
 from offboard.logtools import Record, scan_tlog
 from offboard.transport.codec import MavCodec, signing_key_from_passphrase
@@ -73,21 +72,10 @@ class Sitl:
         self.sock.bind(("127.0.0.1", self.b))
         self.sock.settimeout(0.05)
         self.log_dir = tmp_path / "sitl"
-        cmd = [sys.executable, "-m", "plant_sitl", "--config", str(REPO / "configs" / "flight.yaml"),
-               "--set", f"sitl.offboard_local_port={self.a}", "--set", f"sitl.offboard_remote_port={self.b}",
-               "--set", f"sitl.gcs_local_port={self.c}", "--set", f"sitl.gcs_remote_port={self.d}",
-               "--speed", "1", "--log-dir", str(self.log_dir),
-               "--signing-key", str(key_file), "--require-signing"]
-        self.out = open(tmp_path / "sitl.log", "w")
-        self.proc = subprocess.Popen(cmd, stdout=self.out, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True,
-                                     env=dict(os.environ, PYTHONUNBUFFERED="1"))
-        self.log_path = tmp_path / "sitl.log"
-        t_end = time.monotonic() + 30
-        while "plant-sitl ready" not in self.log_path.read_text():
-            assert self.proc.poll() is None, self.log_path.read_text()
-            assert time.monotonic() < t_end, "plant-sitl not ready"
-            time.sleep(0.02)
+        cmd = sitl_command(REPO / "configs" / "flight.yaml", [], (self.a, self.b, self.c, self.d),
+                           self.log_dir, speed=1.0, signing_key=key_file, require_signing=True)
+        self.proc = DemoSitl(cmd, tmp_path / "sitl.log")
+        self.proc.start()
         self.rx = MavCodec(245, 191)
         self.rx.setup_signing(KEY, now_us=NOW_US, require_signing=True)
 
@@ -106,14 +94,7 @@ class Sitl:
         return out
 
     def stop(self) -> dict:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self.out.close()
+        self.proc.stop()
         self.sock.close()
         return json.loads((self.log_dir / "sitl_metrics.json").read_text())
 
