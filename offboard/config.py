@@ -501,7 +501,9 @@ class DaemonConfig:
     heartbeat_timeout_s: float = param(15.0, unit="s", gt=0.0, le=3600.0,
                                        doc="wait this long for the autopilot's first heartbeat")
     link_lost_s: float = param(3.0, unit="s", gt=0.0, le=60.0,
-                               doc="no autopilot heartbeat this long = link lost")
+                               doc="the autopilot's heartbeat missing this long = link lost; it is "
+                                   "missing from when it was due (1 s after the last, PX4's "
+                                   "rate), so the link is lost 1 s + this after the last one")
     reconnect_timeout_s: float = param(0.0, unit="s", ge=0.0, le=3600.0,
                                        doc="after a link loss wait this long for it to return "
                                            "(not commanding); 0 = exit at once")
@@ -564,6 +566,14 @@ class DaemonConfig:
     stream_while_landing: bool = param(True, doc="keep a hold-position setpoint stream during "
                                                  "the final NAV_LAND (PX4 ignores it outside "
                                                  "OFFBOARD; a lockstep simulator steps on it)")
+    delay_compensation: bool = param(True, doc="predict the state at the time the setpoint "
+                                               "will act, over the loop delay measured with "
+                                               "TIMESYNC (offboard/control/predict.py); off: "
+                                               "the law sees the sample as it is")
+    timesync_rate_hz: float = param(5.0, unit="Hz", gt=0.0, le=100.0,
+                                    doc="TIMESYNC requests that measure the loop delay")
+    delay_max_s: float = param(0.2, unit="s", gt=0.0, le=1.0,
+                               doc="a measured loop delay above this is discarded")
 
     def _check(self) -> None:
         if self.dt_min_s > self.dt_max_s:

@@ -36,10 +36,13 @@ from __future__ import annotations
 
 import enum
 import math
+import statistics
+from collections import deque
 from typing import Callable, Optional
 
 from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
+from .control.predict import predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -57,6 +60,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_ATTITUDE_QUATERNION = 31
 MSG_LOCAL_POSITION_NED = 32
 MSG_EXTENDED_SYS_STATE = 245
+MSG_TIMESYNC = 111
 TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
 
 COMMAND_NAMES = {20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 176: "DO_SET_MODE",
@@ -159,6 +163,17 @@ class DaemonCore:
         self.failsafe_action: Optional[str] = None
         self.intervals_pending: list[int] = []
         self.reason_pending = ""
+        # the loop delay (TIMESYNC) and the commands in flight, for the predictor
+        self._k_over_m = tuple(k / cfg.vehicle.mass_kg for k in cfg.vehicle.drag_lin_n_s_m)
+        self._mass_g = (cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2)
+        self._accels: deque = deque(maxlen=int(math.ceil(d.delay_max_s / d.dt_min_s)) + 2)
+        self._ts_pending: deque = deque(maxlen=8)
+        self._delays_ms: deque = deque(maxlen=5)
+        self.delay_ms = 0.0              # the median of the last replies, vehicle time
+        self._next_timesync_tb: Optional[float] = None
+        self.timesync_sent = 0
+        self.timesync_replies = 0
+        self.timesync_rejected = 0
         # records
         self.trace: list[tuple] = []
         self._norm_of = None        # the weights whose norm is _w_norm
@@ -301,6 +316,8 @@ class DaemonCore:
                 self._on_attitude(ev.msg)
             elif mid == MSG_EXTENDED_SYS_STATE:
                 self.landed_state = int(ev.msg.landed_state)
+            elif mid == MSG_TIMESYNC:
+                self._on_timesync(ev.msg)
             return
         if isinstance(ev, HeartbeatSeen):
             self._on_heartbeat(ev, now)
@@ -505,7 +522,7 @@ class DaemonCore:
 
     def _on_link_lost(self, ev: LinkLost, now: float) -> None:
         self.streaming = False
-        msg = (f"autopilot heartbeat lost for {ev.silent_s:.1f} s in phase {self.phase.value}: "
+        msg = (f"autopilot heartbeat lost (none for {ev.silent_s:.1f} s) in phase {self.phase.value}: "
                f"stopped streaming")
         if self.d.reconnect_timeout_s > 0 and self.phase not in (Phase.WAIT_HEARTBEAT,):
             self._emit(now, "error", msg + f"; waiting {self.d.reconnect_timeout_s:g} s for it")
@@ -565,6 +582,25 @@ class DaemonCore:
             return
         self.att_tb = tb
         self.att_euler = frames.paper_euler_from_q_ned_frd(q)
+
+    def _on_timesync(self, m) -> None:
+        """A reply to one of our TIMESYNC requests: its ts1 is the time_boot_ms (in ns) of
+        the sample whose setpoint went out just before it, its tc1 the vehicle's time (ns)
+        when the request arrived, so tc1 - ts1 is the loop's delay in vehicle time."""
+        if m.tc1 == 0:
+            return                      # the autopilot's own request: we do not sync its clock
+        ts1 = m.ts1
+        if ts1 not in self._ts_pending:
+            self.timesync_rejected += 1     # not ours, or a duplicate
+            return
+        self._ts_pending.remove(ts1)
+        h = (m.tc1 - ts1) / 1e6
+        if not 0.0 <= h <= self.d.delay_max_s * 1000.0:
+            self.timesync_rejected += 1
+            return
+        self.timesync_replies += 1
+        self._delays_ms.append(h)
+        self.delay_ms = statistics.median(self._delays_ms)
 
     def _on_position(self, m, now: float) -> None:
         self.samples += 1
@@ -626,7 +662,7 @@ class DaemonCore:
         if self.session.armed is False:
             self._idle(tb, now, pos, vel, dt)
             return
-        self._step_law(self.hold_ref, tb, now, pos, vel, dt, adapt=False)
+        self._step_law(self.hold_ref, tb, now, pos, vel, dt, adapt=False, ref_at=_constant(self.hold_ref))
 
     def _fly(self, tb: int, now: float, pos, vel, dt: float) -> None:
         d = self.d
@@ -673,11 +709,12 @@ class DaemonCore:
                 if self.streaming:
                     self._hold(tb, now, pos, vel, dt)
                 return
-            ref = self.descent_ref((tb - self.descent_t0_tb) / 1000.0)
+            ref_fn, t0_tb = self.descent_ref, self.descent_t0_tb
         elif self.phase is Phase.TRACK:
-            ref = self.track_ref((tb - self.track_t0_tb) / 1000.0)
+            ref_fn, t0_tb = self.track_ref, self.track_t0_tb
         else:
-            ref = self.takeoff_ref((tb - self.takeoff_tb) / 1000.0)
+            ref_fn, t0_tb = self.takeoff_ref, self.takeoff_tb
+        ref = ref_fn((tb - t0_tb) / 1000.0)
         # safety around the take-off point
         o = self.origin_enu
         h = pos[2] - o[2]
@@ -692,14 +729,26 @@ class DaemonCore:
         if not self.airborne and h > d.ground_height_m:
             self.airborne = True
             self._emit(now, "takeoff", f"airborne (height {h:.2f} m)")
-        self._step_law(ref, tb, now, pos, vel, dt, adapt=self.airborne)
+        self._step_law(ref, tb, now, pos, vel, dt, adapt=self.airborne,
+                       ref_at=lambda t_ms: ref_fn((t_ms - t0_tb) / 1000.0))
 
-    def _step_law(self, ref, tb, now, pos, vel, dt, adapt: bool) -> None:
+    def _step_law(self, ref, tb, now, pos, vel, dt, adapt: bool, ref_at) -> None:
+        """One law step on the sample at ``tb``; ``ref`` is the reference at ``tb`` (traced),
+        ``ref_at(t_ms)`` the reference at any vehicle time. With delay compensation (in the
+        air, once TIMESYNC measured the delay H) the law sees the state predicted at tb + H,
+        when its setpoint will act, and the reference at tb + H."""
         if not self.airborne:            # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
-        meas = (pos, vel, self.att_euler[2])
-        cmd, self.law_state, diag = self.law.step(self.law_state, meas, ref, dt, adapt=adapt)
+        h = self.delay_ms
+        if h > 0.0 and self.airborne and self.d.delay_compensation:
+            p, v = predict(pos, vel, tb, h, self._accels, self._k_over_m)
+            meas, law_ref = (p, v, self.att_euler[2]), ref_at(tb + h)
+        else:
+            meas, law_ref = (pos, vel, self.att_euler[2]), ref
+        cmd, self.law_state, diag = self.law.step(self.law_state, meas, law_ref, dt, adapt=adapt)
         self.last_ref = ref
+        if self.d.delay_compensation:
+            self._accels.append((tb,) + thrust_accel(cmd[0], cmd[1], cmd[2], cmd[3], *self._mass_g))
         try:
             sp = encode_attitude_target(cmd, self.cfg.vehicle, yaw_rate_feedforward=self.d.yaw_rate_feedforward)
         except SetpointError as exc:
@@ -718,6 +767,14 @@ class DaemonCore:
         if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
                               OffboardState.ACTIVE):
             self.osm.setpoint_sent(tb / 1000.0)
+        if self.d.delay_compensation and (self._next_timesync_tb is None or tb >= self._next_timesync_tb):
+            # right behind the setpoint, stamped with its sample's time (ns): the reply's tc1
+            # is the vehicle time when both arrived (PX4 answers any tc1 = 0 request)
+            self._next_timesync_tb = tb + 1000.0 / self.d.timesync_rate_hz
+            ts1 = tb * 1_000_000
+            self._ts_pending.append(ts1)
+            self.session.send(self.mav.timesync_encode(0, ts1))
+            self.timesync_sent += 1
         # the weight norm, not the weights: the trace must not keep every step's weights alive
         w = self.law_state[0]
         if w is not self._norm_of:
@@ -753,7 +810,14 @@ class DaemonCore:
                 "setpoints_refused": self.setpoints_refused,
                 "duplicate_acks": self.session.duplicate_acks, "stray_acks": self.session.stray_acks,
                 "offboard_attempts": self.offboard_attempt, "arm_attempts": self.arm_attempts,
+                "loop_delay_ms": self.delay_ms, "timesync": {
+                    "sent": self.timesync_sent, "replies": self.timesync_replies,
+                    "rejected": self.timesync_rejected},
                 "link": c.as_dict()}
+
+
+def _constant(ref):
+    return lambda _t_ms: ref
 
 
 def _mname(mode) -> str:

@@ -24,8 +24,9 @@ from pathlib import Path
 
 ROWS = [(0.0, 0.0), (0.05, 0.0), (0.10, 0.0), (0.20, 0.0), (0.30, 0.0),
         (0.0, 0.010), (0.0, 0.020), (0.0, 0.050), (0.10, 0.020)]
-# link_lost_s 10: at 30 % loss three 1 Hz heartbeats in a row are lost often enough that the
-# daemon's 3 s heartbeat rule (correctly) ends the flight; the benchmark measures tracking
+# link_lost_s 10: at 30 % loss four 1 Hz heartbeats in a row are lost often enough that the
+# daemon's heartbeat rule (missing 3 s after it was due) ends some flights, correctly; the
+# benchmark measures tracking
 QUICK = ["sitl.arming_refused_after_boot_s=0.5", "sitl.px4.MPC_LAND_SPEED=1.5",
          "sitl.px4.COM_DISARM_LAND=0.5", "daemon.prime_vehicle_s=0.5", "daemon.link_lost_s=10"]
 

@@ -8,8 +8,12 @@ and the clock, this class owns the protocol:
   MAV_TYPE_ONBOARD_CONTROLLER, autopilot 8 MAV_AUTOPILOT_INVALID; the codec's ids, normally
   compid 191 MAV_COMP_ID_ONBOARD_COMPUTER), starting with the first call;
 * the autopilot's heartbeat (component ``target_component``, system ``target_system`` or the
-  first one heard when 0): mode and armed changes as events, :class:`LinkLost` after
-  ``link_lost_s`` of silence and :class:`LinkRegained` when it returns;
+  first one heard when 0): mode and armed changes as events, :class:`LinkLost` once the
+  heartbeat has been missing for ``link_lost_s`` and :class:`LinkRegained` when it returns.
+  A heartbeat is missing from the moment it is due, ``autopilot_heartbeat_period_s`` (PX4: 1 s
+  on every link) after the last one: the link is lost ``period + link_lost_s`` after the last
+  heartbeat, so at 3 s it takes three lost in a row, not two (at 10 % packet loss two in a row
+  happen about once a minute);
 * command transactions (COMMAND_LONG -> COMMAND_ACK): retransmission with the confirmation
   counter after ``timeout_s``, multiplied by ``backoff`` each time, ``retries`` times; an
   IN_PROGRESS ACK extends the wait; with ``verdict_window_s`` > 0 the verdict is the *last*
@@ -42,6 +46,7 @@ class SessionConfig:
     target_component: int = 1         # MAV_COMP_ID_AUTOPILOT1
     heartbeat_period_s: float = 1.0
     link_lost_s: float = 3.0
+    autopilot_heartbeat_period_s: float = 1.0   # PX4 sends HEARTBEAT at 1 Hz on every link
 
 
 class _Transaction:
@@ -134,8 +139,13 @@ class MavlinkSession:
         if self._next_hb is not None:
             ds.append(self._next_hb)
         if self.last_heartbeat_at is not None and not self.link_lost:
-            ds.append(self.last_heartbeat_at + self.cfg.link_lost_s)
+            ds.append(self._link_lost_at())
         return min(ds) if ds else None
+
+    def _link_lost_at(self) -> float:
+        """When the heartbeat will have been missing for ``link_lost_s`` (it is due one
+        autopilot heartbeat period after the last)."""
+        return self.last_heartbeat_at + (self.cfg.autopilot_heartbeat_period_s + self.cfg.link_lost_s)
 
     def handle_timer(self, now: float) -> list[Event]:
         ev: list[Event] = []
@@ -153,7 +163,7 @@ class MavlinkSession:
                     del self._tx[cmd]
                     ev.append(CommandResult(now, cmd, None, tx.attempts, tuple(tx.acks)))
         if (self.last_heartbeat_at is not None and not self.link_lost
-                and now >= self.last_heartbeat_at + self.cfg.link_lost_s):   # as next_deadline
+                and now >= self._link_lost_at()):   # the same sum as next_deadline
             self.link_lost = True
             ev.append(LinkLost(now, now - self.last_heartbeat_at))
         return ev

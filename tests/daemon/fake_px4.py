@@ -5,6 +5,8 @@ arming rules in the small: two ACKs per DO_SET_MODE, arming refused for ``arm_re
 after boot (with a STATUSTEXT), arming in OFFBOARD only with a fresh setpoint stream,
 NAV_LAND descends and auto-disarms ``disarm_after_s`` after touchdown, offboard loss after
 1 s -> AUTO.RTL. Its own quaternion and thrust reading (numpy), independent of offboard.*.
+TIMESYNC requests are answered with its time (ns). ``uplink_delay_steps`` holds every datagram
+from the daemon that many position periods before the vehicle sees it (a slow link).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ def rot(q):
 class FakePx4:
     def __init__(self, *, mass_kg=0.74, g=9.81, hover_norm=0.5, arm_refused_s=2.0,
                  refuse_offboard=False, disarm_after_s=2.0, land_speed=1.5, rate_hz=100.0,
-                 heading_ned=0.0, autopilot=12):
+                 heading_ned=0.0, autopilot=12, uplink_delay_steps=0):
         self.mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         self.m, self.g = mass_kg, g
         self.full_n = mass_kg * g / hover_norm
@@ -59,6 +61,8 @@ class FakePx4:
         self.acks = []
         self.commands = []
         self.rx = mavlink2.MAVLink(None)
+        self.uplink_delay_steps = uplink_delay_steps
+        self.uplink = []            # (step due, datagram)
 
     # ------------------------------------------------------------------ wire
     def _pack(self, msg) -> bytes:
@@ -75,6 +79,12 @@ class FakePx4:
                                                     4 if self.armed else 3))
 
     def receive(self, data: bytes) -> list[bytes]:
+        if self.uplink_delay_steps:
+            self.uplink.append((self.k + self.uplink_delay_steps, data))
+            return []
+        return self._receive_now(data)
+
+    def _receive_now(self, data: bytes) -> list[bytes]:
         out = []
         for i in range(len(data)):
             try:
@@ -92,6 +102,8 @@ class FakePx4:
 
     def _on(self, m) -> list[bytes]:
         t = m.get_type()
+        if t == "TIMESYNC" and m.tc1 == 0:
+            return [self._pack(self.mav.timesync_encode(int(round(self.t * 1e9)), m.ts1))]
         if t == "SET_ATTITUDE_TARGET":
             self.sp = (np.array(m.q), m.thrust, self.t, m.time_boot_ms)
             self.setpoints.append((m.time_boot_ms, tuple(m.q), m.thrust, m.type_mask))
@@ -138,6 +150,9 @@ class FakePx4:
         dt = self.dt
         self.t = round(self.t + dt, 9)
         self.k += 1
+        out = []
+        while self.uplink and self.uplink[0][0] <= self.k:
+            out += self._receive_now(self.uplink.pop(0)[1])
         if self.armed and self.mode == OFFBOARD and self.sp is not None:
             if self.t - self.sp[2] > 1.0:
                 self.mode = RTL              # offboard loss failsafe
@@ -161,7 +176,6 @@ class FakePx4:
                     self.touchdown_t = self.t
                 if self.t - self.touchdown_t >= self.disarm_after_s:
                     self.armed = False
-        out = []
         if self.k % int(round(1.0 / dt)) == 1 and not self.silent:
             out.append(self.heartbeat())
         tb = self.tb()

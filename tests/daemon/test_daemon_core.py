@@ -120,8 +120,9 @@ def test_heartbeat_loss_stops_streaming_and_exits():
             fake.silent = True
     end = run(core, fake, max_s=60, on_step=hook)
     assert core.exit_code == ExitCode.LINK_LOST
-    assert end - core.session.last_heartbeat_at == pytest.approx(3.0, abs=0.011)
-    assert end - seen["t"] <= 3.0 + 1.0 + 0.011         # heartbeat period + 3 s
+    # missing from when it was due (1 s after the last) for link_lost_s = 3 s
+    assert end - core.session.last_heartbeat_at == pytest.approx(1.0 + 3.0, abs=0.011)
+    assert end - seen["t"] <= 1.0 + 1.0 + 3.0 + 0.011   # up to a period since the last one + due + 3 s
     assert "heartbeat lost" in core.reason
 
 
@@ -287,3 +288,50 @@ def test_heartbeat_loss_with_reconnect_waits_for_the_link_and_the_disarm():
     assert "link regained" in core.reason and "disarmed" in core.reason
     assert len(fake.setpoints) == seen["n"]
     assert not fake.armed                               # the vehicle's own failsafe landed it
+
+
+@pytest.fixture(scope="module")
+def slow_uplink():
+    """The same flight through an 80 ms uplink, with and without delay compensation (the
+    fake's attitude is perfect, so it takes more delay than the SITL to make the loop ring)."""
+    out = {}
+    for on in (True, False):
+        core, fake = make([f"daemon.delay_compensation={str(on).lower()}"], arm_refused_s=0.0,
+                          uplink_delay_steps=8)
+        run(core, fake, max_s=60)
+        out[on] = core
+    return out
+
+
+def test_timesync_measures_the_loop_delay_in_vehicle_time(slow_uplink):
+    core = slow_uplink[True]
+    assert core.exit_code == ExitCode.OK, core.reason
+    st = core.stats()
+    assert st["loop_delay_ms"] == pytest.approx(80.0)
+    ts = st["timesync"]
+    assert ts["sent"] >= 5 * 10 and ts["replies"] == ts["sent"] and ts["rejected"] == 0
+    assert slow_uplink[False].stats()["timesync"]["sent"] == 0       # off: not even asked
+
+
+def test_delay_compensation_restores_tracking_through_a_slow_uplink(slow_uplink):
+    rms = {on: telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"]
+           for on, core in slow_uplink.items()}
+    assert slow_uplink[False].exit_code == ExitCode.OK
+    assert rms[True] < 0.1 * rms[False], rms
+    assert rms[True] < 0.002, rms
+
+
+def test_timesync_replies_that_are_not_ours_are_rejected():
+    core, fake = make()
+    from pymavlink.dialects.v20 import common as mavlink2
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    core.start(0.0)
+    core.on_datagram(bytes(mav.heartbeat_encode(2, 12, 1, 0, 3).pack(mav)), 0.0)
+    core._ts_pending.append(5_000_000)
+    for tc1, ts1 in ((9_000_000, 4_000_000),        # not a request we sent
+                     (5_000_000 + int(0.5e9), 5_000_000)):   # 500 ms > delay_max_s
+        core.on_datagram(bytes(mav.timesync_encode(tc1, ts1).pack(mav)), 0.1)
+    assert core.timesync_rejected == 2 and core.delay_ms == 0.0
+    core._ts_pending.append(6_000_000)
+    core.on_datagram(bytes(mav.timesync_encode(6_000_000 + 12_000_000, 6_000_000).pack(mav)), 0.2)
+    assert core.timesync_replies == 1 and core.delay_ms == pytest.approx(12.0)

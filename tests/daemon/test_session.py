@@ -58,13 +58,25 @@ def test_heartbeat_events_mode_arming_and_link_loss():
     kinds = [type(e) for e in ev]
     assert kinds == [HeartbeatSeen, ModeChanged, Armed]
     assert ev[1].old == px4_modes.HOLD and ev[1].new == px4_modes.OFFBOARD
-    assert not any(isinstance(e, LinkLost) for e in s.handle_timer(4.0))
-    assert s.next_deadline() == pytest.approx(4.1)
-    lost = [e for e in s.handle_timer(4.2) if isinstance(e, LinkLost)]
-    assert len(lost) == 1 and lost[0].silent_s == pytest.approx(3.1)
+    # the heartbeat is due at 2.1 and missing from then: lost 3 s later, at 5.1
+    assert not any(isinstance(e, LinkLost) for e in s.handle_timer(5.0))
+    assert s.next_deadline() == pytest.approx(5.1)
+    lost = [e for e in s.handle_timer(5.2) if isinstance(e, LinkLost)]
+    assert len(lost) == 1 and lost[0].silent_s == pytest.approx(4.1)
     assert not any(isinstance(e, LinkLost) for e in s.handle_timer(9.0))   # once
     ev = s.receive_datagram(px4.hb(px4_modes.LAND, armed=False), 9.5)
     assert [type(e) for e in ev] == [LinkRegained, HeartbeatSeen, ModeChanged, Disarmed]
+
+
+def test_two_lost_heartbeats_in_a_row_do_not_lose_the_link():
+    """At 1 Hz, losing two heartbeats makes a 3 s gap: the heartbeat has then been missing
+    for 2 s only (it was due 1 s after the last), under link_lost_s = 3 s."""
+    s, px4 = session(), Px4Side()
+    s.receive_datagram(px4.hb(), 0.0)
+    assert not any(isinstance(e, LinkLost) for e in s.handle_timer(3.0 + 0.02))
+    assert not any(isinstance(e, LinkLost) for e in s.receive_datagram(px4.hb(), 3.02))
+    assert not any(isinstance(e, LinkLost) for e in s.handle_timer(7.0))   # 3 lost: not yet
+    assert [type(e) for e in s.handle_timer(7.02)].count(LinkLost) == 1   # missing 3 s since 4.02
 
 
 def test_ignores_other_components_and_other_companions():

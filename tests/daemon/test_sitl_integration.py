@@ -194,7 +194,8 @@ def test_heartbeat_loss_stops_streaming_and_exits_nonzero(tmp_path):
     assert core.exit_code == ExitCode.LINK_LOST, core.reason
     assert "heartbeat lost" in core.reason
     end = core.phase_times["done"]
-    assert 3.0 - 1e-9 <= end - core.session.last_heartbeat_at < 3.5   # fires at last + 3 s (float rounding)
+    # fires 3 s after the next heartbeat was due (last + 1 s), with float rounding
+    assert 4.0 - 1e-9 <= end - core.session.last_heartbeat_at < 4.5
     msgs = tlog_messages(tmp_path / "flight.tlog", 191)
     last_sp = max(t for t, msg in msgs if msg.get_type() == "SET_ATTITUDE_TARGET")
     # nothing was sent after the loss was declared (the tlog is wall microseconds)

@@ -156,7 +156,7 @@ sitl:
     delay_s: 0.0
 safety: {max_altitude_m: 30.0, geofence_radius_m: 20.0, breach_action: land, signal_action: land}
 daemon:
-  connect: udpin:127.0.0.1:44181
+  connect: udpin:127.0.0.1:47180
   source_system: 1
   source_component: 191
   target_system: 0
@@ -191,3 +191,19 @@ daemon:
   land_timeout_s: 120.0
   yaw_rate_feedforward: false
   stream_while_landing: true
+  delay_compensation: true
+  timesync_rate_hz: 5.0
+  delay_max_s: 0.2
+montecarlo:
+  mass_scale: [1.0, 1.3]
+  inertia_scale: [1.0, 1.3]
+  drag_scale: [1.0, 1.0]
+  disturbance_scale: [1.0, 5.0]
+  gust_std_m_s2: [0.0, 0.0]
+  gust_tau_s: 0.5
+  initial_pos_offset_m: 0.0
+  initial_euler_offset_rad: 0.0
+  link_delay_s: [0.0, 0.02]
+  success_pos_rms_m: 0.02
+  n: 64
+  seed: 0

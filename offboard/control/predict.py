@@ -1,0 +1,78 @@
+"""Delay compensation for the position loop: predict the state at the time the new command
+will act, from the commands still in flight (a model-based predictor in the spirit of a Smith
+predictor; not in the paper, which assumes no delay).
+
+A setpoint computed from the sample taken at vehicle time t_k reaches the attitude loop at
+about t_k + H, H being the loop's total delay in vehicle time (telemetry transit, the daemon,
+setpoint transit; the daemon measures it with TIMESYNC, see ``offboard.daemon``). So the
+command computed now, from the sample at t, acts from t + H, and between t and t + H the
+vehicle is driven by the commands of the samples t_k in (t - H, t], each from t_k + H on.
+:func:`predict` integrates the translational model of eq. 1a over that interval with those
+commands' thrust vectors (eq. 3) and the drag the law believes:
+
+    p_dot = v,   v_dot = u_T R(phi_d, theta_d, psi_d) e_3 / m - g e_3 - (k / m) v
+
+The attitude loop's own lag is neglected (it is several times faster than the position loop).
+Pure: the history is an immutable sequence of (t_ms, a_x, a_y, a_z) with the thrust
+acceleration of each command (:func:`thrust_accel`), oldest first.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+Accel = tuple[float, float, float, float]     # (t_ms, a_x, a_y, a_z): thrust / m, ENU, m/s^2
+
+
+def thrust_accel(roll: float, pitch: float, yaw: float, thrust_n: float, mass_kg: float,
+                 gravity_m_s2: float) -> tuple[float, float, float]:
+    """The acceleration a command asks for without drag: u_T R e_3 / m - g e_3 (eq. 3)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    f = thrust_n / mass_kg
+    return ((cr * cy * sp + sr * sy) * f, (cr * sy * sp - sr * cy) * f, cr * cp * f - gravity_m_s2)
+
+
+def predict(pos: Sequence[float], vel: Sequence[float], t_ms: float, horizon_ms: float,
+            history: Sequence[Accel], k_over_m: Sequence[float]):
+    """(pos, vel) at ``t_ms + horizon_ms`` from the sample (pos, vel) at ``t_ms``.
+
+    The command of history entry t_k acts on [t_k + H, next entry's t_k + H). Before the
+    oldest entry's start the vehicle is taken as unforced (no thrust history yet: a = -k v).
+    Returns the inputs unchanged when ``horizon_ms`` <= 0.
+    """
+    if horizon_ms <= 0.0:
+        return pos, vel
+    px, py, pz = pos
+    vx, vy, vz = vel
+    kx, ky, kz = k_over_m
+    end = t_ms + horizon_ms
+    # the entry active at t_ms: the last one with t_k + H <= t_ms
+    i = len(history)
+    while i > 0 and history[i - 1][0] + horizon_ms > t_ms:
+        i -= 1
+    if i > 0:
+        _, ax, ay, az = history[i - 1]
+    else:
+        ax = ay = az = 0.0
+    t = t_ms
+    while t < end:
+        t_next = history[i][0] + horizon_ms if i < len(history) else end
+        if t_next > end:
+            t_next = end
+        h = (t_next - t) * 1e-3
+        if h > 0.0:
+            bx, by, bz = ax - kx * vx, ay - ky * vy, az - kz * vz
+            px += h * (vx + 0.5 * h * bx)
+            py += h * (vy + 0.5 * h * by)
+            pz += h * (vz + 0.5 * h * bz)
+            vx += h * bx
+            vy += h * by
+            vz += h * bz
+        t = t_next
+        if i < len(history):
+            _, ax, ay, az = history[i]
+            i += 1
+    return (px, py, pz), (vx, vy, vz)
