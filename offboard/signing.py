@@ -23,9 +23,8 @@ from __future__ import annotations
 from typing import Optional
 
 from . import px4_modes
-from .transport.codec import MavCodec
+from .transport.codec import SIGNING_EPOCH_US, MavCodec
 
-_SIGNING_EPOCH_US = 1420070400 * 1_000_000
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 
@@ -155,7 +154,7 @@ class SigningInstaller:
 
     def _send_setup(self, now: float) -> None:
         now_us = self.now_us0 + int(round((now - self._t0) * 1e6))
-        ts = max(0, (now_us - _SIGNING_EPOCH_US) // 10)
+        ts = max(0, (now_us - SIGNING_EPOCH_US) // 10)
         self._out.append(self.codec.encode(self.codec.mav.setup_signing_encode(
             self.target_system, 1, self.key, ts)))
         self.sent_setup += 1

@@ -28,7 +28,7 @@ from typing import Callable, Iterable
 from pymavlink.dialects.v20 import common as mavlink2
 
 from offboard.control import AttitudeThrustCmd
-from offboard.transport.codec import MavCodec
+from offboard.transport.codec import SIGNING_EPOCH_US, MavCodec
 
 from . import wire
 from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot,
@@ -224,7 +224,8 @@ class SitlServer:
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
         self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
                          "commands": 0, "unsupported_commands": 0, "param_sets": 0,
-                         "statustexts": 0, "pings_answered": 0, "timesync_answered": 0, "ftp_nak": 0}
+                         "statustexts": 0, "pings_answered": 0, "timesync_answered": 0, "ftp_nak": 0,
+                         "signing_installed": 0, "signing_refused_armed": 0}
         self.refused_reasons: dict[str, int] = {}
         self.ignored_by_id: dict[int, int] = {}
         self.pos_sample_ms: int | None = None     # set when the offboard link published a position
@@ -237,6 +238,28 @@ class SitlServer:
         self._next_due = 0
         self._ev_sent = 0
         self._att_target_mask = 0b111
+
+    def _setup_signing(self, m) -> None:
+        """PX4: SETUP_SIGNING addressed to us installs the key for every link (PX4 keeps one
+        key for all its MAVLink instances, persisted; here for the process's life), with the
+        message's initial_timestamp; refused, silently, while armed. An all-zero key turns
+        signing off. Whether unsigned frames are then refused stays as started
+        (--require-signing, PX4's MAV_SIGN_CFG)."""
+        if not self._for_me(m.target_system, m.target_component):
+            self.counters["foreign_target"] += 1
+            return
+        if self.ap.armed:
+            self.counters["signing_refused_armed"] += 1
+            return
+        key = bytes(m.secret_key)
+        for link in self.links.values():
+            codec = link.codec
+            if not any(key):
+                codec.clear_signing()
+                continue
+            codec.setup_signing(key, now_us=SIGNING_EPOCH_US + 10 * int(m.initial_timestamp),
+                                require_signing=codec.require_signing)
+        self.counters["signing_installed"] += 1
 
     # ------------------------------------------------------------------ time
     @property
@@ -547,6 +570,8 @@ class SitlServer:
                 self.counters["pings_answered"] += 1
                 self._send(link, link.codec.mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(),
                                                             m.get_srcComponent()))
+        elif mid == M.MAVLINK_MSG_ID_SETUP_SIGNING:
+            self._setup_signing(m)
         elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
             if m.tc1 == 0:
                 self.counters["timesync_answered"] += 1
@@ -798,7 +823,8 @@ _HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG,
                       M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                       M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_PING,
                       M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
-                      M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL})
+                      M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL,
+                      M.MAVLINK_MSG_ID_SETUP_SIGNING})
 
 
 def _pid(raw) -> str:

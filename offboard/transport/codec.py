@@ -30,7 +30,7 @@ PX4_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS,
                              mavlink2.MAVLINK_MSG_ID_COLLISION})
 
 # MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
-_SIGNING_EPOCH_US = 1420070400 * 1_000_000
+SIGNING_EPOCH_US = 1420070400 * 1_000_000   # 2015-01-01, MAVLink signing's epoch
 
 
 def signing_key_from_passphrase(passphrase: str) -> bytes:
@@ -102,10 +102,17 @@ class MavCodec:
         s.secret_key = bytes(key)
         s.sign_outgoing = sign_outgoing
         s.link_id = link_id
-        s.timestamp = max(0, (int(now_us) - _SIGNING_EPOCH_US) // 10)
+        s.timestamp = max(0, (int(now_us) - SIGNING_EPOCH_US) // 10)
         self.require_signing = require_signing
         self._allow_unsigned = frozenset(allow_unsigned_ids)
         s.allow_unsigned_callback = self._allow_unsigned_cb
+
+    def clear_signing(self) -> None:
+        """Signing off (PX4, on SETUP_SIGNING with an all-zero key): nothing signed or required."""
+        s = self.mav.signing
+        s.secret_key = None
+        s.sign_outgoing = False
+        self.require_signing = False
 
     def _allow_unsigned_cb(self, mav, msg_id: int) -> bool:
         return (not self.require_signing) or msg_id in self._allow_unsigned
