@@ -734,14 +734,18 @@ class DaemonCore:
 
     def _step_law(self, ref, tb, now, pos, vel, dt, adapt: bool, ref_at) -> None:
         """One law step on the sample at ``tb``; ``ref`` is the reference at ``tb`` (traced),
-        ``ref_at(t_ms)`` the reference at any vehicle time. With delay compensation (in the
-        air, once TIMESYNC measured the delay H) the law sees the state predicted at tb + H,
-        when its setpoint will act, and the reference at tb + H."""
+        ``ref_at(t_ms)`` the reference at any vehicle time. With delay compensation (once
+        TIMESYNC measured the delay H) the law sees the state predicted at tb + H, when its
+        setpoint will act, never below the take-off point (the ground holds the vehicle up),
+        and the reference at tb + H."""
         if not self.airborne:            # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
         h = self.delay_ms
-        if h > 0.0 and self.airborne and self.d.delay_compensation:
+        if h > 0.0 and self.d.delay_compensation and self.origin_enu is not None:
             p, v = predict(pos, vel, tb, h, self._accels, self._k_over_m)
+            z0 = self.origin_enu[2]
+            if p[2] < z0:
+                p, v = (p[0], p[1], z0), (v[0], v[1], v[2] if v[2] > 0.0 else 0.0)
             meas, law_ref = (p, v, self.att_euler[2]), ref_at(tb + h)
         else:
             meas, law_ref = (pos, vel, self.att_euler[2]), ref
