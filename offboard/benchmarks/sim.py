@@ -81,10 +81,24 @@ def bench_config(path, controller: str, repeat: int) -> dict:
                 plant_us=plant_us, att_us=att_us, pos_us=pos_us)
 
 
+def host_reference_s(n: int = 2_000_000, repeat: int = 3) -> float:
+    """Seconds for a fixed pure-Python loop (best of ``repeat``): how fast this interpreter on
+    this host is right now, so that wall times measured on different days can be compared."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        s = 0
+        for i in range(n):
+            s += i
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def run(args) -> int:
     from ..config import default_config_path
     paths = (args.configs.split(",") if args.configs else
              [default_config_path("paper.yaml"), default_config_path("flight.yaml")])
+    print(f"host reference: 2M-iteration Python loop {host_reference_s():.3f} s (best of 3)")
     for path in paths:
         r = bench_config(path, args.controller, max(1, args.repeat))
         w = r["walls"]

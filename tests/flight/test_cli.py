@@ -1,4 +1,5 @@
 """offboard sim / compare / bench sim from the command line."""
+import re
 import json
 import subprocess
 import sys
@@ -64,6 +65,7 @@ def test_bench_sim_prints_figures(capsys):
     out = capsys.readouterr().out
     assert rc == 0
     assert "real-time factor" in out and "per call: plant RK4" in out and "position law" in out
+    assert re.search(r"host reference: 2M-iteration Python loop \d+\.\d+ s", out)
 
 
 def _commands():
