@@ -180,3 +180,22 @@ def test_daemon_core_with_a_key_ignores_unsigned_and_wrong_key_autopilots():
     assert core.codec.counters.unsigned_rejected == 3 and core.codec.counters.bad_signature == 3
     core.on_datagram(hb(right), 1.0)
     assert core.session.heartbeats == 1 and core.phase is Phase.WAIT_TELEMETRY
+
+
+def test_setup_signing_installs_the_key_on_a_running_sitl(tmp_path):
+    """`offboard setup-signing` against plant-sitl started without a key: the SITL takes the
+    key from SETUP_SIGNING and signs from then on, which the command confirms (exit 0)."""
+    ports = tuple(free_udp_port() for _ in range(4))
+    cmd = sitl_command(REPO / "configs" / "flight.yaml", [], ports, tmp_path / "sitl", speed=1.0)
+    sitl = DemoSitl(cmd, tmp_path / "sitl.log")
+    sitl.start()
+    try:
+        r = subprocess.run([sys.executable, "-m", "offboard.cli", "setup-signing", "--connect",
+                            f"udpin:127.0.0.1:{ports[1]}", "--signing-key", str(keyfile(tmp_path))],
+                           capture_output=True, text=True, timeout=60, cwd=REPO)
+    finally:
+        sitl.stop()
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "signs with the key" in r.stdout
+    sm = json.loads((tmp_path / "sitl" / "sitl_metrics.json").read_text())
+    assert sm["counters"]["signing_installed"] >= 1, sm["counters"]
