@@ -749,6 +749,11 @@ class DaemonCore:
             meas, law_ref = (p, v, self.att_euler[2]), ref_at(tb + h)
         else:
             meas, law_ref = (pos, vel, self.att_euler[2]), ref
+        if not self.airborne:
+            # hold the heading on the ground, as PX4 does for a landed vehicle: friction holds
+            # the yaw, and a yaw demand the vehicle cannot follow winds up the attitude law
+            # until the rotors saturate, which caps the thrust at lift-off
+            law_ref = law_ref._replace(yaw_rad=self.att_euler[2], yaw_rate_rad_s=0.0)
         cmd, self.law_state, diag = self.law.step(self.law_state, meas, law_ref, dt, adapt=adapt)
         self.last_ref = ref
         if self.d.delay_compensation:

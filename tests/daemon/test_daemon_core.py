@@ -335,3 +335,18 @@ def test_timesync_replies_that_are_not_ours_are_rejected():
     core._ts_pending.append(6_000_000)
     core.on_datagram(bytes(mav.timesync_encode(6_000_000 + 12_000_000, 6_000_000).pack(mav)), 0.2)
     assert core.timesync_replies == 1 and core.delay_ms == pytest.approx(12.0)
+
+
+def test_heading_held_on_the_ground_then_turned_in_the_air(flown):
+    """The trajectory's yaw (0, east) differs from the vehicle's heading (north, pi/2 in ENU):
+    on the ground the commanded yaw is the heading itself (friction holds a landed vehicle's
+    yaw), in the air it turns to the reference."""
+    core, _ = flown
+    tr = trace_array(core)
+    ph, adapt, yaw, cmd_yaw = (col(tr, k) for k in ("phase", "adapt", "yaw_rad", "cmd_yaw_rad"))
+    takeoff = ph == PHASE_CODES[Phase.TAKEOFF]
+    ground, air = takeoff & (adapt == 0), takeoff & (adapt == 1)
+    assert ground.sum() > 10 and air.sum() > 10
+    assert np.array_equal(cmd_yaw[ground], yaw[ground])
+    assert np.allclose(yaw[ground], math.pi / 2, atol=1e-6)
+    assert abs(math.remainder(cmd_yaw[air][-1], 2 * math.pi)) < 0.02

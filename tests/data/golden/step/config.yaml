@@ -156,7 +156,7 @@ sitl:
     delay_s: 0.0
 safety: {max_altitude_m: 30.0, geofence_radius_m: 20.0, breach_action: land, signal_action: land}
 daemon:
-  connect: udpin:127.0.0.1:51456
+  connect: udpin:127.0.0.1:37477
   source_system: 1
   source_component: 191
   target_system: 0
