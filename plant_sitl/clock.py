@@ -4,6 +4,8 @@ run at ``--speed K`` or in lockstep behaves as at real time, only faster or slow
 
 from __future__ import annotations
 
+import math
+
 
 class SimClock:
     """Simulation time since boot, advanced one plant step at a time."""
@@ -35,6 +37,18 @@ class SimClock:
     @property
     def time_boot_ms(self) -> int:
         return self.t_us // 1000
+
+    def first_step_at_or_after_us(self, t_us) -> float:
+        """The smallest step count k >= the current one at which ``t_us`` has been reached
+        (math.inf for t_us = inf), so a caller can compare step counts instead of times."""
+        if t_us == math.inf:
+            return math.inf
+        if self._exact:
+            return max(self.k, -(-int(t_us) // self.dt_us))
+        k = max(self.k, int(t_us * self.rate_hz / 1e6) - 1)
+        while int(round(k * 1e6 / self.rate_hz)) < t_us:
+            k += 1
+        return k
 
     def now(self) -> float:
         """Clock protocol (offboard.transport.clock): simulation seconds."""

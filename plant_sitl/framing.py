@@ -8,15 +8,18 @@ accumulator. Signed links fall back to the codec (pymavlink signs the frame).
 
 from __future__ import annotations
 
+import inspect
 import struct
 
 try:                                    # pymavlink uses the same library when it is installed
     from fastcrc.crc16 import mcrf4xx as _crc16
 except ImportError:                     # pragma: no cover - depends on the environment
     _crc16 = None
+from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.generator.mavcrc import x25crc
 
-_HDR = struct.Struct("<BBBBBBBHB")
+_HDR = struct.Struct("<BBBBBBHB")     # header after the 0xFD start byte
+_CRC = struct.Struct("<H")
 
 
 def _crc(data: bytes) -> int:
@@ -25,10 +28,40 @@ def _crc(data: bytes) -> int:
     return x25crc(data).crc
 
 
+def _defaults(cls) -> tuple:
+    """The defaults pymavlink's ``xxx_encode`` gives its trailing (extension) arguments."""
+    enc = getattr(mavlink2.MAVLink, cls.msgname.lower() + "_encode", None)
+    if enc is None:
+        return ()
+    params = list(inspect.signature(enc).parameters.values())[1:]
+    return tuple(p.default for p in params if p.default is not inspect.Parameter.empty)
+
+
+def _compile_values_packer(cls):
+    """``f(values) -> payload``: the fields given in declaration order (pymavlink's
+    ``xxx_encode`` argument order; trailing extension fields may be left out and take
+    pymavlink's defaults), packed in wire order with the message's own struct, arrays
+    flattened; generated once per message class, so no per-frame loop over the fields."""
+    n = len(cls.fieldnames)
+    defaults = _defaults(cls)
+    idx = {name: i for i, name in enumerate(cls.fieldnames)}
+    items = []
+    for name, alen in zip(cls.ordered_fieldnames, cls.array_lengths):
+        t = cls.fieldtypes[idx[name]]
+        items.append(f"*v[{idx[name]}]" if alen and t != "char" else f"v[{idx[name]}]")
+    ns = {"pack": cls.unpacker.pack, "defaults": defaults, "n": n}
+    exec("def packer(v):\n"                                    # noqa: S102 (own text)
+         "    if len(v) < n:\n"
+         "        v = tuple(v) + defaults[len(defaults) - (n - len(v)):]\n"
+         f"    return pack({', '.join(items)})\n", ns)
+    return ns["packer"]
+
+
 class FastEncoder:
     def __init__(self, codec):
         self.codec = codec
         self._plans: dict[type, tuple] = {}
+        self._vplans: dict[type, tuple] = {}
 
     def _plan(self, cls):
         plan = self._plans.get(cls)
@@ -41,44 +74,33 @@ class FastEncoder:
         return plan
 
     def _plan_values(self, cls):
-        key = (cls, "values")
-        plan = self._plans.get(key)
-        if plan is None:
-            chars = {f for f, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char"}
-            idx = {name: i for i, name in enumerate(cls.fieldnames)}
-            order = tuple((idx[name], 0 if name in chars else n)
-                          for name, n in zip(cls.ordered_fieldnames, cls.array_lengths))
-            plan = (cls.id, bytes((cls.crc_extra,)), cls.unpacker.pack, order)
-            self._plans[key] = plan
+        plan = (cls.id, bytes((cls.crc_extra,)), _compile_values_packer(cls))
+        self._vplans[cls] = plan
         return plan
 
     def encode_values(self, cls, values) -> bytes:
         """Encode a message of class ``cls`` from its field values in declaration order (the
-        order of pymavlink's ``xxx_encode`` arguments, every field given), without building a
-        pymavlink message object."""
+        order of pymavlink's ``xxx_encode`` arguments; omitted trailing extension fields take
+        its defaults), without building a pymavlink message object."""
         codec = self.codec
         if codec.mav.signing.sign_outgoing:
             return codec.encode(cls(*values))
-        msgid, extra, pack, order = self._plan_values(cls)
-        vals = []
-        for i, n in order:
-            v = values[i]
-            if n:
-                vals.extend(v)
-            else:
-                vals.append(v)
-        return self._frame(msgid, extra, pack(*vals))
+        plan = self._vplans.get(cls)
+        if plan is None:
+            plan = self._plan_values(cls)
+        msgid, extra, packer = plan
+        return self._frame(msgid, extra, packer(values))
 
     def _frame(self, msgid, extra, payload) -> bytes:
         codec = self.codec
         mav = codec.mav
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
-        body = _HDR.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                         msgid & 0xFFFF, msgid >> 16)[1:] + payload[:plen]
-        frame = b"\xfd" + body + struct.pack("<H", _crc(body + extra))
-        mav.seq = (mav.seq + 1) % 256
+        # MAVLink 2 drops the payload's trailing zero bytes (keeping at least one)
+        payload = payload.rstrip(b"\0") or payload[:1]
+        seq = mav.seq
+        body = _HDR.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent,
+                         msgid & 0xFFFF, msgid >> 16) + payload
+        frame = b"\xfd" + body + _CRC.pack(_crc(body + extra))
+        mav.seq = (seq + 1) % 256
         c = codec.counters
         c.sent_frames += 1
         c.sent_bytes += len(frame)

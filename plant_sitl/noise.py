@@ -28,7 +28,8 @@ class Sample(NamedTuple):
 def truth_sample(vehicle) -> Sample:
     x = vehicle.x
     q_enu_flu = wire.q_enu_flu_from_euler(x[6], x[7], x[8])
-    q = wire.q_ned_frd_from_euler_enu(x[6], x[7], x[8])
+    # wire.q_ned_frd_from_euler_enu(x[6], x[7], x[8]), from the quaternion just computed
+    q = wire.qcanon(wire.qmul(wire.qmul(wire.Q_NED_ENU, q_enu_flu), wire.Q_FLU_FRD))
     w_flu = wire.body_rates_flu_from_euler_rates((x[6], x[7], x[8]), (x[9], x[10], x[11]))
     a = vehicle.acc_enu
     g = vehicle.P.gravity_m_s2
@@ -48,6 +49,10 @@ class TelemetryModel:
         self._hist: deque = deque(maxlen=self.delay_steps + 1)
         self._vehicle = None
         self._rng = random.Random(cfg.seed)
+
+    def attach(self, vehicle) -> None:
+        """The vehicle whose truth is reported (``record`` is only needed with a delay)."""
+        self._vehicle = vehicle
 
     def record(self, k: int, vehicle) -> None:
         self._vehicle = vehicle

@@ -69,6 +69,7 @@ class SitlRunner:
                       "sent_datagrams": 0, "send_errors": 0}
         self.timeout_sim_s: list[float] = []     # simulation times of lockstep timeouts
         self._want_ms: int | None = None
+        self._polled = False                     # free-running: sockets read at wake-ups
         self._sp_event: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
         self.wall_start = 0.0
@@ -83,7 +84,8 @@ class SitlRunner:
     def _on_datagram(self, link: str):
         def cb(data: bytes, addr, t: float) -> None:
             self.server.receive(link, data)
-            self._flush()
+            if not self._polled:
+                self._flush()
             if self._want_ms is not None and self.server.ap.last_sp_stamp_ms >= self._want_ms:
                 self._sp_event.set()
         return cb
@@ -127,6 +129,16 @@ class SitlRunner:
         if ready is not None:
             ready(self.ready_line())
         srv = self.server
+        # Free-running, the simulation clock only moves in the wake-ups' batches, so a datagram
+        # handled at the next wake-up (before its batch) is handled at the same simulation
+        # time as one handled the moment it arrives: the event loop stops reading the sockets
+        # and each wake-up reads what queued (one wake-up per grid tick, not one more per
+        # datagram). Lockstep waits for setpoints, so it keeps the event loop's reading.
+        self._polled = not self.lockstep
+        eps = list(self.endpoints.values())
+        if self._polled:
+            for ep in eps:
+                ep.pause_reading()
         self.wall_start = loop.time()
         self.cpu_start = time.process_time()
         wall0, sim0 = self.wall_start, srv.t_s
@@ -136,6 +148,9 @@ class SitlRunner:
                 if until_sim_s is not None and srv.t_s >= until_sim_s:
                     break
                 self.stats["wakeups"] += 1
+                if self._polled:
+                    for ep in eps:
+                        ep.poll()
                 now = loop.time()
                 target = sim0 + (now - wall0) * self.speed
                 locked = False

@@ -235,6 +235,11 @@ class SitlServer:
         self._snap_k = -1
         self._snap = None
         self._next_due = 0
+        self._due_k = 0                      # the step count at which _next_due is reached
+        self._ap_dt = self.ap_every * self.clock.dt_s
+        # the telemetry model keeps a history only with a reporting delay
+        self.telemetry.attach(self.vehicle)
+        self._record = self.telemetry.record if self.telemetry.delay_steps else None
         self._ev_sent = 0
         self._att_target_mask = 0b111
 
@@ -272,16 +277,19 @@ class SitlServer:
     # ------------------------------------------------------------------ stepping
     def step(self) -> None:
         """One plant step; then whatever falls due at the new simulation time."""
-        k = self.clock.k
+        clock = self.clock
+        k = clock.k
         if k % self.ap_every == 0:
-            self.ap.tick(self.clock.t_s, self.ap_every * self.clock.dt_s)
+            self.ap.tick(k * clock.dt_s, self._ap_dt)        # k * dt_s is clock.t_s
         self.vehicle.step()
-        self.clock.advance()
-        self.telemetry.record(self.clock.k, self.vehicle)
+        k += 1
+        clock.k = k                                           # clock.advance()
+        if self._record is not None:
+            self._record(k, self.vehicle)
         self.pos_sample_ms = None
         if len(self.ap.events) > self._ev_sent:
             self._flush_events()
-        if self.clock.t_us >= self._next_due:
+        if k >= self._due_k:                                  # clock.t_us >= self._next_due
             self._emit_streams()
 
     def run_steps(self, n: int) -> None:
@@ -321,10 +329,12 @@ class SitlServer:
                 if t_next < nxt:
                     nxt = t_next
         self._next_due = nxt
+        self._due_k = self.clock.first_step_at_or_after_us(nxt)
 
     def _reschedule(self) -> None:
         self._next_due = min((t for link in self.links.values() for t in link.next_us.values()),
                              default=math.inf)
+        self._due_k = self.clock.first_step_at_or_after_us(self._next_due)
 
     # ------------------------------------------------------------------ telemetry
     def snapshot(self):
@@ -353,19 +363,20 @@ class SitlServer:
         ap = self.ap
         if mid == HEARTBEAT:
             mode = ap.nav_state
-            return mav.heartbeat_encode(2, 12, wire.base_mode_of(mode, ap.armed, ap.sp is not None),
-                                        wire.custom_mode_of(mode), ap.system_status(self.t_s), 3)
+            return (M.MAVLink_heartbeat_message,
+                    (2, 12, wire.base_mode_of(mode, ap.armed, ap.sp is not None),
+                     wire.custom_mode_of(mode), ap.system_status(self.t_s), 3))
         if mid == SYS_STATUS:
             health = _SENSORS | (_PREARM if ap.arming_check(self.t_s) is None else 0)
-            return mav.sys_status_encode(_SENSORS | _PREARM, _SENSORS | _PREARM, health, 150,
-                                         16200, -1, 100, 0, 0, 0, 0, 0, 0)
+            return (M.MAVLink_sys_status_message, (_SENSORS | _PREARM, _SENSORS | _PREARM, health,
+                                                   150, 16200, -1, 100, 0, 0, 0, 0, 0, 0))
         if mid == SYSTEM_TIME:
-            return mav.system_time_encode(self.unix_epoch_us + us, ms)
+            return (M.MAVLink_system_time_message, (self.unix_epoch_us + us, ms))
         if mid == PING:
             self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
-            return mav.ping_encode(us, self._ping_seq, 0, 0)
+            return (M.MAVLink_ping_message, (us, self._ping_seq, 0, 0))
         if mid == TIMESYNC:
-            return mav.timesync_encode(0, us * 1000)
+            return (M.MAVLink_timesync_message, (0, us * 1000))
         if mid == BATTERY_STATUS:
             return mav.battery_status_encode(0, 1, 3, 2500, [4050, 4050, 4050, 4050] + [65535] * 6,
                                              -1, -1, -1, 100)
@@ -375,23 +386,23 @@ class SitlServer:
                                             int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
         if mid == EXTENDED_SYS_STATE:
-            return mav.extended_sys_state_encode(0, ap.landed_state())
+            return (M.MAVLink_extended_sys_state_message, (0, ap.landed_state()))
         if mid == ATTITUDE_TARGET:
             c = self.vehicle.att_cmd
             q = wire.q_ned_frd_from_euler_enu(c.roll_rad, c.pitch_rad, c.yaw_rad)
             thr = wire.norm_from_thrust_n(c.thrust_n, self.cfg.plant)
-            return mav.attitude_target_encode(ms, 0b111 if True else 0, q, 0.0, 0.0,
-                                              -c.yaw_rate_rad_s, thr)
+            return (M.MAVLink_attitude_target_message,
+                    (ms, 0b111, q, 0.0, 0.0, -c.yaw_rate_rad_s, thr))
         if mid == POSITION_TARGET_LOCAL_NED:
             r = self.vehicle.pos_ref
             if self.vehicle.source == "position" and r is not None:
                 p = wire.ned_from_enu(r.pos_enu_m)
                 vv = wire.ned_from_enu(r.vel_enu_m_s)
-                return mav.position_target_local_ned_encode(
-                    ms, 1, 0b0000_1001_1100_0000, p[0], p[1], p[2], vv[0], vv[1], vv[2],
-                    NAN, NAN, NAN, wire.yaw_ned_from_yaw_enu(r.yaw_rad), NAN)
-            return mav.position_target_local_ned_encode(ms, 1, 0x0DFF, NAN, NAN, NAN, NAN, NAN,
-                                                        NAN, NAN, NAN, NAN, NAN, NAN)
+                return (M.MAVLink_position_target_local_ned_message,
+                        (ms, 1, 0b0000_1001_1100_0000, p[0], p[1], p[2], vv[0], vv[1], vv[2],
+                         NAN, NAN, NAN, wire.yaw_ned_from_yaw_enu(r.yaw_rad), NAN))
+            return (M.MAVLink_position_target_local_ned_message,
+                    (ms, 1, 0x0DFF, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN))
         s = self.snapshot()
         if mid == ATTITUDE:
             r, p, y = s.euler_ned
@@ -416,9 +427,10 @@ class SitlServer:
             v = s.vel_ned
             hdg = int(round(math.degrees(s.euler_ned[2]))) % 360
             thr = wire.norm_from_thrust_n(self.vehicle.u[0], self.cfg.plant)
-            return mav.vfr_hud_encode(math.hypot(v[0], v[1]), math.hypot(v[0], v[1]), hdg,
-                                      int(round(100 * max(0.0, min(1.0, thr)))),
-                                      self.cfg.sitl.home.alt_m - s.pos_ned[2], -v[2])
+            return (M.MAVLink_vfr_hud_message,
+                    (math.hypot(v[0], v[1]), math.hypot(v[0], v[1]), hdg,
+                     int(round(100 * max(0.0, min(1.0, thr)))),
+                     self.cfg.sitl.home.alt_m - s.pos_ned[2], -v[2]))
         if mid == HIGHRES_IMU:
             a, w = s.acc_frd, s.rates_frd
             mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
@@ -430,7 +442,7 @@ class SitlServer:
         if mid == ALTITUDE:
             up = -s.pos_ned[2]
             amsl = self.cfg.sitl.home.alt_m + up
-            return mav.altitude_encode(us, amsl, amsl, up, up, NAN, up)
+            return (M.MAVLink_altitude_message, (us, amsl, amsl, up, up, NAN, up))
         if mid == ODOMETRY:
             q = s.q_ned_frd
             vb = wire.qrot(wire.qconj(q), s.vel_ned)

@@ -27,6 +27,11 @@ from .dynamics import Rk4Plant, ground_contact, mix, plant_params, tilt_rad
 
 POSITION_RATE_HZ = 100.0
 OFF, ATTITUDE, POSITION = "off", "attitude", "position"
+_U_OFF = (0.0, 0.0, 0.0, 0.0, 0.0)
+_ZERO3 = (0.0, 0.0, 0.0)
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_cos = math.cos
 
 
 @dataclass
@@ -61,7 +66,9 @@ class VehicleSim:
         self.cfg = cfg
         hz = cfg.sim.plant_rate_hz
         self.dt = 1.0 / hz
+        self._inv_dt = 1.0 / self.dt
         self.P = plant_params(cfg.plant)
+        self._mix = mix
         self._plant_step = Rk4Plant(self.P, self.dt).step
         self.controller = controller
         self.att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
@@ -125,11 +132,18 @@ class VehicleSim:
     def step(self) -> None:
         x = self.x
         st = self.stats
-        if self.source == OFF:
-            self.u = (0.0, 0.0, 0.0, 0.0, 0.0)
+        source = self.source
+        if source == OFF:
+            self.u = _U_OFF
             self._att_cnt = 0
+            if self.on_ground and x[2] == 0.0 and x[3] == 0.0 and x[4] == 0.0 and x[5] == 0.0:
+                # at rest on the ground with the motors off: nothing moves (ground friction
+                # holds it against the disturbance), so the integrator is skipped
+                self.acc_enu = _ZERO3
+                self.k += 1
+                return
         else:
-            if self.source == POSITION and self.pos_ref is not None:
+            if source == POSITION and self.pos_ref is not None:
                 if self._pos_cnt == 0:
                     self._pos_cnt = self.pos_every
                     cmd, self.pstate, _ = self.pos_law.step(
@@ -141,40 +155,50 @@ class VehicleSim:
                 cmd = self.att_cmd
                 tau, self.astate, _ = self.att_law.step(self.astate, (x[6:9], x[9:12]), cmd,
                                                         self.dt_att)
-                self.u, self.rotor_sat = mix(self.P, cmd.thrust_n, tau[0], tau[1], tau[2])
+                tau0, tau1, tau2 = tau
+                self.u, sat = self._mix(self.P, cmd[3], tau0, tau1, tau2)
+                self.rotor_sat = sat
                 t0, t1, t2 = self.torque
-                st.torque_tv_nm += abs(tau[0] - t0) + abs(tau[1] - t1) + abs(tau[2] - t2)
+                st.torque_tv_nm += abs(tau0 - t0) + abs(tau1 - t1) + abs(tau2 - t2)
                 self.torque = tau
                 st.att_steps += 1
-                if self.rotor_sat:
+                if sat:
                     st.rotor_sat_steps += 1
                 if not self.on_ground:
-                    e0 = x[6] - cmd.roll_rad
-                    e1 = x[7] - cmd.pitch_rad
-                    e2 = (x[8] - cmd.yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
+                    e0 = x[6] - cmd[0]
+                    e1 = x[7] - cmd[1]
+                    e2 = (x[8] - cmd[2] + _PI) % _TWO_PI - _PI
                     e2s = e0 * e0 + e1 * e1 + e2 * e2
                     st.att_err_sq_sum += e2s
                     if e2s > st.att_err_max_rad ** 2:
                         st.att_err_max_rad = math.sqrt(e2s)
             self._att_cnt -= 1
-        if self.source == OFF and self.on_ground and x[2] == 0.0 and not any(x[3:6]):
-            # at rest on the ground with the motors off: nothing moves (ground friction holds
-            # it against the disturbance), so the integrator is skipped
-            self.acc_enu = (0.0, 0.0, 0.0)
-            self.k += 1
-            return
-        d = self._disturbance(self.k)
+        k = self.k
+        dist = self.dist
+        if not dist._active:
+            d = dist._zero
+        else:
+            i = k - self._dk0
+            tab = self._dtab
+            if tab is not None and 0 <= i < len(tab) and dist.gusts is None:
+                d = tab[i]
+            else:
+                d = self._disturbance(k)
         xn = self._plant_step(x, self.u, d)
-        xn, self.on_ground = ground_contact(xn)
-        inv = 1.0 / self.dt
+        if xn[2] > 0.0 or (xn[2] == 0.0 and xn[5] > 0.0):      # ground_contact, inlined
+            on_ground = False
+        else:
+            xn, on_ground = ground_contact(xn)
+        self.on_ground = on_ground
+        inv = self._inv_dt
         self.acc_enu = ((xn[3] - x[3]) * inv, (xn[4] - x[4]) * inv, (xn[5] - x[5]) * inv)
         self.x = xn
-        self.k += 1
-        if not self.on_ground:
+        self.k = k + 1
+        if not on_ground:
             st.airborne_s += self.dt
             if xn[2] > st.max_altitude_m:
                 st.max_altitude_m = xn[2]
-            c = math.cos(xn[6]) * math.cos(xn[7])
+            c = _cos(xn[6]) * _cos(xn[7])
             if c < self._cos_tilt_min:
                 self._cos_tilt_min = c
                 st.tilt_max_rad = tilt_rad(xn[6], xn[7])
