@@ -94,6 +94,7 @@ _BROADCAST_OK = {CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_PROTOCOL_VERSIO
 _EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
 _EARTH_RADIUS_M = 6371000.0
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
+STATUSTEXT_MAX_CHARS = 126      # PX4's mavlink_log.text is char[127], NUL-terminated
 _NAN21 = (float("nan"),) * 21
 
 
@@ -119,6 +120,7 @@ class Link:
         self.out: list[bytes] = []
         self.peer_ids: tuple[int, int] | None = None
         self.fast = FastEncoder(codec)
+        self.statustext_id = 0                  # PX4's per-link STATUSTEXT id counter
 
     def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
         if interval_us is None:
@@ -262,10 +264,6 @@ class SitlServer:
         if self.packet_log is not None:
             self.packet_log("out", link.name, buf)
 
-    def _send_all(self, msg_factory) -> None:
-        for link in self.links.values():
-            self._send(link, msg_factory(link.codec.mav))
-
     def pop_out(self) -> list[tuple[str, bytes]]:
         out = []
         for link in self.links.values():
@@ -301,10 +299,19 @@ class SitlServer:
             self.step()
 
     def _flush_events(self) -> None:
+        # as PX4 (v1.13+, mavlink/streams/STATUSTEXT.hpp): the log text (char[127] in
+        # PX4's mavlink_log, so at most 126 characters) goes out in 50-character chunks with
+        # the same ``id`` and chunk_seq 0, 1, ...; the id counts every message sent on the link,
+        # from 0; a text that is not a multiple of 50 long ends with its NUL padding
         for ev in self.ap.events[self._ev_sent:]:
-            text = ev.text.encode()[:50]
+            text = ev.text.encode()[:STATUSTEXT_MAX_CHARS]
             self.counters["statustexts"] += 1
-            self._send_all(lambda mav: mav.statustext_encode(ev.severity, text))
+            for link in self.links.values():
+                sid = link.statustext_id
+                link.statustext_id = (sid + 1) & 0xFFFF
+                for seq, i in enumerate(range(0, len(text), 50)):
+                    self._send(link, (M.MAVLink_statustext_message,
+                                      (ev.severity, text[i:i + 50], sid, seq)))
         self._ev_sent = len(self.ap.events)
 
     def _emit_streams(self) -> None:
