@@ -5,6 +5,9 @@ correction: the target is always ``sim0 + speed (wall - wall0)``, never a sum of
 Each wake-up steps the plant up to the target and sends what fell due; a wake-up that finds
 the simulation more than ``OVERRUN_S`` of simulation time behind counts an overrun, and a
 backlog beyond ``REBASE_S`` is dropped (the schedule is rebased; ``rebases`` counts it).
+Free-running, the sockets are read at the wake-ups (before the batch), not by the event loop
+as datagrams arrive: the simulation clock stands still between batches, so a datagram is
+handled at the same simulation time either way, and the SITL wakes once per grid tick only.
 
 Lockstep (``--lockstep``). After publishing the LOCAL_POSITION_NED sample for simulation time
 t on the offboard link, the SITL waits for a valid setpoint stamped with time_boot_ms >= t,
@@ -198,6 +201,9 @@ class SitlRunner:
                 sleep = MAX_SLEEP_S - ((loop.time() - wall0) % MAX_SLEEP_S)
                 await asyncio.sleep(max(MIN_SLEEP_S, sleep))   # stop() is seen within MAX_SLEEP_S
         finally:
+            if self._polled:
+                for ep in eps:              # what queued since the last wake-up is counted
+                    ep.poll()
             self.wall_end = loop.time()
             self.cpu_end = time.process_time()
             self._flush()
