@@ -5,9 +5,6 @@ correction: the target is always ``sim0 + speed (wall - wall0)``, never a sum of
 Each wake-up steps the plant up to the target and sends what fell due; a wake-up that finds
 the simulation more than ``OVERRUN_S`` of simulation time behind counts an overrun, and a
 backlog beyond ``REBASE_S`` is dropped (the schedule is rebased; ``rebases`` counts it).
-Free-running, the sockets are read at the wake-ups (before the batch), not by the event loop
-as datagrams arrive: the simulation clock stands still between batches, so a datagram is
-handled at the same simulation time either way, and the SITL wakes once per grid tick only.
 
 Lockstep (``--lockstep``). After publishing the LOCAL_POSITION_NED sample for simulation time
 t on the offboard link, the SITL waits for a valid setpoint stamped with time_boot_ms >= t,
@@ -72,7 +69,6 @@ class SitlRunner:
                       "sent_datagrams": 0, "send_errors": 0}
         self.timeout_sim_s: list[float] = []     # simulation times of lockstep timeouts
         self._want_ms: int | None = None
-        self._polled = False                     # free-running: sockets read at wake-ups
         self._sp_event: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
         self.wall_start = 0.0
@@ -87,8 +83,7 @@ class SitlRunner:
     def _on_datagram(self, link: str):
         def cb(data: bytes, addr, t: float) -> None:
             self.server.receive(link, data)
-            if not self._polled:
-                self._flush()
+            self._flush()
             if self._want_ms is not None and self.server.ap.last_sp_stamp_ms >= self._want_ms:
                 self._sp_event.set()
         return cb
@@ -132,16 +127,6 @@ class SitlRunner:
         if ready is not None:
             ready(self.ready_line())
         srv = self.server
-        # Free-running, the simulation clock only moves in the wake-ups' batches, so a datagram
-        # handled at the next wake-up (before its batch) is handled at the same simulation
-        # time as one handled the moment it arrives: the event loop stops reading the sockets
-        # and each wake-up reads what queued (one wake-up per grid tick, not one more per
-        # datagram). Lockstep waits for setpoints, so it keeps the event loop's reading.
-        self._polled = not self.lockstep
-        eps = list(self.endpoints.values())
-        if self._polled:
-            for ep in eps:
-                ep.pause_reading()
         self.wall_start = loop.time()
         self.cpu_start = time.process_time()
         wall0, sim0 = self.wall_start, srv.t_s
@@ -151,9 +136,6 @@ class SitlRunner:
                 if until_sim_s is not None and srv.t_s >= until_sim_s:
                     break
                 self.stats["wakeups"] += 1
-                if self._polled:
-                    for ep in eps:
-                        ep.poll()
                 now = loop.time()
                 target = sim0 + (now - wall0) * self.speed
                 locked = False
@@ -201,9 +183,6 @@ class SitlRunner:
                 sleep = MAX_SLEEP_S - ((loop.time() - wall0) % MAX_SLEEP_S)
                 await asyncio.sleep(max(MIN_SLEEP_S, sleep))   # stop() is seen within MAX_SLEEP_S
         finally:
-            if self._polled:
-                for ep in eps:              # what queued since the last wake-up is counted
-                    ep.poll()
             self.wall_end = loop.time()
             self.cpu_end = time.process_time()
             self._flush()

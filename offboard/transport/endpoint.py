@@ -38,7 +38,6 @@ class DatagramEndpoint:
         self.adopt_peer = adopt_peer
         self.peer_adopted = False
         self.transport: asyncio.DatagramTransport | None = None
-        self.sock: socket.socket | None = None
         self.local: Addr | None = None
         self.received = 0
         self.sent = 0
@@ -62,7 +61,6 @@ class DatagramEndpoint:
         sock.setblocking(False)
         transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(ep), sock=sock)
         ep.transport = transport
-        ep.sock = sock
         h, p = sock.getsockname()[:2]
         ep.local = (h, p)
         return ep
@@ -73,37 +71,6 @@ class DatagramEndpoint:
             self.remote = addr
             self.peer_adopted = True
         self.on_datagram(data, addr, self.now())
-
-    # ---- polled reading: an owner that paces itself (the SITL's runner) stops the event loop
-    # from waking it for every datagram and reads what queued at its own wake-ups instead
-    def pause_reading(self) -> None:
-        if self.transport is not None:
-            self.transport.pause_reading()
-
-    def resume_reading(self) -> None:
-        if self.transport is not None:
-            self.transport.resume_reading()
-
-    def poll(self, limit: int = 100_000) -> int:
-        """Hand every datagram queued on the socket (at most ``limit``) to the callback, in
-        arrival order, as the event loop would have; returns how many were read."""
-        sock = self.sock
-        if sock is None or self.transport is None:
-            return 0
-        n = 0
-        recvfrom = sock.recvfrom
-        for _ in range(limit):
-            try:
-                data, addr = recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError as exc:          # as asyncio's error_received
-                self.send_errors += 1
-                self.last_error = exc
-                continue
-            n += 1
-            self._on_datagram(data, (addr[0], addr[1]))
-        return n
 
     def sendto(self, data: bytes, addr: Optional[Addr] = None) -> bool:
         """Send one datagram to ``addr`` (default: the peer). False if there is nowhere to send."""
