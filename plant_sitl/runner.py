@@ -37,6 +37,7 @@ LOCKSTEP_WAIT_S = 0.2
 OVERRUN_S = 0.02
 CATCHUP_S = 0.005
 REBASE_S = 0.5
+GRID_SIM_S = 0.01          # simulation time per wake-up when the SITL keeps up
 MAX_SLEEP_S = 0.01
 MIN_SLEEP_S = 0.001
 
@@ -131,6 +132,7 @@ class SitlRunner:
         self.cpu_start = time.process_time()
         wall0, sim0 = self.wall_start, srv.t_s
         next_status = self.wall_start + self.cfg.sitl.status_every_s
+        grid = min(MAX_SLEEP_S, max(MIN_SLEEP_S, GRID_SIM_S / self.speed))    # wall seconds
         try:
             while not self._stop.is_set():
                 if until_sim_s is not None and srv.t_s >= until_sim_s:
@@ -177,10 +179,12 @@ class SitlRunner:
                 if behind > CATCHUP_S:
                     await asyncio.sleep(0)          # catch up at once (but let I/O in)
                     continue
-                # wake on a fixed wall-clock grid (a wake-up costs about as much as 5 plant
-                # steps here): at most 1/MAX_SLEEP_S wake-ups per second, each stepping the
-                # plant up to the schedule and sending what fell due in simulation time
-                sleep = MAX_SLEEP_S - ((loop.time() - wall0) % MAX_SLEEP_S)
+                # wake on a fixed grid of GRID_SIM_S of simulation time (a wake-up costs about
+                # as much as 5 plant steps here), each stepping the plant up to the schedule and
+                # sending what fell due: at --speed K the same batches of simulation time as at
+                # real time (telemetry leaves, and setpoints take effect, every GRID_SIM_S of
+                # simulation time), K times as many per wall second, down to MIN_SLEEP_S
+                sleep = grid - ((loop.time() - wall0) % grid)
                 await asyncio.sleep(max(MIN_SLEEP_S, sleep))   # stop() is seen within MAX_SLEEP_S
         finally:
             self.wall_end = loop.time()
