@@ -87,7 +87,7 @@ class MavlinkSession:
         self.link_lost = False
         self.duplicate_acks = 0
         self.stray_acks = 0
-        self._chunks: dict[int, list[str]] = {}
+        self._chunks: dict[int, tuple[int, list[str]]] = {}   # id -> (severity, chunks)
 
     # ------------------------------------------------------------------ sending
     def send(self, msg) -> None:
@@ -197,17 +197,26 @@ class MavlinkSession:
                 self._on_ack(m, now, ev)
             return
         if mid == 253:                                 # STATUSTEXT (MAVLink 2 chunks joined)
-            text = _text(m.text)
-            sid = getattr(m, "id", 0) or 0
-            if sid:
-                buf = self._chunks.setdefault(sid, [])
-                buf.append(text)
-                if len(text) >= 50 and len(buf) < 32:
-                    return                             # more chunks follow
-                text = "".join(self._chunks.pop(sid))
-            ev.append(StatusText(now, int(m.severity), text))
+            self._on_statustext(m, now, ev)
             return
         ev.append(Message(now, m))
+
+    def _on_statustext(self, m, now: float, ev: list) -> None:
+        """A full 50-character chunk may be followed by more with the same ``id`` (PX4 numbers
+        its texts per link from 0, so id 0 is chunked too); a shorter chunk ends the text, and
+        so does the next text's first chunk (a text of exactly 50 or 100 characters has no
+        terminating chunk)."""
+        text = _text(m.text)
+        sid = getattr(m, "id", 0) or 0
+        for other in [k for k in self._chunks if k != sid]:
+            sev, parts = self._chunks.pop(other)
+            ev.append(StatusText(now, sev, "".join(parts)))
+        sev, parts = self._chunks.pop(sid, (int(m.severity), []))
+        parts.append(text)
+        if len(text) >= 50 and len(parts) < 32:
+            self._chunks[sid] = (sev, parts)           # more chunks may follow
+            return
+        ev.append(StatusText(now, sev, "".join(parts)))
 
     def _on_heartbeat(self, m, now: float, ev: list) -> None:
         first = self.heartbeats == 0

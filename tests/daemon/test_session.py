@@ -150,6 +150,21 @@ def test_statustext_and_telemetry_events():
     assert isinstance(m, Message) and m.msg.x == 1
 
 
+def test_statustext_chunks_with_id_0_and_without_a_terminating_chunk():
+    s, px4 = session(), Px4Side()
+    s.receive_datagram(px4.hb(), 0.0)
+    st = lambda text, sid, seq, sev=4: s.receive_datagram(  # noqa: E731
+        px4.pack(px4.mav.statustext_encode(sev, text.encode(), sid, seq)), 0.1)
+    long = "x" * 50 + "y" * 50 + "z" * 20            # PX4's first text on a link has id 0
+    assert st(long[:50], 0, 0) == [] and st(long[50:100], 0, 1) == []
+    (t,) = st(long[100:], 0, 2)
+    assert t.text == long
+    exact = "e" * 50                                   # exactly one full chunk: no terminator
+    assert st(exact, 1, 0, sev=6) == []
+    t1, t2 = st("next", 2, 0)                         # the next text ends it
+    assert (t1.text, t1.severity, t2.text) == (exact, 6, "next")
+
+
 def test_offboard_state_machine():
     sm = OffboardStateMachine(prime_s=1.0)
     with pytest.raises(OffboardError, match="IDLE"):
