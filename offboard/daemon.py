@@ -44,10 +44,12 @@ from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, Link
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
 from .link.events import result_name
-from .setpoint import SetpointError, attitude_target_message, encode_attitude_target, idle_attitude_target
+from .link.session import SESSION_MESSAGE_IDS
+from .setpoint import SetpointError, attitude_target_frame, encode_attitude_target, idle_attitude_target
 from .takeoff import descent_duration_s, takeoff_reference, transition_reference
 from .trajectory import make_trajectory, offset
 from .transport.codec import MavCodec
+from .transport.fastframe import AttitudeTargetEncoder
 
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
@@ -57,6 +59,10 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_ATTITUDE_QUATERNION = 31
 MSG_LOCAL_POSITION_NED = 32
 MSG_EXTENDED_SYS_STATE = 245
+# the messages the daemon reads; the codec checks and counts every other frame without
+# building a pymavlink object for it
+DAEMON_MESSAGE_IDS = SESSION_MESSAGE_IDS | {MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED,
+                                            MSG_EXTENDED_SYS_STATE}
 TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
 
 COMMAND_NAMES = {20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 176: "DO_SET_MODE",
@@ -111,6 +117,8 @@ class DaemonCore:
         d = cfg.daemon
         self.d = d
         self.codec = codec or MavCodec(d.source_system, d.source_component)
+        self.codec.decode_ids = DAEMON_MESSAGE_IDS
+        self._sp_encoder = AttitudeTargetEncoder(self.codec)
         self.session = MavlinkSession(self.codec, SessionConfig(
             target_system=d.target_system, target_component=1, link_lost_s=d.link_lost_s))
         self.mav = self.codec.mav
@@ -712,8 +720,8 @@ class DaemonCore:
     def _send_setpoint(self, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) -> None:
         if not self.streaming:
             return
-        tsys = self.session.target_system
-        self.session.send(attitude_target_message(self.mav, sp, tb, tsys, 1))
+        self.session.send_frame(attitude_target_frame(self._sp_encoder, sp, tb,
+                                                      self.session.target_system, 1))
         self.setpoints_sent += 1
         if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
                               OffboardState.ACTIVE):

@@ -188,20 +188,33 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     def rel(t_us: int) -> float:
         return (t_us - t0_us) / 1e6
 
-    sent_at = [0.0]
+    sent_at: list = [None, None]   # the last SET_ATTITUDE_TARGET: handed to sendto, returned
+    pending: list = []     # .tlog records of one handled datagram, written once all is sent
 
     def send_all(datagrams):
         ep = ep_holder.get("ep")
+        fd = ep_holder.get("serial")
         for d in datagrams:
+            t = clock.now()
             if ep is not None:
-                sent_at[0] = clock.now()          # the moment the datagram goes to sendto
-                if ep.sendto(d) and tlog is not None:
-                    tlog.write(clock.wall_us(), d)
-            elif "serial" in ep_holder:
-                sent_at[0] = clock.now()
-                os.write(ep_holder["serial"], d)
-                if tlog is not None:
-                    tlog.write(clock.wall_us(), d)
+                ok = ep.sendto(d)
+            elif fd is not None:
+                os.write(fd, d)
+                ok = True
+            else:
+                continue
+            if d[0] == 0xFD and d[7] == 82 and not (d[8] or d[9]):    # SET_ATTITUDE_TARGET
+                sent_at[0] = t
+                sent_at[1] = clock.now()
+            if ok and tlog is not None:
+                pending.append((clock.wall_us(), d))
+
+    def write_pending():
+        if pending:
+            w = tlog.write
+            for t_us, d in pending:
+                w(t_us, d)
+            pending.clear()
 
     def emit(_t, datagrams):
         send_all(datagrams)
@@ -225,17 +238,20 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         timer[0] = loop.call_later(delay, on_timer)
 
     def handle(data: bytes, t_us: int, recv_mono: float):
+        # the setpoint goes out first; the .tlog records (received, then sent, in that order
+        # and with those stamps) and the statistics after it
         now = rel(t_us)
         if tlog is not None:
-            tlog.write(t_us, data)
+            pending.append((t_us, data))
         fire_due(core, now, emit)
         n0 = core.setpoints_sent
-        out = core.on_datagram(data, now)
-        send_all(out)
-        if core.setpoints_sent != n0:
-            done_at = clock.now()
+        sent_at[0] = None
+        send_all(core.on_datagram(data, now))
+        if tlog is not None:
+            write_pending()
+        if core.setpoints_sent != n0 and sent_at[0] is not None:
             stats.latency_s.append(sent_at[0] - recv_mono)
-            stats.latency_return_s.append(done_at - recv_mono)
+            stats.latency_return_s.append(sent_at[1] - recv_mono)
             stats.sample_recv_s.append(now)
             stats.phase.append(core.trace[-1][2] if core.trace else -1)
             if stats.record_cpu:
@@ -251,12 +267,16 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         timer[0] = None
         now = rel(clock.wall_us())
         fire_due(core, now, emit)          # nothing is due if it fired early
+        if tlog is not None:
+            write_pending()
         after(now)
 
     def on_signal(name):
         now = rel(clock.wall_us())
         fire_due(core, now, emit)
         send_all(core.request_stop(now, name))
+        if tlog is not None:
+            write_pending()
         after(None)
 
     if url.kind == "serial":
@@ -295,9 +315,13 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         t0_us = clock.wall_us()
         stats.time_base_us = t0_us
         send_all(core.start(0.0))
+        if tlog is not None:
+            write_pending()
         after(None)
         return await done
     finally:
+        if tlog is not None:
+            write_pending()               # (what an exception left unwritten)
         ep = ep_holder.get("ep")
         if ep is not None:
             stats.endpoint = {"received": ep.received, "sent": ep.sent, "send_errors": ep.send_errors,

@@ -25,7 +25,7 @@ from . import frames
 from .thrust import ThrustRangeError, newton_to_norm
 
 __all__ = ["SetpointError", "AttitudeTarget", "encode_attitude_target", "check_attitude_target",
-           "attitude_target_message", "idle_attitude_target", "TYPE_MASK_ROLL_RATE_IGNORE",
+           "attitude_target_message", "attitude_target_frame", "idle_attitude_target", "TYPE_MASK_ROLL_RATE_IGNORE",
            "TYPE_MASK_PITCH_RATE_IGNORE", "TYPE_MASK_YAW_RATE_IGNORE"]
 
 TYPE_MASK_ROLL_RATE_IGNORE = 1
@@ -148,12 +148,27 @@ def _check_slow(sp: AttitudeTarget) -> AttitudeTarget:
     return sp
 
 
-def attitude_target_message(mav, sp: AttitudeTarget, time_boot_ms: int, target_system: int,
-                            target_component: int):
-    """The pymavlink SET_ATTITUDE_TARGET message for ``sp`` (checked again here)."""
+def _check_wire(sp: AttitudeTarget, time_boot_ms) -> None:
     check_attitude_target(sp)
     if not isinstance(time_boot_ms, int) or not 0 <= time_boot_ms <= 0xFFFFFFFF:
         raise SetpointError(f"time_boot_ms must be a u32 integer (got {time_boot_ms!r})")
+
+
+def attitude_target_message(mav, sp: AttitudeTarget, time_boot_ms: int, target_system: int,
+                            target_component: int):
+    """The pymavlink SET_ATTITUDE_TARGET message for ``sp`` (checked again here)."""
+    _check_wire(sp, time_boot_ms)
     return mav.set_attitude_target_encode(time_boot_ms, target_system, target_component,
                                           sp.type_mask, list(sp.q_ned_frd), 0.0, 0.0,
                                           sp.body_yaw_rate_frd_rad_s, sp.thrust_norm)
+
+
+def attitude_target_frame(encoder, sp: AttitudeTarget, time_boot_ms: int, target_system: int,
+                          target_component: int) -> bytes:
+    """The SET_ATTITUDE_TARGET frame for ``sp`` (checked again here), from ``encoder`` (an
+    :class:`offboard.transport.fastframe.AttitudeTargetEncoder` on the link's codec): the
+    bytes :func:`attitude_target_message` + ``MavCodec.encode`` give, without building the
+    pymavlink message."""
+    _check_wire(sp, time_boot_ms)
+    return encoder.encode(time_boot_ms, target_system, target_component, sp.type_mask,
+                          sp.q_ned_frd, 0.0, 0.0, sp.body_yaw_rate_frd_rad_s, sp.thrust_norm)

@@ -33,6 +33,7 @@ MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 MAV_RESULT_IN_PROGRESS = 5
+SESSION_MESSAGE_IDS = frozenset({0, 77, 253})   # HEARTBEAT, COMMAND_ACK, STATUSTEXT: read here
 _IN_PROGRESS_EXTRA_S = 3.0     # MAVSDK waits 3 s more after IN_PROGRESS
 
 
@@ -88,6 +89,10 @@ class MavlinkSession:
     def send(self, msg) -> None:
         """Queue one pymavlink message (encoded now, with this link's sequence number)."""
         self._out.append(self.codec.encode(msg))
+
+    def send_frame(self, frame: bytes) -> None:
+        """Queue one frame already encoded on this link's codec (its sequence number taken)."""
+        self._out.append(frame)
 
     def send_command(self, command: int, params, now: float, *, timeout_s: float = 0.5,
                      retries: int = 3, backoff: float = 1.5, verdict_window_s: float = 0.0) -> None:

@@ -2,7 +2,9 @@
 
 Each datagram is parsed on its own (no parser state survives it), so a truncated frame can
 never swallow the next datagram. Inside a datagram, frames are delimited by their length
-field and decoded by pymavlink's ``MAVLink.decode`` (CRC, signature, payload); a candidate
+field and decoded as pymavlink's ``MAVLink.decode`` does (CRC, signature, payload; MAVLink 2
+frames by :class:`offboard.transport.fastframe.FrameDecoder`, which returns the same objects
+with less work, and builds only the message ids in ``decode_ids`` when set); a candidate
 that fails (bad CRC, bad length, cut off) costs one byte and the scan resumes on the next
 byte, so a corrupted length cannot hide a valid frame that follows it.
 
@@ -20,9 +22,11 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import asdict, dataclass, field
-from typing import Iterable
+from typing import Iterable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from .fastframe import SKIPPED, UNKNOWN, FrameDecoder
 
 # Message ids that PX4 accepts unsigned even when signing is required.
 PX4_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS,
@@ -90,6 +94,17 @@ class MavCodec:
         self.counters = LinkCounters()
         self.require_signing = False
         self._allow_unsigned: frozenset[int] = frozenset()
+        self._fast = FrameDecoder(self.mav, dialect=dialect)
+
+    @property
+    def decode_ids(self) -> Optional[frozenset]:
+        """Message ids that :meth:`decode` returns; frames of other ids are checked (CRC,
+        signature) and counted as accepted but not built or returned. None: all."""
+        return self._fast.decode_ids
+
+    @decode_ids.setter
+    def decode_ids(self, ids: Optional[Iterable[int]]) -> None:
+        self._fast.decode_ids = None if ids is None else frozenset(ids)
 
     # ------------------------------------------------------------------ signing
     def setup_signing(self, key: bytes, *, now_us: int, sign_outgoing: bool = True,
@@ -123,6 +138,10 @@ class MavCodec:
         c.bytes += n
         data = bytes(datagram)
         decode = self.mav.decode
+        fast = self._fast.decode
+        ok0 = c.frames_ok
+        by_id = c.by_id
+        signing = self.mav.signing
         out = []
         i = 0
         cut = False
@@ -146,40 +165,37 @@ class MavCodec:
                 c.bytes_discarded += 1
                 i += 1
                 continue
-            frame = bytearray(data[i:i + ln])
-            stream = self._stream_key(frame)
-            if stream is not None:
-                ts_before = self.mav.signing.stream_timestamps.get(stream)
+            stream = None
+            if b == 0xFD and data[i + 2] & 0x01 and signing.secret_key is not None:
+                stream = (data[i + ln - 13], data[i + 5], data[i + 6])   # (link_id, sysid, compid)
+                ts_before = signing.stream_timestamps.get(stream)
             try:
-                m = decode(frame)
+                m = fast(data, i, ln) if b == 0xFD else decode(bytearray(data[i:i + ln]))
             except Exception as exc:            # pymavlink's MAVError (CRC, length, signature)
                 if stream is not None:
                     self._restore_stream(stream, ts_before)
-                self._reject(str(exc), frame)
+                self._reject(str(exc), data[i:i + ln])
                 c.bytes_discarded += 1          # resynchronise on the next byte
                 i += 1
                 continue
-            if m.get_type().startswith("UNKNOWN_"):
+            if m is UNKNOWN or (b != 0xFD and m.get_type().startswith("UNKNOWN_")):
                 c.unknown_id += 1
                 c.bytes_rejected += ln
             else:
                 c.frames_ok += 1
                 c.bytes_ok += ln
-                mid = m.get_msgId()
-                c.by_id[mid] = c.by_id.get(mid, 0) + 1
-                out.append(m)
+                if m is SKIPPED:                # valid, but not built (not in decode_ids)
+                    mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+                else:
+                    mid = m.get_msgId()
+                    out.append(m)
+                by_id[mid] = by_id.get(mid, 0) + 1
             i += ln
-        if out:
+        if c.frames_ok != ok0:
             c.useful += 1
         else:
             c.useless += 1
         return out
-
-    def _stream_key(self, frame: bytearray):
-        """(link_id, sysid, compid) of a signed MAVLink 2 frame when we check signatures."""
-        if self.mav.signing.secret_key is None or frame[0] != 0xFD or not frame[2] & 0x01:
-            return None
-        return (frame[-13], frame[5], frame[6])
 
     def _restore_stream(self, stream, ts_before) -> None:
         # pymavlink (2.4.50) records a stream's timestamp before it checks the signature, so
@@ -191,7 +207,7 @@ class MavCodec:
         else:
             st[stream] = ts_before
 
-    def _reject(self, reason: str, frame: bytearray) -> None:
+    def _reject(self, reason: str, frame: bytes) -> None:
         c = self.counters
         if "CRC" in reason:
             c.bad_crc += 1
