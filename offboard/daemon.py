@@ -84,6 +84,7 @@ class Phase(enum.Enum):
 
 
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
+_TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
 
 
 class ExitCode(enum.IntEnum):
@@ -212,10 +213,16 @@ class DaemonCore:
     def next_deadline(self) -> Optional[float]:
         if self.done:
             return None
-        ds = [t for t in (self.session.next_deadline(), self._deadline, self._action_at) if t is not None]
-        if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND) and self.last_fresh_at is not None:
-            ds.append(self.last_fresh_at + TELEMETRY_LOST_S)
-        return min(ds) if ds else None
+        # the earliest of the timers that are set (asked for ~3 times per datagram: no lists)
+        t = self.session.next_deadline()
+        for u in (self._deadline, self._action_at):
+            if u is not None and (t is None or u < t):
+                t = u
+        if self.last_fresh_at is not None and self.phase in _TELEMETRY_WATCHED:
+            u = self.last_fresh_at + TELEMETRY_LOST_S
+            if t is None or u < t:
+                t = u
+        return t
 
     def request_stop(self, now: float, why: str = "signal") -> list[bytes]:
         """SIGINT/SIGTERM (or an operator's stop): in flight, the configured action, then

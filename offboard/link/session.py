@@ -135,12 +135,17 @@ class MavlinkSession:
 
     # ------------------------------------------------------------------ timers
     def next_deadline(self) -> Optional[float]:
-        ds = [tx.verdict_at if tx.verdict_at is not None else tx.deadline for tx in self._tx.values()]
-        if self._next_hb is not None:
-            ds.append(self._next_hb)
+        t = self._next_hb
         if self.last_heartbeat_at is not None and not self.link_lost:
-            ds.append(self.last_heartbeat_at + self.cfg.link_lost_s)
-        return min(ds) if ds else None
+            u = self.last_heartbeat_at + self.cfg.link_lost_s
+            if t is None or u < t:
+                t = u
+        if self._tx:
+            for tx in self._tx.values():
+                u = tx.verdict_at if tx.verdict_at is not None else tx.deadline
+                if t is None or u < t:
+                    t = u
+        return t
 
     def handle_timer(self, now: float) -> list[Event]:
         ev: list[Event] = []

@@ -1,8 +1,8 @@
 """The thin asyncio adapter: the only code that touches sockets or the event loop's clock.
 
 :class:`DatagramEndpoint` binds a UDP socket (127.0.0.1 unless told otherwise), hands each
-received datagram with its source address and receive time to a callback, and sends to a
-peer. With ``adopt_peer`` it sends to the source of the first datagram it hears (as PX4 does
+received datagram with its source address and receive time (read when the datagram is read
+from the socket) to a callback, and sends to a peer. With ``adopt_peer`` it sends to the source of the first datagram it hears (as PX4 does
 on its UDP links); until then, to ``remote``.
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+from collections import deque
 from typing import Callable, Optional
 
 Addr = tuple[str, int]
@@ -17,19 +18,17 @@ OnDatagram = Callable[[bytes, Addr, float], None]
 RCVBUF_BYTES = 4 * 1024 * 1024     # capped by net.core.rmem_max
 
 
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, owner: "DatagramEndpoint"):
-        self.owner = owner
-
-    def datagram_received(self, data: bytes, addr) -> None:
-        self.owner._on_datagram(data, (addr[0], addr[1]))
-
-    def error_received(self, exc: Exception) -> None:
-        self.owner.send_errors += 1
-        self.owner.last_error = exc
+READ_BUF_BYTES = 65536             # the largest UDP datagram fits
+READS_PER_WAKEUP = 64              # datagrams read per readiness event, at most (timers run between)
 
 
 class DatagramEndpoint:
+    """A UDP socket on the event loop: ``loop.add_reader`` on the socket itself, not asyncio's
+    datagram transport, whose ``recvfrom`` of 256 KiB per datagram costs an allocation (an
+    mmap/munmap pair on glibc) for every small MAVLink datagram. Datagrams that are already
+    queued are read in the same wake-up; a send the kernel cannot take now (EAGAIN) is
+    queued and written when the socket is writable, in order."""
+
     def __init__(self, on_datagram: OnDatagram, clock_now: Callable[[], float],
                  remote: Optional[Addr] = None, adopt_peer: bool = True):
         self.on_datagram = on_datagram
@@ -37,12 +36,16 @@ class DatagramEndpoint:
         self.remote = remote
         self.adopt_peer = adopt_peer
         self.peer_adopted = False
-        self.transport: asyncio.DatagramTransport | None = None
         self.local: Addr | None = None
         self.received = 0
         self.sent = 0
         self.send_errors = 0
         self.last_error: Exception | None = None
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._buf = bytearray(READ_BUF_BYTES)
+        self._view = memoryview(self._buf)
+        self._backlog: deque = deque()
 
     @classmethod
     async def open(cls, local: Addr, on_datagram: OnDatagram, clock_now: Callable[[], float],
@@ -50,20 +53,45 @@ class DatagramEndpoint:
         ep = cls(on_datagram, clock_now, remote, adopt_peer)
         loop = asyncio.get_running_loop()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            # a burst (or a moment descheduled on a loaded machine) must queue, not drop:
-            # the default ~200 kB holds only ~250 small datagrams (RcvbufErrors otherwise)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-        except OSError:
-            pass
-        sock.bind(local)
-        sock.setblocking(False)
-        transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(ep), sock=sock)
-        ep.transport = transport
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                # a burst (or a moment descheduled on a loaded machine) must queue, not drop:
+                # the default ~200 kB holds only ~250 small datagrams (RcvbufErrors otherwise)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            except OSError:
+                pass
+            sock.bind(local)
+            sock.setblocking(False)
+            loop.add_reader(sock.fileno(), ep._read_ready)
+        except BaseException:
+            sock.close()
+            raise
+        ep._sock = sock
+        ep._loop = loop
         h, p = sock.getsockname()[:2]
         ep.local = (h, p)
         return ep
+
+    @property
+    def is_open(self) -> bool:
+        return self._sock is not None
+
+    def _read_ready(self) -> None:
+        sock = self._sock
+        view = self._view
+        for _ in range(READS_PER_WAKEUP):
+            if sock is not self._sock or sock is None:      # closed by the callback
+                return
+            try:
+                n, addr = sock.recvfrom_into(self._buf)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:              # e.g. an ICMP error reported on the socket
+                self.send_errors += 1
+                self.last_error = exc
+                return
+            self._on_datagram(bytes(view[:n]), (addr[0], addr[1]))
 
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
         self.received += 1
@@ -73,23 +101,52 @@ class DatagramEndpoint:
         self.on_datagram(data, addr, self.now())
 
     def sendto(self, data: bytes, addr: Optional[Addr] = None) -> bool:
-        """Send one datagram to ``addr`` (default: the peer). False if there is nowhere to send."""
+        """Send one datagram to ``addr`` (default: the peer). False if there is nowhere to send
+        or the socket refused it (counted in ``send_errors``)."""
         dest = addr or self.remote
-        if self.transport is None or dest is None:
+        sock = self._sock
+        if sock is None or dest is None:
             return False
-        try:
-            self.transport.sendto(data, dest)
-        except OSError as exc:
-            self.send_errors += 1
-            self.last_error = exc
-            return False
+        if self._backlog:
+            self._backlog.append((data, dest))
+        else:
+            try:
+                sock.sendto(data, dest)
+            except (BlockingIOError, InterruptedError):
+                self._backlog.append((data, dest))
+                self._loop.add_writer(sock.fileno(), self._write_ready)
+            except OSError as exc:
+                self.send_errors += 1
+                self.last_error = exc
+                return False
         self.sent += 1
         return True
 
+    def _write_ready(self) -> None:
+        sock = self._sock
+        q = self._backlog
+        while q and sock is not None:
+            data, dest = q[0]
+            try:
+                sock.sendto(data, dest)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                self.send_errors += 1
+                self.last_error = exc
+            q.popleft()
+        if sock is not None:
+            self._loop.remove_writer(sock.fileno())
+
     def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
-            self.transport = None
+        sock = self._sock
+        if sock is not None:
+            self._sock = None
+            if self._loop is not None and not self._loop.is_closed():
+                self._loop.remove_reader(sock.fileno())
+                self._loop.remove_writer(sock.fileno())
+            sock.close()
+            self._backlog.clear()
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
