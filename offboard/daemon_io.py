@@ -324,7 +324,8 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
             write_pending()               # (what an exception left unwritten)
         ep = ep_holder.get("ep")
         if ep is not None:
-            stats.endpoint = {"received": ep.received, "sent": ep.sent, "send_errors": ep.send_errors,
+            stats.endpoint = {"received": ep.received, "read_wakeups": ep.wakeups, "sent": ep.sent,
+                              "send_errors": ep.send_errors,
                               "last_error": repr(ep.last_error) if ep.last_error else None}
         if timer[0] is not None:
             timer[0].cancel()

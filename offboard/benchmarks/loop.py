@@ -24,6 +24,9 @@ def add_arguments(p) -> None:
     p.add_argument("--track-s", type=float, default=10.0, help="tracking time (vehicle seconds)")
     p.add_argument("--trajectory", default="hover")
     p.add_argument("--out", default=None, help="keep the run directory here")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="K=V",
+                   help="a config override for both programs (after the bench's own), e.g. "
+                        "--set daemon.attitude_rate_hz=25")
 
 
 def run(args) -> int:
@@ -38,7 +41,7 @@ def run(args) -> int:
     ov = [f"position_controller.rate_hz={args.rate_hz:g}",
           f"scenario.trajectory.name={args.trajectory}",
           f"daemon.track_vehicle_s={args.track_s:g}", "daemon.takeoff_vehicle_s=3",
-          "daemon.metrics_start_s=1"]
+          "daemon.metrics_start_s=1"] + list(args.overrides)
     ports = []
     while len(ports) < 4:
         p = free_udp_port()
@@ -80,6 +83,10 @@ def run(args) -> int:
     cu = s.get("cpu_user_frac_one_core")
     print(f"  daemon CPU      {f(None if cpu is None else cpu * 100, '.1f')} % of one core "
           f"(user {f(None if cu is None else cu * 100, '.1f')} %)   target: <= 10 %")
+    ep = stats.endpoint
+    if ep:
+        print(f"  datagrams       received {ep.get('received')} in {ep.get('read_wakeups')} socket wake-ups, "
+              f"sent {ep.get('sent')} (whole flight)")
     print(f"  pos_rms_3d_m    {f(m.get('pos_rms_3d_m'), '.5f')} (telemetry, real time)")
     ok = (rate is not None and abs(err) <= 1.0 and s["latency_p50_ms"] <= 0.5
           and s["latency_p99_ms"] <= 2.0 and cpu is not None and cpu <= 0.10)

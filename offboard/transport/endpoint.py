@@ -38,6 +38,7 @@ class DatagramEndpoint:
         self.peer_adopted = False
         self.local: Addr | None = None
         self.received = 0
+        self.wakeups = 0                   # readiness events that read at least one datagram
         self.sent = 0
         self.send_errors = 0
         self.last_error: Exception | None = None
@@ -80,7 +81,7 @@ class DatagramEndpoint:
     def _read_ready(self) -> None:
         sock = self._sock
         view = self._view
-        for _ in range(READS_PER_WAKEUP):
+        for k in range(READS_PER_WAKEUP):
             if sock is not self._sock or sock is None:      # closed by the callback
                 return
             try:
@@ -91,6 +92,8 @@ class DatagramEndpoint:
                 self.send_errors += 1
                 self.last_error = exc
                 return
+            if not k:
+                self.wakeups += 1
             self._on_datagram(bytes(view[:n]), (addr[0], addr[1]))
 
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
