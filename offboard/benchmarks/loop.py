@@ -1,10 +1,18 @@
 """Real-time figures of the daemon's loop (``offboard bench loop``).
 
 Starts plant-sitl in real time (``--speed 1``), flies a hover (or ``--trajectory``) for
-``--track-s`` seconds and prints, over the tracking phase: the achieved loop rate against the
-requested one, the period jitter, the telemetry-to-setpoint latency (from the receipt of a
-LOCAL_POSITION_NED datagram, as the event loop saw it, to the return of ``sendto`` for its
-SET_ATTITUDE_TARGET is handed to ``sendto``; also up to its return) p50/p99/max, and the daemon process's CPU time as a fraction of one core.
+``--track-s`` seconds and prints, over the tracking phase:
+
+* the achieved loop rate (position samples that got a setpoint, by their receipt times)
+  against the requested one, and the period jitter;
+* the telemetry-to-setpoint latency p50/p99/max: from the receipt of a LOCAL_POSITION_NED
+  datagram (the clock read by the endpoint right after it read the datagram from the socket)
+  to the moment its SET_ATTITUDE_TARGET frame is handed to ``sendto``; also to the return of
+  that ``sendto`` (on loopback the kernel may run the receiver inside it). Time the datagram
+  spent queued in the kernel before the daemon woke up is not in it;
+* the daemon's CPU: user + system time of this process (the daemon runs in it; plant-sitl
+  is a child process and is not counted) over the tracking phase, as a fraction of one core.
+
 Targets at 100 Hz: rate within 1 %, p50 <= 0.5 ms, p99 <= 2 ms, CPU <= 10 %.
 """
 
