@@ -235,3 +235,25 @@ def test_codec_decode_ids_builds_only_those_and_counts_all_alike():
         assert set(some.counters.by_id) - ids                 # others were seen and counted
         if signed:                                            # the unsigned log was refused
             assert some.counters.unsigned_rejected > 1000
+
+
+@pytest.mark.parametrize("name", ["hover", "step"])
+def test_daemon_reads_every_message_it_uses_when_it_builds_only_its_ids(name, monkeypatch):
+    """A recorded flight through a core that builds every message and through one that builds
+    only DAEMON_MESSAGE_IDS: the same datagrams out, at the same times (a message the daemon
+    reads but did not list would change them)."""
+    import offboard.daemon as daemon_mod
+    from offboard.config import load_config
+    from offboard.replay import read_time_base, replay_daemon_flight
+    d = DATA / "golden" / name
+    cfg = load_config(str(d / "config.yaml"), [])
+
+    def sent():
+        r = replay_daemon_flight(cfg, (d / "flight.tlog").read_bytes(),
+                                 time_base_us=read_time_base(d / "flight.tlog"))
+        return r.sent, r.core.codec.counters.as_dict()
+
+    some, c_some = sent()
+    monkeypatch.setattr(daemon_mod, "DAEMON_MESSAGE_IDS", None)
+    every, c_every = sent()
+    assert len(some) > 300 and some == every and c_some == c_every
