@@ -47,10 +47,12 @@ from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, Link
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
 from .link.events import result_name
-from .setpoint import SetpointError, attitude_target_message, encode_attitude_target, idle_attitude_target
+from .link.session import SESSION_MESSAGE_IDS
+from .setpoint import SetpointError, attitude_target_frame, encode_attitude_target, idle_attitude_target
 from .takeoff import descent_duration_s, takeoff_reference, transition_reference
 from .trajectory import make_trajectory, offset
 from .transport.codec import MavCodec
+from .transport.fastframe import AttitudeTargetEncoder
 
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
@@ -61,6 +63,10 @@ MSG_ATTITUDE_QUATERNION = 31
 MSG_LOCAL_POSITION_NED = 32
 MSG_EXTENDED_SYS_STATE = 245
 MSG_TIMESYNC = 111
+# the messages the daemon reads; the codec checks and counts every other frame without
+# building a pymavlink object for it (a message read in _on_event must be listed here)
+DAEMON_MESSAGE_IDS = SESSION_MESSAGE_IDS | {MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED,
+                                            MSG_EXTENDED_SYS_STATE, MSG_TIMESYNC}
 TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
 
 COMMAND_NAMES = {20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 176: "DO_SET_MODE",
@@ -82,6 +88,7 @@ class Phase(enum.Enum):
 
 
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
+_TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
 
 
 class ExitCode(enum.IntEnum):
@@ -115,6 +122,8 @@ class DaemonCore:
         d = cfg.daemon
         self.d = d
         self.codec = codec or MavCodec(d.source_system, d.source_component)
+        self.codec.decode_ids = DAEMON_MESSAGE_IDS
+        self._sp_encoder = AttitudeTargetEncoder(self.codec)
         self.session = MavlinkSession(self.codec, SessionConfig(
             target_system=d.target_system, target_component=1, link_lost_s=d.link_lost_s))
         self.mav = self.codec.mav
@@ -219,10 +228,16 @@ class DaemonCore:
     def next_deadline(self) -> Optional[float]:
         if self.done:
             return None
-        ds = [t for t in (self.session.next_deadline(), self._deadline, self._action_at) if t is not None]
-        if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND) and self.last_fresh_at is not None:
-            ds.append(self.last_fresh_at + TELEMETRY_LOST_S)
-        return min(ds) if ds else None
+        # the earliest of the timers that are set (asked for ~3 times per datagram: no lists)
+        t = self.session.next_deadline()
+        for u in (self._deadline, self._action_at):
+            if u is not None and (t is None or u < t):
+                t = u
+        if self.last_fresh_at is not None and self.phase in _TELEMETRY_WATCHED:
+            u = self.last_fresh_at + TELEMETRY_LOST_S
+            if t is None or u < t:
+                t = u
+        return t
 
     def request_stop(self, now: float, why: str = "signal") -> list[bytes]:
         """SIGINT/SIGTERM (or an operator's stop): in flight, the configured action, then
@@ -770,8 +785,8 @@ class DaemonCore:
     def _send_setpoint(self, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) -> None:
         if not self.streaming:
             return
-        tsys = self.session.target_system
-        self.session.send(attitude_target_message(self.mav, sp, tb, tsys, 1))
+        self.session.send_frame(attitude_target_frame(self._sp_encoder, sp, tb,
+                                                      self.session.target_system, 1))
         self.setpoints_sent += 1
         if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
                               OffboardState.ACTIVE):

@@ -37,6 +37,7 @@ MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 MAV_RESULT_IN_PROGRESS = 5
+SESSION_MESSAGE_IDS = frozenset({0, 77, 253})   # HEARTBEAT, COMMAND_ACK, STATUSTEXT: read here
 _IN_PROGRESS_EXTRA_S = 3.0     # MAVSDK waits 3 s more after IN_PROGRESS
 
 
@@ -94,6 +95,10 @@ class MavlinkSession:
         """Queue one pymavlink message (encoded now, with this link's sequence number)."""
         self._out.append(self.codec.encode(msg))
 
+    def send_frame(self, frame: bytes) -> None:
+        """Queue one frame already encoded on this link's codec (its sequence number taken)."""
+        self._out.append(frame)
+
     def send_command(self, command: int, params, now: float, *, timeout_s: float = 0.5,
                      retries: int = 3, backoff: float = 1.5, verdict_window_s: float = 0.0) -> None:
         """Start a COMMAND_LONG transaction; its verdict comes back as a CommandResult.
@@ -135,12 +140,17 @@ class MavlinkSession:
 
     # ------------------------------------------------------------------ timers
     def next_deadline(self) -> Optional[float]:
-        ds = [tx.verdict_at if tx.verdict_at is not None else tx.deadline for tx in self._tx.values()]
-        if self._next_hb is not None:
-            ds.append(self._next_hb)
+        t = self._next_hb
         if self.last_heartbeat_at is not None and not self.link_lost:
-            ds.append(self._link_lost_at())
-        return min(ds) if ds else None
+            u = self._link_lost_at()
+            if t is None or u < t:
+                t = u
+        if self._tx:
+            for tx in self._tx.values():
+                u = tx.verdict_at if tx.verdict_at is not None else tx.deadline
+                if t is None or u < t:
+                    t = u
+        return t
 
     def _link_lost_at(self) -> float:
         """When the heartbeat will have been missing for ``link_lost_s`` (it is due one
