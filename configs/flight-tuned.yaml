@@ -181,7 +181,7 @@ daemon:
   attitude_max_age_s: 0.1
   dt_min_s: 0.002
   dt_max_s: 0.05
-  stop_streams: [30, 33, 105, 331, 74, 83, 85, 141, 111]
+  stop_streams: [30, 33, 105, 331, 74, 83, 85, 141, 111, 1, 2, 4, 147, 242]
   prime_vehicle_s: 1.0
   command_timeout_s: 0.5
   command_retries: 3

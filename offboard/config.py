@@ -520,11 +520,12 @@ class DaemonConfig:
     dt_max_s: float = param(0.05, unit="s", gt=0.0, le=1.0,
                             doc="upper clamp of the loop's dt; a longer gap is a stale sample")
     stop_streams: tuple[int, ...] = param(
-        (30, 33, 105, 331, 74, 83, 85, 141, 111), ge=0, le=65535,
+        (30, 33, 105, 331, 74, 83, 85, 141, 111, 1, 2, 4, 147, 242), ge=0, le=65535,
         doc="message ids the daemon does not use, switched off on its link with "
             "SET_MESSAGE_INTERVAL -1 (ATTITUDE, GLOBAL_POSITION_INT, HIGHRES_IMU, ODOMETRY, "
-            "VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED, ALTITUDE, TIMESYNC): less to "
-            "decode per loop period; [] leaves the vehicle's streams alone")
+            "VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED, ALTITUDE, TIMESYNC requests, "
+            "SYS_STATUS, SYSTEM_TIME, PING, BATTERY_STATUS, HOME_POSITION): less to decode and "
+            "fewer wake-ups per loop period; [] leaves the vehicle's streams alone")
     prime_vehicle_s: float = param(1.0, unit="s", ge=0.0, le=60.0,
                                    doc="stream setpoints this long before asking for OFFBOARD")
     command_timeout_s: float = param(0.5, unit="s", gt=0.0, le=30.0, doc="first ACK wait")
