@@ -106,7 +106,8 @@ def _finite(vals) -> bool:
 
 class DaemonCore:
     def __init__(self, cfg, *, codec: Optional[MavCodec] = None,
-                 log: Optional[Callable[[float, str, str], None]] = None):
+                 log: Optional[Callable[[float, str, str], None]] = None,
+                 trace_writer=None):
         self.cfg = cfg
         d = cfg.daemon
         self.d = d
@@ -159,8 +160,12 @@ class DaemonCore:
         self.failsafe_action: Optional[str] = None
         self.intervals_pending: list[int] = []
         self.reason_pending = ""
-        # records
+        # records: the trace in memory (self.trace), or handed row by row to trace_writer
+        # (``add(entry)``; offboard.records.TraceWriter streams it to trace.csv)
         self.trace: list[tuple] = []
+        self.trace_writer = trace_writer
+        self.trace_len = 0
+        self.trace_phase = -1       # the phase code of the last trace entry
         self._norm_of = None        # the weights whose norm is _w_norm
         self._w_norm = 0.0
         self.setpoints_sent = 0
@@ -722,26 +727,20 @@ class DaemonCore:
         w = self.law_state[0]
         if w is not self._norm_of:
             self._norm_of, self._w_norm = w, RbfNetwork.norm(w)
-        # the raw (immutable) pieces; trace_rows() flattens them after the flight
-        self.trace.append((now, tb, PHASE_CODES[self.phase], dt, pos, vel, self.att_euler, ref,
-                           cmd, sp, diag, self._w_norm, adapt))
+        # the raw (immutable) pieces; trace_row() flattens them (after the flight, or in the
+        # trace writer's chunks)
+        ph = PHASE_CODES[self.phase]
+        entry = (now, tb, ph, dt, pos, vel, self.att_euler, ref, cmd, sp, diag, self._w_norm, adapt)
+        self.trace_phase = ph
+        self.trace_len += 1
+        if self.trace_writer is not None:
+            self.trace_writer.add(entry)
+        else:
+            self.trace.append(entry)
 
     def trace_rows(self) -> list[tuple]:
-        """The trace as flat rows of TRACE_FIELDS."""
-        nan3 = (math.nan,) * 3
-        rows = []
-        for now, tb, ph, dt, pos, vel, e, ref, cmd, sp, diag, w_norm, adapt in self.trace:
-            rp = ref.pos_enu_m if ref is not None else nan3
-            rv = ref.vel_enu_m_s if ref is not None else nan3
-            c = tuple(cmd[:4]) if cmd is not None else (0.0, 0.0, e[2], 0.0)
-            if diag is not None:
-                s, nn, sat, wn = diag.s, diag.nn_out, diag.saturated, w_norm
-            else:
-                s, nn, sat, wn = nan3, nan3, False, 0.0
-            rows.append((now, tb, ph, dt) + tuple(pos) + tuple(vel) + tuple(e) + tuple(rp)
-                        + tuple(rv) + c + (sp.thrust_norm,) + tuple(sp.q_ned_frd) + tuple(s)
-                        + tuple(nn) + (int(bool(sat)), int(bool(adapt)), wn))
-        return rows
+        """The in-memory trace as flat rows of TRACE_FIELDS."""
+        return [trace_row(e) for e in self.trace]
 
     # ------------------------------------------------------------------ summary
     def stats(self) -> dict:
@@ -754,6 +753,24 @@ class DaemonCore:
                 "duplicate_acks": self.session.duplicate_acks, "stray_acks": self.session.stray_acks,
                 "offboard_attempts": self.offboard_attempt, "arm_attempts": self.arm_attempts,
                 "link": c.as_dict()}
+
+
+_NAN3 = (math.nan,) * 3
+
+
+def trace_row(entry: tuple) -> tuple:
+    """One trace entry (as DaemonCore keeps it) as a flat row of TRACE_FIELDS."""
+    now, tb, ph, dt, pos, vel, e, ref, cmd, sp, diag, w_norm, adapt = entry
+    rp = ref.pos_enu_m if ref is not None else _NAN3
+    rv = ref.vel_enu_m_s if ref is not None else _NAN3
+    c = tuple(cmd[:4]) if cmd is not None else (0.0, 0.0, e[2], 0.0)
+    if diag is not None:
+        s, nn, sat, wn = diag.s, diag.nn_out, diag.saturated, w_norm
+    else:
+        s, nn, sat, wn = _NAN3, _NAN3, False, 0.0
+    return ((now, tb, ph, dt) + tuple(pos) + tuple(vel) + tuple(e) + tuple(rp)
+            + tuple(rv) + c + (sp.thrust_norm,) + tuple(sp.q_ned_frd) + tuple(s)
+            + tuple(nn) + (int(bool(sat)), int(bool(adapt)), wn))
 
 
 def _mname(mode) -> str:

@@ -14,10 +14,11 @@ MAVSDK refuses ``udpin://:PORT`` (no host); so do we.
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import signal
-import statistics
 import time
+from array import array
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -113,46 +114,145 @@ class StreamFramer:
         return out
 
 
-class LoopStats:
-    """Real-time figures of the loop, measured by the adapter (never fed back to the core)."""
+class LatencyHistogram:
+    """Bounded distribution of latencies: bins of ``BIN_S`` (0.1 us) up to ``LINEAR_MAX_S``
+    (10 ms), log-spaced bins (0.1 % wide) above, up to ``LOG_MAX_S``; exact count, minimum
+    and maximum. A percentile is the order statistics' bin centres (clamped to the exact
+    minimum and maximum), interpolated as :func:`_pct` interpolates the sorted values: within
+    0.05 us of the exact percentile below 10 ms (the benches print microseconds)."""
+    BIN_S = 1e-7
+    LINEAR_MAX_S = 1e-2
+    LOG_STEP = math.log1p(1e-3)
+    LOG_MAX_S = 100.0
 
-    def __init__(self, record_cpu: bool = False):
-        self.latency_s: list[float] = []       # receipt of a sample -> sendto of its setpoint
-        self.latency_return_s: list[float] = []  # ... -> return from that sendto
-        self.cpu_user_s: list[float] = []
-        self.sample_recv_s: list[float] = []   # receipt times of the samples that got a setpoint
-        self.phase: list[int] = []
+    def __init__(self):
+        self.n_lin = int(round(self.LINEAR_MAX_S / self.BIN_S))
+        self.n_log = int(math.ceil(math.log(self.LOG_MAX_S / self.LINEAR_MAX_S) / self.LOG_STEP)) + 1
+        self.counts = array("I", bytes(4 * (self.n_lin + self.n_log)))
+        self.n = 0
+        self.min = math.inf
+        self.max = -math.inf
+
+    def add(self, v: float) -> None:
+        if v < self.LINEAR_MAX_S:
+            i = int(v / self.BIN_S) if v > 0.0 else 0
+        else:
+            i = self.n_lin + min(int(math.log(v / self.LINEAR_MAX_S) / self.LOG_STEP), self.n_log - 1)
+        self.counts[i] += 1
+        self.n += 1
+        if v < self.min:
+            self.min = v
+        if v > self.max:
+            self.max = v
+
+    def _centre(self, i: int) -> float:
+        if i < self.n_lin:
+            c = (i + 0.5) * self.BIN_S
+        else:
+            c = self.LINEAR_MAX_S * math.exp((i - self.n_lin + 0.5) * self.LOG_STEP)
+        return min(max(c, self.min), self.max)
+
+    def percentile(self, p: float) -> Optional[float]:
+        if not self.n:
+            return None
+        import numpy as np
+        cum = np.cumsum(np.frombuffer(self.counts, dtype=np.uint32), dtype=np.int64)
+        k = (self.n - 1) * p / 100.0
+        lo = int(k)
+        hi = min(lo + 1, self.n - 1)
+        v_lo = self._centre(int(np.searchsorted(cum, lo + 1)))
+        v_hi = self._centre(int(np.searchsorted(cum, hi + 1)))
+        return v_lo + (v_hi - v_lo) * (k - lo)
+
+
+class _LoopAccumulator:
+    """Exact streaming counters of one selection of setpoints, plus latency histograms."""
+
+    def __init__(self, phases: Optional[frozenset]):
+        self.phases = phases
+        self.n = 0
+        self.t_first = self.t_prev = None
+        self.per_n = 0
+        self.per_mean = 0.0
+        self.per_m2 = 0.0             # Welford
+        self.cpu_first = self.cpu_last = None
+        self.latency = LatencyHistogram()
+        self.latency_return = LatencyHistogram()
+
+    def add(self, lat: float, lat_ret: float, recv_s: float, cpu) -> None:
+        self.n += 1
+        if self.t_prev is None:
+            self.t_first = recv_s
+            self.cpu_first = cpu
+        else:
+            d = recv_s - self.t_prev
+            self.per_n += 1
+            delta = d - self.per_mean
+            self.per_mean += delta / self.per_n
+            self.per_m2 += delta * (d - self.per_mean)
+        self.t_prev = recv_s
+        self.cpu_last = cpu
+        self.latency.add(lat)
+        self.latency_return.add(lat_ret)
+
+
+class LoopStats:
+    """Real-time figures of the loop, measured by the adapter (never fed back to the core).
+
+    Bounded: per selection of phases (``selections``; by default all setpoints and those of
+    the tracking phase) exact counters (setpoints, first and last receipt, period mean and
+    standard deviation by Welford's method, CPU time at the first and last setpoint) and
+    latency histograms (:class:`LatencyHistogram`), updated by :meth:`record` per setpoint."""
+
+    def __init__(self, record_cpu: bool = False, selections=None):
+        if selections is None:
+            from .daemon import PHASE_CODES, Phase
+            selections = (None, {PHASE_CODES[Phase.TRACK]})
         self.record_cpu = record_cpu
-        self.cpu_s: list[float] = []           # process CPU time at each setpoint
+        self._acc = {(None if s is None else frozenset(s)): None for s in selections}
+        for key in self._acc:
+            self._acc[key] = _LoopAccumulator(key)
         self.time_base_us: Optional[int] = None  # .tlog stamp of the core's time 0 (replay)
         self.endpoint: dict = {}
 
+    def record(self, phase: int, latency_s: float, latency_return_s: float, recv_s: float) -> None:
+        """One setpoint: ``latency_s`` from the receipt of its sample to its sendto,
+        ``latency_return_s`` to the return of that sendto, ``recv_s`` the sample's receipt
+        (core time), ``phase`` the phase code of its trace row (-1: none)."""
+        cpu = None
+        if self.record_cpu:
+            t = os.times()
+            cpu = (t.user + t.system, t.user)
+        for acc in self._acc.values():
+            if acc.phases is None or phase in acc.phases:
+                acc.add(latency_s, latency_return_s, recv_s, cpu)
+
     def summary(self, phases: Optional[set] = None) -> dict:
-        idx = [i for i, p in enumerate(self.phase) if phases is None or p in phases]
-        lat = sorted(self.latency_s[i] for i in idx)
-        t = [self.sample_recv_s[i] for i in idx]
-        out = {"setpoints": len(idx)}
-        if len(t) >= 2:
-            per = [b - a for a, b in zip(t, t[1:])]
-            span = t[-1] - t[0]
-            out["achieved_rate_hz"] = (len(t) - 1) / span if span > 0 else None
-            out["period_mean_ms"] = statistics.fmean(per) * 1e3
-            out["period_jitter_ms"] = statistics.pstdev(per) * 1e3
+        key = None if phases is None else frozenset(phases)
+        if key not in self._acc:
+            raise ValueError(f"LoopStats keeps no statistics for phases {sorted(phases)} "
+                             f"(selections: {[None if k is None else sorted(k) for k in self._acc]})")
+        a = self._acc[key]
+        out = {"setpoints": a.n}
+        if a.n >= 2:
+            span = a.t_prev - a.t_first
+            out["achieved_rate_hz"] = (a.n - 1) / span if span > 0 else None
+            out["period_mean_ms"] = a.per_mean * 1e3
+            out["period_jitter_ms"] = math.sqrt(max(a.per_m2, 0.0) / a.per_n) * 1e3
         else:
             out["achieved_rate_hz"] = out["period_mean_ms"] = out["period_jitter_ms"] = None
-        if self.record_cpu and len(idx) >= 2:
-            c = [self.cpu_s[i] for i in idx]
-            u = [self.cpu_user_s[i] for i in idx]
-            span = t[-1] - t[0]
-            out["cpu_frac_one_core"] = (c[-1] - c[0]) / span if span > 0 else None
-            out["cpu_user_frac_one_core"] = (u[-1] - u[0]) / span if span > 0 else None
-        lr = sorted(self.latency_return_s[i] for i in idx)
-        out["latency_incl_sendto_p50_ms"] = _pct(lr, 50) * 1e3 if lr else None
-        out["latency_incl_sendto_p99_ms"] = _pct(lr, 99) * 1e3 if lr else None
-        if lat:
-            out["latency_p50_ms"] = _pct(lat, 50) * 1e3
-            out["latency_p99_ms"] = _pct(lat, 99) * 1e3
-            out["latency_max_ms"] = lat[-1] * 1e3
+        if self.record_cpu and a.n >= 2:
+            span = a.t_prev - a.t_first
+            out["cpu_frac_one_core"] = (a.cpu_last[0] - a.cpu_first[0]) / span if span > 0 else None
+            out["cpu_user_frac_one_core"] = (a.cpu_last[1] - a.cpu_first[1]) / span if span > 0 else None
+        lr = a.latency_return
+        out["latency_incl_sendto_p50_ms"] = lr.percentile(50) * 1e3 if lr.n else None
+        out["latency_incl_sendto_p99_ms"] = lr.percentile(99) * 1e3 if lr.n else None
+        lat = a.latency
+        if lat.n:
+            out["latency_p50_ms"] = lat.percentile(50) * 1e3
+            out["latency_p99_ms"] = lat.percentile(99) * 1e3
+            out["latency_max_ms"] = lat.max * 1e3
         else:
             out["latency_p50_ms"] = out["latency_p99_ms"] = out["latency_max_ms"] = None
         return out
@@ -234,14 +334,7 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         send_all(out)
         if core.setpoints_sent != n0:
             done_at = clock.now()
-            stats.latency_s.append(sent_at[0] - recv_mono)
-            stats.latency_return_s.append(done_at - recv_mono)
-            stats.sample_recv_s.append(now)
-            stats.phase.append(core.trace[-1][2] if core.trace else -1)
-            if stats.record_cpu:
-                t = os.times()
-                stats.cpu_s.append(t.user + t.system)
-                stats.cpu_user_s.append(t.user)
+            stats.record(core.trace_phase, sent_at[0] - recv_mono, done_at - recv_mono, now)
         after(now)
 
     def on_datagram(data: bytes, addr, _now: float):

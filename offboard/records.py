@@ -14,24 +14,111 @@
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import json
 import math
+from itertools import islice
 from pathlib import Path
-from typing import Optional
+from typing import Iterator, Optional
 
 import numpy as np
 
 from .config import dump_config
-from .daemon import PHASE_CODES, TRACE_FIELDS, Phase
+from .daemon import PHASE_CODES, TRACE_FIELDS, Phase, trace_row
 from .metrics import tracking_metrics
+from .metrics_stream import TrackingAccumulator
 
 TRACK_CODE = PHASE_CODES[Phase.TRACK]
 MAX_PLOT_POINTS = 1000
 FLIGHT_CODES = {PHASE_CODES[Phase.TAKEOFF], PHASE_CODES[Phase.TRACK]}
+READ_CHUNK_ROWS = 20000
+
+
+class TraceWriter:
+    """Streams the daemon's trace to trace.csv as it is flown (``DaemonCore(trace_writer=)``),
+    so a long flight does not keep its trace in memory.
+
+    ``add(entry)`` only queues the raw entry; every ``chunk_rows`` entries the chunk is
+    flattened (:func:`offboard.daemon.trace_row`), written and flushed, from the event loop
+    after the current callback (``call_soon``: after the setpoint has gone to ``sendto``, so
+    the formatting never delays a setpoint), or at once without a running loop. At most
+    ``chunk_rows`` entries (x ``MAX_BACKLOG_CHUNKS`` if the loop never gets round to it) are
+    held. The file is byte-identical to :func:`write_trace_csv` of the whole trace."""
+    CHUNK_ROWS = 100
+    MAX_BACKLOG_CHUNKS = 10
+
+    def __init__(self, path: Path, chunk_rows: int = CHUNK_ROWS):
+        self.path = Path(path)
+        self.chunk_rows = int(chunk_rows)
+        self._f = open(self.path, "w", newline="")
+        self._w = csv.writer(self._f)
+        self._w.writerow(TRACE_FIELDS)
+        self._buf: list = []
+        self._scheduled = False
+        self.rows_written = 0          # rows on disk (flushed)
+        self.flight_rows = 0           # of which in take-off or tracking (for the figures)
+        self.closed = False
+
+    def add(self, entry: tuple) -> None:
+        self._buf.append(entry)
+        n = len(self._buf)
+        if n >= self.chunk_rows and not self._scheduled:
+            try:
+                loop = asyncio.get_running_loop()
+            except RuntimeError:
+                loop = None
+            if loop is None:
+                self.flush()
+            else:
+                self._scheduled = True
+                loop.call_soon(self.flush)
+        elif n >= self.chunk_rows * self.MAX_BACKLOG_CHUNKS:
+            self.flush()
+
+    def flush(self) -> None:
+        self._scheduled = False
+        if self.closed:
+            return
+        buf, self._buf = self._buf, []
+        wr = self._w.writerow
+        for e in buf:
+            row = trace_row(e)
+            if row[2] in FLIGHT_CODES:
+                self.flight_rows += 1
+            wr([repr(float(v)) for v in row])
+        self._f.flush()
+        self.rows_written += len(buf)
+
+    def close(self) -> None:
+        if not self.closed:
+            self.flush()
+            self._f.close()
+            self.closed = True
+
+
+def iter_trace_chunks(path: Path, max_rows: Optional[int] = None,
+                      chunk_rows: int = READ_CHUNK_ROWS) -> Iterator[np.ndarray]:
+    """trace.csv as float arrays of at most ``chunk_rows`` rows (the first ``max_rows`` rows
+    only, if given): a long trace is read without holding it in memory."""
+    left = math.inf if max_rows is None else int(max_rows)
+    with open(path, newline="") as f:
+        next(f, None)
+        while left > 0:
+            lines = list(islice(f, int(min(chunk_rows, left))))
+            if not lines:
+                return
+            left -= len(lines)
+            yield np.loadtxt(lines, delimiter=",", ndmin=2).reshape(len(lines), len(TRACE_FIELDS))
 
 
 def trace_array(core) -> np.ndarray:
+    """The whole trace as one array (in memory, or read back from a streamed trace.csv)."""
+    w = getattr(core, "trace_writer", None)
+    if w is not None:
+        w.flush()
+        chunks = list(iter_trace_chunks(w.path, w.rows_written))
+        return np.concatenate(chunks) if chunks else np.zeros((0, len(TRACE_FIELDS)))
     if not core.trace:
         return np.zeros((0, len(TRACE_FIELDS)))
     return np.array(core.trace_rows(), dtype=float)
@@ -79,6 +166,30 @@ def telemetry_metrics(core, tr: np.ndarray, wall_s: Optional[float] = None) -> d
     return m
 
 
+def telemetry_metrics_streamed(core, path: Path, wall_s: Optional[float] = None) -> dict:
+    """As :func:`telemetry_metrics`, from a streamed trace.csv read chunk by chunk."""
+    d = core.cfg.daemon
+    acc = TrackingAccumulator(d.metrics_start_s, att=True, ctrl=True, tilt=True, nn=True)
+    n = 0
+    for tr in iter_trace_chunks(path):
+        trk = tr[col(tr, "phase") == TRACK_CODE]
+        if not len(trk):
+            continue
+        n += len(trk)
+        if core.track_t0_tb is None:
+            continue
+        t = (col(trk, "time_boot_ms") - core.track_t0_tb) / 1000.0
+        att = col(trk, "roll_rad", "pitch_rad", "yaw_rad")
+        acc.add(t, col(trk, "pos_e_m", "pos_n_m", "pos_u_m"), col(trk, "ref_e_m", "ref_n_m", "ref_u_m"),
+                att=att, att_ref=col(trk, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad"),
+                tilt=np.arccos(np.clip(np.cos(att[:, 0]) * np.cos(att[:, 1]), -1.0, 1.0)),
+                thrust=col(trk, "cmd_thrust_n"),
+                nn_pos=np.linalg.norm(col(trk, "nn_x", "nn_y", "nn_z"), axis=1))
+    if n < 2 or core.track_t0_tb is None:
+        return telemetry_metrics(core, np.zeros((0, len(TRACE_FIELDS))), wall_s)
+    return acc.result(sim_s=acc.t_last - acc.t_first, wall_s=wall_s)
+
+
 def ground_truth_metrics(core, truth: dict) -> dict:
     """Tracking metrics of the SITL's ground truth (truth.npz) against the daemon's reference,
     aligned by the vehicle clock (time_boot_ms) over the same tracking window."""
@@ -94,6 +205,57 @@ def ground_truth_metrics(core, truth: dict) -> dict:
     ref = np.array([core.track_ref(float(x)).pos_enu_m for x in t]).reshape(-1, 3)
     return tracking_metrics(t, pos_enu, ref, window_start_s=d.metrics_start_s,
                             sim_s=float(t[-1] - t[0]) if len(t) else None)
+
+
+def iter_npz_chunks(path: Path, names, chunk_rows: int = READ_CHUNK_ROWS) -> Iterator[dict]:
+    """The arrays ``names`` of an uncompressed or compressed npz (np.savez's layout), a
+    chunk of rows at a time: {name: array of at most chunk_rows rows}."""
+    import zipfile
+    with zipfile.ZipFile(path) as zf:
+        streams = {}
+        try:
+            for name in names:
+                f = zf.open(name + ".npy")
+                version = np.lib.format.read_magic(f)
+                read_hdr = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                            else np.lib.format.read_array_header_2_0)
+                shape, fortran, dtype = read_hdr(f)
+                if fortran and len(shape) > 1:
+                    raise ValueError(f"{path}: {name} is Fortran-ordered")
+                row = int(np.prod(shape[1:])) if len(shape) > 1 else 1
+                streams[name] = (f, shape, dtype, row)
+            n = min(s[1][0] for s in streams.values()) if streams else 0
+            done = 0
+            while done < n:
+                k = min(chunk_rows, n - done)
+                out = {}
+                for name, (f, shape, dtype, row) in streams.items():
+                    a = np.frombuffer(f.read(k * row * dtype.itemsize), dtype=dtype)
+                    out[name] = a.reshape((k,) + tuple(shape[1:]))
+                done += k
+                yield out
+        finally:
+            for f, *_ in streams.values():
+                f.close()
+
+
+def ground_truth_metrics_npz(core, path: Path) -> dict:
+    """As :func:`ground_truth_metrics`, reading truth.npz a chunk at a time."""
+    d = core.cfg.daemon
+    if core.track_t0_tb is None or core.track_ref is None:
+        return {"pos_rms_3d_m": None, "note": "no tracking phase"}
+    acc = TrackingAccumulator(d.metrics_start_s)
+    for ch in iter_npz_chunks(path, ("time_boot_ms", "pos_ned_m")):
+        t = (np.asarray(ch["time_boot_ms"], dtype=float) - core.track_t0_tb) / 1000.0
+        sel = (t >= 0.0) & (t < d.track_vehicle_s)
+        t = t[sel]
+        if not len(t):
+            continue
+        pos_ned = np.asarray(ch["pos_ned_m"], dtype=float)[sel]
+        pos_enu = np.stack([pos_ned[:, 1], pos_ned[:, 0], -pos_ned[:, 2]], axis=1)
+        ref = np.array([core.track_ref(float(x)).pos_enu_m for x in t]).reshape(-1, 3)
+        acc.add(t, pos_enu, ref)
+    return acc.result(sim_s=(acc.t_last - acc.t_first) if acc.n else None)
 
 
 def _clean(o):
@@ -115,9 +277,17 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
     """Write trace.csv, metrics.json, config.yaml and the figures; returns the metrics."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    tr = trace_array(core)
-    write_trace_csv(out / "trace.csv", tr)
-    m = telemetry_metrics(core, tr, wall_s)
+    writer = getattr(core, "trace_writer", None)
+    if writer is not None:          # streamed during the flight: read back chunk by chunk
+        writer.close()
+        if writer.path != out / "trace.csv":
+            raise ValueError(f"the trace was streamed to {writer.path}, not into {out}")
+        tr = None
+        m = telemetry_metrics_streamed(core, writer.path, wall_s)
+    else:
+        tr = trace_array(core)
+        write_trace_csv(out / "trace.csv", tr)
+        m = telemetry_metrics(core, tr, wall_s)
     m["source"] = "telemetry (LOCAL_POSITION_NED, ATTITUDE_QUATERNION) of the tracking phase"
     m["loop"] = {"tracking": loop_stats.summary({TRACK_CODE}), "all": loop_stats.summary(None),
                  "endpoint": loop_stats.endpoint}
@@ -131,23 +301,48 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
     (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     (out / "config.yaml").write_text(dump_config(core.cfg))
     files = ["flight.tlog", "trace.csv", "metrics.json", "config.yaml"]
-    if plots and len(tr):
+    if plots and (core.trace_len if tr is None else len(tr)):
         try:
             import matplotlib  # noqa: F401
         except ImportError:
             plots = False
         if plots:
-            files += write_figures(out, core, tr)
+            files += (write_figures(out, core, tr) if tr is not None else
+                      write_figures_streamed(out, core, writer.path, writer.rows_written))
     m["_files"] = files
     return m
 
 
+def flight_rows_for_figures(path: Path, max_rows: Optional[int] = None) -> np.ndarray:
+    """The take-off and tracking rows of a streamed trace.csv, thinned as write_figures
+    thins them (every k-th, at most MAX_PLOT_POINTS), in two passes over the file."""
+    codes = list(FLIGHT_CODES)
+    n = sum(int(np.isin(col(tr, "phase"), codes).sum()) for tr in iter_trace_chunks(path, max_rows))
+    step = int(np.ceil(n / MAX_PLOT_POINTS)) if n > MAX_PLOT_POINTS else 1
+    keep = []
+    i0 = 0
+    for tr in iter_trace_chunks(path, max_rows):
+        fl = tr[np.isin(col(tr, "phase"), codes)]
+        first = (-i0) % step                 # index in this chunk of the next kept row
+        keep.append(fl[first::step])
+        i0 += len(fl)
+    return np.concatenate(keep) if keep else np.zeros((0, len(TRACE_FIELDS)))
+
+
+def write_figures_streamed(out: Path, core, path: Path, max_rows: Optional[int] = None) -> list[str]:
+    return _figures(out, core, flight_rows_for_figures(path, max_rows))
+
+
 def write_figures(out: Path, core, tr: np.ndarray) -> list[str]:
-    from . import plots as plotmod
     sel = np.isin(col(tr, "phase"), list(FLIGHT_CODES))
     fl = tr[sel]
     if len(fl) > MAX_PLOT_POINTS:           # a figure needs no more: keeps plotting fast
         fl = fl[::int(np.ceil(len(fl) / MAX_PLOT_POINTS))]
+    return _figures(out, core, fl)
+
+
+def _figures(out: Path, core, fl: np.ndarray) -> list[str]:
+    from . import plots as plotmod
     if len(fl) < 2:
         return []
     t0 = core.track_t0_tb if core.track_t0_tb is not None else fl[0, 1]

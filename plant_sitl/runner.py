@@ -25,13 +25,12 @@ import time
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from offboard.transport.clock import MonotonicClock
 from offboard.transport.endpoint import DatagramEndpoint
 from offboard.transport.tlog import TlogWriter
 
 from .server import SitlServer
+from .truth import TruthRecorder
 
 LOCKSTEP_WAIT_S = 0.2
 OVERRUN_S = 0.02
@@ -59,6 +58,8 @@ class SitlRunner:
             self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
         self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
                                  packet_log=self._log_packet if self.tlog else None)
+        if self.log_dir is not None:        # stream the ground truth (bounded memory)
+            self.server.truth = TruthRecorder(self.log_dir / "truth.npz")
         if signing_key is not None:
             for link in self.server.links.values():
                 link.codec.setup_signing(signing_key, now_us=self.wall.wall_us(),
@@ -232,14 +233,10 @@ class SitlRunner:
         m["timing"]["lockstep_timeout_sim_s"] = list(self.timeout_sim_s)
         (self.log_dir / "sitl_metrics.json").write_text(json.dumps(m, indent=1, default=_json))
         tr = self.server.truth
-        np.savez(self.log_dir / "truth.npz",
-                 t_s=np.asarray(tr["t_s"], dtype=float),
-                 time_boot_ms=np.asarray(tr["time_boot_ms"], dtype=np.int64),
-                 pos_ned_m=np.asarray(tr["pos_ned_m"], dtype=float).reshape(-1, 3),
-                 vel_ned_m_s=np.asarray(tr["vel_ned_m_s"], dtype=float).reshape(-1, 3),
-                 q_ned_frd=np.asarray(tr["q_ned_frd"], dtype=float).reshape(-1, 4),
-                 armed=np.asarray(tr["armed"], dtype=bool),
-                 nav_state=np.asarray(tr["nav_state"], dtype=np.int64))
+        if tr.path is not None and tr.path == self.log_dir / "truth.npz":
+            tr.close()
+        else:
+            tr.write_npz(self.log_dir / "truth.npz")
 
 
 def _json(o):

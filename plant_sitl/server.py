@@ -36,6 +36,7 @@ from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPOR
 from .clock import SimClock
 from .framing import FastEncoder
 from .noise import TelemetryModel
+from .truth import TruthRecorder
 from .vehicle import VehicleSim
 
 M = mavlink2
@@ -228,9 +229,7 @@ class SitlServer:
         self.refused_reasons: dict[str, int] = {}
         self.ignored_by_id: dict[int, int] = {}
         self.pos_sample_ms: int | None = None     # set when the offboard link published a position
-        self.truth: dict[str, list] = {k: [] for k in ("t_s", "time_boot_ms", "pos_ned_m",
-                                                      "vel_ned_m_s", "q_ned_frd", "armed",
-                                                      "nav_state")}
+        self.truth = TruthRecorder()        # in memory; the runner streams it to truth.npz
         self._ping_seq = 0
         self._snap_k = -1
         self._snap = None
@@ -337,14 +336,9 @@ class SitlServer:
     def _record_truth(self) -> None:
         v = self.vehicle
         x = v.x
-        tr = self.truth
-        tr["t_s"].append(self.clock.t_s)
-        tr["time_boot_ms"].append(self.clock.time_boot_ms)
-        tr["pos_ned_m"].append((x[1], x[0], -x[2]))
-        tr["vel_ned_m_s"].append((x[4], x[3], -x[5]))
-        tr["q_ned_frd"].append(wire.q_ned_frd_from_euler_enu(x[6], x[7], x[8]))
-        tr["armed"].append(self.ap.armed)
-        tr["nav_state"].append(wire.custom_mode_of(self.ap.nav_state))
+        self.truth.append(self.clock.t_s, self.clock.time_boot_ms, (x[1], x[0], -x[2]),
+                          (x[4], x[3], -x[5]), wire.q_ned_frd_from_euler_enu(x[6], x[7], x[8]),
+                          self.ap.armed, wire.custom_mode_of(self.ap.nav_state))
 
     def _build(self, mid: int, link: Link):
         mav = link.codec.mav

@@ -80,10 +80,9 @@ class Sitl(ReadyProcess):
 
 def run(args) -> int:
     from ..config import default_config_path, load_config
-    from ..records import ground_truth_metrics
+    from ..records import ground_truth_metrics_npz
     from ..transport.endpoint import free_udp_port
     from .run import default_out, fly, overrides_of, print_summary, signing_key_path
-    import numpy as np
 
     w0 = time.monotonic()
     config_path = Path(args.config) if args.config else default_config_path("flight.yaml")
@@ -157,8 +156,7 @@ def run(args) -> int:
     truth = None
     truth_path = out / "truth.npz"
     if truth_path.is_file():
-        with np.load(truth_path) as z:
-            truth = ground_truth_metrics(core, {k: z[k] for k in z.files})
+        truth = ground_truth_metrics_npz(core, truth_path)     # chunk by chunk
         (out / "truth_metrics.json").write_text(json.dumps(truth, indent=2) + "\n")
         m["ground_truth"] = truth
         mfile = out / "metrics.json"

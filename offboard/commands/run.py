@@ -66,7 +66,7 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     """Run one flight; returns (core, metrics). Writes the run directory."""
     from ..daemon import DaemonCore
     from ..daemon_io import LoopStats, parse_url, run_core
-    from ..records import write_run_dir
+    from ..records import TraceWriter, write_run_dir
     from ..transport.clock import MonotonicClock
     from ..transport.codec import read_signing_key_file
     from ..transport.tlog import TlogWriter
@@ -87,11 +87,12 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
         if (plots and level == "phase" and text in ("descend", "land", "failsafe")
                 and "pid" not in fig_child and hasattr(os, "fork")):
             fig_child["pid"] = _fork_figures(out, core)
-    core = DaemonCore(cfg, log=log)
+    out.mkdir(parents=True, exist_ok=True)
+    # the trace goes to trace.csv as it is flown (memory stays bounded on long flights)
+    core = DaemonCore(cfg, log=log, trace_writer=TraceWriter(out / "trace.csv"))
     if signing_key_file:
         core.codec.setup_signing(read_signing_key_file(signing_key_file), now_us=clock.wall_us(),
                                  require_signing=True)
-    out.mkdir(parents=True, exist_ok=True)
     stats = stats if stats is not None else LoopStats()
     w0 = time.monotonic()
     # the trace grows by one tuple per sample and holds no cycles: keep the cyclic garbage
@@ -132,14 +133,22 @@ def _have_matplotlib() -> bool:
 
 
 def _fork_figures(out: Path, core) -> int:
-    from ..records import trace_array, write_figures
-    tr = trace_array(core)
+    from ..records import trace_array, write_figures, write_figures_streamed
+    w = core.trace_writer
+    if w is not None:                   # the child reads the rows flushed so far
+        w.flush()
+        tr, n = None, w.rows_written
+    else:
+        tr = trace_array(core)
     pid = os.fork()
     if pid == 0:                        # child: draw, never return into the event loop
         code = 1
         try:
             os.nice(5)
-            write_figures(out, core, tr)
+            if tr is None:
+                write_figures_streamed(out, core, w.path, n)
+            else:
+                write_figures(out, core, tr)
             code = 0
         except BaseException:           # noqa: BLE001  (the parent reports the status)
             pass
