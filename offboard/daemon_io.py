@@ -267,7 +267,7 @@ def _pct(sorted_vals, p):
 
 async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                    stats: Optional[LoopStats] = None, ready: Optional[Callable] = None,
-                   handle_signals: bool = True) -> int:
+                   handle_signals: bool = True, drain: Optional[Callable] = None) -> int:
     """Run ``core`` on ``url`` until it is done; returns its exit code.
 
     Replayable time: the core's time is ``(t_us - time_base_us) / 1e6`` where ``t_us`` is the
@@ -275,7 +275,11 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     the stamp of ``core.start(0.0)`` (kept in ``stats.time_base_us``, written to
     metrics.json); timers fire at the deadline they asked for and before any datagram
     received after it (:func:`offboard.replay.fire_due`), so ``offboard replay`` can feed the
-    same calls to a fresh core."""
+    same calls to a fresh core.
+
+    ``drain(ep)``: a coroutine run after the core is done and before the socket closes
+    (datagrams still arriving are tlogged and counted; the core ignores them), e.g. to stop
+    the peer and read what it sent until then; the dict it returns joins ``stats.endpoint``."""
     from .replay import fire_due
     clock = clock or MonotonicClock()
     loop = asyncio.get_running_loop()
@@ -375,6 +379,7 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                                                       on_datagram, clock.now,
                                                       remote=(url.host, url.port), adopt_peer=False)
     sigs = []
+    drained: dict = {}
     if handle_signals:
         for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
             try:
@@ -389,12 +394,16 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         stats.time_base_us = t0_us
         send_all(core.start(0.0))
         after(None)
-        return await done
+        code = await done
+        if drain is not None:
+            drained.update(await drain(ep_holder.get("ep")) or {})
+        return code
     finally:
         ep = ep_holder.get("ep")
         if ep is not None:
             stats.endpoint = {"received": ep.received, "sent": ep.sent, "send_errors": ep.send_errors,
-                              "last_error": repr(ep.last_error) if ep.last_error else None}
+                              "last_error": repr(ep.last_error) if ep.last_error else None,
+                              "kernel_drops": ep.kernel_drops(), **drained}
         if timer[0] is not None:
             timer[0].cancel()
         for sig in sigs:

@@ -38,6 +38,7 @@ CATCHUP_S = 0.005
 REBASE_S = 0.5
 MAX_SLEEP_S = 0.01
 MIN_SLEEP_S = 0.001
+DRAIN_MAX_ROUNDS = 1000
 
 
 class SitlRunner:
@@ -69,6 +70,7 @@ class SitlRunner:
                       "lockstep_waits": 0, "lockstep_timeouts": 0, "lockstep_wait_wall_s": 0.0,
                       "sent_datagrams": 0, "send_errors": 0}
         self.timeout_sim_s: list[float] = []     # simulation times of lockstep timeouts
+        self.endpoint_stats: dict[str, dict] = {}  # per link, at the close of its socket
         self._want_ms: int | None = None
         self._sp_event: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
@@ -187,8 +189,22 @@ class SitlRunner:
             self.wall_end = loop.time()
             self.cpu_end = time.process_time()
             self._flush()
-            for ep in self.endpoints.values():
+            await self._drain_inputs()
+            for link, ep in self.endpoints.items():
+                self.endpoint_stats[link] = {"received": ep.received, "sent": ep.sent,
+                                             "send_errors": ep.send_errors,
+                                             "kernel_drops": ep.kernel_drops()}
                 ep.close()
+
+    async def _drain_inputs(self) -> None:
+        """Before the sockets close: handle what is already in their receive queues (and send
+        the answers), so that nothing a peer sent before the stop is lost unread; bounded
+        (a peer that keeps sending does not hold the stop up)."""
+        for _ in range(DRAIN_MAX_ROUNDS):
+            if all(ep.queued_bytes() <= 0 for ep in self.endpoints.values()):
+                break
+            await asyncio.sleep(0)
+        self._flush()
 
     async def _lockstep_wait(self, ms: int) -> None:
         srv = self.server
@@ -215,7 +231,7 @@ class SitlRunner:
         return {"wall_s": wall, "sim_s": self.server.t_s, "speed_achieved": self.server.t_s / wall,
                 "cpu_s": self.cpu_end - self.cpu_start,
                 "cpu_fraction_of_one_core": (self.cpu_end - self.cpu_start) / wall,
-                **self.stats}
+                **self.stats, "endpoints": self.endpoint_stats}
 
     def status_line(self) -> str:
         s = self.stats

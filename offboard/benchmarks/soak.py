@@ -2,13 +2,30 @@
 resident memory of both processes and checking that every packet is accounted for.
 
 Not part of CI (an hour of simulated flight takes a while; ``--sim-s`` shortens it). It runs
-``offboard demo`` (lockstep by default) as a child process, samples VmRSS of the demo (the
-daemon) and of its SITL every ``--sample-s`` wall seconds, and at the end compares:
+``offboard demo`` (lockstep by default) as a child process and samples VmRSS of the demo (the
+daemon) and of its SITL every ``--sample-s`` wall seconds.
 
-* the daemon's sent datagrams with the SITL's received ones (loopback: nothing is dropped),
-* the SITL's sent datagrams with the daemon's received ones plus those the SITL sent after
-  the daemon had closed its socket (dropped by the kernel; counted from the SITL's tlog),
-* each side's counters with its own tlog records.
+Accounting. The demo shuts down in an order that leaves nothing in flight: when the daemon is
+done (landed, disarmed) it stops sending and keeps reading; the SITL is interrupted, stops
+stepping and streaming, reads what is still queued on its sockets, and closes them; the
+daemon, seeing the SITL's socket closed, reads its own receive queue empty and only then
+closes. Each side then reports, per socket, the datagrams it sent (accepted by sendto), the
+datagrams it received and the kernel's drop count for that socket (/proc/net/udp). The checks
+are exact equalities, per direction:
+
+* daemon -> SITL: daemon sent == flight.tlog outgoing records == SITL received (offboard link)
+  + SITL socket drops + daemon datagrams sent after the SITL's socket closed; SITL received
+  (both links) == sitl.tlog incoming records; and record by record, the SITL's incoming
+  records are the daemon's outgoing ones, in order;
+* SITL -> daemon: SITL frames encoded (both links) == sitl.tlog outgoing records == datagrams
+  accepted by its sendto (both links); SITL sent (offboard link) == daemon received + daemon
+  socket drops; daemon received == flight.tlog incoming records; and record by record, the
+  daemon's incoming records are, in order, the SITL's outgoing ones less exactly the GCS
+  link's frames and the dropped ones.
+
+RSS growth is measured from the end of the warm-up (the first 20 % of the samples: start-up,
+take-off) to the last sample while both processes run the flight (before the SITL stops),
+and, separately, to the largest sample of the whole run (the daemon's end-of-run records).
 """
 
 from __future__ import annotations
@@ -17,7 +34,6 @@ HELP = "soak: long demo flight, RSS growth of both processes, packet accounting 
 
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -50,30 +66,47 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-def _tlog_counts(path: Path, own_compid: int) -> tuple[int, int, float | None]:
-    """(records sent by us, records received, wall time of the last received record)."""
+def _split(path: Path, own: tuple[int, int]):
+    """(records sent by ``own`` = (sysid, compid), records received) of a tlog, as iterators."""
     from offboard.transport.tlog import read_tlog
-    sent = recv = 0
-    last_rx = None
-    for t_us, pkt in read_tlog(path):
-        # MAVLink 2: compid at byte 6; MAVLink 1: byte 4
-        compid = pkt[6] if pkt[0] == 0xFD else pkt[4]
-        if compid == own_compid:
-            sent += 1
+
+    def src(pkt):
+        # MAVLink 2: sysid, compid at bytes 5, 6; MAVLink 1: 3, 4
+        return (pkt[5], pkt[6]) if pkt[0] == 0xFD else (pkt[3], pkt[4])
+
+    def mine():
+        return (pkt for _, pkt in read_tlog(path) if src(pkt) == own)
+
+    def theirs():
+        return (pkt for _, pkt in read_tlog(path) if src(pkt) != own)
+    return mine, theirs
+
+
+def _count(it) -> int:
+    return sum(1 for _ in it)
+
+
+def _subsequence(sub, full) -> tuple[int, int, int]:
+    """Embed ``sub`` in ``full`` in order, byte for byte (greedy): (matched, unmatched in
+    ``sub``, left over in ``full``). Every record of ``sub`` is in ``full`` iff unmatched == 0."""
+    matched = left = 0
+    it = iter(sub)
+    want = next(it, None)
+    for rec in full:
+        if want is not None and rec == want:
+            matched += 1
+            want = next(it, None)
         else:
-            recv += 1
-            last_rx = t_us
-    return sent, recv, last_rx
+            left += 1
+    unmatched = 0 if want is None else 1 + _count(it)
+    return matched, unmatched, left
 
 
-def _sitl_sent_after(path: Path, t_us_after: int) -> int:
-    from offboard.transport.tlog import read_tlog
-    n = 0
-    for t_us, pkt in read_tlog(path):
-        compid = pkt[6] if pkt[0] == 0xFD else pkt[4]
-        if compid == 1 and t_us > t_us_after:
-            n += 1
-    return n
+def _rss_window(s: list[tuple[float, int]], t_end: float | None):
+    """(start of the measured window, last sample in it, peak after warm-up), in kB."""
+    w = s[max(1, len(s) // 5):]
+    flight = [x for x in w if t_end is None or x[0] <= t_end] or w[:1]
+    return w[0][1], flight[-1][1], max(v for _, v in w)
 
 
 def run(args) -> int:
@@ -90,6 +123,7 @@ def run(args) -> int:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     samples: dict[str, list[tuple[float, int]]] = {"daemon": [], "sitl": []}
     sitl_pid = None
+    sitl_last_seen = None           # the last sample while the SITL ran (end of the flight)
     while proc.poll() is None:
         time.sleep(args.sample_s)
         now = time.monotonic() - t0
@@ -103,54 +137,78 @@ def run(args) -> int:
             r = _rss_kb(sitl_pid)
             if r:
                 samples["sitl"].append((now, r))
+                sitl_last_seen = now
     log = proc.stdout.read()
     wall = time.monotonic() - t0
     print(f"  demo exit {proc.returncode}, {wall:.1f} s wall, run directory {out}")
     ok = proc.returncode == 0
-    for name, s in samples.items():
-        if len(s) < 3:
+    for name, smp in samples.items():
+        if len(smp) < 3:
             print(f"  {name:6s} RSS: too few samples")
+            ok = False
             continue
-        # growth after warm-up: the first 20 % of the samples are start-up and take-off
-        w = s[max(1, len(s) // 5):]
-        growth_mb = (w[-1][1] - w[0][1]) / 1024.0
-        peak_mb = max(v for _, v in s) / 1024.0
-        good = growth_mb <= args.rss_limit_mb
+        w0, w1, peak = _rss_window(smp, sitl_last_seen)
+        growth_mb = (w1 - w0) / 1024.0
+        peak_mb = (peak - w0) / 1024.0
+        good = growth_mb <= args.rss_limit_mb and peak_mb <= args.rss_limit_mb
         ok &= good
-        print(f"  {name:6s} RSS: start {w[0][1] / 1024:.1f} MB, end {w[-1][1] / 1024:.1f} MB, "
-              f"growth {growth_mb:+.2f} MB (limit {args.rss_limit_mb:g}), peak {peak_mb:.1f} MB "
-              f"{'ok' if good else 'OVER'}")
+        print(f"  {name:6s} RSS: after warm-up {w0 / 1024:.1f} MB, end of flight {w1 / 1024:.1f} MB, "
+              f"growth {growth_mb:+.2f} MB; largest after warm-up {peak / 1024:.1f} MB "
+              f"({peak_mb:+.2f} MB); limit {args.rss_limit_mb:g} MB {'ok' if good else 'OVER'}")
     try:
+        from offboard.config import load_config
         m = json.loads((out / "metrics.json").read_text())
+        sm = json.loads((out / "sitl_metrics.json").read_text())
+        cfg = load_config(out / "config.yaml")
         ep = m["loop"]["endpoint"]
-        d_sent, d_recv = ep["sent"], ep["received"]
-        sitl_line = [l for l in (out / "sitl.log").read_text().splitlines()
-                     if l.startswith("plant-sitl stopped")][-1]
-        off = sitl_line.split("| offboard:")[1].split("|")[0]
-        s_recv = int(re.search(r"datagrams=(\d+)", off).group(1))
-        s_sent = int(re.search(r"sent=(\d+)", off).group(1))
-        gcs = sitl_line.split("| gcs:")[1].split("|")[0]
-        s_sent_gcs = int(re.search(r"sent=(\d+)", gcs).group(1))
-        s_recv_gcs = int(re.search(r"datagrams=(\d+)", gcs).group(1))
-        ft_sent, ft_recv, last_rx = _tlog_counts(out / "flight.tlog", 191)
-        st_sent, st_recv, _ = _tlog_counts(out / "sitl.tlog", 1)
-        # what the SITL sent after the daemon's last received record (the daemon had stopped
-        # reading; the SITL's tlog holds both links, so GCS-link heartbeats are in it too)
-        after = _sitl_sent_after(out / "sitl.tlog", last_rx or 0)
+        d_own = (cfg.daemon.source_system, cfg.daemon.source_component)
+        s_own = (cfg.sitl.sysid, cfg.sitl.compid)
+        s_ep = sm["timing"]["endpoints"]
+        s_off, s_gcs = s_ep["offboard"], s_ep["gcs"]
+        links = sm["links"]
+        s_encoded = links["offboard"]["sent_frames"] + links["gcs"]["sent_frames"]
+        s_recv_all = s_off["received"] + s_gcs["received"]
+        d_sent_tlog, d_recv_tlog = _split(out / "flight.tlog", d_own)
+        s_sent_tlog, s_recv_tlog = _split(out / "sitl.tlog", s_own)
+        d_drops = ep.get("kernel_drops")
+        s_drops = s_off.get("kernel_drops")
+        print(f"  shutdown: SITL socket closed before the daemon's: {ep.get('peer_closed_before_ours')}, "
+              f"daemon queue left {ep.get('queue_left')}, daemon sent after the SITL closed "
+              f"{ep.get('sent_after_peer_closed')}, kernel drops daemon {d_drops} / SITL {s_drops}")
+        # record by record
+        m1, u1, l1 = _subsequence(s_recv_tlog(), d_sent_tlog())
+        m2, u2, l2 = _subsequence(d_recv_tlog(), s_sent_tlog())
         checks = [
-            ("daemon sent == SITL received", d_sent, s_recv),
-            ("SITL sent (offboard link) == daemon received + sent after it closed", s_sent, d_recv + after),
-            ("daemon sent == flight.tlog outgoing records", d_sent, ft_sent),
-            ("daemon received == flight.tlog incoming records", d_recv, ft_recv),
-            ("SITL sent (both links) == sitl.tlog outgoing records", s_sent + s_sent_gcs, st_sent),
-            ("SITL received (both links) == sitl.tlog incoming records", s_recv + s_recv_gcs, st_recv),
+            ("daemon -> SITL", None, None),
+            ("daemon sent == flight.tlog outgoing records", ep["sent"], _count(d_sent_tlog())),
+            ("daemon sent == SITL received (offboard) + SITL drops + sent after SITL closed",
+             ep["sent"], s_off["received"] + (s_drops or 0) + ep.get("sent_after_peer_closed", 0)),
+            ("SITL received (both links) == sitl.tlog incoming records", s_recv_all, _count(s_recv_tlog())),
+            ("sitl.tlog incoming records found in order in flight.tlog outgoing", m1 + u1, m1),
+            ("SITL -> daemon", None, None),
+            ("SITL frames encoded (both links) == sitl.tlog outgoing records", s_encoded, _count(s_sent_tlog())),
+            ("SITL frames encoded (both links) == datagrams to sendto (both links)", s_encoded,
+             s_off["sent"] + s_gcs["sent"]),
+            ("SITL sent (offboard) == daemon received + daemon drops", s_off["sent"],
+             ep["received"] + (d_drops or 0)),
+            ("daemon received == flight.tlog incoming records", ep["received"], _count(d_recv_tlog())),
+            ("flight.tlog incoming records found in order in sitl.tlog outgoing", m2 + u2, m2),
+            ("sitl.tlog outgoing records not received == GCS link sent + daemon drops", l2,
+             s_gcs["sent"] + (d_drops or 0)),
         ]
+        if d_drops is None or s_drops is None:
+            print("  (kernel drop counts unavailable on this system: taken as 0)")
         for what, a, b in checks:
+            if a is None:
+                print(f"  {what}")
+                continue
             good = a == b
             ok &= good
-            print(f"  {what:62s} {a} vs {b} {'ok' if good else 'MISMATCH'}")
-        print(f"  tracking pos_rms_3d_m {m.get('pos_rms_3d_m')}, simulated tracking {args.sim_s:g} s")
-    except (OSError, KeyError, IndexError, AttributeError, ValueError) as exc:
+            print(f"    {what:82s} {a} vs {b} {'ok' if good else 'MISMATCH'}")
+        print(f"  tracking pos_rms_3d_m {m.get('pos_rms_3d_m')} (telemetry), "
+              f"{(m.get('ground_truth') or {}).get('pos_rms_3d_m')} (ground truth), "
+              f"simulated tracking {args.sim_s:g} s")
+    except (OSError, KeyError, IndexError, AttributeError, ValueError, TypeError) as exc:
         print(f"  accounting unavailable: {exc!r}")
         print(log[-2000:])
         ok = False

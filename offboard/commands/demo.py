@@ -135,15 +135,41 @@ def run(args) -> int:
         if not args.quiet:
             print(line, flush=True)
 
-    def after_flight(_core):
+    async def drain(ep):
+        # exact accounting at the end: the SITL stops first, while the daemon still reads.
+        # Once the SITL's offboard socket is closed (or it exited) nothing more can come;
+        # what it sent is then in our receive queue (or counted in our socket's kernel drops),
+        # and we read the queue empty before our socket closes. The daemon, done, sends
+        # nothing more; what it sent before is read by the SITL before it closes its socket.
+        import asyncio
+        from ..transport.endpoint import udp_port_bound
+        loop = asyncio.get_running_loop()
         times["flight_done"] = time.monotonic()
+        sitl.interrupt()
+        t_end = loop.time() + SITL_STOP_TIMEOUT_S
+        closed = False
+        while loop.time() < t_end:
+            if sitl.proc is None or sitl.proc.poll() is not None \
+                    or udp_port_bound(sitl_ports[0], "127.0.0.1") is False:
+                closed = True
+                break
+            await asyncio.sleep(0.005)
+        sent_at_close = ep.sent if ep is not None else 0
+        if ep is not None:
+            while ep.queued_bytes() > 0 and loop.time() < t_end + 1.0:
+                await asyncio.sleep(0)
+        return {"peer_closed_before_ours": closed, "queue_left": ep.queued_bytes() if ep else None,
+                "sent_after_peer_closed": (ep.sent - sent_at_close) if ep is not None else 0}
+
+    def after_flight(_core):
+        times.setdefault("flight_done", time.monotonic())
         sitl.interrupt()          # the SITL writes its logs while we write ours
 
     sitl_rc = None
     try:
         core, m = fly(cfg, cfg.daemon.connect, out, signing_key_file=key,
                       plots=not args.no_plots, quiet=args.quiet, ready=ready,
-                      after_flight=after_flight)
+                      after_flight=after_flight, drain=drain if proxy is None else None)
         times["records_done"] = time.monotonic()
     except RuntimeError as exc:
         print(f"offboard demo: {exc}", file=sys.stderr)

@@ -62,7 +62,7 @@ def printer(t0: list, file=sys.stdout):
 
 def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = True,
         quiet: bool = False, ready=None, extra_after=None, stats=None, after_flight=None,
-        log_hook=None):
+        log_hook=None, drain=None):
     """Run one flight; returns (core, metrics). Writes the run directory."""
     from ..daemon import DaemonCore
     from ..daemon_io import LoopStats, parse_url, run_core
@@ -104,7 +104,8 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     gc.disable()
     try:
         with TlogWriter(out / "flight.tlog") as tlog:
-            code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready))
+            code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready,
+                                            drain=drain))
     finally:
         gc.unfreeze()
         if gc_was_enabled:

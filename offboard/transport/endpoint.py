@@ -86,6 +86,31 @@ class DatagramEndpoint:
         self.sent += 1
         return True
 
+    def _sock(self):
+        return self.transport.get_extra_info("socket") if self.transport is not None else None
+
+    def queued_bytes(self) -> int:
+        """Size of the next datagram waiting in the socket's receive queue (0: none), as the
+        kernel reports it (FIONREAD); -1 if it cannot tell."""
+        sock = self._sock()
+        if sock is None:
+            return -1
+        try:
+            import fcntl
+            import struct
+            import termios
+            return struct.unpack("i", fcntl.ioctl(sock.fileno(), termios.FIONREAD, b"\0" * 4))[0]
+        except (ImportError, OSError):
+            return -1
+
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped for this socket (receive queue full, ...): the
+        ``drops`` column of /proc/net/udp for the socket's inode; None where unavailable."""
+        sock = self._sock()
+        if sock is None:
+            return None
+        return udp_socket_drops(sock)
+
     def close(self) -> None:
         if self.transport is not None:
             self.transport.close()
@@ -100,3 +125,45 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
     finally:
         s.close()
+
+
+def udp_socket_drops(sock) -> int | None:
+    """The kernel's drop count of a UDP socket (Linux /proc/net/udp[6]), or None."""
+    import os
+    try:
+        inode = os.fstat(sock.fileno()).st_ino
+    except OSError:
+        return None
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table) as f:
+                next(f, None)
+                for line in f:
+                    cols = line.split()
+                    if len(cols) >= 13 and cols[9] == str(inode):
+                        return int(cols[12])
+        except (OSError, ValueError):
+            continue
+    return None
+
+
+def udp_port_bound(port: int, host: str = "127.0.0.1") -> bool | None:
+    """Whether a UDP socket is bound to ``host:port`` right now (Linux /proc/net/udp), or
+    None where that cannot be read."""
+    import socket as _s
+    import struct
+    want_port = f"{port:04X}"
+    want_host = f"{struct.unpack('<I', _s.inet_aton(host))[0]:08X}"
+    try:
+        with open("/proc/net/udp") as f:
+            next(f, None)
+            for line in f:
+                cols = line.split()
+                if len(cols) < 2:
+                    continue
+                h, _, p = cols[1].partition(":")
+                if p == want_port and h in (want_host, "00000000"):
+                    return True
+    except OSError:
+        return None
+    return False
