@@ -156,47 +156,12 @@ def run(args) -> int:
               f"growth {growth_mb:+.2f} MB; largest after warm-up {peak / 1024:.1f} MB "
               f"({peak_mb:+.2f} MB); limit {args.rss_limit_mb:g} MB {'ok' if good else 'OVER'}")
     try:
-        from offboard.config import load_config
-        m = json.loads((out / "metrics.json").read_text())
-        sm = json.loads((out / "sitl_metrics.json").read_text())
-        cfg = load_config(out / "config.yaml")
-        ep = m["loop"]["endpoint"]
-        d_own = (cfg.daemon.source_system, cfg.daemon.source_component)
-        s_own = (cfg.sitl.sysid, cfg.sitl.compid)
-        s_ep = sm["timing"]["endpoints"]
-        s_off, s_gcs = s_ep["offboard"], s_ep["gcs"]
-        links = sm["links"]
-        s_encoded = links["offboard"]["sent_frames"] + links["gcs"]["sent_frames"]
-        s_recv_all = s_off["received"] + s_gcs["received"]
-        d_sent_tlog, d_recv_tlog = _split(out / "flight.tlog", d_own)
-        s_sent_tlog, s_recv_tlog = _split(out / "sitl.tlog", s_own)
-        d_drops = ep.get("kernel_drops")
-        s_drops = s_off.get("kernel_drops")
-        print(f"  shutdown: SITL socket closed before the daemon's: {ep.get('peer_closed_before_ours')}, "
-              f"daemon queue left {ep.get('queue_left')}, daemon sent after the SITL closed "
-              f"{ep.get('sent_after_peer_closed')}, kernel drops daemon {d_drops} / SITL {s_drops}")
-        # record by record
-        m1, u1, l1 = _subsequence(s_recv_tlog(), d_sent_tlog())
-        m2, u2, l2 = _subsequence(d_recv_tlog(), s_sent_tlog())
-        checks = [
-            ("daemon -> SITL", None, None),
-            ("daemon sent == flight.tlog outgoing records", ep["sent"], _count(d_sent_tlog())),
-            ("daemon sent == SITL received (offboard) + SITL drops + sent after SITL closed",
-             ep["sent"], s_off["received"] + (s_drops or 0) + ep.get("sent_after_peer_closed", 0)),
-            ("SITL received (both links) == sitl.tlog incoming records", s_recv_all, _count(s_recv_tlog())),
-            ("sitl.tlog incoming records found in order in flight.tlog outgoing", m1 + u1, m1),
-            ("SITL -> daemon", None, None),
-            ("SITL frames encoded (both links) == sitl.tlog outgoing records", s_encoded, _count(s_sent_tlog())),
-            ("SITL frames encoded (both links) == datagrams to sendto (both links)", s_encoded,
-             s_off["sent"] + s_gcs["sent"]),
-            ("SITL sent (offboard) == daemon received + daemon drops", s_off["sent"],
-             ep["received"] + (d_drops or 0)),
-            ("daemon received == flight.tlog incoming records", ep["received"], _count(d_recv_tlog())),
-            ("flight.tlog incoming records found in order in sitl.tlog outgoing", m2 + u2, m2),
-            ("sitl.tlog outgoing records not received == GCS link sent + daemon drops", l2,
-             s_gcs["sent"] + (d_drops or 0)),
-        ]
-        if d_drops is None or s_drops is None:
+        info, checks = accounting_checks(out)
+        print(f"  shutdown: SITL socket closed before the daemon's: {info['peer_closed_before_ours']}, "
+              f"daemon queue left {info['queue_left']}, daemon sent after the SITL closed "
+              f"{info['sent_after_peer_closed']}, kernel drops daemon {info['daemon_drops']} / "
+              f"SITL {info['sitl_drops']}")
+        if info["daemon_drops"] is None or info["sitl_drops"] is None:
             print("  (kernel drop counts unavailable on this system: taken as 0)")
         for what, a, b in checks:
             if a is None:
@@ -205,6 +170,7 @@ def run(args) -> int:
             good = a == b
             ok &= good
             print(f"    {what:82s} {a} vs {b} {'ok' if good else 'MISMATCH'}")
+        m = info["metrics"]
         print(f"  tracking pos_rms_3d_m {m.get('pos_rms_3d_m')} (telemetry), "
               f"{(m.get('ground_truth') or {}).get('pos_rms_3d_m')} (ground truth), "
               f"simulated tracking {args.sim_s:g} s")
@@ -214,3 +180,48 @@ def run(args) -> int:
         ok = False
     print("  verdict", "all checks met" if ok else "NOT all checks met")
     return 0 if ok else 1
+
+
+def accounting_checks(out: Path) -> tuple[dict, list]:
+    """The packet accounting of a demo run directory: (facts, [(what, a, b), ...]); a check
+    holds iff a == b (rows with a None are headings)."""
+    from offboard.config import load_config
+    m = json.loads((out / "metrics.json").read_text())
+    sm = json.loads((out / "sitl_metrics.json").read_text())
+    cfg = load_config(out / "config.yaml")
+    ep = m["loop"]["endpoint"]
+    d_own = (cfg.daemon.source_system, cfg.daemon.source_component)
+    s_own = (cfg.sitl.sysid, cfg.sitl.compid)
+    s_ep = sm["timing"]["endpoints"]
+    s_off, s_gcs = s_ep["offboard"], s_ep["gcs"]
+    links = sm["links"]
+    s_encoded = links["offboard"]["sent_frames"] + links["gcs"]["sent_frames"]
+    s_recv_all = s_off["received"] + s_gcs["received"]
+    d_sent_tlog, d_recv_tlog = _split(out / "flight.tlog", d_own)
+    s_sent_tlog, s_recv_tlog = _split(out / "sitl.tlog", s_own)
+    d_drops = ep.get("kernel_drops")
+    s_drops = s_off.get("kernel_drops")
+    info = {"peer_closed_before_ours": ep.get("peer_closed_before_ours"),
+            "queue_left": ep.get("queue_left"), "sent_after_peer_closed": ep.get("sent_after_peer_closed"),
+            "daemon_drops": d_drops, "sitl_drops": s_drops, "metrics": m}
+    m1, u1, _ = _subsequence(s_recv_tlog(), d_sent_tlog())
+    m2, u2, l2 = _subsequence(d_recv_tlog(), s_sent_tlog())
+    checks = [
+        ("daemon -> SITL", None, None),
+        ("daemon sent == flight.tlog outgoing records", ep["sent"], _count(d_sent_tlog())),
+        ("daemon sent == SITL received (offboard) + SITL drops + sent after SITL closed",
+         ep["sent"], s_off["received"] + (s_drops or 0) + (ep.get("sent_after_peer_closed") or 0)),
+        ("SITL received (both links) == sitl.tlog incoming records", s_recv_all, _count(s_recv_tlog())),
+        ("sitl.tlog incoming records found in order in flight.tlog outgoing", m1 + u1, m1),
+        ("SITL -> daemon", None, None),
+        ("SITL frames encoded (both links) == sitl.tlog outgoing records", s_encoded, _count(s_sent_tlog())),
+        ("SITL frames encoded (both links) == datagrams to sendto (both links)", s_encoded,
+         s_off["sent"] + s_gcs["sent"]),
+        ("SITL sent (offboard) == daemon received + daemon drops", s_off["sent"],
+         ep["received"] + (d_drops or 0)),
+        ("daemon received == flight.tlog incoming records", ep["received"], _count(d_recv_tlog())),
+        ("flight.tlog incoming records found in order in sitl.tlog outgoing", m2 + u2, m2),
+        ("sitl.tlog outgoing records not received == GCS link sent + daemon drops", l2,
+         s_gcs["sent"] + (d_drops or 0)),
+    ]
+    return info, checks
