@@ -3,7 +3,9 @@
     flight.tlog    every MAVLink packet in and out (pymavlink-readable, written by the adapter)
     trace.csv      one row per position sample stepped on (offboard.daemon.TRACE_FIELDS):
                    state (ENU), reference, command, thrust_norm, q_ned_frd, sliding
-                   variables, network output, weight norm
+                   variables, network output, weight norm; ``offboard run``/``demo`` stream
+                   it during the flight (TraceWriter) and compute the metrics and figures
+                   from the file chunk by chunk, so memory does not grow with the flight
     metrics.json   offboard.metrics.tracking_metrics over the tracking phase, from telemetry
                    (what the daemon cannot observe, e.g. torques, is null and listed under
                    ``unavailable``), plus ``loop`` (achieved rate, period jitter,
