@@ -34,7 +34,7 @@ from .metrics_stream import TrackingAccumulator
 TRACK_CODE = PHASE_CODES[Phase.TRACK]
 MAX_PLOT_POINTS = 1000
 FLIGHT_CODES = {PHASE_CODES[Phase.TAKEOFF], PHASE_CODES[Phase.TRACK]}
-READ_CHUNK_ROWS = 2000
+READ_CHUNK_ROWS = 500
 
 
 class TraceWriter:
