@@ -2,7 +2,11 @@
 (tests/inprocess_flight.py: the daemon's core and the SITL's server, no sockets), takes
 tracemalloc snapshots at two tracking times and prints the allocation sites that grew.
 
-    python scripts/soak_memory.py [--t1 60] [--t2 120] [--top 15]
+    python scripts/soak_memory.py [--t1 60] [--t2 120] [--top 15] [--in-memory]
+
+By default the records are streamed as ``offboard demo`` streams them (the daemon's trace to
+trace.csv, the SITL's truth to truth.npz, in a temporary directory); ``--in-memory`` keeps
+them in memory (the sans-I/O defaults, as both programs did before the soak work).
 
 Measurement only (not CI); the bounded versions are tests/test_soak_memory.py.
 """
@@ -26,10 +30,19 @@ def main() -> int:
     ap.add_argument("--t2", type=float, default=120.0, help="second snapshot [tracking s]")
     ap.add_argument("--top", type=int, default=15)
     ap.add_argument("--frames", type=int, default=4)
+    ap.add_argument("--in-memory", action="store_true", help="keep the records in memory")
     args = ap.parse_args()
-    from offboard.daemon import Phase
+    import tempfile
+    from offboard.daemon import DaemonCore, Phase
+    from offboard.records import TraceWriter
+    from plant_sitl.truth import TruthRecorder
     cfg = soak_config(args.t2 + 5.0)
-    fl = InProcessFlight(cfg)
+    tmp = Path(tempfile.mkdtemp(prefix="soak-memory-"))
+    if args.in_memory:
+        fl = InProcessFlight(cfg)
+    else:
+        fl = InProcessFlight(cfg, make_core=lambda c: DaemonCore(c, trace_writer=TraceWriter(tmp / "trace.csv")))
+        fl.srv.truth = TruthRecorder(tmp / "truth.npz")
     snaps: dict = {}
     t_track = [None]
 
