@@ -25,13 +25,12 @@ import time
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from offboard.transport.clock import MonotonicClock
 from offboard.transport.endpoint import DatagramEndpoint
 from offboard.transport.tlog import TlogWriter
 
 from .server import SitlServer
+from .truth import TruthRecorder
 
 LOCKSTEP_WAIT_S = 0.2
 OVERRUN_S = 0.02
@@ -40,6 +39,7 @@ REBASE_S = 0.5
 GRID_SIM_S = 0.01          # simulation time per wake-up when the SITL keeps up
 MAX_SLEEP_S = 0.01
 MIN_SLEEP_S = 0.001
+DRAIN_MAX_ROUNDS = 1000
 
 
 class SitlRunner:
@@ -60,6 +60,8 @@ class SitlRunner:
             self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
         self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
                                  packet_log=self._log_packet if self.tlog else None)
+        if self.log_dir is not None:        # stream the ground truth (bounded memory)
+            self.server.truth = TruthRecorder(self.log_dir / "truth.npz")
         if signing_key is not None:
             for link in self.server.links.values():
                 link.codec.setup_signing(signing_key, now_us=self.wall.wall_us(),
@@ -69,6 +71,7 @@ class SitlRunner:
                       "lockstep_waits": 0, "lockstep_timeouts": 0, "lockstep_wait_wall_s": 0.0,
                       "sent_datagrams": 0, "send_errors": 0}
         self.timeout_sim_s: list[float] = []     # simulation times of lockstep timeouts
+        self.endpoint_stats: dict[str, dict] = {}  # per link, at the close of its socket
         self._want_ms: int | None = None
         self._sp_event: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
@@ -190,8 +193,22 @@ class SitlRunner:
             self.wall_end = loop.time()
             self.cpu_end = time.process_time()
             self._flush()
-            for ep in self.endpoints.values():
+            await self._drain_inputs()
+            for link, ep in self.endpoints.items():
+                self.endpoint_stats[link] = {"received": ep.received, "sent": ep.sent,
+                                             "send_errors": ep.send_errors,
+                                             "kernel_drops": ep.kernel_drops()}
                 ep.close()
+
+    async def _drain_inputs(self) -> None:
+        """Before the sockets close: handle what is already in their receive queues (and send
+        the answers), so that nothing a peer sent before the stop is lost unread; bounded
+        (a peer that keeps sending does not hold the stop up)."""
+        for _ in range(DRAIN_MAX_ROUNDS):
+            if all(ep.queued_bytes() <= 0 for ep in self.endpoints.values()):
+                break
+            await asyncio.sleep(0)
+        self._flush()
 
     async def _lockstep_wait(self, ms: int) -> None:
         srv = self.server
@@ -218,7 +235,7 @@ class SitlRunner:
         return {"wall_s": wall, "sim_s": self.server.t_s, "speed_achieved": self.server.t_s / wall,
                 "cpu_s": self.cpu_end - self.cpu_start,
                 "cpu_fraction_of_one_core": (self.cpu_end - self.cpu_start) / wall,
-                **self.stats}
+                **self.stats, "endpoints": self.endpoint_stats}
 
     def status_line(self) -> str:
         s = self.stats
@@ -236,14 +253,10 @@ class SitlRunner:
         m["timing"]["lockstep_timeout_sim_s"] = list(self.timeout_sim_s)
         (self.log_dir / "sitl_metrics.json").write_text(json.dumps(m, indent=1, default=_json))
         tr = self.server.truth
-        np.savez(self.log_dir / "truth.npz",
-                 t_s=np.asarray(tr["t_s"], dtype=float),
-                 time_boot_ms=np.asarray(tr["time_boot_ms"], dtype=np.int64),
-                 pos_ned_m=np.asarray(tr["pos_ned_m"], dtype=float).reshape(-1, 3),
-                 vel_ned_m_s=np.asarray(tr["vel_ned_m_s"], dtype=float).reshape(-1, 3),
-                 q_ned_frd=np.asarray(tr["q_ned_frd"], dtype=float).reshape(-1, 4),
-                 armed=np.asarray(tr["armed"], dtype=bool),
-                 nav_state=np.asarray(tr["nav_state"], dtype=np.int64))
+        if tr.path is not None and tr.path == self.log_dir / "truth.npz":
+            tr.close()
+        else:
+            tr.write_npz(self.log_dir / "truth.npz")
 
 
 def _json(o):
