@@ -4,8 +4,10 @@
     trace.csv      one row per position sample stepped on (offboard.daemon.TRACE_FIELDS):
                    state (ENU), reference, command, thrust_norm, q_ned_frd, sliding
                    variables, network output, weight norm; ``offboard run``/``demo`` stream
-                   it during the flight (TraceWriter) and compute the metrics and figures
-                   from the file chunk by chunk, so memory does not grow with the flight
+                   it during the flight (TraceWriter: binary float64 rows, as PX4's logger
+                   writes binary, converted to CSV after the flight) and compute the metrics
+                   and figures from the file chunk by chunk, so memory does not grow with
+                   the flight
     metrics.json   offboard.metrics.tracking_metrics over the tracking phase, from telemetry
                    (what the daemon cannot observe, e.g. torques, is null and listed under
                    ``unavailable``), plus ``loop`` (achieved rate, period jitter,
@@ -20,6 +22,7 @@ import asyncio
 import csv
 import json
 import math
+import struct
 from itertools import islice
 from pathlib import Path
 from typing import Iterator, Optional
@@ -38,29 +41,35 @@ READ_CHUNK_ROWS = 500
 
 
 class TraceWriter:
-    """Streams the daemon's trace to trace.csv as it is flown (``DaemonCore(trace_writer=)``),
-    so a long flight does not keep its trace in memory.
+    """Streams the daemon's trace to disk as it is flown (``DaemonCore(trace_writer=)``), so
+    a long flight does not keep its trace in memory.
 
     ``add(entry)`` only queues the raw entry; every ``chunk_rows`` entries the chunk is
-    flattened (:func:`offboard.daemon.trace_row`), written and flushed, from the event loop
-    after the current callback (``call_soon``: after the setpoint has gone to ``sendto``, so
-    the formatting never delays a setpoint), or at once without a running loop. At most
-    ``chunk_rows`` entries (x ``MAX_BACKLOG_CHUNKS`` if the loop never gets round to it) are
-    held. The file is byte-identical to :func:`write_trace_csv` of the whole trace."""
+    flattened (:func:`offboard.daemon.trace_row`) and appended to ``bin_path`` as float64
+    rows (cheap: no text formatting in the loop), from the event loop after the current
+    callback (``call_soon``: after the setpoint has gone to ``sendto``), or at once without a
+    running loop. At most ``chunk_rows`` entries (x ``MAX_BACKLOG_CHUNKS`` if the loop never
+    gets round to it) are held. ``close()`` writes ``path`` (trace.csv) from the binary
+    rows, chunk by chunk, byte-identical to :func:`write_trace_csv` of the whole trace;
+    ``remove_binary()`` then deletes them. ``read_path`` is what readers read meanwhile."""
     CHUNK_ROWS = 100
     MAX_BACKLOG_CHUNKS = 10
 
     def __init__(self, path: Path, chunk_rows: int = CHUNK_ROWS):
         self.path = Path(path)
+        self.bin_path = self.path.with_suffix(".bin")
         self.chunk_rows = int(chunk_rows)
-        self._f = open(self.path, "w", newline="")
-        self._w = csv.writer(self._f)
-        self._w.writerow(TRACE_FIELDS)
+        self._f = open(self.bin_path, "wb")
+        self._pack = struct.Struct(f"<{len(TRACE_FIELDS)}d").pack
         self._buf: list = []
         self._scheduled = False
         self.rows_written = 0          # rows on disk (flushed)
         self.flight_rows = 0           # of which in take-off or tracking (for the figures)
         self.closed = False
+
+    @property
+    def read_path(self) -> Path:
+        return self.path if self.closed else self.bin_path
 
     def add(self, entry: tuple) -> None:
         self._buf.append(entry)
@@ -83,12 +92,14 @@ class TraceWriter:
         if self.closed:
             return
         buf, self._buf = self._buf, []
-        wr = self._w.writerow
+        pack = self._pack
+        out = []
         for e in buf:
             row = trace_row(e)
             if row[2] in FLIGHT_CODES:
                 self.flight_rows += 1
-            wr([repr(float(v)) for v in row])
+            out.append(pack(*row))
+        self._f.write(b"".join(out))
         self._f.flush()
         self.rows_written += len(buf)
 
@@ -96,14 +107,36 @@ class TraceWriter:
         if not self.closed:
             self.flush()
             self._f.close()
+            with open(self.path, "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(TRACE_FIELDS)
+                for tr in iter_trace_chunks(self.bin_path, self.rows_written):
+                    w.writerows([repr(v) for v in row] for row in tr.tolist())
             self.closed = True
+
+    def remove_binary(self) -> None:
+        """Delete the binary rows once trace.csv is written and no reader needs them."""
+        if self.closed:
+            self.bin_path.unlink(missing_ok=True)
 
 
 def iter_trace_chunks(path: Path, max_rows: Optional[int] = None,
                       chunk_rows: int = READ_CHUNK_ROWS) -> Iterator[np.ndarray]:
-    """trace.csv as float arrays of at most ``chunk_rows`` rows (the first ``max_rows`` rows
-    only, if given): a long trace is read without holding it in memory."""
+    """trace.csv (or TraceWriter's binary rows, ``.bin``) as float arrays of at most
+    ``chunk_rows`` rows (the first ``max_rows`` rows only, if given): a long trace is read
+    without holding it in memory."""
     left = math.inf if max_rows is None else int(max_rows)
+    width = len(TRACE_FIELDS)
+    if Path(path).suffix == ".bin":
+        with open(path, "rb") as f:
+            while left > 0:
+                a = np.fromfile(f, dtype="<f8", count=int(min(chunk_rows, left)) * width)
+                rows = a.size // width
+                if not rows:
+                    return
+                left -= rows
+                yield a[:rows * width].reshape(rows, width)
+        return
     with open(path, newline="") as f:
         next(f, None)
         while left > 0:
@@ -119,7 +152,7 @@ def trace_array(core) -> np.ndarray:
     w = getattr(core, "trace_writer", None)
     if w is not None:
         w.flush()
-        chunks = list(iter_trace_chunks(w.path, w.rows_written))
+        chunks = list(iter_trace_chunks(w.read_path, w.rows_written))
         return np.concatenate(chunks) if chunks else np.zeros((0, len(TRACE_FIELDS)))
     if not core.trace:
         return np.zeros((0, len(TRACE_FIELDS)))
@@ -285,7 +318,7 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
         if writer.path != out / "trace.csv":
             raise ValueError(f"the trace was streamed to {writer.path}, not into {out}")
         tr = None
-        m = telemetry_metrics_streamed(core, writer.path, wall_s)
+        m = telemetry_metrics_streamed(core, writer.bin_path, wall_s)   # the same rows, faster
     else:
         tr = trace_array(core)
         write_trace_csv(out / "trace.csv", tr)
@@ -310,7 +343,7 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
             plots = False
         if plots:
             files += (write_figures(out, core, tr) if tr is not None else
-                      write_figures_streamed(out, core, writer.path, writer.rows_written))
+                      write_figures_streamed(out, core, writer.bin_path, writer.rows_written))
     m["_files"] = files
     return m
 

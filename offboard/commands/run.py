@@ -122,6 +122,7 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
         if status != 0 or not figs:
             print(f"offboard: drawing the figures failed (status {status})", file=sys.stderr)
         m["_files"] = m["_files"] + figs
+    core.trace_writer.remove_binary()          # the figures child read it; trace.csv is written
     return core, m
 
 
@@ -147,7 +148,7 @@ def _fork_figures(out: Path, core) -> int:
         try:
             os.nice(5)
             if tr is None:
-                write_figures_streamed(out, core, w.path, n)
+                write_figures_streamed(out, core, w.read_path, n)
             else:
                 write_figures(out, core, tr)
             code = 0
