@@ -185,7 +185,7 @@ class DaemonCore:
         self.timesync_replies = 0
         self.timesync_rejected = 0
         # records: the trace in memory (self.trace), or handed row by row to trace_writer
-        # (``add(entry)``; offboard.records.TraceWriter streams it to trace.csv)
+        # (``add(entry)``; offboard.records.TraceWriter streams it to disk, trace.csv at the end)
         self.trace: list[tuple] = []
         self.trace_writer = trace_writer
         self.trace_len = 0
