@@ -50,7 +50,7 @@ from .link.events import result_name
 from .link.session import SESSION_MESSAGE_IDS
 from .setpoint import SetpointError, attitude_target_frame, encode_attitude_target, idle_attitude_target
 from .takeoff import descent_duration_s, takeoff_reference, transition_reference
-from .trajectory import make_trajectory, offset
+from .trajectory import hover, make_trajectory, offset
 from .transport.codec import MavCodec
 from .transport.fastframe import AttitudeTargetEncoder
 
@@ -159,7 +159,7 @@ class DaemonCore:
         self.takeoff_ref = None
         self.track_t0_tb: Optional[int] = None
         self.track_ref = None
-        self.hold_ref = None
+        self._hold_sampler = None       # where LAND holds the stream: the same sample at any time
         self.descent_ref = None
         self.descent_t0_tb: Optional[int] = None
         self.descent_end_tb: Optional[int] = None
@@ -674,15 +674,14 @@ class DaemonCore:
         self._send_setpoint(sp, tb, now, pos, vel, None, None, None, dt)
 
     def _hold(self, tb, now, pos, vel, dt) -> None:
-        if self.hold_ref is None:
+        if self._hold_sampler is None:
             r = self.last_ref
             p = r.pos_enu_m if r is not None else pos
-            self.hold_ref = type(self.traj(0.0))(tuple(p), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                                                 r.yaw_rad if r is not None else self.att_euler[2], 0.0)
+            self._hold_sampler = hover(p, r.yaw_rad if r is not None else self.att_euler[2])
         if self.session.armed is False:
             self._idle(tb, now, pos, vel, dt)
             return
-        self._step_law(self.hold_ref, tb, now, pos, vel, dt, adapt=False, ref_at=_constant(self.hold_ref))
+        self._step_law(self._hold_sampler, 0, tb, now, pos, vel, dt, adapt=False)
 
     def _fly(self, tb: int, now: float, pos, vel, dt: float) -> None:
         d = self.d
@@ -734,7 +733,6 @@ class DaemonCore:
             ref_fn, t0_tb = self.track_ref, self.track_t0_tb
         else:
             ref_fn, t0_tb = self.takeoff_ref, self.takeoff_tb
-        ref = ref_fn((tb - t0_tb) / 1000.0)
         # safety around the take-off point
         o = self.origin_enu
         h = pos[2] - o[2]
@@ -749,15 +747,15 @@ class DaemonCore:
         if not self.airborne and h > d.ground_height_m:
             self.airborne = True
             self._emit(now, "takeoff", f"airborne (height {h:.2f} m)")
-        self._step_law(ref, tb, now, pos, vel, dt, adapt=self.airborne,
-                       ref_at=lambda t_ms: ref_fn((t_ms - t0_tb) / 1000.0))
+        self._step_law(ref_fn, t0_tb, tb, now, pos, vel, dt, adapt=self.airborne)
 
-    def _step_law(self, ref, tb, now, pos, vel, dt, adapt: bool, ref_at) -> None:
-        """One law step on the sample at ``tb``; ``ref`` is the reference at ``tb`` (traced),
-        ``ref_at(t_ms)`` the reference at any vehicle time. With delay compensation (once
+    def _step_law(self, ref_fn, t0_tb, tb, now, pos, vel, dt, adapt: bool) -> None:
+        """One law step on the sample at ``tb`` against the reference ``ref_fn`` (seconds
+        since vehicle time ``t0_tb``), traced at ``tb``. With delay compensation (once
         TIMESYNC measured the delay H) the law sees the state predicted at tb + H, when its
         setpoint will act, never below the take-off point (the ground holds the vehicle up),
         and the reference at tb + H."""
+        ref = ref_fn((tb - t0_tb) / 1000.0)
         if not self.airborne:            # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
         h = self.delay_ms
@@ -766,7 +764,7 @@ class DaemonCore:
             z0 = self.origin_enu[2]
             if p[2] < z0:
                 p, v = (p[0], p[1], z0), (v[0], v[1], v[2] if v[2] > 0.0 else 0.0)
-            meas, law_ref = (p, v, self.att_euler[2]), ref_at(tb + h)
+            meas, law_ref = (p, v, self.att_euler[2]), ref_fn((tb + h - t0_tb) / 1000.0)
         else:
             meas, law_ref = (pos, vel, self.att_euler[2]), ref
         if not self.airborne:
@@ -855,10 +853,6 @@ def trace_row(entry: tuple) -> tuple:
     return ((now, tb, ph, dt) + tuple(pos) + tuple(vel) + tuple(e) + tuple(rp)
             + tuple(rv) + c + (sp.thrust_norm,) + tuple(sp.q_ned_frd) + tuple(s)
             + tuple(nn) + (int(bool(sat)), int(bool(adapt)), wn))
-
-
-def _constant(ref):
-    return lambda _t_ms: ref
 
 
 def _mname(mode) -> str:

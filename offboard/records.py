@@ -107,11 +107,7 @@ class TraceWriter:
         if not self.closed:
             self.flush()
             self._f.close()
-            with open(self.path, "w", newline="") as f:
-                w = csv.writer(f)
-                w.writerow(TRACE_FIELDS)
-                for tr in iter_trace_chunks(self.bin_path, self.rows_written):
-                    w.writerows([repr(v) for v in row] for row in tr.tolist())
+            write_trace_csv(self.path, iter_trace_chunks(self.bin_path, self.rows_written))
             self.closed = True
 
     def remove_binary(self) -> None:
@@ -164,12 +160,14 @@ def col(tr: np.ndarray, *names) -> np.ndarray:
     return tr[:, idx] if len(idx) > 1 else tr[:, idx[0]]
 
 
-def write_trace_csv(path: Path, tr: np.ndarray) -> None:
+def write_trace_csv(path: Path, tr) -> None:
+    """trace.csv from a trace array, or from an iterable of row chunks (floats: repr, exact)."""
+    chunks = (tr,) if isinstance(tr, np.ndarray) else tr
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(TRACE_FIELDS)
-        for row in tr.tolist():
-            w.writerow([repr(v) if isinstance(v, float) else v for v in row])
+        for c in chunks:
+            w.writerows([repr(v) for v in row] for row in c.tolist())
 
 
 def read_trace_csv(path: Path) -> np.ndarray:

@@ -1,31 +1,19 @@
-"""A faster MAVLink 2 frame encoder for the SITL's telemetry (bytes only, no meaning).
+"""A faster MAVLink 2 encoder for the SITL's telemetry (bytes only, no meaning).
 
 Equivalent to :meth:`offboard.transport.codec.MavCodec.encode` (same bytes: pymavlink's field
-order, MAVLink 2 trailing-zero truncation, CRC-16/MCRF4XX with the message's CRC_EXTRA, the
-codec's sequence number and counters), without pymavlink's per-frame header objects and CRC
-accumulator. Signed links fall back to the codec (pymavlink signs the frame).
+order), without pymavlink's message objects: payloads are packed here, per message class,
+and framed by the transport's :class:`offboard.transport.fastframe.FrameEncoder` (MAVLink 2
+trailing-zero truncation, CRC-16/MCRF4XX with the message's CRC_EXTRA, the codec's sequence
+number and counters). Signed links fall back to the codec (pymavlink signs the frame).
 """
 
 from __future__ import annotations
 
 import inspect
-import struct
 
-try:                                    # pymavlink uses the same library when it is installed
-    from fastcrc.crc16 import mcrf4xx as _crc16
-except ImportError:                     # pragma: no cover - depends on the environment
-    _crc16 = None
 from pymavlink.dialects.v20 import common as mavlink2
-from pymavlink.generator.mavcrc import x25crc
 
-_HDR = struct.Struct("<BBBBBBHB")     # header after the 0xFD start byte
-_CRC = struct.Struct("<H")
-
-
-def _crc(data: bytes) -> int:
-    if _crc16 is not None:
-        return _crc16(data)
-    return x25crc(data).crc
+from offboard.transport.fastframe import FrameEncoder
 
 
 def _defaults(cls) -> tuple:
@@ -60,6 +48,7 @@ def _compile_values_packer(cls):
 class FastEncoder:
     def __init__(self, codec):
         self.codec = codec
+        self._frame = FrameEncoder(codec).frame
         self._plans: dict[type, tuple] = {}
         self._vplans: dict[type, tuple] = {}
 
@@ -90,21 +79,6 @@ class FastEncoder:
             plan = self._plan_values(cls)
         msgid, extra, packer = plan
         return self._frame(msgid, extra, packer(values))
-
-    def _frame(self, msgid, extra, payload) -> bytes:
-        codec = self.codec
-        mav = codec.mav
-        # MAVLink 2 drops the payload's trailing zero bytes (keeping at least one)
-        payload = payload.rstrip(b"\0") or payload[:1]
-        seq = mav.seq
-        body = _HDR.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent,
-                         msgid & 0xFFFF, msgid >> 16) + payload
-        frame = b"\xfd" + body + _CRC.pack(_crc(body + extra))
-        mav.seq = (seq + 1) % 256
-        c = codec.counters
-        c.sent_frames += 1
-        c.sent_bytes += len(frame)
-        return frame
 
     def encode(self, msg) -> bytes:
         codec = self.codec

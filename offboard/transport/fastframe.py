@@ -185,13 +185,11 @@ class FrameEncoder:
         codec = self.codec
         mav = codec.mav
         signing = mav.signing
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
+        payload = payload.rstrip(b"\0") or payload[:1]      # MAVLink 2 drops trailing zeros
         sign = signing.sign_outgoing
-        hdr = _HDR.pack(253, plen, _SIGNED if sign else 0, 0, mav.seq, mav.srcSystem,
+        hdr = _HDR.pack(253, len(payload), _SIGNED if sign else 0, 0, mav.seq, mav.srcSystem,
                         mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
-        buf = hdr + payload[:plen]
+        buf = hdr + payload
         buf += _CRC.pack(crc16(extra, crc16(memoryview(buf)[1:])))
         if sign:
             buf += _SIG_TS.pack(signing.link_id, signing.timestamp)[:7]
