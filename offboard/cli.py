@@ -58,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"offboard {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:          # `offboard ... | head`: the reader left, nothing to report
+        sys.stderr.close()
+        return 141
 
 
 if __name__ == "__main__":

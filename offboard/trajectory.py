@@ -10,19 +10,27 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+import numpy as np
+
 from .control.types import RefSample
 
 Sampler = Callable[[float], RefSample]
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__ (hot path)
 
 
+def _helix(t, sin, cos):
+    """The helix's (p, v, a) at t: floats with ``math``, columns with numpy's ufuncs."""
+    s, c = sin(0.5 * t), cos(0.5 * t)
+    return (0.5 * s, 2.0 * c, 2.0 + t), (0.25 * c, -s, 1.0), (-0.125 * s, -0.5 * c, 0.0)
+
+
 def paper_helix(yaw: float = 0.0) -> Sampler:
     sin, cos = math.sin, math.cos
 
     def sample(t: float) -> RefSample:
-        s, c = sin(0.5 * t), cos(0.5 * t)
-        return _new(RefSample, ((0.5 * s, 2.0 * c, 2.0 + t), (0.25 * c, -s, 1.0),
-                                (-0.125 * s, -0.5 * c, 0.0), yaw, 0.0))
+        p, v, a = _helix(t, sin, cos)
+        return _new(RefSample, (p, v, a, yaw, 0.0))
+    sample.table = lambda t: _columns(_helix(t, np.sin, np.cos), yaw, 0.0)
     return sample
 
 
@@ -42,15 +50,37 @@ def figure8(centre, amplitude, period: float, yaw: float = 0.0) -> Sampler:
     cx, cy, cz = centre
     ax, ay = amplitude
     w = 2.0 * math.pi / period
-    sin, cos = math.sin, math.cos
 
-    def sample(t: float) -> RefSample:
+    def terms(t, sin, cos):
         s1, c1 = sin(w * t), cos(w * t)
         s2, c2 = sin(2 * w * t), cos(2 * w * t)
-        return RefSample((cx + ax * s1, cy + ay * s2, cz),
-                         (ax * w * c1, 2 * ay * w * c2, 0.0),
-                         (-ax * w * w * s1, -4 * ay * w * w * s2, 0.0), yaw, 0.0)
+        return ((cx + ax * s1, cy + ay * s2, cz), (ax * w * c1, 2 * ay * w * c2, 0.0),
+                (-ax * w * w * s1, -4 * ay * w * w * s2, 0.0))
+
+    def sample(t: float) -> RefSample:
+        p, v, a = terms(t, math.sin, math.cos)
+        return RefSample(p, v, a, yaw, 0.0)
+    sample.table = lambda t: _columns(terms(t, np.sin, np.cos), yaw, 0.0)
     return sample
+
+
+def _columns(pva, yaw, yaw_rate) -> np.ndarray:
+    p, v, a = pva
+    return np.column_stack(np.broadcast_arrays(*p, *v, *a, yaw, yaw_rate)).astype(float, copy=False)
+
+
+def sample_table(sampler: Sampler, t) -> np.ndarray:
+    """The samples at the times ``t`` as rows (pos 3, vel 3, acc 3, yaw, yaw rate): (N, 11).
+
+    Vectorised for the samplers that carry a ``table`` (the same expressions on numpy's
+    sin/cos, which agree with the C library's here; tests/test_trajectory.py checks the
+    rows against the scalar samples), else one call per time."""
+    t = np.asarray(t, dtype=float)
+    table = getattr(sampler, "table", None)
+    if table is not None:
+        return table(t)
+    rows = [(*r[0], *r[1], *r[2], r[3], r[4]) for r in map(sampler, t.tolist())]
+    return np.array(rows, dtype=float).reshape(len(rows), 11)
 
 
 def waypoints(points, segment_time: float, yaw: float = 0.0) -> Sampler:

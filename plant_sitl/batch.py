@@ -47,7 +47,7 @@ from offboard.control.attitude import AttitudeTsmc
 from offboard.control.position import PositionTsmc
 from offboard.metrics import METRIC_KEYS, _f, _list
 from offboard.schema import to_dict
-from offboard.trajectory import make_trajectory
+from offboard.trajectory import make_trajectory, sample_table
 
 from .dynamics import Rk4Plant, plant_params
 
@@ -857,18 +857,12 @@ class BatchSim:
         L = int(self.n_tel.max()) + 1
         H = np.zeros((L, 12, B))
         pe, ae, ce = self.pos_every, self.att_every, self.check_every
+        # wall_s counts the trajectory tables: sim.run samples the trajectory inside its loop
+        t0 = time.perf_counter()
         # trajectory tables: position-loop samples traj(k dt), check samples traj(k dt + dt)
-        REFP = np.empty((n // pe + 2, 13))
-        for i in range(REFP.shape[0]):
-            rf = traj(i * pe * dt)
-            REFP[i, 0:3] = rf[0]
-            REFP[i, 3:6] = rf[1]
-            REFP[i, 6:9] = rf[2]
-            REFP[i, 9] = rf[3]
-            REFP[i, 10] = rf[4]
-            REFP[i, 11] = math.cos(rf[3])
-            REFP[i, 12] = math.sin(rf[3])
-        REFC = np.array([traj(i * ce * dt + dt)[0] for i in range(n // ce + 2)], dtype=float)
+        tab = sample_table(traj, np.arange(n // pe + 2) * pe * dt)
+        REFP = np.column_stack([tab, np.cos(tab[:, 9]), np.sin(tab[:, 9])])
+        REFC = np.ascontiguousarray(sample_table(traj, np.arange(n // ce + 2) * ce * dt + dt)[:, 0:3])
         pr, ar_ = self.p_rbf, self.a_rbf
         p_isc = np.ascontiguousarray(pr.inv_scale)
         a_isc = np.ascontiguousarray(ar_.inv_scale)
@@ -888,7 +882,6 @@ class BatchSim:
         MA[4] = MA[7] = MA[25] = MA[26] = -np.inf
         MA[5] = MA[6] = -1.0
         REFALL = sink.ref if stream else np.zeros((1, 3))
-        t0 = time.perf_counter()
         for k0 in range(0, n, _CHUNK):
             k1 = min(n, k0 + _CHUNK)
             if len(self.g_members):
@@ -1004,7 +997,7 @@ class _TraceSink:
             states = np.concatenate([st_all[:ke, :, b], XF[None, :, b]])[:, _TO_SIM]
             t = np.arange(len(states)) * dt
             traj = bs.traj
-            ref = np.array([traj(ti)[0] for ti in t], dtype=float)
+            ref = sample_table(traj, t)[:, 0:3]
             tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": ref}
             pm = pk < ke
             if pm.any():
@@ -1049,7 +1042,7 @@ class _MetricsSink:
         t_all = np.arange(n + 1) * bs.dt
         self.t_all = t_all
         traj = bs.traj
-        self.ref = np.array([traj(ti)[0] for ti in t_all], dtype=float)   # (n+1, 3)
+        self.ref = np.ascontiguousarray(sample_table(traj, t_all)[:, 0:3])   # (n+1, 3)
         self.start = bs.window_start_s
         z = np.zeros
         self.sq = z((3, B))

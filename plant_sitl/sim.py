@@ -28,7 +28,7 @@ import numpy as np
 from offboard.control import (AttitudeMeas, AttitudeThrustCmd, PositionMeas, RbfNetwork,
                               build_attitude_law, build_position_law)
 from offboard.metrics import tracking_metrics
-from offboard.trajectory import make_trajectory
+from offboard.trajectory import make_trajectory, sample_table
 
 from .disturbance import Disturbance
 from .dynamics import Rk4Plant, mix, plant_params
@@ -160,7 +160,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
 
 def _assemble(states, pos_rec, att_rec, w_rec, dt, traj) -> dict[str, np.ndarray]:
     t = np.arange(len(states)) * dt
-    ref = np.array([traj(ti)[0] for ti in t], dtype=float) if len(t) else np.zeros((0, 3))
+    ref = sample_table(traj, t)[:, 0:3]
     tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": ref}
     if pos_rec:
         k = np.array([r[0] for r in pos_rec])
@@ -215,6 +215,60 @@ def _metrics(tr, cfg, diverged: bool, wall: float, sim_s: float) -> dict[str, An
                          tilt=tilt, nn_pos=np.linalg.norm(tr["pos_nn"], axis=1) if "pos_nn" in tr else None,
                          diverged=diverged, sim_s=sim_s, wall_s=wall, **att_kw)
     return m
+
+
+BACKENDS = ("auto", "python", "jit")
+
+
+def compiled_unavailable(cfg, controller: str = "ann-tsmc") -> str | None:
+    """Why :func:`run_compiled` cannot run this, or None when it can."""
+    from . import batch_jit
+    if not batch_jit.AVAILABLE:
+        return "numba is not installed (pip install '.[fast]')"
+    if controller != "ann-tsmc":
+        return f"the compiled loop implements ann-tsmc only (got {controller!r})"
+    return None
+
+
+def run_compiled(cfg, controller: str = "ann-tsmc") -> tuple[Any, float]:
+    """The same closed loop as :func:`run`, stepped by the compiled kernel of
+    :mod:`plant_sitl.batch_jit` as a batch of one (numba, extra ``fast``).
+
+    It implements the same expressions in the same order (tests/batch/test_equivalence.py
+    pins it to :func:`run`: flight.yaml within 1e-9 on every trace and metric; paper.yaml's
+    sign() chattering within 1 % on the metrics). Returns (result, load_s): ``load_s`` is the
+    time taken to load (or, the first time on a machine, compile) the kernel, spent before
+    the loop's clock starts, as an interpreter's start-up is; ``wall_s`` in the metrics counts
+    the trajectory tables and the loop.
+    """
+    from dataclasses import replace
+
+    from .batch import BatchSim
+    why = compiled_unavailable(cfg, controller)
+    if why:
+        raise ValueError(why)
+    t0 = time.perf_counter()
+    # a few steps of the same configuration: the same argument types, so the same machine code
+    sc = cfg.scenario
+    tiny = replace(cfg, scenario=replace(sc, duration_s=min(sc.duration_s, 0.05),
+                                         metrics_start_s=0.0))
+    BatchSim([tiny], controller).run("trace", backend="jit")
+    load_s = time.perf_counter() - t0
+    return BatchSim([cfg], controller).run("trace", backend="jit")[0], load_s
+
+
+def simulate(cfg, controller: str = "ann-tsmc", backend: str = "auto") -> tuple[Any, str, float]:
+    """Run with ``backend`` 'python' (:func:`run`), 'jit' (:func:`run_compiled`) or 'auto'
+    (jit where it can run, else python). Returns (result, backend used, kernel load seconds)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS} (got {backend!r})")
+    why = compiled_unavailable(cfg, controller) if backend != "python" else "python asked for"
+    if backend == "jit" and why:
+        raise ValueError(f"backend 'jit': {why}")
+    if why:
+        return run(cfg, controller), "python", 0.0
+    result, load_s = run_compiled(cfg, controller)
+    return result, "jit", load_s
 
 
 def run_config(cfg, controllers=None):

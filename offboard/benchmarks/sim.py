@@ -19,6 +19,8 @@ def add_arguments(p) -> None:
                    help="comma-separated config files (default: bundled paper.yaml,flight.yaml)")
     p.add_argument("--repeat", type=int, default=5, help="runs per configuration")
     p.add_argument("--controller", default="ann-tsmc")
+    p.add_argument("--backends", default="python,jit",
+                   help="comma-separated loops to time: python (plain CPython), jit (numba, extra 'fast')")
 
 
 def _per_call(fn, calls, repeat=3) -> float:
@@ -31,7 +33,21 @@ def _per_call(fn, calls, repeat=3) -> float:
     return best * 1e6
 
 
-def bench_config(path, controller: str, repeat: int) -> dict:
+def bench_compiled(cfg, controller: str, repeat: int) -> dict | str:
+    """wall_s of the compiled loop over ``repeat`` fresh runs, or why it cannot run."""
+    from plant_sitl.sim import compiled_unavailable, run_compiled
+    why = compiled_unavailable(cfg, controller)
+    if why:
+        return why
+    walls, loads = [], []
+    for _ in range(repeat):
+        res, load_s = run_compiled(cfg, controller)
+        walls.append(res.metrics["wall_s"])
+        loads.append(load_s)
+    return dict(walls=walls, first_load_s=loads[0])
+
+
+def bench_config(path, controller: str, repeat: int, backends=("python", "jit")) -> dict:
     from ..config import load_config
     from ..control import AttitudeThrustCmd, build_attitude_law, build_position_law
     from ..trajectory import make_trajectory
@@ -43,6 +59,7 @@ def bench_config(path, controller: str, repeat: int) -> dict:
     for _ in range(repeat):
         res = simulate(cfg, controller)
         walls.append(res.metrics["wall_s"])
+    jit = bench_compiled(cfg, controller, repeat) if "jit" in backends else None
     sim_s = res.metrics["sim_s"]
     tr = res.trace
     st = tr["state"]
@@ -78,7 +95,7 @@ def bench_config(path, controller: str, repeat: int) -> dict:
     pos_us = _per_call(pos_call, pos_inputs)
     return dict(config=str(path), sim_s=sim_s, walls=walls, plant_hz=cfg.sim.plant_rate_hz,
                 att_hz=cfg.attitude_controller.rate_hz, pos_hz=cfg.position_controller.rate_hz,
-                plant_us=plant_us, att_us=att_us, pos_us=pos_us)
+                plant_us=plant_us, att_us=att_us, pos_us=pos_us, jit=jit)
 
 
 def host_reference_s(n: int = 2_000_000, repeat: int = 3) -> float:
@@ -99,16 +116,31 @@ def run(args) -> int:
     paths = (args.configs.split(",") if args.configs else
              [default_config_path("paper.yaml"), default_config_path("flight.yaml")])
     print(f"host reference: 2M-iteration Python loop {host_reference_s():.3f} s (best of 3)")
+    backends = tuple(b.strip() for b in args.backends.split(",") if b.strip())
+    for b in backends:
+        if b not in ("python", "jit"):
+            print(f"offboard bench sim: unknown backend {b!r} (python, jit)")
+            return 2
     for path in paths:
-        r = bench_config(path, args.controller, max(1, args.repeat))
-        w = r["walls"]
-        med, best = statistics.median(w), min(w)
+        r = bench_config(path, args.controller, max(1, args.repeat), backends)
         print(f"{r['config']}: {args.controller}, {r['sim_s']:.1f} s simulated "
               f"(plant {r['plant_hz']:g} Hz, attitude {r['att_hz']:g} Hz, position {r['pos_hz']:g} Hz)")
-        print(f"  wall_s over {len(w)} runs: median {med:.3f} s, best {best:.3f} s, worst {max(w):.3f} s"
-              f"  ->  real-time factor median {r['sim_s'] / med:.1f}x, best {r['sim_s'] / best:.1f}x")
         steps = r["sim_s"] * r["plant_hz"]
-        print(f"  per plant step (loop total): {med / steps * 1e6:.2f} us")
-        print(f"  per call: plant RK4 + mixer {r['plant_us']:.2f} us, attitude law {r['att_us']:.2f} us, "
-              f"position law {r['pos_us']:.2f} us")
+        if "python" in backends:
+            _print_walls("python", r["walls"], r["sim_s"], steps)
+            print(f"    per call: plant RK4 + mixer {r['plant_us']:.2f} us, attitude law {r['att_us']:.2f} us, "
+                  f"position law {r['pos_us']:.2f} us")
+        jit = r["jit"]
+        if isinstance(jit, dict):
+            _print_walls("jit", jit["walls"], r["sim_s"], steps)
+            print(f"    compiled loop loaded in {jit['first_load_s']:.2f} s before the first run's clock")
+        elif jit is not None:
+            print(f"  jit: not run: {jit}")
     return 0
+
+
+def _print_walls(name: str, w: list, sim_s: float, steps: float) -> None:
+    med, best = statistics.median(w), min(w)
+    print(f"  {name:6s} wall_s over {len(w)} runs: median {med:.3f} s, best {best:.3f} s, worst {max(w):.3f} s"
+          f"  ->  real-time factor median {sim_s / med:.1f}x, best {sim_s / best:.1f}x;"
+          f" per plant step {med / steps * 1e6:.2f} us")

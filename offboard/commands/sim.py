@@ -19,6 +19,9 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default=None, help="directory for trace.npz, metrics.json, config.yaml, figures")
     p.add_argument("--metrics-json", default=None, help="also write the metrics to this file")
     p.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    p.add_argument("--backend", default="auto", choices=("auto", "python", "jit"),
+                   help="python: the plain CPython loop; jit: the same loop compiled with numba "
+                        "(extra 'fast'); auto (default): jit where it can run, else python")
 
 
 def write_run_dir(out: Path, cfg, result, plots: bool) -> list[str]:
@@ -52,11 +55,17 @@ def print_metrics(m: dict, file=None) -> None:
 
 def run(args) -> int:
     cfg = load_config(args.config, args.overrides)
-    from plant_sitl.sim import run as simulate     # lazy: only the simulating commands need it
-    result = simulate(cfg, args.controller)
+    from plant_sitl.sim import simulate     # lazy: only the simulating commands need it
+    try:
+        result, backend, load_s = simulate(cfg, args.controller, args.backend)
+    except ValueError as e:
+        print(f"offboard sim: {e}", file=sys.stderr)
+        return 2
+    loaded = f", compiled loop loaded in {load_s:.2f} s before the clock" if backend == "jit" else ""
     print(f"offboard sim: {args.controller}, {result.metrics['sim_s']:.2f} s simulated in "
           f"{result.metrics['wall_s']:.3f} s wall "
-          f"({result.metrics['sim_s'] / max(result.metrics['wall_s'], 1e-9):.0f}x real time)"
+          f"({result.metrics['sim_s'] / max(result.metrics['wall_s'], 1e-9):.0f}x real time; "
+          f"backend {backend}{loaded})"
           + ("  DIVERGED" if result.metrics["diverged"] else ""))
     print_metrics(result.metrics)
     if args.out:

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from offboard.cli import main
 from tests.conftest import CONFIGS, REPO
@@ -66,6 +67,52 @@ def test_bench_sim_prints_figures(capsys):
     assert rc == 0
     assert "real-time factor" in out and "per call: plant RK4" in out and "position law" in out
     assert re.search(r"host reference: 2M-iteration Python loop \d+\.\d+ s", out)
+    from plant_sitl import batch_jit
+    assert ("jit    wall_s over 1 runs" in out) == batch_jit.AVAILABLE
+    assert ("jit: not run: numba is not installed" in out) == (not batch_jit.AVAILABLE)
+
+
+SHORT = ["scenario.duration_s=3", "scenario.metrics_start_s=1.0"]
+
+
+def test_sim_backend_choice_and_refusals(capsys):
+    from offboard.config import load_config
+    from plant_sitl import batch_jit
+    from plant_sitl.sim import simulate
+    cfg = load_config(CONFIGS / "flight.yaml", SHORT)
+    # the other controllers exist in the python loop only: auto falls back, jit refuses
+    res, backend, load_s = simulate(cfg, "px4-cascade", "auto")
+    assert backend == "python" and load_s == 0.0 and not res.metrics["diverged"]
+    with pytest.raises(ValueError, match="ann-tsmc only"):
+        simulate(cfg, "px4-cascade", "jit")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        simulate(cfg, "ann-tsmc", "fortran")
+    py, backend, _ = simulate(cfg, "ann-tsmc", "python")
+    assert backend == "python"
+    _, backend, _ = simulate(cfg, "ann-tsmc", "auto")
+    assert backend == ("jit" if batch_jit.AVAILABLE else "python")
+    rc = main(["sim", "--config", str(CONFIGS / "flight.yaml"), "--set", "scenario.duration_s=3",
+               "--backend", "python"])
+    assert rc == 0 and "backend python)" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not __import__("plant_sitl.batch_jit").batch_jit.AVAILABLE,
+                    reason="the compiled loop needs the extra 'fast' (numba)")
+def test_compiled_sim_is_the_python_loop(capsys):
+    from offboard.config import load_config
+    from plant_sitl.sim import run, run_compiled
+    cfg = load_config(CONFIGS / "flight.yaml", SHORT + ["sim.link_delay_s=0.005"])
+    py = run(cfg)
+    jit, load_s = run_compiled(cfg)
+    assert load_s >= 0.0 and jit.metrics["wall_s"] > 0.0
+    assert set(jit.trace) == set(py.trace)
+    for key, a in py.trace.items():
+        np.testing.assert_allclose(jit.trace[key], a, rtol=0, atol=1e-9, err_msg=key)
+    for key in ("pos_rms_3d_m", "pos_max_3d_m", "tilt_max_rad", "thrust_tv_n_s"):
+        assert jit.metrics[key] == pytest.approx(py.metrics[key], rel=1e-9, abs=1e-12), key
+    rc = main(["sim", "--config", str(CONFIGS / "flight.yaml"), "--set", "scenario.duration_s=3",
+               "--backend", "jit"])
+    assert rc == 0 and "backend jit, compiled loop loaded in" in capsys.readouterr().out
 
 
 def _commands():

@@ -9,7 +9,7 @@ import pytest
 from offboard import frames
 from offboard.config import load_config
 from offboard.metrics import METRIC_KEYS, settle_time, total_variation_rate, tracking_metrics
-from offboard.trajectory import figure8, make_trajectory, offset, paper_helix, waypoints
+from offboard.trajectory import figure8, hover, make_trajectory, offset, paper_helix, sample_table, waypoints
 from tests.conftest import CONFIGS, REPO
 
 
@@ -87,6 +87,19 @@ def test_trajectory_derivatives_are_analytic():
     wp = waypoints(((0, 0, 2), (2, 0, 2), (2, 2, 3)), 4.0)
     _check_derivatives(wp, [t for t in ts if abs(t % 4.0) > 1e-3 and t < 8])
     assert wp(100.0).pos_enu_m == (2, 2, 3) and wp(4.0).vel_enu_m_s == pytest.approx((0, 0, 0))
+
+
+@pytest.mark.parametrize("sampler", [paper_helix(0.3), figure8((1, -1, 2), (2, 1), 12.0, 0.2),
+                                     hover((1, 2, 3)), waypoints(((0, 0, 2), (2, 0, 2)), 4.0)],
+                         ids=["paper", "figure8", "hover", "waypoints"])
+def test_sample_table_rows_are_the_scalar_samples(sampler):
+    t = np.arange(2001) * 0.005
+    tab = sample_table(sampler, t)
+    assert tab.shape == (len(t), 11) and tab.dtype == float
+    rows = np.array([(*r[0], *r[1], *r[2], r[3], r[4]) for r in map(sampler, t.tolist())])
+    # the vectorised helix and figure-8 run the same expressions on numpy's sin/cos
+    np.testing.assert_allclose(tab, rows, rtol=0, atol=1e-13)
+    assert sample_table(sampler, t[:0]).shape == (0, 11)
 
 
 def test_paper_helix_is_section_3():
