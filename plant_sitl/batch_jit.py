@@ -214,6 +214,181 @@ if AVAILABLE:
         return math.sqrt(0.0 + n0 + n1 + n2)
 
     @njit(**_opts)
+    def att_law(PM, PV, b, Wa, za, phia, a_kind, a_errors, a_unit, a_isc, a_lin, a_const, dt_att,
+                ph, th, ps, p, q, r, rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5):
+        """AttitudeTsmc.step (variant 'ann') for member b: command filter from (f0..f5), surface,
+        network (Wa[:, :, b] adapted in place), torque limit. The one compiled copy of the law
+        (chunk_kernel and the SITL's vehicle kernel call it). Returns (t0, t1, t2, s0, s1, s2,
+        y0, y1, y2, fr, fr_d, fp, fp_d, fy, fy_d)."""
+        PI = math.pi
+        TWO_PI = 2.0 * math.pi
+        a_nin = a_isc.shape[0]
+        a_nodes = Wa.shape[0]
+        a_inv = PM[21, b]; a_freeze = PM[22, b] != 0.0
+        m00 = PM[23, b]; m01 = PM[24, b]; m10 = PM[25, b]; m11 = PM[26, b]
+        negw2 = PM[27, b]; w_2 = PM[28, b]
+        a_negk2 = PM[36, b]; a_gs = PM[37, b]; a_gdt = PM[38, b]; a_leak = PM[39, b]
+        a_emod = PM[40, b]; a_active = PM[41, b] != 0.0; a_bound = PM[42, b]
+        yd_u = f4 + ((yd - f4 + PI) % TWO_PI - PI)
+        a_, b_ = f0 - rd, f1
+        a_, b_ = m00 * a_ + m01 * b_, m10 * a_ + m11 * b_
+        fr = a_ + rd; fr_d = b_; fr_dd = negw2 * a_ - w_2 * b_
+        a_, b_ = f2 - pd, f3
+        a_, b_ = m00 * a_ + m01 * b_, m10 * a_ + m11 * b_
+        fp = a_ + pd; fp_d = b_; fp_dd = negw2 * a_ - w_2 * b_
+        a_, b_ = f4 - yd_u, f5 - yrate
+        a_, b_ = m00 * a_ + m01 * b_, m10 * a_ + m11 * b_
+        fy = a_ + yd_u + yrate * dt_att; fy_d = b_ + yrate; fy_dd = negw2 * a_ - w_2 * b_
+        e0 = ph - rd
+        e1 = th - pd
+        e2 = (ps - yd + PI) % TWO_PI - PI
+        d0 = p - fr_d; d1 = q - fp_d; d2 = r - fy_d
+        s0 = _surf(e0, d0, PV[7, 0, b], PV[8, 0, b])
+        s1 = _surf(e1, d1, PV[7, 1, b], PV[8, 1, b])
+        s2 = _surf(e2, d2, PV[7, 2, b], PV[8, 2, b])
+        if a_errors:
+            za[0] = e0; za[1] = e1; za[2] = e2; za[3] = d0; za[4] = d1; za[5] = d2
+        else:
+            za[0] = ph; za[1] = th; za[2] = ps; za[3] = p; za[4] = q; za[5] = r
+            za[6] = rd; za[7] = pd; za[8] = yd; za[9] = fr_d; za[10] = fp_d; za[11] = fy_d
+            za[12] = fr_dd; za[13] = fp_dd; za[14] = fy_dd
+        anyp = _basis(za, a_nin, a_isc[:, b], a_unit, a_negk2, a_lin[:, b], a_const[:, b],
+                      a_nodes, phia)
+        y0 = 0.0; y1 = 0.0; y2 = 0.0
+        if anyp:
+            for j in range(a_nodes):
+                y0 += Wa[j, 0, b] * phia[j]
+            for j in range(a_nodes):
+                y1 += Wa[j, 1, b] * phia[j]
+            for j in range(a_nodes):
+                y2 += Wa[j, 2, b] * phia[j]
+        w0 = _sw(a_kind, s0, a_inv); w1 = _sw(a_kind, s1, a_inv); w2 = _sw(a_kind, s2, a_inv)
+        t0 = PV[12, 0, b] * (y0 + PV[9, 0, b] * s0 + PV[10, 0, b] * w0)
+        t1 = PV[12, 1, b] * (y1 + PV[9, 1, b] * s1 + PV[10, 1, b] * w1)
+        t2 = PV[12, 2, b] * (y2 + PV[9, 2, b] * s2 + PV[10, 2, b] * w2)
+        tsat = False
+        tm0 = PV[11, 0, b]; tm1 = PV[11, 1, b]; tm2 = PV[11, 2, b]
+        if t0 > tm0:
+            t0 = tm0; tsat = True
+        elif t0 < -tm0:
+            t0 = -tm0; tsat = True
+        if t1 > tm1:
+            t1 = tm1; tsat = True
+        elif t1 < -tm1:
+            t1 = -tm1; tsat = True
+        if t2 > tm2:
+            t2 = tm2; tsat = True
+        elif t2 < -tm2:
+            t2 = -tm2; tsat = True
+        if not (tsat and a_freeze):
+            _update(Wa, b, phia, anyp, a_nodes, s0, s1, s2, a_active, a_gs, a_gdt,
+                    a_leak, a_emod, a_bound)
+        return (t0, t1, t2, s0, s1, s2, y0, y1, y2, fr, fr_d, fp, fp_d, fy, fy_d)
+
+    @njit(**_opts)
+    def mix_rotors(thr, t0, t1, t2, kt, kt_l, ktau, lo, hi):
+        """dynamics.mix: rotor commands clipped per rotor; returns (ut, uph, uth, ups, ob, rsat)."""
+        aa = thr / kt
+        bb = t0 / kt_l
+        cc = t1 / kt_l
+        dd = t2 / ktau
+        w13 = 0.5 * (aa + dd)
+        w24 = 0.5 * (aa - dd)
+        r1 = 0.5 * (w13 + cc)
+        r3 = 0.5 * (w13 - cc)
+        r2 = 0.5 * (w24 + bb)
+        r4 = 0.5 * (w24 - bb)
+        rsat = False
+        if r1 < lo:
+            r1 = lo; rsat = True
+        elif r1 > hi:
+            r1 = hi; rsat = True
+        if r2 < lo:
+            r2 = lo; rsat = True
+        elif r2 > hi:
+            r2 = hi; rsat = True
+        if r3 < lo:
+            r3 = lo; rsat = True
+        elif r3 > hi:
+            r3 = hi; rsat = True
+        if r4 < lo:
+            r4 = lo; rsat = True
+        elif r4 > hi:
+            r4 = hi; rsat = True
+        if rsat:
+            ut = kt * (r1 + r2 + r3 + r4)
+            uph = kt_l * (r2 - r4)
+            uth = kt_l * (r1 - r3)
+            ups = ktau * (r1 - r2 + r3 - r4)
+        else:
+            ut = thr; uph = t0; uth = t1; ups = t2
+        ob = r4 + r3 - r2 - r1
+        return ut, uph, uth, ups, ob, rsat
+
+    @njit(**_opts)
+    def rk4(px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
+            dx, dy, dz, dph, dth, dps, im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr,
+            h, h2, h6):
+        """Rk4Plant.step (the same expressions in the same order); returns the new state in
+        the kernel's order (px, py, pz, ph, th, ps, vx, vy, vz, p, q, r)."""
+        ct = ut * im
+        bp = uph * ijx + dph
+        bq = uth * ijy + dth
+        br = ups * ijz + dps
+        jro = jr * ob
+        p1, q1, r1_ = p, q, r
+        pd1 = (q1 * (r1_ * a1 - jro) - kp * p1 * abs(p1)) * ijx + bp
+        qd1 = (p1 * (r1_ * a2 - jro) - kq * q1 * abs(q1)) * ijy + bq
+        rd1 = (p1 * q1 * a3 - kr * r1_ * abs(r1_)) * ijz + br
+        cph, sph, cth, sth, cps, sps = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        ax1 = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
+        ay1 = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
+        az1 = -kz * vz + cph * cth * ct - g + dz
+        p2, q2, r2_ = p + h2 * pd1, q + h2 * qd1, r + h2 * rd1
+        ph2, th2, ps2 = ph + h2 * p1, th + h2 * q1, ps + h2 * r1_
+        vx2, vy2, vz2 = vx + h2 * ax1, vy + h2 * ay1, vz + h2 * az1
+        pd2 = (q2 * (r2_ * a1 - jro) - kp * p2 * abs(p2)) * ijx + bp
+        qd2 = (p2 * (r2_ * a2 - jro) - kq * q2 * abs(q2)) * ijy + bq
+        rd2 = (p2 * q2 * a3 - kr * r2_ * abs(r2_)) * ijz + br
+        cph, sph, cth, sth, cps, sps = math.cos(ph2), math.sin(ph2), math.cos(th2), math.sin(th2), math.cos(ps2), math.sin(ps2)
+        ax2 = -kx * vx2 + (cph * cps * sth + sph * sps) * ct + dx
+        ay2 = -ky * vy2 + (cph * sps * sth - sph * cps) * ct + dy
+        az2 = -kz * vz2 + cph * cth * ct - g + dz
+        p3, q3, r3_ = p + h2 * pd2, q + h2 * qd2, r + h2 * rd2
+        ph3, th3, ps3 = ph + h2 * p2, th + h2 * q2, ps + h2 * r2_
+        vx3, vy3, vz3 = vx + h2 * ax2, vy + h2 * ay2, vz + h2 * az2
+        pd3 = (q3 * (r3_ * a1 - jro) - kp * p3 * abs(p3)) * ijx + bp
+        qd3 = (p3 * (r3_ * a2 - jro) - kq * q3 * abs(q3)) * ijy + bq
+        rd3 = (p3 * q3 * a3 - kr * r3_ * abs(r3_)) * ijz + br
+        cph, sph, cth, sth, cps, sps = math.cos(ph3), math.sin(ph3), math.cos(th3), math.sin(th3), math.cos(ps3), math.sin(ps3)
+        ax3 = -kx * vx3 + (cph * cps * sth + sph * sps) * ct + dx
+        ay3 = -ky * vy3 + (cph * sps * sth - sph * cps) * ct + dy
+        az3 = -kz * vz3 + cph * cth * ct - g + dz
+        p4, q4, r4_ = p + h * pd3, q + h * qd3, r + h * rd3
+        ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3_
+        vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
+        pd4 = (q4 * (r4_ * a1 - jro) - kp * p4 * abs(p4)) * ijx + bp
+        qd4 = (p4 * (r4_ * a2 - jro) - kq * q4 * abs(q4)) * ijy + bq
+        rd4 = (p4 * q4 * a3 - kr * r4_ * abs(r4_)) * ijz + br
+        cph, sph, cth, sth, cps, sps = math.cos(ph4), math.sin(ph4), math.cos(th4), math.sin(th4), math.cos(ps4), math.sin(ps4)
+        ax4 = -kx * vx4 + (cph * cps * sth + sph * sps) * ct + dx
+        ay4 = -ky * vy4 + (cph * sps * sth - sph * cps) * ct + dy
+        az4 = -kz * vz4 + cph * cth * ct - g + dz
+        px = px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4)
+        py = py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4)
+        pz = pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4)
+        nvx = vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4)
+        nvy = vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4)
+        nvz = vz + h6 * (az1 + 2.0 * (az2 + az3) + az4)
+        nph = ph + h6 * (p1 + 2.0 * (p2 + p3) + p4)
+        nth = th + h6 * (q1 + 2.0 * (q2 + q3) + q4)
+        nps = ps + h6 * (r1_ + 2.0 * (r2_ + r3_) + r4_)
+        np_ = p + h6 * (pd1 + 2.0 * (pd2 + pd3) + pd4)
+        nq = q + h6 * (qd1 + 2.0 * (qd2 + qd3) + qd4)
+        nr = r + h6 * (rd1 + 2.0 * (rd2 + rd3) + rd4)
+        return px, py, pz, nph, nth, nps, nvx, nvy, nvz, np_, nq, nr
+
+    @njit(**_opts)
     def chunk_kernel(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
                      p_kind, a_kind, p_errors, a_errors, p_unit, a_unit,
                      PM, PV, p_isc, p_lin, p_const, a_isc, a_lin, a_const,
@@ -407,97 +582,12 @@ if AVAILABLE:
                     if k == 0:
                         F[0, b] = rd; F[1, b] = 0.0; F[2, b] = pd; F[3, b] = 0.0; F[4, b] = yd; F[5, b] = 0.0
                     f0 = F[0, b]; f1 = F[1, b]; f2 = F[2, b]; f3 = F[3, b]; f4 = F[4, b]; f5 = F[5, b]
-                    yd_u = f4 + ((yd - f4 + PI) % TWO_PI - PI)
-                    a_, b_ = f0 - rd, f1
-                    a_, b_ = m00 * a_ + m01 * b_, m10 * a_ + m11 * b_
-                    fr = a_ + rd; fr_d = b_; fr_dd = negw2 * a_ - w_2 * b_
-                    a_, b_ = f2 - pd, f3
-                    a_, b_ = m00 * a_ + m01 * b_, m10 * a_ + m11 * b_
-                    fp = a_ + pd; fp_d = b_; fp_dd = negw2 * a_ - w_2 * b_
-                    a_, b_ = f4 - yd_u, f5 - yrate
-                    a_, b_ = m00 * a_ + m01 * b_, m10 * a_ + m11 * b_
-                    fy = a_ + yd_u + yrate * dt_att; fy_d = b_ + yrate; fy_dd = negw2 * a_ - w_2 * b_
-                    e0 = ph - rd
-                    e1 = th - pd
-                    e2 = (ps - yd + PI) % TWO_PI - PI
-                    d0 = p - fr_d; d1 = q - fp_d; d2 = r - fy_d
-                    s0 = _surf(e0, d0, PV[7, 0, b], PV[8, 0, b])
-                    s1 = _surf(e1, d1, PV[7, 1, b], PV[8, 1, b])
-                    s2 = _surf(e2, d2, PV[7, 2, b], PV[8, 2, b])
-                    if a_errors:
-                        za[0] = e0; za[1] = e1; za[2] = e2; za[3] = d0; za[4] = d1; za[5] = d2
-                    else:
-                        za[0] = ph; za[1] = th; za[2] = ps; za[3] = p; za[4] = q; za[5] = r
-                        za[6] = rd; za[7] = pd; za[8] = yd; za[9] = fr_d; za[10] = fp_d; za[11] = fy_d
-                        za[12] = fr_dd; za[13] = fp_dd; za[14] = fy_dd
-                    anyp = _basis(za, a_nin, a_isc[:, b], a_unit, a_negk2, a_lin[:, b], a_const[:, b],
-                                  a_nodes, phia)
-                    y0 = 0.0; y1 = 0.0; y2 = 0.0
-                    if anyp:
-                        for j in range(a_nodes):
-                            y0 += Wa[j, 0, b] * phia[j]
-                        for j in range(a_nodes):
-                            y1 += Wa[j, 1, b] * phia[j]
-                        for j in range(a_nodes):
-                            y2 += Wa[j, 2, b] * phia[j]
-                    w0 = _sw(a_kind, s0, a_inv); w1 = _sw(a_kind, s1, a_inv); w2 = _sw(a_kind, s2, a_inv)
-                    t0 = PV[12, 0, b] * (y0 + PV[9, 0, b] * s0 + PV[10, 0, b] * w0)
-                    t1 = PV[12, 1, b] * (y1 + PV[9, 1, b] * s1 + PV[10, 1, b] * w1)
-                    t2 = PV[12, 2, b] * (y2 + PV[9, 2, b] * s2 + PV[10, 2, b] * w2)
-                    tsat = False
-                    tm0 = PV[11, 0, b]; tm1 = PV[11, 1, b]; tm2 = PV[11, 2, b]
-                    if t0 > tm0:
-                        t0 = tm0; tsat = True
-                    elif t0 < -tm0:
-                        t0 = -tm0; tsat = True
-                    if t1 > tm1:
-                        t1 = tm1; tsat = True
-                    elif t1 < -tm1:
-                        t1 = -tm1; tsat = True
-                    if t2 > tm2:
-                        t2 = tm2; tsat = True
-                    elif t2 < -tm2:
-                        t2 = -tm2; tsat = True
-                    if not (tsat and a_freeze):
-                        _update(Wa, b, phia, anyp, a_nodes, s0, s1, s2, a_active, a_gs, a_gdt,
-                                a_leak, a_emod, a_bound)
+                    (t0, t1, t2, s0, s1, s2, y0, y1, y2, fr, fr_d, fp, fp_d, fy, fy_d) = att_law(
+                        PM, PV, b, Wa, za, phia, a_kind, a_errors, a_unit, a_isc, a_lin, a_const, dt_att,
+                        ph, th, ps, p, q, r, rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5)
                     F[0, b] = fr; F[1, b] = fr_d; F[2, b] = fp; F[3, b] = fp_d; F[4, b] = fy; F[5, b] = fy_d
                     # mix
-                    aa = thr / kt
-                    bb = t0 / kt_l
-                    cc = t1 / kt_l
-                    dd = t2 / ktau
-                    w13 = 0.5 * (aa + dd)
-                    w24 = 0.5 * (aa - dd)
-                    r1 = 0.5 * (w13 + cc)
-                    r3 = 0.5 * (w13 - cc)
-                    r2 = 0.5 * (w24 + bb)
-                    r4 = 0.5 * (w24 - bb)
-                    rsat = False
-                    if r1 < lo:
-                        r1 = lo; rsat = True
-                    elif r1 > hi:
-                        r1 = hi; rsat = True
-                    if r2 < lo:
-                        r2 = lo; rsat = True
-                    elif r2 > hi:
-                        r2 = hi; rsat = True
-                    if r3 < lo:
-                        r3 = lo; rsat = True
-                    elif r3 > hi:
-                        r3 = hi; rsat = True
-                    if r4 < lo:
-                        r4 = lo; rsat = True
-                    elif r4 > hi:
-                        r4 = hi; rsat = True
-                    if rsat:
-                        ut = kt * (r1 + r2 + r3 + r4)
-                        uph = kt_l * (r2 - r4)
-                        uth = kt_l * (r1 - r3)
-                        ups = ktau * (r1 - r2 + r3 - r4)
-                    else:
-                        ut = thr; uph = t0; uth = t1; ups = t2
-                    ob = r4 + r3 - r2 - r1
+                    ut, uph, uth, ups, ob, rsat = mix_rotors(thr, t0, t1, t2, kt, kt_l, ktau, lo, hi)
                     ia = (k - ka0) // att_every
                     if stream:
                         if is_alive:
@@ -546,67 +636,15 @@ if AVAILABLE:
                     dps = sb * aa2 * dscale
                 else:
                     dx = 0.0; dy = 0.0; dz = 0.0; dph = 0.0; dth = 0.0; dps = 0.0
-                ct = ut * im
-                bp = uph * ijx + dph
-                bq = uth * ijy + dth
-                br = ups * ijz + dps
-                jro = jr * ob
-                p1, q1, r1_ = p, q, r
-                pd1 = (q1 * (r1_ * a1 - jro) - kp * p1 * abs(p1)) * ijx + bp
-                qd1 = (p1 * (r1_ * a2 - jro) - kq * q1 * abs(q1)) * ijy + bq
-                rd1 = (p1 * q1 * a3 - kr * r1_ * abs(r1_)) * ijz + br
-                cph, sph, cth, sth, cps, sps = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
                 if stream and is_alive:      # the true tilt of state k (same cosines)
-                    c_ = cph * cth
+                    c_ = math.cos(ph) * math.cos(th)
                     tl = math.acos(1.0 if c_ > 1.0 else (-1.0 if c_ < -1.0 else c_))
                     if tl > MA[7, b]:
                         MA[7, b] = tl
-                ax1 = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
-                ay1 = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
-                az1 = -kz * vz + cph * cth * ct - g + dz
-                p2, q2, r2_ = p + h2 * pd1, q + h2 * qd1, r + h2 * rd1
-                ph2, th2, ps2 = ph + h2 * p1, th + h2 * q1, ps + h2 * r1_
-                vx2, vy2, vz2 = vx + h2 * ax1, vy + h2 * ay1, vz + h2 * az1
-                pd2 = (q2 * (r2_ * a1 - jro) - kp * p2 * abs(p2)) * ijx + bp
-                qd2 = (p2 * (r2_ * a2 - jro) - kq * q2 * abs(q2)) * ijy + bq
-                rd2 = (p2 * q2 * a3 - kr * r2_ * abs(r2_)) * ijz + br
-                cph, sph, cth, sth, cps, sps = math.cos(ph2), math.sin(ph2), math.cos(th2), math.sin(th2), math.cos(ps2), math.sin(ps2)
-                ax2 = -kx * vx2 + (cph * cps * sth + sph * sps) * ct + dx
-                ay2 = -ky * vy2 + (cph * sps * sth - sph * cps) * ct + dy
-                az2 = -kz * vz2 + cph * cth * ct - g + dz
-                p3, q3, r3_ = p + h2 * pd2, q + h2 * qd2, r + h2 * rd2
-                ph3, th3, ps3 = ph + h2 * p2, th + h2 * q2, ps + h2 * r2_
-                vx3, vy3, vz3 = vx + h2 * ax2, vy + h2 * ay2, vz + h2 * az2
-                pd3 = (q3 * (r3_ * a1 - jro) - kp * p3 * abs(p3)) * ijx + bp
-                qd3 = (p3 * (r3_ * a2 - jro) - kq * q3 * abs(q3)) * ijy + bq
-                rd3 = (p3 * q3 * a3 - kr * r3_ * abs(r3_)) * ijz + br
-                cph, sph, cth, sth, cps, sps = math.cos(ph3), math.sin(ph3), math.cos(th3), math.sin(th3), math.cos(ps3), math.sin(ps3)
-                ax3 = -kx * vx3 + (cph * cps * sth + sph * sps) * ct + dx
-                ay3 = -ky * vy3 + (cph * sps * sth - sph * cps) * ct + dy
-                az3 = -kz * vz3 + cph * cth * ct - g + dz
-                p4, q4, r4_ = p + h * pd3, q + h * qd3, r + h * rd3
-                ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3_
-                vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
-                pd4 = (q4 * (r4_ * a1 - jro) - kp * p4 * abs(p4)) * ijx + bp
-                qd4 = (p4 * (r4_ * a2 - jro) - kq * q4 * abs(q4)) * ijy + bq
-                rd4 = (p4 * q4 * a3 - kr * r4_ * abs(r4_)) * ijz + br
-                cph, sph, cth, sth, cps, sps = math.cos(ph4), math.sin(ph4), math.cos(th4), math.sin(th4), math.cos(ps4), math.sin(ps4)
-                ax4 = -kx * vx4 + (cph * cps * sth + sph * sps) * ct + dx
-                ay4 = -ky * vy4 + (cph * sps * sth - sph * cps) * ct + dy
-                az4 = -kz * vz4 + cph * cth * ct - g + dz
-                px = px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4)
-                py = py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4)
-                pz = pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4)
-                nvx = vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4)
-                nvy = vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4)
-                nvz = vz + h6 * (az1 + 2.0 * (az2 + az3) + az4)
-                nph = ph + h6 * (p1 + 2.0 * (p2 + p3) + p4)
-                nth = th + h6 * (q1 + 2.0 * (q2 + q3) + q4)
-                nps = ps + h6 * (r1_ + 2.0 * (r2_ + r3_) + r4_)
-                np_ = p + h6 * (pd1 + 2.0 * (pd2 + pd3) + pd4)
-                nq = q + h6 * (qd1 + 2.0 * (qd2 + qd3) + qd4)
-                nr = r + h6 * (rd1 + 2.0 * (rd2 + rd3) + rd4)
-                vx, vy, vz, ph, th, ps, p, q, r = nvx, nvy, nvz, nph, nth, nps, np_, nq, nr
+                px, py, pz, ph, th, ps, vx, vy, vz, p, q, r = rk4(
+                    px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
+                    dx, dy, dz, dph, dth, dps, im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr,
+                    h, h2, h6)
                 # ---------------- weights record and divergence check
                 if k % chk_every == 0:
                     ic = (k - kc0) // chk_every
