@@ -457,6 +457,9 @@ class SitlConfig:
                                              "it up to 1 s later)")
     mode_after_boot: str = param("hold", choices=("hold", "offboard"),
                                  doc="boot mode (PX4 SITL without RC reports Hold)")
+    physics_backend: str = param("auto", choices=("auto", "python", "jit"),
+                                 doc="vehicle step: compiled (jit, needs numba) or pure Python; "
+                                     "auto = jit when numba is installed")
     status_every_s: float = param(10.0, unit="s", ge=0.0, le=3600.0,
                                   doc="period of the counters log line (wall time); 0 = off")
     px4: SitlPx4ParamsConfig = param(default_factory=SitlPx4ParamsConfig)

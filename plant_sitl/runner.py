@@ -113,7 +113,8 @@ class SitlRunner:
         o = self.endpoints["offboard"].local
         g = self.endpoints["gcs"].local
         return (f"plant-sitl ready: sysid={sc.sysid} offboard={o[0]}:{o[1]}->{sc.remote_host}:"
-                f"{sc.offboard_remote_port} gcs={g[0]}:{g[1]}->{sc.remote_host}:{sc.gcs_remote_port}")
+                f"{sc.offboard_remote_port} gcs={g[0]}:{g[1]}->{sc.remote_host}:{sc.gcs_remote_port}"
+                f" physics={self.server.physics_backend}")
 
     def stop(self) -> None:
         if self._stop is not None:
@@ -151,8 +152,17 @@ class SitlRunner:
                         break
                     if until_sim_s is not None and srv.t_s >= until_sim_s:
                         break
-                    srv.step()
-                    n += 1
+                    # one segment of as many steps as a step-by-step loop would take before
+                    # its next check could change (up to the target, the end of the lockstep
+                    # engagement, the next yield, until_sim_s); the server ends it earlier at
+                    # its next tick or stream emission
+                    if engaged:
+                        m = min(srv.lockstep_steps_left(), 200 - n % 200)
+                    else:
+                        m = srv.steps_until(target)
+                    if until_sim_s is not None:
+                        m = min(m, srv.steps_until(until_sim_s))
+                    n += srv.advance(max(1, m))
                     if engaged and srv.pos_sample_ms is not None:
                         locked = True
                         await self._lockstep_wait(srv.pos_sample_ms)

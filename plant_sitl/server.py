@@ -37,7 +37,7 @@ from .clock import SimClock
 from .framing import FastEncoder
 from .noise import TelemetryModel
 from .truth import TruthRecorder
-from .vehicle import VehicleSim
+from .vehicle_jit import make_vehicle
 
 M = mavlink2
 NAN = float("nan")
@@ -216,7 +216,9 @@ class SitlServer:
         self.packet_log = packet_log            # (direction 'in'/'out', link, frame bytes)
         self.clock = SimClock(cfg.sim.plant_rate_hz)
         yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(sc.initial_heading_ned_deg))
-        self.vehicle = VehicleSim(cfg, yaw0)
+        self.vehicle = make_vehicle(cfg, yaw0)
+        self.physics_backend = getattr(self.vehicle, "backend", "python")
+        self._vadvance = getattr(self.vehicle, "advance", None)
         self.params = ParamTable(self)
         self.ap = Autopilot(cfg, self.vehicle, self.params.values)
         self.links = {
@@ -312,9 +314,78 @@ class SitlServer:
         if k >= self._due_k:                                  # clock.t_us >= self._next_due
             self._emit_streams()
 
-    def run_steps(self, n: int) -> None:
-        for _ in range(n):
+    def advance(self, max_steps: int) -> int:
+        """Up to ``max_steps`` plant steps in one segment, exactly as as many ``step()`` calls:
+        the segment ends at the next autopilot tick or at the step after which streams fall
+        due (so ``pos_sample_ms`` is seen), whichever comes first; returns the steps done.
+        With a telemetry reporting delay (a sample recorded after every step) it is one step."""
+        if max_steps <= 1 or self._record is not None:
             self.step()
+            return 1
+        clock = self.clock
+        k = clock.k
+        ae = self.ap_every
+        if k % ae == 0:
+            self.ap.tick(k * clock.dt_s, self._ap_dt)        # k * dt_s is clock.t_s
+        end = k - k % ae + ae
+        if self._due_k < end:
+            end = self._due_k
+        if k + max_steps < end:
+            end = k + max_steps
+        if end <= k:
+            end = k + 1
+        n = end - k
+        if self._vadvance is not None:
+            self._vadvance(n)
+        else:
+            vstep = self.vehicle.step
+            for _ in range(n):
+                vstep()
+        clock.k = end
+        self.pos_sample_ms = None
+        if len(self.ap.events) > self._ev_sent:
+            self._flush_events()
+        if end >= self._due_k:
+            self._emit_streams()
+        return n
+
+    def steps_until(self, t_s: float) -> int:
+        """Steps from now to the first step count whose time (k dt, as ``t_s``) is >= t_s."""
+        clock = self.clock
+        k0 = clock.k
+        dt = clock.dt_s
+        if not t_s > k0 * dt:
+            return 0
+        if t_s == math.inf:
+            return 1 << 62
+        j = max(k0, int(t_s * clock.rate_hz) - 1)
+        while j * dt < t_s:
+            j += 1
+        while j > k0 and (j - 1) * dt >= t_s:
+            j -= 1
+        return j - k0
+
+    def lockstep_steps_left(self) -> int:
+        """Steps from now until ``lockstep_engaged()`` turns false (at least 1 while it is
+        true): the first k with k dt - last_sp_t > COM_OF_LOSS_T."""
+        ap = self.ap
+        last = ap.last_sp_t
+        loss = ap.p["COM_OF_LOSS_T"]
+        clock = self.clock
+        k0 = clock.k
+        dt = clock.dt_s
+        if k0 * dt - last > loss:
+            return 0
+        j = max(k0, int((last + loss) * clock.rate_hz) - 1)
+        while not (j * dt - last > loss):
+            j += 1
+        while j > k0 and (j - 1) * dt - last > loss:
+            j -= 1
+        return j - k0
+
+    def run_steps(self, n: int) -> None:
+        while n > 0:
+            n -= self.advance(n)
 
     def run_until(self, t_s: float) -> None:
         while self.clock.t_s < t_s - 1e-12:
