@@ -216,17 +216,22 @@ class VehicleSim:
         i = k - self._dk0
         if self._dtab is None or not 0 <= i < len(self._dtab):
             self._dk0 = k
-            t = (k + np.arange(self._CHUNK)) * self.dt
-            d = np.zeros((self._CHUNK, 6))
-            d[:, 0:3] = dist.wind
-            sn = dist.sin
-            if sn is not None:
-                d[:, 0:3] += np.outer(np.sin(sn.pos_freq_rad_s * t), sn.pos_amp_m_s2)
-                d[:, 3:6] = np.outer(np.sin(sn.att_freq_rad_s * t), sn.att_amp_rad_s2)
-            d *= dist.scale
-            self._dtab = list(map(tuple, d.tolist()))
+            self._dtab = list(map(tuple, self._disturbance_table(k).tolist()))
             i = 0
         return self._dtab[i]
+
+    def _disturbance_table(self, k: int) -> np.ndarray:
+        """Rows k .. k + _CHUNK - 1 of the (non-gust) disturbance, (_CHUNK, 6)."""
+        dist = self.dist
+        t = (k + np.arange(self._CHUNK)) * self.dt
+        d = np.zeros((self._CHUNK, 6))
+        d[:, 0:3] = dist.wind
+        sn = dist.sin
+        if sn is not None:
+            d[:, 0:3] += np.outer(np.sin(sn.pos_freq_rad_s * t), sn.pos_amp_m_s2)
+            d[:, 3:6] = np.outer(np.sin(sn.att_freq_rad_s * t), sn.att_amp_rad_s2)
+        d *= dist.scale
+        return d
 
     def finite(self) -> bool:
         return all(map(math.isfinite, self.x))

@@ -26,15 +26,18 @@ from offboard.control import AttitudeTsmc
 from offboard.control.attitude import AttitudeLawState
 
 from . import batch_jit as _bj
-from .vehicle import ATTITUDE, OFF, POSITION, VehicleSim
+from .vehicle import ATTITUDE, OFF, POSITION, FlightStats, VehicleSim
 
 AVAILABLE = _bj.AVAILABLE
 _SOURCE = {OFF: 0, ATTITUDE: 1, POSITION: 2}
 _KIND = _bj._KIND
 # float state S: x (12, ENU), u (5), torque (3), acc_enu (3), att_cmd (5), stats (7)
 _NS = 35
-# int state I: k, on_ground, rotor_sat, source, att_cnt, att_steps, rotor_sat_steps, primed
-_NI = 8
+# int state I: k, on_ground, rotor_sat, source, att_cnt, att_steps, rotor_sat_steps, primed,
+# -, disturbance table's first step, att_every, disturbance active, switch kind, errors
+# input, unit scale
+_NI = 16
+# float constants K: dt, dt_att, 1/dt, 2.0
 
 
 def backend_for(choice: str) -> str:
@@ -94,10 +97,67 @@ def pack_law(law: AttitudeTsmc, attitude_cfg, P, plant_c, dt_att: float):
     return PM, PV, tabs, _KIND[attitude_cfg.switching], law.errors_input, r.unit
 
 
+def _tuple_attr(lo: int, hi: int, slot: str):
+    """A VehicleSim tuple attribute stored in S[lo:hi] (read back as a tuple of Python
+    floats, cached until the next kernel call)."""
+    def get(self):
+        c = getattr(self, slot)
+        if c is None:
+            c = tuple(self._S[lo:hi].tolist())
+            setattr(self, slot, c)
+        return c
+
+    def put(self, value):
+        self._S[lo:hi] = value
+        setattr(self, slot, tuple(value))
+    return property(get, put)
+
+
+def _float_attr(i: int):
+    return property(lambda self: float(self._S[i]), lambda self, v: self._S.__setitem__(i, v))
+
+
+def _int_attr(i: int, kind=int):
+    return property(lambda self: kind(self._I[i]), lambda self, v: self._I.__setitem__(i, v))
+
+
+class _KernelStats(FlightStats):
+    """FlightStats whose figures live in the compiled vehicle's arrays."""
+
+    def __init__(self, S, I):                   # noqa: the dataclass fields are properties
+        self._S = S
+        self._I = I
+        self.extra = {}
+
+    tilt_max_rad = _float_attr(28)
+    torque_tv_nm = _float_attr(29)
+    att_err_sq_sum = _float_attr(30)
+    att_err_max_rad = _float_attr(31)
+    max_altitude_m = _float_attr(32)
+    airborne_s = _float_attr(33)
+    att_steps = _int_attr(5)
+    rotor_sat_steps = _int_attr(6)
+
+
 class JitVehicleSim(VehicleSim):
-    """VehicleSim with compiled plant steps; ``advance(n)`` == n calls of ``VehicleSim.step``."""
+    """VehicleSim with compiled plant steps; ``advance(n)`` == n calls of ``VehicleSim.step``.
+
+    The vehicle's state (x, u, torque, acc_enu, k, on_ground, rotor_sat, the attitude-loop
+    divider and the flight statistics) is stored in the kernel's arrays; the attributes of
+    VehicleSim read and write them, so every VehicleSim method (and the gust path, which
+    steps in Python) works on the same storage."""
 
     backend = "jit"
+
+    x = _tuple_attr(0, 12, "_cx")
+    u = _tuple_attr(12, 17, "_cu")
+    torque = _tuple_attr(17, 20, "_ctq")
+    acc_enu = _tuple_attr(20, 23, "_cacc")
+    _cos_tilt_min = _float_attr(34)
+    k = _int_attr(0)
+    on_ground = _int_attr(1, bool)
+    rotor_sat = _int_attr(2, bool)
+    _att_cnt = _int_attr(4)
 
     def __init__(self, cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-tsmc"):
         if not AVAILABLE:
@@ -105,31 +165,38 @@ class JitVehicleSim(VehicleSim):
         if controller != "ann-tsmc":
             raise ValueError(f"the compiled vehicle implements ann-tsmc only (got {controller!r})")
         self._law_in_arrays = False
-        super().__init__(cfg, initial_yaw_enu_rad, controller)
-        nodes = self.att_law.rbf.nodes
         self._S = np.zeros(_NS)
         self._I = np.zeros(_NI, dtype=np.int64)
+        self._K = np.zeros(8)
+        self._cx = self._cu = self._ctq = self._cacc = None
+        self._cmd_packed = None
+        super().__init__(cfg, initial_yaw_enu_rad, controller)
+        self.stats = _KernelStats(self._S, self._I)
+        nodes = self.att_law.rbf.nodes
         self._Wa = np.zeros((nodes, 3, 1))
         self._F = np.zeros((6, 1))
-        self._za = np.empty(max(self.att_law.rbf.n_inputs, 15))
-        self._phia = np.empty(nodes)
-        self._two = np.array([2.0])                  # an exponent the compiler cannot see
-        self._dtab_arr = np.zeros((0, 6))
-        self._dtab_src = None
+        self._dtab = np.zeros((0, 6))
         self._gusts = self.dist.gusts is not None
+        K = self._K
+        K[0] = self.dt
+        K[1] = self.dt_att
+        K[2] = self._inv_dt
+        K[3] = 2.0                                   # an exponent the compiler cannot see
+        I = self._I
+        I[10] = self.att_every
+        I[11] = 1 if self.dist._active else 0
         self._pack(cfg.attitude_controller)
         self._kernel_call(0)                         # compile / load the kernel now
 
     # ------------------------------------------------------------------ law constants + state
     def _pack(self, attitude_cfg) -> None:
-        self._acfg = attitude_cfg
-        (self._PM, self._PV, (self._isc, self._lin, self._const), self._kind, self._errors,
-         self._unit) = pack_law(self.att_law, attitude_cfg, self.P, self._c15(), self.dt_att)
-
-    def _c15(self):
-        jx, jy, jz = self.P.inertia_kg_m2
         from .dynamics import Rk4Plant
-        return Rk4Plant(self.P, self.dt)._c
+        (self._PM, self._PV, (self._isc, self._lin, self._const), kind, errors,
+         unit) = pack_law(self.att_law, attitude_cfg, self.P, Rk4Plant(self.P, self.dt)._c,
+                          self.dt_att)
+        self._I[12] = kind
+        self._I[13] = 1 if errors else 0
+        self._I[14] = 1 if unit else 0
 
     def set_attitude_gains(self, attitude_cfg) -> None:
         state = self.astate                      # the law's state is kept (exact copy)
@@ -160,6 +227,21 @@ class JitVehicleSim(VehicleSim):
         self._I[7] = 1 if s.primed else 0
         self._law_in_arrays = True
 
+    def _disturbance(self, k: int) -> tuple:
+        """VehicleSim._disturbance, with the table kept as the array the kernel reads."""
+        dist = self.dist
+        if not dist.active:
+            return dist._zero
+        if dist.gusts is not None:
+            return dist.at(k, k * self.dt)
+        i = k - self._dk0
+        if not 0 <= i < len(self._dtab):
+            self._dk0 = k
+            self._I[9] = k
+            self._dtab = np.ascontiguousarray(self._disturbance_table(k))
+            i = 0
+        return tuple(self._dtab[i].tolist())
+
     # ------------------------------------------------------------------ stepping
     def step(self) -> None:
         self.advance(1)
@@ -167,8 +249,7 @@ class JitVehicleSim(VehicleSim):
     def advance(self, n: int) -> None:
         """n plant steps, exactly as n calls of ``VehicleSim.step``."""
         if self._gusts:
-            if self._law_in_arrays:
-                self.astate                       # back to the Python law state
+            self.astate                          # the law state back in Python
             for _ in range(n):
                 VehicleSim.step(self)
             return
@@ -191,47 +272,20 @@ class JitVehicleSim(VehicleSim):
     def _kernel_call(self, n: int) -> None:
         if not self._law_in_arrays:
             self._law_to_arrays()
-        st = self.stats
-        S = self._S
         c = self.att_cmd
-        S[:] = (self.x + self.u + self.torque + self.acc_enu
-                + (c[0], c[1], c[2], c[3], c[4], st.tilt_max_rad, st.torque_tv_nm, st.att_err_sq_sum,
-                   st.att_err_max_rad, st.max_altitude_m, st.airborne_s, self._cos_tilt_min))
+        if c is not self._cmd_packed:
+            self._S[23:28] = c
+            self._cmd_packed = c
         I = self._I
-        I[0] = self.k
-        I[1] = self.on_ground
-        I[2] = self.rotor_sat
         I[3] = _SOURCE[self.source]
-        I[4] = self._att_cnt
-        I[5] = st.att_steps
-        I[6] = st.rotor_sat_steps
-        d_active = self.dist._active
-        done = 0
-        while True:
-            if self._dtab is not self._dtab_src:
-                self._dtab_arr = np.array(self._dtab, dtype=float).reshape(-1, 6)
-                self._dtab_src = self._dtab
-            done += vehicle_kernel(n - done, S, I, self._Wa, self._F, self._PM, self._PV, self._isc,
-                                   self._lin, self._const, self._kind, self._errors, self._unit,
-                                   self.att_every, self.dt, self.dt_att, self._inv_dt, self._two,
-                                   self._dtab_arr, self._dk0, d_active, self._za, self._phia)
-            if done >= n:
-                break
-            self._disturbance(int(I[0]))            # the table ends here: the next chunk
-        v = S.tolist()
-        self.x = tuple(v[0:12])
-        self.u = tuple(v[12:17])
-        self.torque = tuple(v[17:20])
-        self.acc_enu = tuple(v[20:23])
-        (st.tilt_max_rad, st.torque_tv_nm, st.att_err_sq_sum, st.att_err_max_rad,
-         st.max_altitude_m, st.airborne_s, self._cos_tilt_min) = v[28:35]
-        iv = I.tolist()
-        self.k = iv[0]
-        self.on_ground = iv[1] != 0
-        self.rotor_sat = iv[2] != 0
-        self._att_cnt = iv[4]
-        st.att_steps = iv[5]
-        st.rotor_sat_steps = iv[6]
+        S = self._S
+        done = vehicle_kernel(n, S, I, self._K, self._Wa, self._F, self._PM, self._PV, self._isc,
+                              self._lin, self._const, self._dtab)
+        while done < n:                          # the disturbance table ends: the next chunk
+            self._disturbance(int(I[0]))
+            done += vehicle_kernel(n - done, S, I, self._K, self._Wa, self._F, self._PM,
+                                   self._PV, self._isc, self._lin, self._const, self._dtab)
+        self._cx = self._cu = self._ctq = self._cacc = None
 
 
 if AVAILABLE:
@@ -240,21 +294,21 @@ if AVAILABLE:
     att_law, mix_rotors, rk4 = _bj.att_law, _bj.mix_rotors, _bj.rk4
 
     @njit(**_bj._opts)
-    def vehicle_kernel(n, S, I, Wa, F, PM, PV, a_isc, a_lin, a_const, a_kind, a_errors, a_unit,
-                       att_every, dt, dt_att, inv_dt, two, D, dk0, d_active, za, phia):
+    def vehicle_kernel(n, S, I, K, Wa, F, PM, PV, a_isc, a_lin, a_const, D):
         """Up to n steps of VehicleSim.step; returns the steps done (fewer when the
         disturbance table D, rows k - dk0, ends: the caller extends it and calls again)."""
         PI = math.pi
         TWO_PI = 2.0 * math.pi
-        h = dt
-        h2 = 0.5 * h
-        h6 = h / 6.0
         im = PM[0, 0]; g = PM[1, 0]; a1 = PM[2, 0]; a2 = PM[3, 0]; a3 = PM[4, 0]; jr = PM[5, 0]
         kt = PM[6, 0]; kt_l = PM[7, 0]; ktau = PM[8, 0]; lo = PM[9, 0]; hi = PM[10, 0]
         kx = -PV[0, 0, 0]; ky = -PV[0, 1, 0]; kz = -PV[0, 2, 0]
         ijx = PV[1, 0, 0]; ijy = PV[1, 1, 0]; ijz = PV[1, 2, 0]
         kp = PV[2, 0, 0]; kq = PV[2, 1, 0]; kr = PV[2, 2, 0]
-        tw = two[0]
+        dt = K[0]; dt_att = K[1]; inv_dt = K[2]; tw = K[3]
+        dk0 = I[9]; att_every = I[10]; d_active = I[11] != 0
+        a_kind = I[12]; a_errors = I[13] != 0; a_unit = I[14] != 0
+        za = np.empty(max(a_isc.shape[0], 15))
+        phia = np.empty(Wa.shape[0])
         nd = D.shape[0]
         # state (ENU order as VehicleSim.x)
         px = S[0]; py = S[1]; pz = S[2]; vx = S[3]; vy = S[4]; vz = S[5]
@@ -267,7 +321,11 @@ if AVAILABLE:
         cmin = S[34]
         k = I[0]; on_ground = I[1] != 0; rsat_last = I[2] != 0; source = I[3]; att_cnt = I[4]
         att_steps = I[5]; sat_steps = I[6]; primed = I[7] != 0
+        h = dt
+        h2 = 0.5 * h
+        h6 = h / 6.0
         done = 0
+        i = 0
         while done < n:
             rest = (source == 0 and on_ground and pz == 0.0 and vx == 0.0 and vy == 0.0
                     and vz == 0.0)
