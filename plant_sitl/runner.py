@@ -93,12 +93,16 @@ class SitlRunner:
         return cb
 
     def _flush(self) -> None:
-        for link, buf in self.server.pop_out():
-            ep = self.endpoints.get(link)
-            if ep is not None and ep.sendto(buf):
-                self.stats["sent_datagrams"] += 1
-            else:
-                self.stats["send_errors"] += 1
+        """Send what the server queued, link by link in order, one datagram per message."""
+        for name, link in self.server.links.items():
+            out = link.out
+            if out:
+                ep = self.endpoints.get(name)
+                sent = ep.sendto_many(out) if ep is not None else 0
+                st = self.stats
+                st["sent_datagrams"] += sent
+                st["send_errors"] += len(out) - sent
+                out.clear()
 
     async def open(self) -> None:
         sc = self.cfg.sitl

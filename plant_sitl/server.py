@@ -118,6 +118,7 @@ class Link:
         self.default_interval_us = {mid: int(round(1e6 / hz)) for mid, hz in default_rates_hz.items()}
         self.interval_us: dict[int, int] = dict(self.default_interval_us)
         self.next_us: dict[int, int] = {mid: 0 for mid in self.interval_us}
+        self.next_min = 0                       # <= min(next_us.values()): nothing due before
         self.out: list[bytes] = []
         self.peer_ids: tuple[int, int] | None = None
         self.fast = FastEncoder(codec)
@@ -130,6 +131,7 @@ class Link:
         else:
             self.interval_us[mid] = interval_us
             self.next_us[mid] = now_us + interval_us if mid in self.next_us else now_us
+        self.next_min = min(self.next_us.values(), default=math.inf)
 
 
 class ParamTable:
@@ -411,6 +413,12 @@ class SitlServer:
         now = self.clock.t_us
         nxt = math.inf
         for link in self.links.values():
+            lmin = link.next_min
+            if lmin > now:                   # nothing due on this link
+                if lmin < nxt:
+                    nxt = lmin
+                continue
+            lmin = math.inf
             due = link.next_us
             for mid, t_next in due.items():
                 if t_next <= now:
@@ -426,8 +434,11 @@ class SitlServer:
                     if mid == LOCAL_POSITION_NED and link.name == "offboard":
                         self.pos_sample_ms = self.clock.time_boot_ms
                         self._record_truth()
-                if t_next < nxt:
-                    nxt = t_next
+                if t_next < lmin:
+                    lmin = t_next
+            link.next_min = lmin
+            if lmin < nxt:
+                nxt = lmin
         self._next_due = nxt
         self._due_k = self.clock.first_step_at_or_after_us(nxt)
 

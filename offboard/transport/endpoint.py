@@ -125,6 +125,32 @@ class DatagramEndpoint:
         self.sent += 1
         return True
 
+    def sendto_many(self, datagrams, addr: Optional[Addr] = None) -> int:
+        """``sendto`` for each datagram in turn (one datagram each, in order); returns how
+        many were sent or queued (the others are counted in ``send_errors``)."""
+        dest = addr or self.remote
+        sock = self._sock
+        if sock is None or dest is None:
+            return 0
+        n = 0
+        backlog = self._backlog
+        for data in datagrams:
+            if backlog:
+                backlog.append((data, dest))
+            else:
+                try:
+                    sock.sendto(data, dest)
+                except (BlockingIOError, InterruptedError):
+                    backlog.append((data, dest))
+                    self._loop.add_writer(sock.fileno(), self._write_ready)
+                except OSError as exc:
+                    self.send_errors += 1
+                    self.last_error = exc
+                    continue
+            n += 1
+        self.sent += n
+        return n
+
     def _write_ready(self) -> None:
         sock = self._sock
         q = self._backlog
