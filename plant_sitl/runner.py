@@ -166,7 +166,7 @@ class SitlRunner:
                         m = srv.steps_until(target)
                     if until_sim_s is not None:
                         m = min(m, srv.steps_until(until_sim_s))
-                    n += srv.advance(max(1, m))
+                    n += srv.advance(max(1, m), stop_at_sample=engaged)
                     if engaged and srv.pos_sample_ms is not None:
                         locked = True
                         await self._lockstep_wait(srv.pos_sample_ms)

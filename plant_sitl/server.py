@@ -316,11 +316,21 @@ class SitlServer:
         if k >= self._due_k:                                  # clock.t_us >= self._next_due
             self._emit_streams()
 
-    def advance(self, max_steps: int) -> int:
+    def advance(self, max_steps: int, stop_at_sample: bool = True) -> int:
+        """Up to ``max_steps`` plant steps, exactly as as many ``step()`` calls, in segments
+        (see ``_segment``); with ``stop_at_sample`` it returns after the step that published
+        the offboard link's position sample (``pos_sample_ms`` set, as after that ``step()``).
+        Returns the steps done."""
+        done = self._segment(max_steps)
+        while done < max_steps and not (stop_at_sample and self.pos_sample_ms is not None):
+            done += self._segment(max_steps - done)
+        return done
+
+    def _segment(self, max_steps: int) -> int:
         """Up to ``max_steps`` plant steps in one segment, exactly as as many ``step()`` calls:
         the segment ends at the next autopilot tick or at the step after which streams fall
-        due (so ``pos_sample_ms`` is seen), whichever comes first; returns the steps done.
-        With a telemetry reporting delay (a sample recorded after every step) it is one step."""
+        due, whichever comes first; returns the steps done. With a telemetry reporting delay
+        (a sample recorded after every step) it is one step."""
         if max_steps <= 1 or self._record is not None:
             self.step()
             return 1
@@ -386,8 +396,7 @@ class SitlServer:
         return j - k0
 
     def run_steps(self, n: int) -> None:
-        while n > 0:
-            n -= self.advance(n)
+        self.advance(n, stop_at_sample=False)
 
     def run_until(self, t_s: float) -> None:
         while self.clock.t_s < t_s - 1e-12:
