@@ -13,7 +13,7 @@ import inspect
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from offboard.transport.fastframe import FrameEncoder
+from offboard.transport.fastframe import _CRC, _HDR, FrameEncoder, crc16
 
 
 def _defaults(cls) -> tuple:
@@ -78,7 +78,18 @@ class FastEncoder:
         if plan is None:
             plan = self._plan_values(cls)
         msgid, extra, packer = plan
-        return self._frame(msgid, extra, packer(values))
+        # FrameEncoder.frame for an unsigned link, inlined (the same bytes and bookkeeping)
+        mav = codec.mav
+        payload = packer(values)
+        payload = payload.rstrip(b"\0") or payload[:1]      # MAVLink 2 drops trailing zeros
+        buf = _HDR.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                        msgid & 0xFFFF, msgid >> 16) + payload
+        buf += _CRC.pack(crc16(extra, crc16(memoryview(buf)[1:])))
+        mav.seq = (mav.seq + 1) % 256
+        c = codec.counters
+        c.sent_frames += 1
+        c.sent_bytes += len(buf)
+        return buf
 
     def encode(self, msg) -> bytes:
         codec = self.codec

@@ -60,6 +60,8 @@ class SitlRunner:
             self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
         self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
                                  packet_log=self._log_packet if self.tlog else None)
+        if self.tlog is not None:
+            self.server.log_out_when_sent()     # _flush logs each batch with one timestamp
         if self.log_dir is not None:        # stream the ground truth (bounded memory)
             self.server.truth = TruthRecorder(self.log_dir / "truth.npz")
         if signing_key is not None:
@@ -97,6 +99,8 @@ class SitlRunner:
         for name, link in self.server.links.items():
             out = link.out
             if out:
+                if self.tlog is not None:
+                    self.tlog.write_many(self.wall.wall_us(), out)
                 ep = self.endpoints.get(name)
                 sent = ep.sendto_many(out) if ep is not None else 0
                 st = self.stats

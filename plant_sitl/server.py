@@ -216,6 +216,7 @@ class SitlServer:
         self.compid = sc.compid
         self.unix_epoch_us = int(unix_epoch_us)
         self.packet_log = packet_log            # (direction 'in'/'out', link, frame bytes)
+        self._log_out = packet_log              # None: the owner logs link.out itself
         self.clock = SimClock(cfg.sim.plant_rate_hz)
         yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(sc.initial_heading_ned_deg))
         self.vehicle = make_vehicle(cfg, yaw0)
@@ -287,8 +288,13 @@ class SitlServer:
         else:
             buf = link.fast.encode(msg)
         link.out.append(buf)
-        if self.packet_log is not None:
-            self.packet_log("out", link.name, buf)
+        if self._log_out is not None:
+            self._log_out("out", link.name, buf)
+
+    def log_out_when_sent(self) -> None:
+        """The owner of the sockets logs what it takes from ``link.out`` (in the order taken)
+        instead of ``packet_log('out', ...)`` being called per frame."""
+        self._log_out = None
 
     def pop_out(self) -> list[tuple[str, bytes]]:
         out = []

@@ -32,6 +32,19 @@ class TlogWriter:
         if self.records % self._flush_every == 0:
             f.flush()
 
+    def write_many(self, t_us: int, packets) -> None:
+        """``write(t_us, p)`` for each packet in turn, in one file write."""
+        f = self._f
+        if f is None:
+            raise ValueError(f"tlog {self.path} is closed")
+        ts = _TS.pack(int(t_us) & 0xFFFFFFFFFFFFFFFF)
+        n0 = self.records
+        f.write(ts + ts.join(packets))
+        self.records = n0 + len(packets)
+        fe = self._flush_every
+        if self.records // fe != n0 // fe:
+            f.flush()
+
     def flush(self) -> None:
         if self._f is not None:
             self._f.flush()
