@@ -94,6 +94,10 @@ class SitlRunner:
                 self._sp_event.set()
         return cb
 
+    def _read_inputs(self) -> None:
+        for ep in self.endpoints.values():
+            ep.read_now()
+
     def _flush(self) -> None:
         """Send what the server queued, link by link in order, one datagram per message."""
         for name, link in self.server.links.items():
@@ -145,8 +149,18 @@ class SitlRunner:
         wall0, sim0 = self.wall_start, srv.t_s
         next_status = self.wall_start + self.cfg.sitl.status_every_s
         grid = min(MAX_SLEEP_S, max(MIN_SLEEP_S, GRID_SIM_S / self.speed))    # wall seconds
+        # datagrams are read when the loop has slept (at the simulation time they would have
+        # been handled at on arrival: the simulation does not advance while it sleeps), in
+        # the wake-up that steps the plant, instead of one wake-up each; lockstep waits and
+        # the stop read them as they arrive
+        for ep in self.endpoints.values():
+            ep.pause_reading()
+        slept = False
         try:
             while not self._stop.is_set():
+                if slept:
+                    self._read_inputs()
+                    slept = False
                 if until_sim_s is not None and srv.t_s >= until_sim_s:
                     break
                 self.stats["wakeups"] += 1
@@ -179,6 +193,7 @@ class SitlRunner:
                     elif engaged and n % 200 == 0:
                         self._flush()
                         await asyncio.sleep(0)      # let datagrams and signals in
+                        self._read_inputs()
                 self._flush()
                 if self.cfg.sitl.status_every_s > 0 and loop.time() >= next_status:
                     next_status = loop.time() + self.cfg.sitl.status_every_s
@@ -199,6 +214,7 @@ class SitlRunner:
                     behind = 0.0
                 if behind > CATCHUP_S:
                     await asyncio.sleep(0)          # catch up at once (but let I/O in)
+                    slept = True
                     continue
                 # wake on a fixed grid of GRID_SIM_S of simulation time (a wake-up costs about
                 # as much as 5 plant steps here), each stepping the plant up to the schedule and
@@ -207,6 +223,7 @@ class SitlRunner:
                 # simulation time), K times as many per wall second, down to MIN_SLEEP_S
                 sleep = grid - ((loop.time() - wall0) % grid)
                 await asyncio.sleep(max(MIN_SLEEP_S, sleep))   # stop() is seen within MAX_SLEEP_S
+                slept = True
         finally:
             self.wall_end = loop.time()
             self.cpu_end = time.process_time()
@@ -222,6 +239,8 @@ class SitlRunner:
         """Before the sockets close: handle what is already in their receive queues (and send
         the answers), so that nothing a peer sent before the stop is lost unread; bounded
         (a peer that keeps sending does not hold the stop up)."""
+        for ep in self.endpoints.values():
+            ep.resume_reading()
         for _ in range(DRAIN_MAX_ROUNDS):
             if all(ep.queued_bytes() <= 0 for ep in self.endpoints.values()):
                 break
@@ -237,6 +256,9 @@ class SitlRunner:
         self._want_ms = ms
         self._sp_event.clear()
         t0 = time.monotonic()
+        eps = self.endpoints.values()
+        for ep in eps:
+            ep.resume_reading()
         try:
             await asyncio.wait_for(self._sp_event.wait(), LOCKSTEP_WAIT_S)
         except asyncio.TimeoutError:
@@ -244,6 +266,8 @@ class SitlRunner:
             if len(self.timeout_sim_s) < 1000:
                 self.timeout_sim_s.append(srv.t_s)
         finally:
+            for ep in eps:
+                ep.pause_reading()
             self._want_ms = None
             self.stats["lockstep_wait_wall_s"] += time.monotonic() - t0
 

@@ -47,6 +47,7 @@ class DatagramEndpoint:
         self._buf = bytearray(READ_BUF_BYTES)
         self._view = memoryview(self._buf)
         self._backlog: deque = deque()
+        self._reading = True
 
     @classmethod
     async def open(cls, local: Addr, on_datagram: OnDatagram, clock_now: Callable[[], float],
@@ -78,23 +79,44 @@ class DatagramEndpoint:
     def is_open(self) -> bool:
         return self._sock is not None
 
-    def _read_ready(self) -> None:
+    def _read_ready(self) -> bool:
+        """Read what is queued, READS_PER_WAKEUP datagrams at most; True if that many were
+        read (more may be waiting)."""
         sock = self._sock
         view = self._view
         for k in range(READS_PER_WAKEUP):
             if sock is not self._sock or sock is None:      # closed by the callback
-                return
+                return False
             try:
                 n, addr = sock.recvfrom_into(self._buf)
             except (BlockingIOError, InterruptedError):
-                return
+                return False
             except OSError as exc:              # e.g. an ICMP error reported on the socket
                 self.send_errors += 1
                 self.last_error = exc
-                return
+                return False
             if not k:
                 self.wakeups += 1
             self._on_datagram(bytes(view[:n]), (addr[0], addr[1]))
+        return True
+
+    def pause_reading(self) -> None:
+        """Datagrams are no longer handed over as they arrive: they wait in the socket's
+        receive queue until ``read_now()`` or ``resume_reading()``."""
+        if self._sock is not None and self._reading:
+            self._loop.remove_reader(self._sock.fileno())
+            self._reading = False
+
+    def resume_reading(self) -> None:
+        if self._sock is not None and not self._reading:
+            self._loop.add_reader(self._sock.fileno(), self._read_ready)
+            self._reading = True
+
+    def read_now(self, max_rounds: int = 64) -> None:
+        """Hand over the datagrams already queued, in order, as the reader would."""
+        for _ in range(max_rounds):
+            if not self._read_ready():
+                return
 
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
         self.received += 1
