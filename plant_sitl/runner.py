@@ -6,6 +6,14 @@ Each wake-up steps the plant up to the target and sends what fell due; a wake-up
 the simulation more than ``OVERRUN_S`` of simulation time behind counts an overrun, and a
 backlog beyond ``REBASE_S`` is dropped (the schedule is rebased; ``rebases`` counts it).
 
+Each wake-up steps the plant in segments (``SitlServer.advance``: as many steps as a
+step-by-step loop would take, in one call per autopilot tick or stream emission; the vehicle
+steps compiled when ``sitl.physics_backend`` gives jit) and reads the datagrams that arrived
+while the loop slept first: they are handled at the same simulation time as on arrival (the
+simulation does not advance while the loop sleeps), in the wake-up that steps the plant
+instead of one wake-up each; lockstep waits and the stop read them as they arrive. What a
+wake-up queued goes out link by link, one datagram per message, logged to the tlog as a batch.
+
 Lockstep (``--lockstep``). After publishing the LOCAL_POSITION_NED sample for simulation time
 t on the offboard link, the SITL waits for a valid setpoint stamped with time_boot_ms >= t,
 but only while valid setpoints have arrived within the last COM_OF_LOSS_T of simulation time,

@@ -9,7 +9,9 @@
 
 ``receive(link, datagram)`` handles one datagram at the current simulation time (each
 datagram is parsed on its own; every byte lands in the link's counters). ``step()`` advances
-one plant step and queues what falls due (streams, ACKs, STATUSTEXT); ``pop_out()`` hands the
+one plant step and queues what falls due (streams, ACKs, STATUSTEXT); ``advance(n)`` does n
+steps exactly as n ``step()`` calls, in segments between autopilot ticks and stream emissions
+(the vehicle, compiled or not, steps a segment in one call); ``pop_out()`` hands the
 queued ``(link, datagram)`` pairs to whoever owns the sockets. Nothing here reads a clock or
 touches a socket: the runner (``runner.py``) and the tests drive it.
 

@@ -1,0 +1,76 @@
+"""The I/O helpers the SITL runner batches with: DatagramEndpoint.sendto_many, paused reading
+with read_now, TlogWriter.write_many (each the same as its one-at-a-time form)."""
+import asyncio
+import socket
+
+from offboard.transport.codec import MavCodec
+from offboard.transport.endpoint import DatagramEndpoint
+from offboard.transport.tlog import TlogWriter, read_tlog
+
+
+def _rx_socket():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(2.0)
+    return s
+
+
+def test_sendto_many_sends_one_datagram_each_in_order():
+    async def main():
+        rx = _rx_socket()
+        got = []
+        ep = await DatagramEndpoint.open(("127.0.0.1", 0), lambda d, a, t: got.append(d),
+                                         lambda: 0.0, remote=rx.getsockname())
+        try:
+            frames = [bytes([i]) * (i + 1) for i in range(50)]
+            assert ep.sendto_many(frames) == 50 and ep.sent == 50
+            assert [rx.recv(1000) for _ in frames] == frames
+            nowhere = await DatagramEndpoint.open(("127.0.0.1", 0), lambda d, a, t: None, lambda: 0.0)
+            assert nowhere.sendto_many(frames[:3]) == 0 and nowhere.sent == 0
+            nowhere.close()
+        finally:
+            ep.close()
+            rx.close()
+    asyncio.run(main())
+
+
+def test_paused_reading_queues_and_read_now_hands_over_in_order():
+    async def main():
+        got = []
+        ep = await DatagramEndpoint.open(("127.0.0.1", 0), lambda d, a, t: got.append(d), lambda: 0.0)
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            ep.pause_reading()
+            for i in range(200):                       # more than one reader round (64)
+                tx.sendto(b"%d" % i, ep.local)
+            await asyncio.sleep(0.05)
+            assert got == []                           # nothing handed over while paused
+            ep.read_now()
+            assert got == [b"%d" % i for i in range(200)] and ep.received == 200
+            ep.resume_reading()
+            tx.sendto(b"after", ep.local)
+            for _ in range(100):
+                if len(got) == 201:
+                    break
+                await asyncio.sleep(0.01)
+            assert got[-1] == b"after"                 # the reader hands over again
+        finally:
+            tx.close()
+            ep.close()
+    asyncio.run(main())
+
+
+def test_tlog_write_many_equals_writes(tmp_path):
+    codec = MavCodec(1, 1)
+    pk = [codec.encode(codec.mav.heartbeat_encode(2, 12, i, 0, 3, 3)) for i in range(3)]
+    a = TlogWriter(tmp_path / "a.tlog", flush_every=2)
+    for p in pk * 3:
+        a.write(1_700_000_000_123_456, p)
+    a.close()
+    b = TlogWriter(tmp_path / "b.tlog", flush_every=2)
+    for _ in range(3):
+        b.write_many(1_700_000_000_123_456, pk)
+    assert b.records == 9
+    b.close()
+    assert (tmp_path / "a.tlog").read_bytes() == (tmp_path / "b.tlog").read_bytes()
+    assert [p for _, p in read_tlog(tmp_path / "b.tlog")] == pk * 3
