@@ -213,7 +213,7 @@ if AVAILABLE:
             n2 += W[j, 2, b] * W[j, 2, b]
         return math.sqrt(0.0 + n0 + n1 + n2)
 
-    @njit(**_opts)
+    @njit(inline="always", **_opts)     # inlined into both kernels (numba IR)
     def att_law(PM, PV, b, Wa, za, phia, a_kind, a_errors, a_unit, a_isc, a_lin, a_const, dt_att,
                 ph, th, ps, p, q, r, rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5):
         """AttitudeTsmc.step (variant 'ann') for member b: command filter from (f0..f5), surface,
@@ -285,7 +285,7 @@ if AVAILABLE:
                     a_leak, a_emod, a_bound)
         return (t0, t1, t2, s0, s1, s2, y0, y1, y2, fr, fr_d, fp, fp_d, fy, fy_d)
 
-    @njit(**_opts)
+    @njit(inline="always", **_opts)     # inlined into both kernels (numba IR)
     def mix_rotors(thr, t0, t1, t2, kt, kt_l, ktau, lo, hi):
         """dynamics.mix: rotor commands clipped per rotor; returns (ut, uph, uth, ups, ob, rsat)."""
         aa = thr / kt
@@ -325,12 +325,16 @@ if AVAILABLE:
         ob = r4 + r3 - r2 - r1
         return ut, uph, uth, ups, ob, rsat
 
-    @njit(**_opts)
-    def rk4(px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
-            dx, dy, dz, dph, dth, dps, im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr,
-            h, h2, h6):
-        """Rk4Plant.step (the same expressions in the same order); returns the new state in
-        the kernel's order (px, py, pz, ph, th, ps, vx, vy, vz, p, q, r)."""
+    @njit(inline="always", **_opts)     # inlined into both kernels (numba IR)
+    def rk4(PM, PV, b, px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
+            dx, dy, dz, dph, dth, dps, h, h2, h6):
+        """Rk4Plant.step for member b (the same expressions in the same order; at most 30
+        arguments, so that numba can inline it); returns the new state in the kernel's order
+        (px, py, pz, ph, th, ps, vx, vy, vz, p, q, r)."""
+        im = PM[0, b]; g = PM[1, b]; a1 = PM[2, b]; a2 = PM[3, b]; a3 = PM[4, b]; jr = PM[5, b]
+        kx = -PV[0, 0, b]; ky = -PV[0, 1, b]; kz = -PV[0, 2, b]
+        ijx = PV[1, 0, b]; ijy = PV[1, 1, b]; ijz = PV[1, 2, b]
+        kp = PV[2, 0, b]; kq = PV[2, 1, b]; kr = PV[2, 2, b]
         ct = ut * im
         bp = uph * ijx + dph
         bq = uth * ijy + dth
@@ -642,9 +646,8 @@ if AVAILABLE:
                     if tl > MA[7, b]:
                         MA[7, b] = tl
                 px, py, pz, ph, th, ps, vx, vy, vz, p, q, r = rk4(
-                    px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
-                    dx, dy, dz, dph, dth, dps, im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr,
-                    h, h2, h6)
+                    PM, PV, b, px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
+                    dx, dy, dz, dph, dth, dps, h, h2, h6)
                 # ---------------- weights record and divergence check
                 if k % chk_every == 0:
                     ic = (k - kc0) // chk_every

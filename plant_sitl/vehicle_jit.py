@@ -299,11 +299,7 @@ if AVAILABLE:
         disturbance table D, rows k - dk0, ends: the caller extends it and calls again)."""
         PI = math.pi
         TWO_PI = 2.0 * math.pi
-        im = PM[0, 0]; g = PM[1, 0]; a1 = PM[2, 0]; a2 = PM[3, 0]; a3 = PM[4, 0]; jr = PM[5, 0]
         kt = PM[6, 0]; kt_l = PM[7, 0]; ktau = PM[8, 0]; lo = PM[9, 0]; hi = PM[10, 0]
-        kx = -PV[0, 0, 0]; ky = -PV[0, 1, 0]; kz = -PV[0, 2, 0]
-        ijx = PV[1, 0, 0]; ijy = PV[1, 1, 0]; ijz = PV[1, 2, 0]
-        kp = PV[2, 0, 0]; kq = PV[2, 1, 0]; kr = PV[2, 2, 0]
         dt = K[0]; dt_att = K[1]; inv_dt = K[2]; tw = K[3]
         dk0 = I[9]; att_every = I[10]; d_active = I[11] != 0
         a_kind = I[12]; a_errors = I[13] != 0; a_unit = I[14] != 0
@@ -374,9 +370,8 @@ if AVAILABLE:
             else:
                 dx = 0.0; dy = 0.0; dz = 0.0; dph = 0.0; dth = 0.0; dps = 0.0
             (npx, npy, npz, nph, nth, nps, nvx, nvy, nvz, np_, nq, nr) = rk4(
-                px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
-                dx, dy, dz, dph, dth, dps, im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr,
-                h, h2, h6)
+                PM, PV, 0, px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
+                dx, dy, dz, dph, dth, dps, h, h2, h6)
             if npz > 0.0 or (npz == 0.0 and nvz > 0.0):      # dynamics.ground_contact
                 on_ground = False
             else:
