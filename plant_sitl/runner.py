@@ -2,9 +2,12 @@
 
 Pacing. Simulation time follows ``speed`` x wall time on an absolute schedule (drift
 correction: the target is always ``sim0 + speed (wall - wall0)``, never a sum of sleeps).
-Each wake-up steps the plant up to the target and sends what fell due; a wake-up that finds
-the simulation more than ``OVERRUN_S`` of simulation time behind counts an overrun, and a
-backlog beyond ``REBASE_S`` is dropped (the schedule is rebased; ``rebases`` counts it).
+Each wake-up steps the plant up to the target and sends what fell due, in batches of at most
+``GRID_SIM_S`` of simulation time with the sockets served between them (a SITL that fell
+behind catches up slice by slice, never running the vehicle on one setpoint for longer than
+a slice). Falling more than ``OVERRUN_S`` of simulation time behind counts an overrun (once
+until it has caught up), and a backlog beyond ``REBASE_S`` is dropped (the schedule is
+rebased; ``rebases`` counts it).
 
 Lockstep (``--lockstep``). After publishing the LOCAL_POSITION_NED sample for simulation time
 t on the offboard link, the SITL waits for a valid setpoint stamped with time_boot_ms >= t,
@@ -136,6 +139,11 @@ class SitlRunner:
         wall0, sim0 = self.wall_start, srv.t_s
         next_status = self.wall_start + self.cfg.sitl.status_every_s
         grid = min(MAX_SLEEP_S, max(MIN_SLEEP_S, GRID_SIM_S / self.speed))    # wall seconds
+        # a batch steps at most GRID_SIM_S of simulation time: one that is behind the schedule
+        # catches up in such slices, sending telemetry and reading setpoints between them, so
+        # the closed loop never runs blind for longer than a slice however far behind it is
+        slice_steps = max(1, int(round(GRID_SIM_S / srv.clock.dt_s)))
+        overrun = False
         try:
             while not self._stop.is_set():
                 if until_sim_s is not None and srv.t_s >= until_sim_s:
@@ -147,7 +155,7 @@ class SitlRunner:
                 n = 0
                 while True:
                     engaged = self.lockstep and srv.lockstep_engaged()
-                    if not engaged and srv.t_s >= target:
+                    if not engaged and (srv.t_s >= target or n >= slice_steps):
                         break
                     if until_sim_s is not None and srv.t_s >= until_sim_s:
                         break
@@ -172,8 +180,11 @@ class SitlRunner:
                 # how far behind the schedule the batch left us (the schedule moved on while
                 # it ran): an overrun; a backlog beyond REBASE_S is dropped, not caught up
                 behind = sim0 + (loop.time() - wall0) * self.speed - srv.t_s
-                if behind > OVERRUN_S:
-                    self.stats["overruns"] += 1
+                if behind > OVERRUN_S and not overrun:
+                    self.stats["overruns"] += 1         # once per episode, however many slices
+                    overrun = True
+                elif behind <= CATCHUP_S:
+                    overrun = False
                 if behind > REBASE_S:
                     self.stats["rebases"] += 1
                     self.stats["rebased_s"] += behind
