@@ -128,24 +128,7 @@ class DatagramEndpoint:
     def sendto(self, data: bytes, addr: Optional[Addr] = None) -> bool:
         """Send one datagram to ``addr`` (default: the peer). False if there is nowhere to send
         or the socket refused it (counted in ``send_errors``)."""
-        dest = addr or self.remote
-        sock = self._sock
-        if sock is None or dest is None:
-            return False
-        if self._backlog:
-            self._backlog.append((data, dest))
-        else:
-            try:
-                sock.sendto(data, dest)
-            except (BlockingIOError, InterruptedError):
-                self._backlog.append((data, dest))
-                self._loop.add_writer(sock.fileno(), self._write_ready)
-            except OSError as exc:
-                self.send_errors += 1
-                self.last_error = exc
-                return False
-        self.sent += 1
-        return True
+        return self.sendto_many((data,), addr) == 1
 
     def sendto_many(self, datagrams, addr: Optional[Addr] = None) -> int:
         """``sendto`` for each datagram in turn (one datagram each, in order); returns how
