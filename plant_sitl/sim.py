@@ -262,10 +262,10 @@ def simulate(cfg, controller: str = "ann-tsmc", backend: str = "auto") -> tuple[
     (jit where it can run, else python). Returns (result, backend used, kernel load seconds)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS} (got {backend!r})")
-    why = compiled_unavailable(cfg, controller) if backend != "python" else "python asked for"
-    if backend == "jit" and why:
+    why = None if backend == "python" else compiled_unavailable(cfg, controller)
+    if why and backend == "jit":
         raise ValueError(f"backend 'jit': {why}")
-    if why:
+    if backend == "python" or why:
         return run(cfg, controller), "python", 0.0
     result, load_s = run_compiled(cfg, controller)
     return result, "jit", load_s
