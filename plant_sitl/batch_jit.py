@@ -325,6 +325,20 @@ if AVAILABLE:
         ob = r4 + r3 - r2 - r1
         return ut, uph, uth, ups, ob, rsat
 
+    @njit(inline="always", **_opts)
+    def _deriv(ph, th, ps, vx, vy, vz, p, q, r, C):
+        """The right-hand side of eq. 1 at one RK4 stage (Rk4Plant's expressions): body-rate
+        and velocity derivatives; C holds what the stages share."""
+        a1, a2, a3, jro, kp, kq, kr, ijx, ijy, ijz, bp, bq, br, kx, ky, kz, ct, g, dx, dy, dz = C
+        pd = (q * (r * a1 - jro) - kp * p * abs(p)) * ijx + bp
+        qd = (p * (r * a2 - jro) - kq * q * abs(q)) * ijy + bq
+        rd = (p * q * a3 - kr * r * abs(r)) * ijz + br
+        cph, sph, cth, sth, cps, sps = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        ax = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
+        ay = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
+        az = -kz * vz + cph * cth * ct - g + dz
+        return pd, qd, rd, ax, ay, az
+
     @njit(inline="always", **_opts)     # inlined into both kernels (numba IR)
     def rk4(PM, PV, b, px, py, pz, ph, th, ps, vx, vy, vz, p, q, r, ut, uph, uth, ups, ob,
             dx, dy, dz, dph, dth, dps, h, h2, h6):
@@ -340,44 +354,21 @@ if AVAILABLE:
         bq = uth * ijy + dth
         br = ups * ijz + dps
         jro = jr * ob
+        C = (a1, a2, a3, jro, kp, kq, kr, ijx, ijy, ijz, bp, bq, br, kx, ky, kz, ct, g, dx, dy, dz)
         p1, q1, r1_ = p, q, r
-        pd1 = (q1 * (r1_ * a1 - jro) - kp * p1 * abs(p1)) * ijx + bp
-        qd1 = (p1 * (r1_ * a2 - jro) - kq * q1 * abs(q1)) * ijy + bq
-        rd1 = (p1 * q1 * a3 - kr * r1_ * abs(r1_)) * ijz + br
-        cph, sph, cth, sth, cps, sps = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-        ax1 = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
-        ay1 = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
-        az1 = -kz * vz + cph * cth * ct - g + dz
+        pd1, qd1, rd1, ax1, ay1, az1 = _deriv(ph, th, ps, vx, vy, vz, p1, q1, r1_, C)
         p2, q2, r2_ = p + h2 * pd1, q + h2 * qd1, r + h2 * rd1
         ph2, th2, ps2 = ph + h2 * p1, th + h2 * q1, ps + h2 * r1_
         vx2, vy2, vz2 = vx + h2 * ax1, vy + h2 * ay1, vz + h2 * az1
-        pd2 = (q2 * (r2_ * a1 - jro) - kp * p2 * abs(p2)) * ijx + bp
-        qd2 = (p2 * (r2_ * a2 - jro) - kq * q2 * abs(q2)) * ijy + bq
-        rd2 = (p2 * q2 * a3 - kr * r2_ * abs(r2_)) * ijz + br
-        cph, sph, cth, sth, cps, sps = math.cos(ph2), math.sin(ph2), math.cos(th2), math.sin(th2), math.cos(ps2), math.sin(ps2)
-        ax2 = -kx * vx2 + (cph * cps * sth + sph * sps) * ct + dx
-        ay2 = -ky * vy2 + (cph * sps * sth - sph * cps) * ct + dy
-        az2 = -kz * vz2 + cph * cth * ct - g + dz
+        pd2, qd2, rd2, ax2, ay2, az2 = _deriv(ph2, th2, ps2, vx2, vy2, vz2, p2, q2, r2_, C)
         p3, q3, r3_ = p + h2 * pd2, q + h2 * qd2, r + h2 * rd2
         ph3, th3, ps3 = ph + h2 * p2, th + h2 * q2, ps + h2 * r2_
         vx3, vy3, vz3 = vx + h2 * ax2, vy + h2 * ay2, vz + h2 * az2
-        pd3 = (q3 * (r3_ * a1 - jro) - kp * p3 * abs(p3)) * ijx + bp
-        qd3 = (p3 * (r3_ * a2 - jro) - kq * q3 * abs(q3)) * ijy + bq
-        rd3 = (p3 * q3 * a3 - kr * r3_ * abs(r3_)) * ijz + br
-        cph, sph, cth, sth, cps, sps = math.cos(ph3), math.sin(ph3), math.cos(th3), math.sin(th3), math.cos(ps3), math.sin(ps3)
-        ax3 = -kx * vx3 + (cph * cps * sth + sph * sps) * ct + dx
-        ay3 = -ky * vy3 + (cph * sps * sth - sph * cps) * ct + dy
-        az3 = -kz * vz3 + cph * cth * ct - g + dz
+        pd3, qd3, rd3, ax3, ay3, az3 = _deriv(ph3, th3, ps3, vx3, vy3, vz3, p3, q3, r3_, C)
         p4, q4, r4_ = p + h * pd3, q + h * qd3, r + h * rd3
         ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3_
         vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
-        pd4 = (q4 * (r4_ * a1 - jro) - kp * p4 * abs(p4)) * ijx + bp
-        qd4 = (p4 * (r4_ * a2 - jro) - kq * q4 * abs(q4)) * ijy + bq
-        rd4 = (p4 * q4 * a3 - kr * r4_ * abs(r4_)) * ijz + br
-        cph, sph, cth, sth, cps, sps = math.cos(ph4), math.sin(ph4), math.cos(th4), math.sin(th4), math.cos(ps4), math.sin(ps4)
-        ax4 = -kx * vx4 + (cph * cps * sth + sph * sps) * ct + dx
-        ay4 = -ky * vy4 + (cph * sps * sth - sph * cps) * ct + dy
-        az4 = -kz * vz4 + cph * cth * ct - g + dz
+        pd4, qd4, rd4, ax4, ay4, az4 = _deriv(ph4, th4, ps4, vx4, vy4, vz4, p4, q4, r4_, C)
         px = px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4)
         py = py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4)
         pz = pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4)

@@ -50,6 +50,19 @@ class SimClock:
             k += 1
         return k
 
+    def first_step_where(self, near_s: float, reached) -> float:
+        """The smallest step count k >= the current one with ``reached(k)`` (a condition that
+        stays true once true), searched from about ``near_s`` seconds; math.inf if near_s is."""
+        if near_s == math.inf:
+            return math.inf
+        k0 = self.k
+        j = max(k0, int(near_s * self.rate_hz) - 1) if near_s > -math.inf else k0
+        while not reached(j):
+            j += 1
+        while j > k0 and reached(j - 1):
+            j -= 1
+        return j
+
     def now(self) -> float:
         """Clock protocol (offboard.transport.clock): simulation seconds."""
         return self.t_s

@@ -10,17 +10,10 @@ number and counters). Signed links fall back to the codec (pymavlink signs the f
 from __future__ import annotations
 
 import inspect
-import struct
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from offboard.transport.fastframe import _CRC, FrameEncoder, crc16
-
-_BODY = struct.Struct("<BBBBBBHB")      # the MAVLink 2 header after its magic byte
-try:
-    from fastcrc.crc16 import mcrf4xx as _crc      # what crc16() uses
-except ImportError:                  # pragma: no cover - fastcrc is a dependency
-    _crc = crc16
+from offboard.transport.fastframe import FrameEncoder
 
 
 def _defaults(cls) -> tuple:
@@ -85,20 +78,7 @@ class FastEncoder:
         if plan is None:
             plan = self._plan_values(cls)
         msgid, extra, packer = plan
-        # FrameEncoder.frame for an unsigned link, inlined (the same bytes and bookkeeping):
-        # header without the magic byte + payload (trailing zeros dropped), CRC over that
-        # and CRC_EXTRA
-        mav = codec.mav
-        payload = packer(values).rstrip(b"\0") or b"\0"
-        n = len(payload)
-        seq = mav.seq
-        body = _BODY.pack(n, 0, 0, seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF,
-                          msgid >> 16) + payload
-        mav.seq = (seq + 1) % 256
-        c = codec.counters
-        c.sent_frames += 1
-        c.sent_bytes += n + 12
-        return b"\xfd" + body + _CRC.pack(_crc(body + extra))
+        return self._frame(msgid, extra, packer(values))
 
     def encode(self, msg) -> bytes:
         codec = self.codec

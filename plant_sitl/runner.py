@@ -69,10 +69,11 @@ class SitlRunner:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
+        # incoming packets are logged as the server reads them; outgoing ones by _flush, each
+        # batch with one timestamp
         self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
-                                 packet_log=self._log_packet if self.tlog else None)
-        if self.tlog is not None:
-            self.server.log_out_when_sent()     # _flush logs each batch with one timestamp
+                                 packet_log=self._log_packet if self.tlog else None,
+                                 log_outgoing=False)
         if self.log_dir is not None:        # stream the ground truth (bounded memory)
             self.server.truth = TruthRecorder(self.log_dir / "truth.npz")
         if signing_key is not None:

@@ -211,14 +211,16 @@ class SitlServer:
     LINKS = ("offboard", "gcs")
 
     def __init__(self, cfg, *, unix_epoch_us: int = 1_700_000_000_000_000,
-                 packet_log: Callable[[str, str, bytes], None] | None = None):
+                 packet_log: Callable[[str, str, bytes], None] | None = None,
+                 log_outgoing: bool = True):
         self.cfg = cfg
         sc = cfg.sitl
         self.sysid = sc.sysid
         self.compid = sc.compid
         self.unix_epoch_us = int(unix_epoch_us)
         self.packet_log = packet_log            # (direction 'in'/'out', link, frame bytes)
-        self._log_out = packet_log              # None: the owner logs link.out itself
+        # log_outgoing=False: the owner of the sockets logs what it takes from ``link.out``
+        self._log_out = packet_log if log_outgoing else None
         self.clock = SimClock(cfg.sim.plant_rate_hz)
         yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(sc.initial_heading_ned_deg))
         self.vehicle = make_vehicle(cfg, yaw0)
@@ -293,11 +295,6 @@ class SitlServer:
         if self._log_out is not None:
             self._log_out("out", link.name, buf)
 
-    def log_out_when_sent(self) -> None:
-        """The owner of the sockets logs what it takes from ``link.out`` (in the order taken)
-        instead of ``packet_log('out', ...)`` being called per frame."""
-        self._log_out = None
-
     def pop_out(self) -> list[tuple[str, bytes]]:
         out = []
         for link in self.links.values():
@@ -309,20 +306,7 @@ class SitlServer:
     # ------------------------------------------------------------------ stepping
     def step(self) -> None:
         """One plant step; then whatever falls due at the new simulation time."""
-        clock = self.clock
-        k = clock.k
-        if k % self.ap_every == 0:
-            self.ap.tick(k * clock.dt_s, self._ap_dt)        # k * dt_s is clock.t_s
-        self.vehicle.step()
-        k += 1
-        clock.k = k                                           # clock.advance()
-        if self._record is not None:
-            self._record(k, self.vehicle)
-        self.pos_sample_ms = None
-        if len(self.ap.events) > self._ev_sent:
-            self._flush_events()
-        if k >= self._due_k:                                  # clock.t_us >= self._next_due
-            self._emit_streams()
+        self._segment(1)
 
     def advance(self, max_steps: int, stop_at_sample: bool = True) -> int:
         """Up to ``max_steps`` plant steps, exactly as as many ``step()`` calls, in segments
@@ -339,69 +323,53 @@ class SitlServer:
         the segment ends at the next autopilot tick or at the step after which streams fall
         due, whichever comes first; returns the steps done. With a telemetry reporting delay
         (a sample recorded after every step) it is one step."""
-        if max_steps <= 1 or self._record is not None:
-            self.step()
-            return 1
         clock = self.clock
         k = clock.k
         ae = self.ap_every
         if k % ae == 0:
             self.ap.tick(k * clock.dt_s, self._ap_dt)        # k * dt_s is clock.t_s
-        end = k - k % ae + ae
-        if self._due_k < end:
-            end = self._due_k
-        if k + max_steps < end:
-            end = k + max_steps
-        if end <= k:
-            end = k + 1
+        end = k + 1
+        if max_steps > 1 and self._record is None:
+            end = k - k % ae + ae
+            if self._due_k < end:
+                end = self._due_k
+            if k + max_steps < end:
+                end = k + max_steps
+            if end <= k:
+                end = k + 1
         n = end - k
-        if self._vadvance is not None:
+        if n == 1:
+            self.vehicle.step()
+        elif self._vadvance is not None:
             self._vadvance(n)
         else:
             vstep = self.vehicle.step
             for _ in range(n):
                 vstep()
-        clock.k = end
+        clock.k = end                                         # clock.advance(n)
+        if self._record is not None:
+            self._record(end, self.vehicle)
         self.pos_sample_ms = None
         if len(self.ap.events) > self._ev_sent:
             self._flush_events()
-        if end >= self._due_k:
+        if end >= self._due_k:                                # clock.t_us >= self._next_due
             self._emit_streams()
         return n
 
     def steps_until(self, t_s: float) -> int:
         """Steps from now to the first step count whose time (k dt, as ``t_s``) is >= t_s."""
         clock = self.clock
-        k0 = clock.k
-        dt = clock.dt_s
-        if not t_s > k0 * dt:
-            return 0
-        if t_s == math.inf:
-            return 1 << 62
-        j = max(k0, int(t_s * clock.rate_hz) - 1)
-        while j * dt < t_s:
-            j += 1
-        while j > k0 and (j - 1) * dt >= t_s:
-            j -= 1
-        return j - k0
+        j = clock.first_step_where(t_s, lambda k, dt=clock.dt_s: k * dt >= t_s)
+        return (1 << 62) if j == math.inf else j - clock.k
 
     def lockstep_steps_left(self) -> int:
         """Steps from now until ``lockstep_engaged()`` turns false (at least 1 while it is
         true): the first k with k dt - last_sp_t > COM_OF_LOSS_T."""
-        ap = self.ap
-        last = ap.last_sp_t
-        loss = ap.p["COM_OF_LOSS_T"]
+        last = self.ap.last_sp_t
+        loss = self.ap.p["COM_OF_LOSS_T"]
         clock = self.clock
-        k0 = clock.k
-        dt = clock.dt_s
-        if k0 * dt - last > loss:
-            return 0
-        j = max(k0, int((last + loss) * clock.rate_hz) - 1)
-        while not (j * dt - last > loss):
-            j += 1
-        while j > k0 and (j - 1) * dt - last > loss:
-            j -= 1
-        return j - k0
+        return clock.first_step_where(last + loss,
+                                      lambda k, dt=clock.dt_s: k * dt - last > loss) - clock.k
 
     def run_steps(self, n: int) -> None:
         self.advance(n, stop_at_sample=False)

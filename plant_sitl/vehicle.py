@@ -216,8 +216,15 @@ class VehicleSim:
         i = k - self._dk0
         if self._dtab is None or not 0 <= i < len(self._dtab):
             self._dk0 = k
-            self._dtab = list(map(tuple, self._disturbance_table(k).tolist()))
+            self._dtab = self._new_table(self._disturbance_table(k))
             i = 0
+        return self._table_row(i)
+
+    def _new_table(self, d: np.ndarray):
+        """How this vehicle keeps a chunk of the table (here: rows as tuples, for step())."""
+        return list(map(tuple, d.tolist()))
+
+    def _table_row(self, i: int) -> tuple:
         return self._dtab[i]
 
     def _disturbance_table(self, k: int) -> np.ndarray:

@@ -158,6 +158,7 @@ class JitVehicleSim(VehicleSim):
     on_ground = _int_attr(1, bool)
     rotor_sat = _int_attr(2, bool)
     _att_cnt = _int_attr(4)
+    _dk0 = _int_attr(9)
 
     def __init__(self, cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-tsmc"):
         if not AVAILABLE:
@@ -227,19 +228,11 @@ class JitVehicleSim(VehicleSim):
         self._I[7] = 1 if s.primed else 0
         self._law_in_arrays = True
 
-    def _disturbance(self, k: int) -> tuple:
-        """VehicleSim._disturbance, with the table kept as the array the kernel reads."""
-        dist = self.dist
-        if not dist.active:
-            return dist._zero
-        if dist.gusts is not None:
-            return dist.at(k, k * self.dt)
-        i = k - self._dk0
-        if not 0 <= i < len(self._dtab):
-            self._dk0 = k
-            self._I[9] = k
-            self._dtab = np.ascontiguousarray(self._disturbance_table(k))
-            i = 0
+    def _new_table(self, d: np.ndarray):
+        """The table kept as the array the kernel reads (its first step is ``_dk0``, I[9])."""
+        return np.ascontiguousarray(d)
+
+    def _table_row(self, i: int) -> tuple:
         return tuple(self._dtab[i].tolist())
 
     # ------------------------------------------------------------------ stepping

@@ -39,7 +39,7 @@ UNKNOWN = object()          # a well-formed frame of a message id the dialect do
 
 _SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
 _SIG_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN
-_HDR = struct.Struct("<BBBBBBBHB")
+_BODY = struct.Struct("<BBBBBBHB")      # the header after its magic byte
 _CRC = struct.Struct("<H")
 _SIG_TS = struct.Struct("<BQ")
 
@@ -187,10 +187,10 @@ class FrameEncoder:
         signing = mav.signing
         payload = payload.rstrip(b"\0") or payload[:1]      # MAVLink 2 drops trailing zeros
         sign = signing.sign_outgoing
-        hdr = _HDR.pack(253, len(payload), _SIGNED if sign else 0, 0, mav.seq, mav.srcSystem,
-                        mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
-        buf = hdr + payload
-        buf += _CRC.pack(crc16(extra, crc16(memoryview(buf)[1:])))
+        body = _BODY.pack(len(payload), _SIGNED if sign else 0, 0, mav.seq, mav.srcSystem,
+                          mav.srcComponent, msgid & 0xFFFF, msgid >> 16) + payload
+        # the CRC covers the header after the magic byte, the payload and CRC_EXTRA: one call
+        buf = b"\xfd" + body + _CRC.pack(crc16(body + extra))
         if sign:
             buf += _SIG_TS.pack(signing.link_id, signing.timestamp)[:7]
             h = hashlib.sha256(signing.secret_key)

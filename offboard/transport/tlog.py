@@ -23,20 +23,15 @@ class TlogWriter:
         self._flush_every = max(1, flush_every)
 
     def write(self, t_us: int, packet: bytes) -> None:
-        f = self._f
-        if f is None:
-            raise ValueError(f"tlog {self.path} is closed")
-        f.write(_TS.pack(int(t_us) & 0xFFFFFFFFFFFFFFFF))
-        f.write(packet)
-        self.records += 1
-        if self.records % self._flush_every == 0:
-            f.flush()
+        self.write_many(t_us, (packet,))
 
     def write_many(self, t_us: int, packets) -> None:
         """``write(t_us, p)`` for each packet in turn, in one file write."""
         f = self._f
         if f is None:
             raise ValueError(f"tlog {self.path} is closed")
+        if not packets:
+            return
         ts = _TS.pack(int(t_us) & 0xFFFFFFFFFFFFFFFF)
         n0 = self.records
         f.write(ts + ts.join(packets))
