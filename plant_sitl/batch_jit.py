@@ -213,6 +213,19 @@ if AVAILABLE:
             n2 += W[j, 2, b] * W[j, 2, b]
         return math.sqrt(0.0 + n0 + n1 + n2)
 
+    @njit(inline="always", **_opts)
+    def _output(anyp, W, b, phi, nodes):
+        """RbfNetwork.output for member b: y = W^T phi (0 when every Gaussian underflowed)."""
+        y0 = 0.0; y1 = 0.0; y2 = 0.0
+        if anyp:
+            for j in range(nodes):
+                y0 += W[j, 0, b] * phi[j]
+            for j in range(nodes):
+                y1 += W[j, 1, b] * phi[j]
+            for j in range(nodes):
+                y2 += W[j, 2, b] * phi[j]
+        return y0, y1, y2
+
     @njit(inline="always", **_opts)     # inlined into both kernels (numba IR)
     def att_law(PM, PV, b, Wa, za, phia, a_kind, a_errors, a_unit, a_isc, a_lin, a_const, dt_att,
                 ph, th, ps, p, q, r, rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5):
@@ -254,14 +267,7 @@ if AVAILABLE:
             za[12] = fr_dd; za[13] = fp_dd; za[14] = fy_dd
         anyp = _basis(za, a_nin, a_isc[:, b], a_unit, a_negk2, a_lin[:, b], a_const[:, b],
                       a_nodes, phia)
-        y0 = 0.0; y1 = 0.0; y2 = 0.0
-        if anyp:
-            for j in range(a_nodes):
-                y0 += Wa[j, 0, b] * phia[j]
-            for j in range(a_nodes):
-                y1 += Wa[j, 1, b] * phia[j]
-            for j in range(a_nodes):
-                y2 += Wa[j, 2, b] * phia[j]
+        y0, y1, y2 = _output(anyp, Wa, b, phia, a_nodes)
         w0 = _sw(a_kind, s0, a_inv); w1 = _sw(a_kind, s1, a_inv); w2 = _sw(a_kind, s2, a_inv)
         t0 = PV[12, 0, b] * (y0 + PV[9, 0, b] * s0 + PV[10, 0, b] * w0)
         t1 = PV[12, 1, b] * (y1 + PV[9, 1, b] * s1 + PV[10, 1, b] * w1)
@@ -501,14 +507,7 @@ if AVAILABLE:
                             zp[6 + j] = REFP[ip, j]
                     anyp = _basis(zp, p_nin, p_isc[:, b], p_unit, p_negk2, p_lin[:, b], p_const[:, b],
                                   p_nodes, phip)
-                    y0 = 0.0; y1 = 0.0; y2 = 0.0
-                    if anyp:
-                        for j in range(p_nodes):
-                            y0 += Wp[j, 0, b] * phip[j]
-                        for j in range(p_nodes):
-                            y1 += Wp[j, 1, b] * phip[j]
-                        for j in range(p_nodes):
-                            y2 += Wp[j, 2, b] * phip[j]
+                    y0, y1, y2 = _output(anyp, Wp, b, phip, p_nodes)
                     w0 = _sw(p_kind, s0, p_inv); w1 = _sw(p_kind, s1, p_inv); w2 = _sw(p_kind, s2, p_inv)
                     ux = p_negm * (y0 + PV[5, 0, b] * s0 + PV[6, 0, b] * w0)
                     uy = p_negm * (y1 + PV[5, 1, b] * s1 + PV[6, 1, b] * w1)
