@@ -175,15 +175,19 @@ class _LoopAccumulator:
         self.per_n = 0
         self.per_mean = 0.0
         self.per_m2 = 0.0             # Welford
-        self.cpu_first = self.cpu_last = None
+        self.cpu_first = self.cpu_last = None      # (process CPU s, user CPU s) when read
+        self.cpu_t_first = self.cpu_t_last = None  # the receipt times they were read at
         self.latency = LatencyHistogram()
         self.latency_return = LatencyHistogram()
 
     def add(self, lat: float, lat_ret: float, recv_s: float, cpu) -> None:
         self.n += 1
+        if cpu is not None:
+            if self.cpu_first is None:
+                self.cpu_first, self.cpu_t_first = cpu, recv_s
+            self.cpu_last, self.cpu_t_last = cpu, recv_s
         if self.t_prev is None:
             self.t_first = recv_s
-            self.cpu_first = cpu
         else:
             d = recv_s - self.t_prev
             self.per_n += 1
@@ -191,7 +195,6 @@ class _LoopAccumulator:
             self.per_mean += delta / self.per_n
             self.per_m2 += delta * (d - self.per_mean)
         self.t_prev = recv_s
-        self.cpu_last = cpu
         self.latency.add(lat)
         self.latency_return.add(lat_ret)
 
@@ -201,8 +204,11 @@ class LoopStats:
 
     Bounded: per selection of phases (``selections``; by default all setpoints and those of
     the tracking phase) exact counters (setpoints, first and last receipt, period mean and
-    standard deviation by Welford's method, CPU time at the first and last setpoint) and
-    latency histograms (:class:`LatencyHistogram`), updated by :meth:`record` per setpoint."""
+    standard deviation by Welford's method, the process's CPU time at its first setpoint and
+    every ``CPU_EVERY`` setpoints after) and latency histograms (:class:`LatencyHistogram`),
+    updated by :meth:`record` per setpoint. (Reading the CPU time is a system call: once per
+    setpoint it cost the measured loop about 1 % of a core.)"""
+    CPU_EVERY = 25
 
     def __init__(self, record_cpu: bool = False, selections=None):
         if selections is None:
@@ -212,6 +218,7 @@ class LoopStats:
         self._acc = {(None if s is None else frozenset(s)): None for s in selections}
         for key in self._acc:
             self._acc[key] = _LoopAccumulator(key)
+        self._n_recorded = 0
         self.time_base_us: Optional[int] = None  # .tlog stamp of the core's time 0 (replay)
         self.endpoint: dict = {}
 
@@ -220,12 +227,14 @@ class LoopStats:
         ``latency_return_s`` to the return of that sendto, ``recv_s`` the sample's receipt
         (core time), ``phase`` the phase code of its trace row (-1: none)."""
         cpu = None
+        sel = [a for a in self._acc.values() if a.phases is None or phase in a.phases]
         if self.record_cpu:
-            t = os.times()
-            cpu = (t.user + t.system, t.user)
-        for acc in self._acc.values():
-            if acc.phases is None or phase in acc.phases:
-                acc.add(latency_s, latency_return_s, recv_s, cpu)
+            self._n_recorded += 1
+            if self._n_recorded % self.CPU_EVERY == 0 or any(a.cpu_first is None for a in sel):
+                t = os.times()
+                cpu = (t.user + t.system, t.user)
+        for acc in sel:
+            acc.add(latency_s, latency_return_s, recv_s, cpu)
 
     def summary(self, phases: Optional[set] = None) -> dict:
         key = None if phases is None else frozenset(phases)
@@ -241,8 +250,8 @@ class LoopStats:
             out["period_jitter_ms"] = math.sqrt(max(a.per_m2, 0.0) / a.per_n) * 1e3
         else:
             out["achieved_rate_hz"] = out["period_mean_ms"] = out["period_jitter_ms"] = None
-        if self.record_cpu and a.n >= 2:
-            span = a.t_prev - a.t_first
+        if self.record_cpu and a.n >= 2 and a.cpu_first is not None:
+            span = a.cpu_t_last - a.cpu_t_first
             out["cpu_frac_one_core"] = (a.cpu_last[0] - a.cpu_first[0]) / span if span > 0 else None
             out["cpu_user_frac_one_core"] = (a.cpu_last[1] - a.cpu_first[1]) / span if span > 0 else None
         lr = a.latency_return

@@ -1,4 +1,8 @@
-"""The asyncio shell around :class:`plant_sitl.server.SitlServer`: sockets, pacing, logs.
+"""The shell around :class:`plant_sitl.server.SitlServer`: sockets, pacing, logs.
+
+Its loop is its own: a :class:`offboard.transport.poller.Poller` (``select`` over the two
+links' sockets and a signal wake-up), not asyncio, whose machinery cost about 2.5 times as
+much CPU per wake-up here (see that module), and the SITL wakes 100 times a second.
 
 Pacing. Simulation time follows ``speed`` x wall time on an absolute schedule (drift
 correction: the target is always ``sim0 + speed (wall - wall0)``, never a sum of sleeps).
@@ -27,10 +31,8 @@ leads to the failsafe.
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
@@ -38,6 +40,7 @@ from typing import Callable
 
 from offboard.transport.clock import MonotonicClock
 from offboard.transport.endpoint import DatagramEndpoint
+from offboard.transport.poller import Poller
 from offboard.transport.tlog import TlogWriter
 
 from .server import SitlServer
@@ -87,8 +90,9 @@ class SitlRunner:
         self.timeout_sim_s: list[float] = []     # simulation times of lockstep timeouts
         self.endpoint_stats: dict[str, dict] = {}  # per link, at the close of its socket
         self._want_ms: int | None = None
-        self._sp_event: asyncio.Event | None = None
-        self._stop: asyncio.Event | None = None
+        self._sp_arrived = False           # the setpoint a lockstep wait waits for arrived
+        self._stop = False
+        self.poller = Poller()
         self.wall_start = 0.0
         self.wall_end = 0.0
         self.cpu_start = 0.0
@@ -103,7 +107,7 @@ class SitlRunner:
             self.server.receive(link, data)
             self._flush()
             if self._want_ms is not None and self.server.ap.last_sp_stamp_ms >= self._want_ms:
-                self._sp_event.set()
+                self._sp_arrived = True
         return cb
 
     def _read_inputs(self) -> None:
@@ -124,13 +128,13 @@ class SitlRunner:
                 st["send_errors"] += len(out) - sent
                 out.clear()
 
-    async def open(self) -> None:
+    def open(self) -> None:
         sc = self.cfg.sitl
         for link, lport, rport in (("offboard", sc.offboard_local_port, sc.offboard_remote_port),
                                    ("gcs", sc.gcs_local_port, sc.gcs_remote_port)):
-            self.endpoints[link] = await DatagramEndpoint.open(
+            self.endpoints[link] = DatagramEndpoint.bind(
                 (sc.bind_host, lport), self._on_datagram(link), self.wall.now,
-                remote=(sc.remote_host, rport), adopt_peer=True)
+                remote=(sc.remote_host, rport), adopt_peer=True, loop=self.poller)
 
     def ready_line(self) -> str:
         sc = self.cfg.sitl
@@ -141,22 +145,20 @@ class SitlRunner:
                 f" physics={self.server.physics_backend}")
 
     def stop(self) -> None:
-        if self._stop is not None:
-            self._stop.set()
-        if self._sp_event is not None:
-            self._sp_event.set()            # a lockstep wait ends at once
+        """Stop at the next check (a signal handler may call it: it only sets a flag; the
+        poller's signal wake-up ends a wait at once)."""
+        self._stop = True
 
     # ------------------------------------------------------------------ the loop
-    async def run(self, ready: Callable[[str], None] | None = None,
-                  until_sim_s: float | None = None) -> None:
-        self._stop = asyncio.Event()
-        self._sp_event = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        await self.open()
+    def run(self, ready: Callable[[str], None] | None = None,
+            until_sim_s: float | None = None) -> None:
+        clock = time.monotonic
+        wait = self.poller.wait
+        self.open()
         if ready is not None:
             ready(self.ready_line())
         srv = self.server
-        self.wall_start = loop.time()
+        self.wall_start = clock()
         self.cpu_start = time.process_time()
         wall0, sim0 = self.wall_start, srv.t_s
         next_status = self.wall_start + self.cfg.sitl.status_every_s
@@ -165,6 +167,15 @@ class SitlRunner:
         # catches up in such slices, sending telemetry and reading setpoints between them, so
         # the closed loop never runs blind for longer than a slice however far behind it is
         slice_steps = max(1, int(round(GRID_SIM_S / srv.clock.dt_s)))
+        sclock = srv.clock
+
+        def due_k() -> int:
+            # the schedule (sim0 + speed (wall - wall0)) in plant steps, down to the grid of
+            # whole slices: a wake-up steps whole slices from one autopilot tick to the next
+            # (one kernel call, not two split at a tick), lagging the schedule by less than
+            # a slice (never drifting: the schedule is absolute)
+            k = sclock.k + srv.steps_until(sim0 + (clock() - wall0) * self.speed)
+            return k - k % slice_steps
         overrun = False
         # datagrams are read when the loop has slept (at the simulation time they would have
         # been handled at on arrival: the simulation does not advance while it sleeps), in
@@ -174,20 +185,19 @@ class SitlRunner:
             ep.pause_reading()
         slept = False
         try:
-            while not self._stop.is_set():
+            while not self._stop:
                 if slept:
                     self._read_inputs()
                     slept = False
                 if until_sim_s is not None and srv.t_s >= until_sim_s:
                     break
                 self.stats["wakeups"] += 1
-                now = loop.time()
-                target = sim0 + (now - wall0) * self.speed
+                target_k = due_k()
                 locked = False
                 n = 0
                 while True:
                     engaged = self.lockstep and srv.lockstep_engaged()
-                    if not engaged and (srv.t_s >= target or n >= slice_steps):
+                    if not engaged and (sclock.k >= target_k or n >= slice_steps):
                         break
                     if until_sim_s is not None and srv.t_s >= until_sim_s:
                         break
@@ -198,30 +208,30 @@ class SitlRunner:
                     if engaged:
                         m = min(srv.lockstep_steps_left(), 200 - n % 200)
                     else:
-                        m = min(srv.steps_until(target), slice_steps - n)
+                        m = min(target_k - sclock.k, slice_steps - n)
                     if until_sim_s is not None:
                         m = min(m, srv.steps_until(until_sim_s))
                     n += srv.advance(max(1, m), stop_at_sample=engaged)
                     if engaged and srv.pos_sample_ms is not None:
                         locked = True
-                        await self._lockstep_wait(srv.pos_sample_ms)
-                        if self._stop.is_set():
+                        self._lockstep_wait(srv.pos_sample_ms)
+                        if self._stop:
                             break
                     elif engaged and n % 200 == 0:
                         self._flush()
-                        await asyncio.sleep(0)      # let datagrams and signals in
+                        wait(0)                     # let a signal (and a send backlog) in
                         self._read_inputs()
                 self._flush()
-                if self.cfg.sitl.status_every_s > 0 and loop.time() >= next_status:
-                    next_status = loop.time() + self.cfg.sitl.status_every_s
+                if self.cfg.sitl.status_every_s > 0 and clock() >= next_status:
+                    next_status = clock() + self.cfg.sitl.status_every_s
                     self.log("plant-sitl status: " + self.status_line())
                 if locked:
                     # after running locked, resume free-running pacing from here
-                    wall0, sim0 = loop.time(), srv.t_s
+                    wall0, sim0 = clock(), srv.t_s
                     continue
                 # how far behind the schedule the batch left us (the schedule moved on while
                 # it ran): an overrun; a backlog beyond REBASE_S is dropped, not caught up
-                behind = sim0 + (loop.time() - wall0) * self.speed - srv.t_s
+                behind = max(0, due_k() - sclock.k) * sclock.dt_s
                 if behind > OVERRUN_S and not overrun:
                     self.stats["overruns"] += 1         # once per episode, however many slices
                     overrun = True
@@ -230,10 +240,10 @@ class SitlRunner:
                 if behind > REBASE_S:
                     self.stats["rebases"] += 1
                     self.stats["rebased_s"] += behind
-                    wall0, sim0 = loop.time(), srv.t_s
+                    wall0, sim0 = clock(), srv.t_s
                     behind = 0.0
                 if behind > CATCHUP_S:
-                    await asyncio.sleep(0)          # catch up at once (but let I/O in)
+                    wait(0)                         # catch up at once (but let I/O in)
                     slept = True
                     continue
                 # wake on a fixed grid of GRID_SIM_S of simulation time (a wake-up costs about
@@ -241,21 +251,22 @@ class SitlRunner:
                 # sending what fell due: at --speed K the same batches of simulation time as at
                 # real time (telemetry leaves, and setpoints take effect, every GRID_SIM_S of
                 # simulation time), K times as many per wall second, down to MIN_SLEEP_S
-                sleep = grid - ((loop.time() - wall0) % grid)
-                await asyncio.sleep(max(MIN_SLEEP_S, sleep))   # stop() is seen within MAX_SLEEP_S
+                sleep = grid - ((clock() - wall0) % grid)
+                wait(max(MIN_SLEEP_S, sleep))       # a signal ends it at once
                 slept = True
         finally:
-            self.wall_end = loop.time()
+            self.wall_end = clock()
             self.cpu_end = time.process_time()
             self._flush()
-            await self._drain_inputs()
+            self._drain_inputs()
             for link, ep in self.endpoints.items():
                 self.endpoint_stats[link] = {"received": ep.received, "sent": ep.sent,
                                              "send_errors": ep.send_errors,
                                              "kernel_drops": ep.kernel_drops()}
                 ep.close()
+            self.poller.close()
 
-    async def _drain_inputs(self) -> None:
+    def _drain_inputs(self) -> None:
         """Before the sockets close: handle what is already in their receive queues (and send
         the answers), so that nothing a peer sent before the stop is lost unread; bounded
         (a peer that keeps sending does not hold the stop up)."""
@@ -264,27 +275,31 @@ class SitlRunner:
         for _ in range(DRAIN_MAX_ROUNDS):
             if all(ep.queued_bytes() <= 0 for ep in self.endpoints.values()):
                 break
-            await asyncio.sleep(0)
+            self.poller.wait(0)
         self._flush()
 
-    async def _lockstep_wait(self, ms: int) -> None:
+    def _lockstep_wait(self, ms: int) -> None:
         srv = self.server
         self._flush()
         if srv.ap.last_sp_stamp_ms >= ms:
             return
         self.stats["lockstep_waits"] += 1
         self._want_ms = ms
-        self._sp_event.clear()
+        self._sp_arrived = False
         t0 = time.monotonic()
+        deadline = t0 + LOCKSTEP_WAIT_S
         eps = self.endpoints.values()
         for ep in eps:
             ep.resume_reading()
         try:
-            await asyncio.wait_for(self._sp_event.wait(), LOCKSTEP_WAIT_S)
-        except asyncio.TimeoutError:
-            self.stats["lockstep_timeouts"] += 1
-            if len(self.timeout_sim_s) < 1000:
-                self.timeout_sim_s.append(srv.t_s)
+            while not (self._sp_arrived or self._stop):
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    self.stats["lockstep_timeouts"] += 1
+                    if len(self.timeout_sim_s) < 1000:
+                        self.timeout_sim_s.append(srv.t_s)
+                    break
+                self.poller.wait(left)
         finally:
             for ep in eps:
                 ep.pause_reading()
@@ -332,18 +347,13 @@ def run_blocking(runner: SitlRunner, out=None, early_stop: dict | None = None) -
     ``early_stop["requested"]``: a signal already arrived during start-up."""
     out = out or sys.stdout
 
-    async def main():
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, runner.stop)
+    runner.poller.wake_on_signals(lambda signum: runner.stop())
 
-        def ready(line):
-            print(line, file=out, flush=True)
-            if early_stop and early_stop.get("requested"):
-                runner.stop()
-        await runner.run(ready)
-
-    asyncio.run(main())
+    def ready(line):
+        print(line, file=out, flush=True)
+        if early_stop and early_stop.get("requested"):
+            runner.stop()
+    runner.run(ready)
     runner.write_logs()
     t = runner.timing()
     print(f"plant-sitl stopped: sim={t['sim_s']:.3f}s wall={t['wall_s']:.3f}s "

@@ -284,3 +284,32 @@ def test_loop_stats_memory_constant():
         tracemalloc.stop()
     assert b - a < 2000, (a, b)         # bytes: no per-sample storage
     assert st.summary({TRACK_CODE})["setpoints"] == 15001
+
+
+def test_loop_stats_cpu_fraction_read_every_few_setpoints(monkeypatch):
+    """The CPU fraction of a selection is its CPU time over its receipt span, from CPU
+    readings taken at its first setpoint and every CPU_EVERY setpoints (not at every one)."""
+    import offboard.daemon_io as dio
+    clock = {"t": 0.0}
+    reads = []
+
+    class Times:                           # a process that uses 7 % of a core, 5 % as user
+        def __init__(self, t):
+            self.user, self.system = 0.05 * t, 0.02 * t
+
+    def fake_times():
+        reads.append(clock["t"])
+        return Times(clock["t"])
+    monkeypatch.setattr(dio.os, "times", fake_times)
+    track = 7
+    st = LoopStats(record_cpu=True, selections=(None, {track}))
+    n = 3000
+    for i in range(n):
+        clock["t"] = t = 100.0 + i * 0.01
+        st.record(track if i >= 1000 else 3, 3e-4, 3.2e-4, t)
+    for sel in (None, {track}):
+        s = st.summary(sel)
+        assert s["cpu_frac_one_core"] == pytest.approx(0.07, rel=1e-9)
+        assert s["cpu_user_frac_one_core"] == pytest.approx(0.05, rel=1e-9)
+    assert len(reads) <= n // LoopStats.CPU_EVERY + 2      # the first of each selection
+    assert 1000 * 0.01 + 100.0 in reads                    # the track selection's first

@@ -64,7 +64,9 @@ def run(args) -> int:
         out = Path(tmp.name)
     out.mkdir(parents=True, exist_ok=True)
     sitl = Sitl(sitl_command(config_path, ov, ports, out, speed=1.0), out / "sitl.log")
+    from .host import StealMeter
     stats = LoopStats(record_cpu=True)
+    steal = StealMeter().start()
     w0 = time.monotonic()
     try:
         core, m = fly(cfg, cfg.daemon.connect, out, plots=False, quiet=True,
@@ -73,6 +75,7 @@ def run(args) -> int:
         rc = sitl.stop()
     s = stats.summary({TRACK_CODE})
     wall = time.monotonic() - w0
+    steal_line = steal.line()
 
     def f(v, fmt):
         return "n/a" if v is None else format(v, fmt)
@@ -96,6 +99,7 @@ def run(args) -> int:
         print(f"  datagrams       received {ep.get('received')} in {ep.get('read_wakeups')} socket wake-ups, "
               f"sent {ep.get('sent')} (whole flight)")
     print(f"  pos_rms_3d_m    {f(m.get('pos_rms_3d_m'), '.5f')} (telemetry, real time)")
+    print(f"  {steal_line}")
     ok = (rate is not None and abs(err) <= 1.0 and s["latency_p50_ms"] <= 0.5
           and s["latency_p99_ms"] <= 2.0 and cpu is not None and cpu <= 0.10)
     print(f"  verdict         {'all targets met' if ok else 'NOT all targets met'}")

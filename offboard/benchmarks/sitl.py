@@ -100,6 +100,7 @@ def _fly(sock, sitl_addr, wall_s: float, speed: float) -> dict:
 
 
 def _run_one(config, speed, wall_s, busy: bool) -> dict:
+    from .host import StealMeter
     with tempfile.TemporaryDirectory() as d:
         burner = None
         if busy:
@@ -107,7 +108,9 @@ def _run_one(config, speed, wall_s, busy: bool) -> dict:
         try:
             proc, sock, addr = _start(config, speed, Path(d))
             try:
+                steal = StealMeter().start()
                 fly = _fly(sock, addr, wall_s, speed)
+                steal_line = steal.line()
             finally:
                 proc.send_signal(signal.SIGINT)
                 out, err = proc.communicate(timeout=30)
@@ -126,7 +129,8 @@ def _run_one(config, speed, wall_s, busy: bool) -> dict:
             dev = max(dev, abs((v - v0) - speed * (w - w0)))
     return {"timing": m["timing"], "max_clock_deviation_s": dev,
             "span_wall_s": (s[-1][0] - s[0][0]) if s else 0.0, "up_m": fly["up_m"],
-            "max_altitude_m": m["max_altitude_m"], "armed_flight_s": m["flight_time_s"]}
+            "max_altitude_m": m["max_altitude_m"], "armed_flight_s": m["flight_time_s"],
+            "steal_line": steal_line}
 
 
 def run(args) -> int:
@@ -142,9 +146,11 @@ def run(args) -> int:
     print(f"  CPU {100 * t['cpu_fraction_of_one_core']:.1f} % of one core (criterion <= 10 %); "
           f"overruns {t['overruns']}, rebases {t['rebases']}, wake-ups {t['wakeups']}")
     print(f"  flew: max altitude {r['max_altitude_m']:.2f} m, airborne {r['armed_flight_s']:.1f} s")
+    print(f"  {r['steal_line']}")
     r2 = _run_one(args.config, args.speed, args.speed_duration, busy)
     t2 = r2["timing"]
     print(f"plant-sitl --speed {args.speed:g}, {args.speed_duration:.0f} s wall: achieved "
           f"{t2['speed_achieved']:.2f}x (criterion >= {0.8 * args.speed:g}x), CPU "
           f"{100 * t2['cpu_fraction_of_one_core']:.1f} %, overruns {t2['overruns']}, rebases {t2['rebases']}")
+    print(f"  {r2['steal_line']}")
     return 0

@@ -3,7 +3,8 @@
 :class:`DatagramEndpoint` binds a UDP socket (127.0.0.1 unless told otherwise), hands each
 received datagram with its source address and receive time (read when the datagram is read
 from the socket) to a callback, and sends to a peer. With ``adopt_peer`` it sends to the source of the first datagram it hears (as PX4 does
-on its UDP links); until then, to ``remote``.
+on its UDP links); until then, to ``remote``. It runs on an asyncio loop (``open``) or on
+a :class:`~offboard.transport.poller.Poller` (``bind(..., loop=poller)``, plant-sitl's own loop).
 """
 
 from __future__ import annotations
@@ -52,8 +53,17 @@ class DatagramEndpoint:
     @classmethod
     async def open(cls, local: Addr, on_datagram: OnDatagram, clock_now: Callable[[], float],
                    remote: Optional[Addr] = None, adopt_peer: bool = True) -> "DatagramEndpoint":
+        """Bind ``local`` on the running asyncio loop."""
+        return cls.bind(local, on_datagram, clock_now, remote, adopt_peer,
+                        loop=asyncio.get_running_loop())
+
+    @classmethod
+    def bind(cls, local: Addr, on_datagram: OnDatagram, clock_now: Callable[[], float],
+             remote: Optional[Addr] = None, adopt_peer: bool = True, *, loop) -> "DatagramEndpoint":
+        """Bind ``local`` on ``loop``: an asyncio loop, or anything with its ``add_reader``,
+        ``remove_reader``, ``add_writer``, ``remove_writer`` and ``is_closed`` (e.g.
+        :class:`offboard.transport.poller.Poller`)."""
         ep = cls(on_datagram, clock_now, remote, adopt_peer)
-        loop = asyncio.get_running_loop()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

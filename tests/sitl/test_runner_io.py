@@ -74,3 +74,80 @@ def test_tlog_write_many_equals_writes(tmp_path):
     b.close()
     assert (tmp_path / "a.tlog").read_bytes() == (tmp_path / "b.tlog").read_bytes()
     assert [p for _, p in read_tlog(tmp_path / "b.tlog")] == pk * 3
+
+
+# ---------------------------------------------------------------- the SITL's own loop
+def test_endpoint_on_poller_hands_over_datagrams_and_sends():
+    from offboard.transport.poller import Poller
+    poller = Poller()
+    got = []
+    rx = _rx_socket()
+    ep = DatagramEndpoint.bind(("127.0.0.1", 0), lambda d, a, t: got.append(d), lambda: 0.0,
+                               remote=rx.getsockname(), adopt_peer=False, loop=poller)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx.sendto(b"one", ep.local)
+        tx.sendto(b"two", ep.local)
+        for _ in range(50):
+            if len(got) == 2:
+                break
+            poller.wait(0.1)
+        assert got == [b"one", b"two"]
+        ep.pause_reading()
+        tx.sendto(b"three", ep.local)
+        assert poller.wait(0.05) == 0 and got == [b"one", b"two"]   # paused: left queued
+        ep.read_now()
+        assert got[-1] == b"three"
+        assert ep.sendto(b"out") and rx.recv(100) == b"out"
+    finally:
+        tx.close()
+        rx.close()
+        ep.close()
+        poller.close()
+
+
+def test_poller_readers_and_writers_on_one_fd():
+    from offboard.transport.poller import Poller
+    poller = Poller()
+    a, b = socket.socketpair()
+    calls = []
+    try:
+        poller.add_writer(a.fileno(), lambda: calls.append("w"))
+        assert poller.wait(0) == 1 and calls == ["w"]          # a socket is writable
+        poller.add_reader(a.fileno(), lambda: (calls.append("r"), a.recv(10)))
+        b.send(b"x")
+        assert poller.wait(1.0) == 2 and calls[1:] == ["r", "w"]
+        assert poller.remove_writer(a.fileno()) is True
+        assert poller.remove_writer(a.fileno()) is False
+        assert poller.wait(0) == 0                              # nothing to read, no writer
+        poller.remove_reader(a.fileno())
+        b.send(b"y")
+        assert poller.wait(0.05) == 0 and calls == ["w", "r", "w"]
+    finally:
+        a.close()
+        b.close()
+        poller.close()
+    assert poller.is_closed()
+
+
+def test_signal_ends_a_poller_wait_at_once():
+    import os
+    import signal
+    import threading
+    import time
+    from offboard.transport.poller import Poller
+    old = signal.getsignal(signal.SIGUSR1)
+    poller = Poller()
+    seen = []
+    try:
+        poller.wake_on_signals(seen.append, signals=(signal.SIGUSR1,))
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGUSR1)).start()
+        t0 = time.monotonic()
+        while not seen and time.monotonic() - t0 < 5.0:
+            poller.wait(2.0)
+        took = time.monotonic() - t0
+        assert seen == [signal.SIGUSR1]
+        assert took < 1.0, took                 # not the 2 s timeout: the wake-up fd ended it
+    finally:
+        poller.close()
+        signal.signal(signal.SIGUSR1, old)
