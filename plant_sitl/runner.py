@@ -1,13 +1,15 @@
 """The shell around :class:`plant_sitl.server.SitlServer`: sockets, pacing, logs.
 
 Its loop is its own: a :class:`offboard.transport.poller.Poller` (``select`` over the two
-links' sockets and a signal wake-up), not asyncio, whose machinery cost about 2.5 times as
-much CPU per wake-up here (see that module), and the SITL wakes 100 times a second.
+links' sockets and a signal wake-up), not asyncio, whose machinery cost about 2.5-3 times
+as much CPU per wake-up here (see that module), and the SITL wakes 100 times a second.
 
 Pacing. Simulation time follows ``speed`` x wall time on an absolute schedule (drift
 correction: the target is always ``sim0 + speed (wall - wall0)``, never a sum of sleeps).
-Each wake-up steps the plant up to the target and sends what fell due, in batches of at most
-``GRID_SIM_S`` of simulation time with the sockets served between them (a SITL that fell
+Each wake-up steps the plant up to the target, rounded down to whole slices of
+``GRID_SIM_S`` (the autopilot's tick period: a slice runs from one tick to the next, so it
+lags the schedule by less than a slice, never more), and sends what fell due, a slice per
+batch with the sockets served between them (a SITL that fell
 behind catches up slice by slice, never running the vehicle on one setpoint for longer than
 a slice). Falling more than ``OVERRUN_S`` of simulation time behind counts an overrun (once
 until it has caught up), and a backlog beyond ``REBASE_S`` is dropped (the schedule is
