@@ -11,10 +11,10 @@ from __future__ import annotations
 from typing import Optional
 
 
-def cpu_times() -> Optional[tuple[int, int]]:
+def cpu_times(path: str = "/proc/stat") -> Optional[tuple[int, int]]:
     """(steal, total) clock ticks of all CPUs since boot (Linux /proc/stat), or None."""
     try:
-        with open("/proc/stat") as f:
+        with open(path) as f:
             cols = f.readline().split()
     except OSError:
         return None
@@ -27,15 +27,16 @@ def cpu_times() -> Optional[tuple[int, int]]:
 class StealMeter:
     """Steal over an interval: ``start()``, then ``fraction()`` (of all CPUs' time since)."""
 
-    def __init__(self):
+    def __init__(self, path: str = "/proc/stat"):
+        self.path = path
         self._t0 = None
 
     def start(self) -> "StealMeter":
-        self._t0 = cpu_times()
+        self._t0 = cpu_times(self.path)
         return self
 
     def fraction(self) -> Optional[float]:
-        t1 = cpu_times()
+        t1 = cpu_times(self.path)
         if self._t0 is None or t1 is None or t1[1] <= self._t0[1]:
             return None
         return (t1[0] - self._t0[0]) / (t1[1] - self._t0[1])
