@@ -226,6 +226,27 @@ if AVAILABLE:
                 y2 += W[j, 2, b] * phi[j]
         return y0, y1, y2
 
+    @njit(inline="always", **_opts)     # inlined into both laws (numba IR)
+    def _tsmc_axes(PV, b, row, e0, e1, e2, d0, d1, d2, z, errors, n_in, isc, unit, negk2, lin,
+                   const, W, phi, nodes, kind, inv):
+        """What both ANN-TSMC laws do per axis (TerminalSlidingSurface, RbfNetwork): the
+        terminal surface s = d + alpha sig(e)^beta (alpha, beta: PV rows row, row + 1), the
+        network's output y on z (the errors written into z when ``errors``; otherwise the
+        caller filled it), the switching term w, and v = y + k s + eta w (k, eta: PV rows
+        row + 2, row + 3). Returns (s0, s1, s2, y0, y1, y2, v0, v1, v2, anyp)."""
+        s0 = _surf(e0, d0, PV[row, 0, b], PV[row + 1, 0, b])
+        s1 = _surf(e1, d1, PV[row, 1, b], PV[row + 1, 1, b])
+        s2 = _surf(e2, d2, PV[row, 2, b], PV[row + 1, 2, b])
+        if errors:
+            z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
+        anyp = _basis(z, n_in, isc, unit, negk2, lin, const, nodes, phi)
+        y0, y1, y2 = _output(anyp, W, b, phi, nodes)
+        w0 = _sw(kind, s0, inv); w1 = _sw(kind, s1, inv); w2 = _sw(kind, s2, inv)
+        v0 = y0 + PV[row + 2, 0, b] * s0 + PV[row + 3, 0, b] * w0
+        v1 = y1 + PV[row + 2, 1, b] * s1 + PV[row + 3, 1, b] * w1
+        v2 = y2 + PV[row + 2, 2, b] * s2 + PV[row + 3, 2, b] * w2
+        return s0, s1, s2, y0, y1, y2, v0, v1, v2, anyp
+
     @njit(inline="always", **_opts)     # inlined into both kernels (numba IR)
     def att_law(PM, PV, b, Wa, za, phia, a_kind, a_errors, a_unit, a_isc, a_lin, a_const, dt_att,
                 ph, th, ps, p, q, r, rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5):
@@ -256,22 +277,16 @@ if AVAILABLE:
         e1 = th - pd
         e2 = (ps - yd + PI) % TWO_PI - PI
         d0 = p - fr_d; d1 = q - fp_d; d2 = r - fy_d
-        s0 = _surf(e0, d0, PV[7, 0, b], PV[8, 0, b])
-        s1 = _surf(e1, d1, PV[7, 1, b], PV[8, 1, b])
-        s2 = _surf(e2, d2, PV[7, 2, b], PV[8, 2, b])
-        if a_errors:
-            za[0] = e0; za[1] = e1; za[2] = e2; za[3] = d0; za[4] = d1; za[5] = d2
-        else:
+        if not a_errors:
             za[0] = ph; za[1] = th; za[2] = ps; za[3] = p; za[4] = q; za[5] = r
             za[6] = rd; za[7] = pd; za[8] = yd; za[9] = fr_d; za[10] = fp_d; za[11] = fy_d
             za[12] = fr_dd; za[13] = fp_dd; za[14] = fy_dd
-        anyp = _basis(za, a_nin, a_isc[:, b], a_unit, a_negk2, a_lin[:, b], a_const[:, b],
-                      a_nodes, phia)
-        y0, y1, y2 = _output(anyp, Wa, b, phia, a_nodes)
-        w0 = _sw(a_kind, s0, a_inv); w1 = _sw(a_kind, s1, a_inv); w2 = _sw(a_kind, s2, a_inv)
-        t0 = PV[12, 0, b] * (y0 + PV[9, 0, b] * s0 + PV[10, 0, b] * w0)
-        t1 = PV[12, 1, b] * (y1 + PV[9, 1, b] * s1 + PV[10, 1, b] * w1)
-        t2 = PV[12, 2, b] * (y2 + PV[9, 2, b] * s2 + PV[10, 2, b] * w2)
+        s0, s1, s2, y0, y1, y2, v0, v1, v2, anyp = _tsmc_axes(
+            PV, b, 7, e0, e1, e2, d0, d1, d2, za, a_errors, a_nin, a_isc[:, b], a_unit, a_negk2,
+            a_lin[:, b], a_const[:, b], Wa, phia, a_nodes, a_kind, a_inv)
+        t0 = PV[12, 0, b] * v0
+        t1 = PV[12, 1, b] * v1
+        t2 = PV[12, 2, b] * v2
         tsat = False
         tm0 = PV[11, 0, b]; tm1 = PV[11, 1, b]; tm2 = PV[11, 2, b]
         if t0 > tm0:
@@ -291,6 +306,15 @@ if AVAILABLE:
                     a_leak, a_emod, a_bound)
         return (t0, t1, t2, s0, s1, s2, y0, y1, y2, fr, fr_d, fp, fp_d, fy, fy_d)
 
+    @njit(inline="always", **_opts)
+    def _clip(x, lo, hi):
+        """(x clipped to [lo, hi], whether it was)."""
+        if x < lo:
+            return lo, True
+        if x > hi:
+            return hi, True
+        return x, False
+
     @njit(inline="always", **_opts)     # inlined into both kernels (numba IR)
     def mix_rotors(thr, t0, t1, t2, kt, kt_l, ktau, lo, hi):
         """dynamics.mix: rotor commands clipped per rotor; returns (ut, uph, uth, ups, ob, rsat)."""
@@ -304,23 +328,11 @@ if AVAILABLE:
         r3 = 0.5 * (w13 - cc)
         r2 = 0.5 * (w24 + bb)
         r4 = 0.5 * (w24 - bb)
-        rsat = False
-        if r1 < lo:
-            r1 = lo; rsat = True
-        elif r1 > hi:
-            r1 = hi; rsat = True
-        if r2 < lo:
-            r2 = lo; rsat = True
-        elif r2 > hi:
-            r2 = hi; rsat = True
-        if r3 < lo:
-            r3 = lo; rsat = True
-        elif r3 > hi:
-            r3 = hi; rsat = True
-        if r4 < lo:
-            r4 = lo; rsat = True
-        elif r4 > hi:
-            r4 = hi; rsat = True
+        r1, c1 = _clip(r1, lo, hi)
+        r2, c2 = _clip(r2, lo, hi)
+        r3, c3 = _clip(r3, lo, hi)
+        r4, c4 = _clip(r4, lo, hi)
+        rsat = c1 or c2 or c3 or c4
         if rsat:
             ut = kt * (r1 + r2 + r3 + r4)
             uph = kt_l * (r2 - r4)
@@ -330,6 +342,11 @@ if AVAILABLE:
             ut = thr; uph = t0; uth = t1; ups = t2
         ob = r4 + r3 - r2 - r1
         return ut, uph, uth, ups, ob, rsat
+
+    @njit(inline="always", **_opts)
+    def _rk4_step(x, h6, k1, k2, k3, k4):
+        """RK4's combination of the four stage slopes (h6 = h / 6)."""
+        return x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
 
     @njit(inline="always", **_opts)
     def _deriv(ph, th, ps, vx, vy, vz, p, q, r, C):
@@ -375,18 +392,18 @@ if AVAILABLE:
         ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3_
         vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
         pd4, qd4, rd4, ax4, ay4, az4 = _deriv(ph4, th4, ps4, vx4, vy4, vz4, p4, q4, r4_, C)
-        px = px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4)
-        py = py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4)
-        pz = pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4)
-        nvx = vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4)
-        nvy = vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4)
-        nvz = vz + h6 * (az1 + 2.0 * (az2 + az3) + az4)
-        nph = ph + h6 * (p1 + 2.0 * (p2 + p3) + p4)
-        nth = th + h6 * (q1 + 2.0 * (q2 + q3) + q4)
-        nps = ps + h6 * (r1_ + 2.0 * (r2_ + r3_) + r4_)
-        np_ = p + h6 * (pd1 + 2.0 * (pd2 + pd3) + pd4)
-        nq = q + h6 * (qd1 + 2.0 * (qd2 + qd3) + qd4)
-        nr = r + h6 * (rd1 + 2.0 * (rd2 + rd3) + rd4)
+        px = _rk4_step(px, h6, vx, vx2, vx3, vx4)
+        py = _rk4_step(py, h6, vy, vy2, vy3, vy4)
+        pz = _rk4_step(pz, h6, vz, vz2, vz3, vz4)
+        nvx = _rk4_step(vx, h6, ax1, ax2, ax3, ax4)
+        nvy = _rk4_step(vy, h6, ay1, ay2, ay3, ay4)
+        nvz = _rk4_step(vz, h6, az1, az2, az3, az4)
+        nph = _rk4_step(ph, h6, p1, p2, p3, p4)
+        nth = _rk4_step(th, h6, q1, q2, q3, q4)
+        nps = _rk4_step(ps, h6, r1_, r2_, r3_, r4_)
+        np_ = _rk4_step(p, h6, pd1, pd2, pd3, pd4)
+        nq = _rk4_step(q, h6, qd1, qd2, qd3, qd4)
+        nr = _rk4_step(r, h6, rd1, rd2, rd3, rd4)
         return px, py, pz, nph, nth, nps, nvx, nvy, nvz, np_, nq, nr
 
     @njit(**_opts)
@@ -496,22 +513,16 @@ if AVAILABLE:
                     cy = REFP[ip, 11]; sy = REFP[ip, 12]
                     e0 = mx_ - rp0; e1 = my_ - rp1; e2 = mz_ - rp2
                     d0 = mvx - rv0; d1 = mvy - rv1; d2 = mvz - rv2
-                    s0 = _surf(e0, d0, PV[3, 0, b], PV[4, 0, b])
-                    s1 = _surf(e1, d1, PV[3, 1, b], PV[4, 1, b])
-                    s2 = _surf(e2, d2, PV[3, 2, b], PV[4, 2, b])
-                    if p_errors:
-                        zp[0] = e0; zp[1] = e1; zp[2] = e2; zp[3] = d0; zp[4] = d1; zp[5] = d2
-                    else:
+                    if not p_errors:
                         zp[0] = mx_; zp[1] = my_; zp[2] = mz_; zp[3] = mvx; zp[4] = mvy; zp[5] = mvz
                         for j in range(9):
                             zp[6 + j] = REFP[ip, j]
-                    anyp = _basis(zp, p_nin, p_isc[:, b], p_unit, p_negk2, p_lin[:, b], p_const[:, b],
-                                  p_nodes, phip)
-                    y0, y1, y2 = _output(anyp, Wp, b, phip, p_nodes)
-                    w0 = _sw(p_kind, s0, p_inv); w1 = _sw(p_kind, s1, p_inv); w2 = _sw(p_kind, s2, p_inv)
-                    ux = p_negm * (y0 + PV[5, 0, b] * s0 + PV[6, 0, b] * w0)
-                    uy = p_negm * (y1 + PV[5, 1, b] * s1 + PV[6, 1, b] * w1)
-                    uz = p_negm * (y2 + PV[5, 2, b] * s2 + PV[6, 2, b] * w2 - p_g)
+                    s0, s1, s2, y0, y1, y2, v0, v1, v2, anyp = _tsmc_axes(
+                        PV, b, 3, e0, e1, e2, d0, d1, d2, zp, p_errors, p_nin, p_isc[:, b], p_unit,
+                        p_negk2, p_lin[:, b], p_const[:, b], Wp, phip, p_nodes, p_kind, p_inv)
+                    ux = p_negm * v0
+                    uy = p_negm * v1
+                    uz = p_negm * (v2 - p_g)
                     # limit_thrust_vector
                     sat = False
                     hh2 = ux * ux + uy * uy
