@@ -128,8 +128,19 @@ def truth(tmp_path):
         return {k: z[k] for k in z.files}
 
 
-def later(delay_s, fn):
-    asyncio.get_running_loop().call_later(delay_s, fn)
+def when_tracked(core, vehicle_s, fn, poll_s=0.002):
+    """Call ``fn`` once the daemon has tracked for ``vehicle_s`` of vehicle time (its samples'
+    time_boot_ms), polled on its event loop: in lockstep a flight runs many times faster than
+    real time on a fast host, so a wall-clock delay could land after the tracking phase."""
+    loop = asyncio.get_running_loop()
+
+    def check():
+        t0, tb = core.track_t0_tb, core.last_pos_tb
+        if t0 is not None and tb is not None and tb - t0 >= vehicle_s * 1000.0:
+            fn()
+        else:
+            loop.call_later(poll_s, check)
+    check()
 
 
 # ------------------------------------------------------------------------------------------
@@ -168,7 +179,7 @@ def test_demo_full_flight_lands_disarms_and_tracks(tmp_path, capsys):
 def test_signal_during_tracking_lands_stops_streaming_exits_nonzero(tmp_path):
     def on_phase(phase, core, sitl, st):
         if phase == "track":
-            later(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+            when_tracked(core, 0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
     # the SITL stays in lockstep (<= 200 ms wall per sample) for COM_OF_LOSS_T of sim time
     # after the last setpoint; a short one lets it run free at once when we stop streaming
     core, m, rc, _ = flight(tmp_path, SHORT, on_phase, sitl_overrides=["sitl.px4.COM_OF_LOSS_T=0.1"])
@@ -188,7 +199,7 @@ def test_heartbeat_loss_stops_streaming_and_exits_nonzero(tmp_path):
             def freeze():
                 st["frozen_at"] = time.monotonic()
                 os.kill(sitl.proc.pid, signal.SIGSTOP)
-            later(0.3, freeze)
+            when_tracked(core, 0.5, freeze)
     t0 = time.monotonic()
     core, m, rc, st = flight(tmp_path, SHORT, on_phase)
     assert core.exit_code == ExitCode.LINK_LOST, core.reason
@@ -209,7 +220,7 @@ def test_mode_taken_away_stops_commanding_and_reports(tmp_path):
                 g = Gcs(st["ports"])
                 g.command(176, 1 | 128, 4, 3)          # an operator selects Hold
                 st["gcs"] = g
-            later(0.3, take)
+            when_tracked(core, 0.5, take)
     core, m, rc, st = flight(tmp_path, SHORT, on_phase)
     st["gcs"].close()
     assert core.exit_code == ExitCode.MODE_TAKEN, core.reason
