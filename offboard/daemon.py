@@ -42,6 +42,7 @@ from typing import Callable, Optional
 
 from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
+from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
 from .control.predict import predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
@@ -89,16 +90,6 @@ class Phase(enum.Enum):
 
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
 _TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
-
-
-class ExitCode(enum.IntEnum):
-    OK = 0             # landed and disarmed
-    FAILED = 1         # a phase timed out or the vehicle did something unexpected
-    BREACH = 3         # max altitude or geofence: left OFFBOARD for the configured action
-    LINK_LOST = 4      # the autopilot's heartbeat stopped
-    MODE_TAKEN = 5     # someone else switched the vehicle out of OFFBOARD
-    REFUSED = 6        # OFFBOARD or arming refused until the deadline
-    SIGNAL = 7         # SIGINT/SIGTERM: left OFFBOARD for the configured action
 
 
 # columns of the per-sample trace (one row per position sample stepped on)
@@ -290,6 +281,18 @@ class DaemonCore:
         self.phase = Phase.DONE
         self.phase_times.setdefault(Phase.DONE.value, now)
 
+    def _unsigned_heartbeats_note(self) -> str:
+        """What the codec dropped of an autopilot that does not sign (signing required)."""
+        hb = self.codec.counters.unsigned_heartbeats
+        if not hb:
+            return ""
+        parts = [f"{n} unsigned heartbeat{'s' if n != 1 else ''} from system {sysid}"
+                 for sysid, n in sorted(hb.items())]
+        were = "were" if len(parts) > 1 or next(iter(hb.values())) != 1 else "was"
+        return (f"; {' and '.join(parts)} {were} dropped because signing is required "
+                f"(--signing-key): the autopilot does not sign (install the key on it with "
+                f"offboard setup-signing, or fly without --signing-key)")
+
     def _check_timers(self, now: float) -> None:
         if self._action_at is not None and now >= self._action_at:
             action = self._action
@@ -302,6 +305,8 @@ class DaemonCore:
             msg, code = self._deadline_msg, self._deadline_code
             if self.last_statustext and code in (ExitCode.REFUSED, ExitCode.FAILED):
                 msg += f" (last STATUSTEXT: {self.last_statustext!r})"
+            if self.phase is Phase.WAIT_HEARTBEAT:
+                msg += self._unsigned_heartbeats_note()
             if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
                 self._failsafe(now, "land", code, msg)
             else:

@@ -22,12 +22,13 @@ from array import array
 from dataclasses import dataclass
 from typing import Callable, Optional
 
+from .program import UsageError
 from .transport.clock import MonotonicClock
 from .transport.endpoint import DatagramEndpoint
 
 
-class UrlError(ValueError):
-    pass
+class UrlError(UsageError, ValueError):
+    """A connection URL that cannot be read."""
 
 
 @dataclass(frozen=True)
@@ -276,8 +277,12 @@ def _pct(sorted_vals, p):
 
 async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                    stats: Optional[LoopStats] = None, ready: Optional[Callable] = None,
-                   handle_signals: bool = True, drain: Optional[Callable] = None) -> int:
+                   handle_signals: bool = True, drain: Optional[Callable] = None,
+                   link: Optional["Link"] = None) -> int:
     """Run ``core`` on ``url`` until it is done; returns its exit code.
+
+    ``link``: the link already opened by :func:`open_link` (run_core closes it); by default
+    run_core opens it.
 
     Replayable time: the core's time is ``(t_us - time_base_us) / 1e6`` where ``t_us`` is the
     .tlog stamp of the received record (one clock reading serves both) and ``time_base_us``
@@ -385,8 +390,11 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
             write_pending()
         after(None)
 
-    if url.kind == "serial":
-        fd = _open_serial(url)
+    if link is None:
+        link = open_link(url)
+    sock, fd = link.sock, link.fd
+    link.sock = link.fd = None            # run_core owns (and closes) them from here
+    if fd is not None:
         ep_holder["serial"] = fd
         framer = StreamFramer()
 
@@ -399,14 +407,16 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
             recv_mono = clock.now()
             for frame in framer.feed(chunk):
                 handle(frame, t_us, recv_mono)
-        loop.add_reader(fd, on_readable)
-    elif url.kind == "udpin":
-        ep_holder["ep"] = await DatagramEndpoint.open((url.host, url.port), on_datagram, clock.now,
-                                                      remote=None, adopt_peer=True)
+        try:
+            loop.add_reader(fd, on_readable)
+        except BaseException:
+            os.close(fd)
+            raise
     else:
-        ep_holder["ep"] = await DatagramEndpoint.open(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0),
-                                                      on_datagram, clock.now,
-                                                      remote=(url.host, url.port), adopt_peer=False)
+        ep_holder["ep"] = DatagramEndpoint.adopt(
+            sock, on_datagram, clock.now, loop=loop,
+            remote=None if url.kind == "udpin" else (url.host, url.port),
+            adopt_peer=url.kind == "udpin")
     sigs = []
     drained: dict = {}
     if handle_signals:
@@ -449,13 +459,56 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
             os.close(ep_holder["serial"])
 
 
+IN_USE_HINT = ("is another offboard run (or a ground station) on it? Stop it, or use another "
+               "port, e.g. --connect udpin:127.0.0.1:14541 (PX4 SITL instance 1)")
+
+
+@dataclass
+class Link:
+    """An opened link: a bound UDP socket or a serial port's file descriptor."""
+    sock: Optional[object] = None
+    fd: Optional[int] = None
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def open_link(url: ConnectionUrl) -> Link:
+    """Open ``url``'s link now, before anything is written: bind its UDP port (refused if in
+    use: :class:`~offboard.transport.endpoint.BindError`) or open its serial device
+    (:class:`LinkOpenError` if it is missing or busy)."""
+    from .transport.endpoint import bind_udp_socket
+    if url.kind == "serial":
+        return Link(fd=_open_serial(url))
+    if url.kind == "udpin":
+        return Link(sock=bind_udp_socket((url.host, url.port), IN_USE_HINT))
+    local = "127.0.0.1" if url.host in ("127.0.0.1", "localhost") else "0.0.0.0"
+    return Link(sock=bind_udp_socket((local, 0)))
+
+
+class LinkOpenError(UsageError, OSError):
+    """A serial device could not be opened (missing, busy, not permitted)."""
+
+
 def _open_serial(url: ConnectionUrl) -> int:
     try:
         import serial  # noqa: F401  (pyserial: pip install '.[serial]')
     except ImportError:
         raise UrlError(f"{url}: serial links need pyserial (pip install 'ann-tsmc-offboard[serial]')") from None
     import serial as _s
-    port = _s.Serial(url.device, url.baud, timeout=0)
+    try:
+        port = _s.Serial(url.device, url.baud, timeout=0)
+    except (OSError, ValueError) as exc:      # SerialException is an OSError
+        errno_ = getattr(exc, "errno", None)
+        reason = os.strerror(errno_) if errno_ else str(exc)
+        raise LinkOpenError(f"cannot open serial device {url.device} ({url.baud} baud): {reason} "
+                            f"(is the autopilot plugged in? its device is e.g. /dev/ttyACM0 or "
+                            f"/dev/ttyUSB0)") from None
     fd = os.dup(port.fileno())
     port.close()
     os.set_blocking(fd, False)

@@ -215,7 +215,8 @@ class UdpFaultProxy:
         now = self._now or self._loop.time
         self._t0 = now()
         self._front = await DatagramEndpoint.open(self.listen_addr, self._from_client, now,
-                                                  remote=None, adopt_peer=False)
+                                                  remote=None, adopt_peer=False,
+                                                  in_use_hint="give --listen another port")
         self._back = await DatagramEndpoint.open((self.listen_addr[0], 0), self._from_server, now,
                                                  remote=self.to, adopt_peer=False)
         return self

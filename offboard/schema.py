@@ -21,8 +21,10 @@ import types
 import typing
 from typing import Any, Literal, Union, get_args, get_origin
 
+from .program import UsageError
 
-class ConfigError(ValueError):
+
+class ConfigError(UsageError, ValueError):
     """A configuration value was refused. ``key`` is the dotted path of the offending key."""
 
     def __init__(self, key: str, message: str):
@@ -51,6 +53,52 @@ def _type_name(tp: Any) -> str:
     if tp is str:
         return "a string"
     return getattr(tp, "__name__", str(tp))
+
+
+_COUNT = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
+
+
+def _plural(tp: Any) -> str:
+    """'numbers', 'integers', 'lists of three numbers', ... (the elements of a list)."""
+    if get_origin(tp) is tuple:
+        return "lists" + _list_words(tp)[len("a list"):]
+    name = _type_name(tp)
+    return {"a number": "numbers", "an integer": "integers", "a string": "strings",
+            "true/false": "true/false values"}.get(name, name)
+
+
+def _example(tp: Any, k: int = 1) -> Any:
+    if get_origin(tp) is tuple:
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return [_example(args[0], k), _example(args[0], k + 1)]
+        return [_example(a, k + i) for i, a in enumerate(args)]
+    return {float: float(k), int: k, bool: True, str: "name"}.get(tp, k)
+
+
+def _list_words(tp: Any) -> str:
+    """'a list of three numbers', 'a list of integers', 'a list of lists of ...'."""
+    args = get_args(tp)
+    if len(args) == 2 and args[1] is Ellipsis:
+        return f"a list of {_plural(args[0])}"
+    if len(set(args)) == 1:
+        return f"a list of {_COUNT.get(len(args), len(args))} {_plural(args[0])}"
+    return f"a list [{', '.join(_type_name(a) for a in args)}]"
+
+
+def _shape(tp: Any, default: Any = None) -> str:
+    """The shape a list-valued (tuple) key expects, read from its type, with an example
+    (the field's default when it has one): e.g. 'a list of three numbers, e.g. [0.5, 0.5,
+    1.0], or one number for all three'."""
+    import json
+    args = get_args(tp)
+    text = _list_words(tp)
+    short = isinstance(default, tuple) and 0 < len(default) <= 4
+    text += f", e.g. {json.dumps(to_dict(default) if short else _example(tp))}"
+    if args and args[-1] is not Ellipsis and all(a is float for a in args):
+        text += " or one number for both" if len(args) == 2 else \
+            f", or one number for all {_COUNT.get(len(args), len(args))}"
+    return text
 
 
 def _check_bounds(key: str, value: float, meta: dict) -> None:
@@ -91,18 +139,21 @@ def _convert(key: str, tp: Any, raw: Any, meta: dict) -> Any:
         return raw
     if origin is tuple:
         args = get_args(tp)
+        broadcast = len(args) >= 1 and args[-1] is not Ellipsis and all(a is float for a in args)
         if not isinstance(raw, (list, tuple)):
             # A scalar is broadcast to a fixed-length tuple of numbers (per-axis gains).
-            if len(args) >= 1 and args[-1] is not Ellipsis and all(a is float for a in args) \
-                    and isinstance(raw, (int, float)) and not isinstance(raw, bool):
+            if broadcast and isinstance(raw, (int, float)) and not isinstance(raw, bool):
                 raw = [raw] * len(args)
             else:
-                raise ConfigError(key, f"must be a list (got {raw!r})")
+                raise ConfigError(key, f"must be {_shape(tp, meta.get('default'))} (got {raw!r})")
+        elem_meta = {k: v for k, v in meta.items() if k != "default"}
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(f"{key}[{i}]", args[0], v, meta) for i, v in enumerate(raw))
+            return tuple(_convert(f"{key}[{i}]", args[0], v, elem_meta) for i, v in enumerate(raw))
         if len(raw) != len(args):
-            raise ConfigError(key, f"must have exactly {len(args)} elements (got {len(raw)})")
-        return tuple(_convert(f"{key}[{i}]", a, v, meta) for i, (a, v) in enumerate(zip(args, raw)))
+            raise ConfigError(key, f"must have exactly {len(args)} elements (got {len(raw)}): "
+                                   f"{_shape(tp, meta.get('default'))}")
+        return tuple(_convert(f"{key}[{i}]", a, v, elem_meta)
+                     for i, (a, v) in enumerate(zip(args, raw)))
     if dataclasses.is_dataclass(tp):
         if raw is None:
             raw = {}
@@ -147,7 +198,10 @@ def build(cls: type, raw: dict, prefix: str = "") -> Any:
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
         if name in raw:
-            values[name] = _convert(key, hints[name], raw[name], dict(f.metadata))
+            meta = dict(f.metadata)
+            if f.default is not dataclasses.MISSING:
+                meta["default"] = f.default          # (an example in messages)
+            values[name] = _convert(key, hints[name], raw[name], meta)
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(key, "is required")
     obj = cls(**values)

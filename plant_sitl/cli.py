@@ -17,12 +17,21 @@ import signal
 import sys
 
 from offboard.config import ConfigError, default_config_path, load_config
+from offboard.program import EXIT_USAGE, UsageError, add_version_arg
 
 ENV_SIGNING_KEY = "MAVLINK_SIGNING_KEY_FILE"
 
+EXIT_CODES = """exit codes:
+    0  stopped by SIGINT/SIGTERM: counters printed, logs written
+    1  an unexpected failure (a defect: please report the traceback)
+    2  usage or environment error: bad config or argument, port in use, missing key file
+       (one line, nothing written)"""
+
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="plant-sitl", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="plant-sitl", description=__doc__.split("\n\n")[0],
+                                epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version_arg(p, "plant-sitl")
     p.add_argument("--config", default=None,
                    help="YAML configuration (default: the bundled configs/sitl.yaml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="K=V",
@@ -74,33 +83,29 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, _early_stop)
     args = build_parser().parse_args(argv)
     try:
-        cfg = load(args)
-        if not (args.speed > 0):
-            raise ConfigError("--speed", f"must be > 0 (got {args.speed})")
-    except ConfigError as exc:
-        print(f"plant-sitl: configuration error: {exc}", file=sys.stderr)
-        return 2
+        return _run(args)
+    except UsageError as exc:
+        # bad config, port in use, missing key file: one line, exit 2, nothing written
+        what = "configuration error: " if isinstance(exc, ConfigError) else ""
+        print(f"plant-sitl: {what}{exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+def _run(args) -> int:
+    cfg = load(args)
+    if not (args.speed > 0):
+        raise ConfigError("--speed", f"must be > 0 (got {args.speed})")
     key_file = args.signing_key or os.environ.get(ENV_SIGNING_KEY)
     key = None
     if key_file:
         from offboard.transport.codec import read_signing_key_file
-        try:
-            key = read_signing_key_file(key_file)
-        except (OSError, ValueError) as exc:
-            print(f"plant-sitl: signing key: {exc}", file=sys.stderr)
-            return 2
+        key = read_signing_key_file(key_file)
     elif args.require_signing:
-        print("plant-sitl: --require-signing needs --signing-key or $" + ENV_SIGNING_KEY,
-              file=sys.stderr)
-        return 2
+        raise UsageError("--require-signing needs --signing-key or $" + ENV_SIGNING_KEY)
     from .runner import SitlRunner, run_blocking
-    try:
-        runner = SitlRunner(cfg, speed=args.speed, lockstep=args.lockstep, log_dir=args.log_dir,
-                            signing_key=key, require_signing=args.require_signing)
-        return run_blocking(runner, early_stop=_EARLY_STOP)
-    except OSError as exc:
-        print(f"plant-sitl: cannot open the UDP links: {exc}", file=sys.stderr)
-        return 1
+    runner = SitlRunner(cfg, speed=args.speed, lockstep=args.lockstep, log_dir=args.log_dir,
+                        signing_key=key, require_signing=args.require_signing)
+    return run_blocking(runner, early_stop=_EARLY_STOP)
 
 
 if __name__ == "__main__":

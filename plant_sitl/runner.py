@@ -70,17 +70,12 @@ class SitlRunner:
         self.log_dir = Path(log_dir) if log_dir else None
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.wall = MonotonicClock()
-        self.tlog: TlogWriter | None = None
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
+        self.tlog: TlogWriter | None = None      # opened by open(), once the ports are bound
         # incoming packets are logged as the server reads them; outgoing ones by _flush, each
         # batch with one timestamp
         self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
-                                 packet_log=self._log_packet if self.tlog else None,
+                                 packet_log=self._log_packet if self.log_dir is not None else None,
                                  log_outgoing=False)
-        if self.log_dir is not None:        # stream the ground truth (bounded memory)
-            self.server.truth = TruthRecorder(self.log_dir / "truth.npz")
         if signing_key is not None:
             for link in self.server.links.values():
                 link.codec.setup_signing(signing_key, now_us=self.wall.wall_us(),
@@ -131,12 +126,28 @@ class SitlRunner:
                 out.clear()
 
     def open(self) -> None:
+        """Bind both links' ports, then open the logs: a port in use raises
+        :class:`~offboard.transport.endpoint.BindError` (nothing bound stays bound, nothing
+        is written)."""
         sc = self.cfg.sitl
-        for link, lport, rport in (("offboard", sc.offboard_local_port, sc.offboard_remote_port),
-                                   ("gcs", sc.gcs_local_port, sc.gcs_remote_port)):
-            self.endpoints[link] = DatagramEndpoint.bind(
-                (sc.bind_host, lport), self._on_datagram(link), self.wall.now,
-                remote=(sc.remote_host, rport), adopt_peer=True, loop=self.poller)
+        try:
+            for link, lport, rport, key in (
+                    ("offboard", sc.offboard_local_port, sc.offboard_remote_port, "offboard_local_port"),
+                    ("gcs", sc.gcs_local_port, sc.gcs_remote_port, "gcs_local_port")):
+                self.endpoints[link] = DatagramEndpoint.bind(
+                    (sc.bind_host, lport), self._on_datagram(link), self.wall.now,
+                    remote=(sc.remote_host, rport), adopt_peer=True, loop=self.poller,
+                    in_use_hint=f"is another plant-sitl or PX4 SITL instance running? Run this "
+                                f"one as --instance N (1..9), or --set sitl.{key}=P")
+        except BaseException:
+            for ep in self.endpoints.values():
+                ep.close()
+            self.endpoints.clear()
+            raise
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
+            self.server.truth = TruthRecorder(self.log_dir / "truth.npz")   # streamed to disk
 
     def ready_line(self) -> str:
         sc = self.cfg.sitl

@@ -9,9 +9,10 @@ import pytest
 from tests.conftest import REPO
 
 # what plant_sitl may take from offboard: pure laws, transport plumbing, config schema and
-# data helpers -- never frames, thrust mapping, setpoint or mode encoding, the daemon
+# data helpers, and what every program shares (usage errors, --version: offboard.program)
+# -- never frames, thrust mapping, setpoint or mode encoding, the daemon
 PLANT_ALLOWED = ("offboard.control", "offboard.transport", "offboard.config", "offboard.schema",
-                 "offboard.trajectory", "offboard.metrics", "offboard.plots")
+                 "offboard.trajectory", "offboard.metrics", "offboard.plots", "offboard.program")
 LAZY_OK_DIRS = ("offboard/commands/", "offboard/benchmarks/")
 
 

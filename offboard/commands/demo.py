@@ -94,14 +94,19 @@ def run(args) -> int:
             ports.append(p)
     overrides_daemon = overrides + [f"daemon.connect=udpin:127.0.0.1:{ports[1]}"]
     cfg = load_config(config_path, overrides_daemon)
+    # the run directory is made by fly(), once the key is read and the daemon's port bound:
+    # a refusal before that (a UsageError, exit 2) leaves nothing behind
     out = Path(args.out) if args.out else default_out("demo")
-    out.mkdir(parents=True, exist_ok=True)
     key = signing_key_path(args)
     proxy = None
     sitl_ports = ports
     if getattr(args, "proxy", None):
         from ..demo_proxy import ProxyProcess, parse_proxy_spec, wall_spec
-        spec, seed = parse_proxy_spec(args.proxy)
+        from ..program import UsageError
+        try:
+            spec, seed = parse_proxy_spec(args.proxy)
+        except ValueError as exc:
+            raise UsageError(f"--proxy {args.proxy!r}: {exc}") from None
         if args.speed is None and not args.lockstep:
             args.speed = 1.0          # the proxy delays in wall time: lockstep would hide it
         pport = free_udp_port()

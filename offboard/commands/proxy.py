@@ -84,11 +84,8 @@ def run(args) -> int:
         print(f"offboard proxy: {exc}", file=sys.stderr)
         return 2
     proxy = UdpFaultProxy(listen, to, spec, seed=args.seed)
-    try:
-        asyncio.run(_serve(proxy, args.duration, args.exit_with_parent))
-    except OSError as exc:
-        print(f"offboard proxy: cannot bind {listen[0]}:{listen[1]}: {exc}", file=sys.stderr)
-        return 2
+    # a port in use is a BindError naming it: offboard.cli.main says so, exit 2
+    asyncio.run(_serve(proxy, args.duration, args.exit_with_parent))
     st = asdict(proxy.snapshot())
     print("offboard proxy: " + json.dumps(st), flush=True)
     if args.stats_json:

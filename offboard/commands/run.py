@@ -64,13 +64,28 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
         quiet: bool = False, ready=None, extra_after=None, stats=None, after_flight=None,
         log_hook=None, drain=None):
     """Run one flight; returns (core, metrics). Writes the run directory."""
+    from ..daemon_io import open_link, parse_url
+    from ..transport.codec import read_signing_key_file
+    # what can be refused (URL, key file, port in use, serial device) is refused before
+    # anything is written: such an error (a UsageError, exit 2) leaves no run directory
+    url = parse_url(url_text)
+    key = read_signing_key_file(signing_key_file) if signing_key_file else None
+    link = open_link(url)
+    try:
+        return _fly(cfg, url, link, out, key, plots=plots, quiet=quiet, ready=ready,
+                    extra_after=extra_after, stats=stats, after_flight=after_flight,
+                    log_hook=log_hook, drain=drain)
+    finally:
+        link.close()              # (run_core took it over, unless something failed before)
+
+
+def _fly(cfg, url, link, out: Path, key, *, plots, quiet, ready, extra_after, stats,
+         after_flight, log_hook, drain):
     from ..daemon import DaemonCore
-    from ..daemon_io import LoopStats, parse_url, run_core
+    from ..daemon_io import LoopStats, run_core
     from ..records import TraceWriter, write_run_dir
     from ..transport.clock import MonotonicClock
-    from ..transport.codec import read_signing_key_file
     from ..transport.tlog import TlogWriter
-    url = parse_url(url_text)
     clock = MonotonicClock()
     t0: list = []
     show = None if quiet else printer(t0)
@@ -90,9 +105,8 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     out.mkdir(parents=True, exist_ok=True)
     # the trace goes to trace.csv as it is flown (memory stays bounded on long flights)
     core = DaemonCore(cfg, log=log, trace_writer=TraceWriter(out / "trace.csv"))
-    if signing_key_file:
-        core.codec.setup_signing(read_signing_key_file(signing_key_file), now_us=clock.wall_us(),
-                                 require_signing=True)
+    if key is not None:
+        core.codec.setup_signing(key, now_us=clock.wall_us(), require_signing=True)
     stats = stats if stats is not None else LoopStats()
     w0 = time.monotonic()
     # the trace grows by one tuple per sample and holds no cycles: keep the cyclic garbage
@@ -105,7 +119,7 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     try:
         with TlogWriter(out / "flight.tlog") as tlog:
             code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready,
-                                            drain=drain))
+                                            drain=drain, link=link))
     finally:
         gc.unfreeze()
         if gc_was_enabled:
@@ -161,15 +175,10 @@ def _fork_figures(out: Path, core) -> int:
 
 def run(args) -> int:
     from ..config import load_config
-    from ..daemon_io import UrlError
     cfg = load_config(args.config, overrides_of(args))
     url = args.connect or cfg.daemon.connect
     out = Path(args.out) if args.out else default_out("run")
-    try:
-        core, m = fly(cfg, url, out, signing_key_file=signing_key_path(args), plots=not args.no_plots)
-    except UrlError as exc:
-        print(f"offboard run: {exc}", file=sys.stderr)
-        return 2
+    core, m = fly(cfg, url, out, signing_key_file=signing_key_path(args), plots=not args.no_plots)
     if args.metrics_json:
         import json
         Path(args.metrics_json).parent.mkdir(parents=True, exist_ok=True)

@@ -21,11 +21,13 @@ their message id is in ``allow_unsigned_ids`` or ``require_signing`` is false.
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import asdict, dataclass, field
 from typing import Iterable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from ..program import UsageError
 from .fastframe import SKIPPED, UNKNOWN, FrameDecoder
 
 # Message ids that PX4 accepts unsigned even when signing is required.
@@ -42,12 +44,22 @@ def signing_key_from_passphrase(passphrase: str) -> bytes:
     return hashlib.sha256(passphrase.encode("utf-8")).digest()
 
 
+class SigningKeyError(UsageError, ValueError):
+    """A signing key file that cannot be read (missing, unreadable, empty)."""
+
+
 def read_signing_key_file(path) -> bytes:
-    """A key file holds a passphrase (one line); its SHA-256 is the key."""
-    with open(path, "r", encoding="utf-8") as f:
-        text = f.read().strip()
+    """A key file holds a passphrase (one line); its SHA-256 is the key.
+    :class:`SigningKeyError` names the file and what is wrong with it."""
+    try:
+        with open(path, "r", encoding="utf-8") as f:
+            text = f.read().strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        why = os.strerror(exc.errno) if getattr(exc, "errno", None) else str(exc)
+        raise SigningKeyError(f"signing key file {path}: {why} (create it with one line, the "
+                              f"passphrase; see offboard setup-signing)") from None
     if not text:
-        raise ValueError(f"signing key file {path} is empty")
+        raise SigningKeyError(f"signing key file {path} is empty")
     return signing_key_from_passphrase(text)
 
 
@@ -71,6 +83,9 @@ class LinkCounters:
     sent_frames: int = 0
     sent_bytes: int = 0
     by_id: dict = field(default_factory=dict)
+    # unsigned HEARTBEATs dropped because signing is required, per source system id: an
+    # autopilot that does not sign is heard only here
+    unsigned_heartbeats: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -78,7 +93,7 @@ class LinkCounters:
         return d
 
     def summary(self) -> str:
-        return " ".join(f"{k}={v}" for k, v in self.as_dict().items())
+        return " ".join(f"{k}={v}" for k, v in self.as_dict().items() if not isinstance(v, dict))
 
 
 class MavCodec:
@@ -223,6 +238,13 @@ class MavCodec:
                 c.bad_signature += 1
             else:
                 c.unsigned_rejected += 1
+                v2 = frame[0] == 0xFD
+                if len(frame) >= (10 if v2 else 6):
+                    msg_id = (frame[7] | frame[8] << 8 | frame[9] << 16) if v2 else frame[5]
+                    if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+                        sysid = frame[5] if v2 else frame[3]
+                        hb = c.unsigned_heartbeats
+                        hb[sysid] = hb.get(sysid, 0) + 1
         elif "length" in reason:
             c.bad_length += 1
         else:

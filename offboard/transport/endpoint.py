@@ -10,9 +10,12 @@ a :class:`~offboard.transport.poller.Poller` (``bind(..., loop=poller)``, plant-
 from __future__ import annotations
 
 import asyncio
+import errno
 import socket
 from collections import deque
 from typing import Callable, Optional
+
+from ..program import UsageError
 
 Addr = tuple[str, int]
 OnDatagram = Callable[[bytes, Addr, float], None]
@@ -52,28 +55,30 @@ class DatagramEndpoint:
 
     @classmethod
     async def open(cls, local: Addr, on_datagram: OnDatagram, clock_now: Callable[[], float],
-                   remote: Optional[Addr] = None, adopt_peer: bool = True) -> "DatagramEndpoint":
+                   remote: Optional[Addr] = None, adopt_peer: bool = True,
+                   in_use_hint: str = "") -> "DatagramEndpoint":
         """Bind ``local`` on the running asyncio loop."""
         return cls.bind(local, on_datagram, clock_now, remote, adopt_peer,
-                        loop=asyncio.get_running_loop())
+                        loop=asyncio.get_running_loop(), in_use_hint=in_use_hint)
 
     @classmethod
     def bind(cls, local: Addr, on_datagram: OnDatagram, clock_now: Callable[[], float],
-             remote: Optional[Addr] = None, adopt_peer: bool = True, *, loop) -> "DatagramEndpoint":
+             remote: Optional[Addr] = None, adopt_peer: bool = True, *, loop,
+             in_use_hint: str = "") -> "DatagramEndpoint":
         """Bind ``local`` on ``loop``: an asyncio loop, or anything with its ``add_reader``,
         ``remove_reader``, ``add_writer``, ``remove_writer`` and ``is_closed`` (e.g.
-        :class:`offboard.transport.poller.Poller`)."""
+        :class:`offboard.transport.poller.Poller`). A port in use raises :class:`BindError`
+        (``in_use_hint`` says what to do)."""
+        return cls.adopt(bind_udp_socket(local, in_use_hint), on_datagram, clock_now, remote,
+                         adopt_peer, loop=loop)
+
+    @classmethod
+    def adopt(cls, sock: socket.socket, on_datagram: OnDatagram, clock_now: Callable[[], float],
+              remote: Optional[Addr] = None, adopt_peer: bool = True, *, loop) -> "DatagramEndpoint":
+        """Serve ``sock`` (bound by :func:`bind_udp_socket`) on ``loop``; it is closed if that
+        fails, and by :meth:`close`."""
         ep = cls(on_datagram, clock_now, remote, adopt_peer)
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                # a burst (or a moment descheduled on a loaded machine) must queue, not drop:
-                # the default ~200 kB holds only ~250 small datagrams (RcvbufErrors otherwise)
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-            except OSError:
-                pass
-            sock.bind(local)
             sock.setblocking(False)
             loop.add_reader(sock.fileno(), ep._read_ready)
         except BaseException:
@@ -213,6 +218,45 @@ class DatagramEndpoint:
                 self._loop.remove_writer(sock.fileno())
             sock.close()
             self._backlog.clear()
+
+
+class BindError(UsageError, OSError):
+    """A UDP socket could not be bound (``errno`` as the OSError's): the message names the
+    address and, for a port in use, what to do."""
+
+    def __init__(self, host: str, port: int, exc: OSError, hint: str = ""):
+        self.host, self.port = host, port
+        self.in_use = exc.errno == errno.EADDRINUSE
+        if self.in_use:
+            text = f"UDP port {host}:{port} is in use by another program"
+        else:
+            text = f"cannot bind UDP {host}:{port}: {exc.strerror or exc}"
+        super().__init__(exc.errno, text + (f": {hint}" if hint else ""))
+
+    def __str__(self) -> str:
+        return self.strerror
+
+
+def bind_udp_socket(local: Addr, in_use_hint: str = "") -> socket.socket:
+    """A UDP socket bound to ``local``, exclusively: no SO_REUSEADDR (with it, a second
+    program on the same port binds silently and takes the first one's datagrams, and so its
+    vehicle). Any OSError of the bind becomes a :class:`BindError` naming the address."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        try:
+            # a burst (or a moment descheduled on a loaded machine) must queue, not drop:
+            # the default ~200 kB holds only ~250 small datagrams (RcvbufErrors otherwise)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        except OSError:
+            pass
+        try:
+            sock.bind(local)
+        except OSError as exc:
+            raise BindError(local[0], local[1], exc, in_use_hint) from None
+    except BaseException:
+        sock.close()
+        raise
+    return sock
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:

@@ -87,8 +87,7 @@ def test_signing_required_drops_unsigned_except_radio_status():
     assert replies and replies[0].target_system == 245
 
 
-ALLOWED = ("offboard.control", "offboard.transport", "offboard.config", "offboard.schema",
-           "offboard.trajectory", "offboard.metrics", "offboard.plots")
+from tests.test_import_rules import PLANT_ALLOWED as ALLOWED  # noqa: E402  (one list of the rule)
 
 
 def test_plant_sitl_imports_only_what_the_rule_allows():
