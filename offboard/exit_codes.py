@@ -33,7 +33,7 @@ MEANING = {
     ExitCode.REFUSED: "OFFBOARD or arming refused until the deadline",
     ExitCode.SIGNAL: "SIGINT/SIGTERM in flight: left OFFBOARD for safety.signal_action, landed",
     ExitCode.INTERRUPTED: "interrupted (Ctrl-C) outside a flight",
-    ExitCode.BROKEN_PIPE: "the output's reader went away (e.g. | head)",
+    ExitCode.BROKEN_PIPE: "the reader of the output went away (e.g. piped into head)",
 }
 
 

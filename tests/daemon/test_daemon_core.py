@@ -178,6 +178,21 @@ def test_no_heartbeat_times_out_with_message():
     assert core.exit_code == ExitCode.FAILED and "no heartbeat" in core.reason
 
 
+def test_no_heartbeat_with_signing_required_names_the_unsigned_heartbeats_dropped():
+    """An autopilot that does not sign, against a daemon holding a key: its heartbeats are
+    dropped; the failure says so, and from which system, instead of only 'no heartbeat'."""
+    from offboard.transport.codec import signing_key_from_passphrase
+    core, fake = make(["daemon.heartbeat_timeout_s=2.5"])
+    core.codec.setup_signing(signing_key_from_passphrase("k"), now_us=1_765_000_000_000_000,
+                             require_signing=True)
+    run(core, fake, max_s=5)
+    n = core.codec.counters.unsigned_heartbeats[1]
+    assert n >= 2 and set(core.codec.counters.unsigned_heartbeats) == {1}
+    assert core.exit_code == ExitCode.FAILED and core.reason.startswith("no heartbeat")
+    assert (f"{n} unsigned heartbeats from system 1 were dropped because signing is required"
+            in core.reason), core.reason
+
+
 def test_stale_and_nonfinite_samples_are_not_stepped_on():
     core, fake = make()
     run(core, fake, max_s=1.5)

@@ -90,3 +90,37 @@ def test_a_send_error_is_counted_not_raised():
         finally:
             ep.close()
     _run(main())
+
+
+def test_a_port_in_use_is_refused_naming_it_even_by_a_second_endpoint():
+    """No SO_REUSEADDR: a second program on a port (a second plant-sitl --instance 5, a second
+    offboard run) used to bind silently and take the first one's datagrams, and its vehicle."""
+    import errno
+
+    import pytest
+
+    from offboard.program import UsageError
+    from offboard.transport.endpoint import BindError
+
+    async def main():
+        first = await DatagramEndpoint.open(("127.0.0.1", 0), lambda d, a, t: None, lambda: 0.0)
+        host, port = first.local
+        plain = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for local in ((host, port), ("0.0.0.0", port)):        # the wildcard overlaps too
+                with pytest.raises(BindError) as exc:
+                    await DatagramEndpoint.open(local, lambda d, a, t: None, lambda: 0.0,
+                                                in_use_hint="use another port")
+                e = exc.value
+                assert e.in_use and e.errno == errno.EADDRINUSE and e.port == port
+                assert isinstance(e, UsageError) and isinstance(e, OSError)
+                assert str(e) == (f"UDP port {local[0]}:{port} is in use by another program: "
+                                  f"use another port")
+            with pytest.raises(OSError):                           # nor can a plain socket
+                plain.bind((host, port))
+        finally:
+            plain.close()
+            first.close()
+        again = await DatagramEndpoint.open((host, port), lambda d, a, t: None, lambda: 0.0)
+        again.close()                                              # free once closed
+    _run(main())

@@ -111,3 +111,20 @@ def test_overrides_apply_and_keep_the_rest():
     with pytest.raises(ConfigError):
         load_config(CONFIGS / "flight.yaml", ["no_equals_sign"])
     assert math.isclose(cfg.plant.true_mass_kg, 1.3 * base.plant.mass_kg)
+
+
+@pytest.mark.parametrize("key,shape", [
+    ("vehicle.inertia_kg_m2", "a list of three numbers, e.g. [0.004, 0.004, 0.0084], or one number for all three"),
+    ("montecarlo.mass_scale", "a list of two numbers, e.g. [1.0, 1.3] or one number for both"),
+    ("daemon.stop_streams", "a list of integers, e.g. [1, 2]"),
+    ("position_controller.rbf.input_scale", "a list of numbers, e.g. [1.0, 2.0]"),
+    ("scenario.trajectory.waypoints.points_m", "a list of lists of three numbers, e.g. [[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]]"),
+])
+def test_a_list_key_given_a_word_says_the_shape_it_expects(key, shape):
+    """The shape is read from the field's type (and its default as the example), not written
+    per key; the example it gives is a value the key accepts."""
+    with pytest.raises(ConfigError) as exc:
+        load_config(CONFIGS / "flight.yaml", [f"{key}=abc"])
+    assert str(exc.value) == f"{key}: must be {shape} (got 'abc')"
+    example = shape.split(", e.g. ", 1)[1].split(" or ")[0].rstrip(",")
+    load_config(CONFIGS / "flight.yaml", [f"{key}={example}"])

@@ -124,3 +124,24 @@ def test_mavlink1_frames_cannot_be_signed_and_are_dropped():
     assert frame[0] == 0xFE
     rx = vehicle()
     assert rx.decode(frame) == [] and rx.counters.unsigned_rejected == 1
+
+
+def test_unsigned_heartbeats_dropped_are_counted_per_system():
+    """What the daemon names when it hears no autopilot: whose unsigned heartbeats (MAVLink 2
+    and 1) were dropped because signing is required; other unsigned frames only in the total."""
+    from pymavlink.dialects.v10 import common as mavlink1
+    rx = vehicle()
+    hb = lambda c: c.encode(c.mav.heartbeat_encode(2, 12, 0, 0, 3))       # noqa: E731
+    a, b = peer(sysid=1, compid=1), peer(sysid=7, compid=1)
+    for _ in range(3):
+        assert rx.decode(hb(a)) == []
+    assert rx.decode(hb(b)) == []
+    assert rx.decode(a.encode(a.mav.ping_encode(1, 2, 0, 0))) == []        # not a heartbeat
+    v1 = mavlink1.MAVLink(None, srcSystem=9, srcComponent=1)
+    assert rx.decode(bytes(v1.heartbeat_encode(2, 12, 0, 0, 3).pack(v1))) == []
+    signed = peer(KEY, sysid=4, compid=1)
+    assert [m.get_type() for m in rx.decode(hb(signed))] == ["HEARTBEAT"]  # accepted, not counted
+    c = rx.counters
+    assert c.unsigned_heartbeats == {1: 3, 7: 1, 9: 1}
+    assert c.unsigned_rejected == 6
+    assert "unsigned_heartbeats" not in c.summary() and "unsigned_rejected=6" in c.summary()

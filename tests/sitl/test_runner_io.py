@@ -151,3 +151,46 @@ def test_signal_ends_a_poller_wait_at_once():
     finally:
         poller.close()
         signal.signal(signal.SIGUSR1, old)
+
+
+def test_a_second_sitl_on_the_same_ports_is_refused_and_writes_nothing(tmp_path):
+    """Two SITLs on one port used to share it (SO_REUSEADDR): the second printed "ready" on
+    the first one's ports. Now its bind is refused before it writes any log."""
+    import pytest
+
+    from offboard.config import load_config
+    from offboard.transport.endpoint import BindError, free_udp_port
+    from plant_sitl.runner import SitlRunner
+    from tests.conftest import CONFIGS
+    ports = []
+    while len(ports) < 4:
+        p = free_udp_port()
+        if p not in ports:
+            ports.append(p)
+    cfg = load_config(CONFIGS / "sitl.yaml", [
+        f"sitl.offboard_local_port={ports[0]}", f"sitl.offboard_remote_port={ports[1]}",
+        f"sitl.gcs_local_port={ports[2]}", f"sitl.gcs_remote_port={ports[3]}"])
+    first = SitlRunner(cfg, log_dir=tmp_path / "first")
+    first.open()
+    try:
+        second = SitlRunner(cfg, log_dir=tmp_path / "second")
+        with pytest.raises(BindError) as exc:
+            second.open()
+        assert exc.value.port == ports[0] and "--instance N" in str(exc.value)
+        assert not second.endpoints and not (tmp_path / "second").exists()
+        # the GCS port alone in use: the offboard port bound first is let go again
+        first.endpoints["offboard"].close()
+        third = SitlRunner(cfg, log_dir=tmp_path / "third")
+        with pytest.raises(BindError) as exc:
+            third.open()
+        assert exc.value.port == ports[2] and "sitl.gcs_local_port" in str(exc.value)
+        assert not third.endpoints and not (tmp_path / "third").exists()
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", ports[0]))
+        s.close()
+    finally:
+        for ep in first.endpoints.values():
+            ep.close()
+        first.poller.close()
+        if first.tlog is not None:
+            first.tlog.close()
