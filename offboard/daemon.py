@@ -839,7 +839,9 @@ class DaemonCore:
                 "loop_delay_ms": self.delay_ms, "timesync": {
                     "sent": self.timesync_sent, "replies": self.timesync_replies,
                     "rejected": self.timesync_rejected},
-                "link": c.as_dict()}
+                "link": c.as_dict(),
+                "unsigned_heartbeats_by_system": {str(k): v for k, v in
+                                                  sorted(c.unsigned_heartbeats.items())}}
 
 
 _NAN3 = (math.nan,) * 3

@@ -88,12 +88,14 @@ class LinkCounters:
     unsigned_heartbeats: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
+        """The flat counters (the per-id and per-system tallies are left out)."""
         d = asdict(self)
         d.pop("by_id")
+        d.pop("unsigned_heartbeats")
         return d
 
     def summary(self) -> str:
-        return " ".join(f"{k}={v}" for k, v in self.as_dict().items() if not isinstance(v, dict))
+        return " ".join(f"{k}={v}" for k, v in self.as_dict().items())
 
 
 class MavCodec:

@@ -191,6 +191,7 @@ def test_no_heartbeat_with_signing_required_names_the_unsigned_heartbeats_droppe
     assert core.exit_code == ExitCode.FAILED and core.reason.startswith("no heartbeat")
     assert (f"{n} unsigned heartbeats from system 1 were dropped because signing is required"
             in core.reason), core.reason
+    assert core.stats()["unsigned_heartbeats_by_system"] == {"1": n}
 
 
 def test_stale_and_nonfinite_samples_are_not_stepped_on():

@@ -144,4 +144,4 @@ def test_unsigned_heartbeats_dropped_are_counted_per_system():
     c = rx.counters
     assert c.unsigned_heartbeats == {1: 3, 7: 1, 9: 1}
     assert c.unsigned_rejected == 6
-    assert "unsigned_heartbeats" not in c.summary() and "unsigned_rejected=6" in c.summary()
+    assert "unsigned_heartbeats" not in c.as_dict() and "unsigned_rejected=6" in c.summary()
