@@ -208,9 +208,17 @@ def test_heartbeat_loss_stops_streaming_and_exits_nonzero(tmp_path):
     # fires 3 s after the next heartbeat was due (last + 1 s), with float rounding
     assert 4.0 - 1e-9 <= end - core.session.last_heartbeat_at < 4.5
     msgs = tlog_messages(tmp_path / "flight.tlog", 191)
-    last_sp = max(t for t, msg in msgs if msg.get_type() == "SET_ATTITUDE_TARGET")
-    # nothing was sent after the loss was declared (the tlog is wall microseconds)
-    assert not [t for t, msg in msgs if t > last_sp and msg.get_type() == "SET_ATTITUDE_TARGET"]
+    sps = [t for t, msg in msgs if msg.get_type() == "SET_ATTITUDE_TARGET"]
+    # the tlog is wall microseconds; the core's time is (stamp - time_base_us) / 1e6, so the
+    # loss was declared at this stamp: no setpoint after it, and none for the whole silence
+    # before it either (the SITL was frozen, so nothing came in to answer)
+    base_us = m["daemon"]["time_base_us"]
+    loss_us = base_us + round(end * 1e6)
+    assert sps and sps[0] < loss_us
+    assert not [t for t in sps if t > loss_us], (loss_us, [t for t in sps if t > loss_us][:5])
+    # the stream stopped with the telemetry (at the freeze, < 1 s after the last heartbeat),
+    # not only when the loss was declared 4 s after it
+    assert (loss_us - sps[-1]) / 1e6 >= 3.0 - 0.05, (sps[-1], loss_us)
 
 
 def test_mode_taken_away_stops_commanding_and_reports(tmp_path):
