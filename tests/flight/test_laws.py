@@ -1,6 +1,7 @@
 """The position and attitude laws against closed-form values, and their robustness to any
 finite input (property tests over seeded random grids)."""
 import math
+import zlib
 import random
 
 import numpy as np
@@ -186,7 +187,9 @@ def _rand_vec(rng, scale):
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_no_finite_input_gives_a_non_finite_command(cfgname, controller):
     cfg = FLIGHT if cfgname == "flight" else PAPER
-    rng = np.random.default_rng(abs(hash((cfgname, controller))) % 2**32)
+    # a stable seed (hash() of a str differs per process with PYTHONHASHSEED), in every message
+    seed = zlib.crc32(f"{cfgname}/{controller}".encode())
+    rng = np.random.default_rng(seed)
     pos, att = _pos_law(cfg, controller), _att_law(cfg, controller)
     ps, as_ = pos.initial_state(), att.initial_state()
     for i in range(400):
@@ -195,13 +198,14 @@ def test_no_finite_input_gives_a_non_finite_command(cfgname, controller):
         meas = (_rand_vec(rng, 5), _rand_vec(rng, 3), float(rng.uniform(-4, 4)))
         dt = float(rng.choice([1e-4, 0.002, 0.01, 0.05]))
         cmd, ps, _ = pos.step(ps, meas, ref, dt)
-        assert all(math.isfinite(v) for v in cmd), (i, cmd)
-        assert cmd.thrust_n >= 0.0
+        assert all(math.isfinite(v) for v in cmd), (f"seed {seed}", i, cmd)
+        assert cmd.thrust_n >= 0.0, (f"seed {seed}", i, cmd)
         att_meas = (tuple(rng.uniform(-3, 3, 3)), _rand_vec(rng, 10))
         tau, as_, diag = att.step(as_, att_meas, cmd, dt)
-        assert all(math.isfinite(v) for v in tau), (i, tau)
+        assert all(math.isfinite(v) for v in tau), (f"seed {seed}", i, tau)
         if cfg.attitude_controller.torque_max_nm is not None and controller != "px4-cascade":
-            assert all(abs(t) <= m + 1e-12 for t, m in zip(tau, cfg.attitude_controller.torque_max_nm))
+            assert all(abs(t) <= m + 1e-12 for t, m in zip(tau, cfg.attitude_controller.torque_max_nm)), \
+                (f"seed {seed}", i, tau)
         if i % 50 == 0:   # reset sometimes so huge excitations do not only test the bound
             ps, as_ = pos.reset(ps), att.reset(as_)
 
