@@ -93,16 +93,33 @@ def _in_track(after_s):
 def test_mode_taken_away_stops_commanding_at_once():
     core, fake = make()
     seen = {}
+    heartbeat = fake.heartbeat
+
+    def hb_after_switch():          # the time_boot_ms of each heartbeat sent after the switch
+        if "t" in seen:
+            seen.setdefault("hb_tb", []).append(fake.tb())
+        return heartbeat()
+    fake.heartbeat = hb_after_switch
 
     def hook(now, core, fake):
         if core.phase is Phase.TRACK and "t" not in seen:
             seen["t"] = now
             fake.mode = (3, 0)                      # an operator switches to POSCTL
             seen["n"] = len(fake.setpoints)
+            seen["cmds"] = len(fake.commands)
     run(core, fake, max_s=60, on_step=hook)
     assert core.exit_code == ExitCode.MODE_TAKEN
     assert "POSCTL" in core.reason
-    # at most the setpoints of samples before the next heartbeat; none after the exit
+    # the first heartbeat that shows POSCTL is where the daemon learns of it: it sends no
+    # setpoint for that sample or any later one (the heartbeat comes before the sample), so
+    # only the samples between the switch and that heartbeat (under 1 s at 100 Hz) had one
+    hb_tb = seen["hb_tb"][0]
+    after = fake.setpoints[seen["n"]:]
+    assert all(tb < hb_tb for tb, *_ in after), (hb_tb, [tb for tb, *_ in after if tb >= hb_tb][:5])
+    assert len(after) < 100
+    # no fight: after the switch, no command at all (no OFFBOARD re-request, no landing)
+    assert fake.commands[seen["cmds"]:] == []
+    # none after the exit either
     n_done = len(fake.setpoints)
     for _ in range(50):
         exchange(core, fake, fake.step(), fake.t)
