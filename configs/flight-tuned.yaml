@@ -8,6 +8,9 @@
 # changed keys: position_controller.eps=0.0358178; position_controller.rbf.gamma=31.4381; attitude_controller.eps=0.0708232; attitude_controller.rbf.gamma=81.825; position_controller.alpha=[1.85643, 1.85643, 2.63951]; position_controller.beta=[0.773547, 0.773547, 0.669625]; position_controller.c1=[6.49122, 6.49122, 8.58563]; position_controller.c2=[0.220026, 0.220026, 0.733982]; attitude_controller.alpha=[8.58681, 8.58681, 16.1492]; attitude_controller.beta=[0.574028, 0.574028, 0.52676]; attitude_controller.c1=[28.629, 28.629, 60.3029]; attitude_controller.c2=[1.7011, 1.7011, 4.50642]
 # held-out detail: worst pos_rms_3d_m 0.03031 -> 0.00515 m, worst roll/pitch torque_tv_nm_s 11.76 -> 4.88 N m/s, 0 diverged
 # Reproduced bit for bit by the compiled backend (plant_sitl.batch_jit): same search, same values.
+# Searched before issue 15 gave the PSO reflecting walls (it clipped particles onto the unit
+# cube's walls, where the swarm stalled): the same command now searches differently. The
+# held-out figures above are checked by tests/batch/test_tune.py.
 # Every other key is flight.yaml's (see its comments for the departures from the paper); this
 # file is the full effective configuration written by offboard.config.dump_config.
 vehicle:

@@ -179,53 +179,35 @@ def evaluate(raw, base_overrides, cands: Sequence[Sequence[str]], mc_overrides, 
     return out
 
 
-def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
-         base_overrides: Sequence[str] = (), objective: str = "worst", torque_weight: float = 0.001,
-         mc_n: int = 16, heldout_n: int = 64, heldout_seed: int | None = None, pop: int = 12,
-         span: float = 3.0, workers=None, client=None, progress: bool = True,
-         log: Callable[[str], None] | None = None) -> dict[str, Any]:
+def search(objective: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, n_cand: int,
+           pop: int, method: str, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
+    """Minimise ``objective`` over the unit cube [0, 1]^D with PSO or GA (the search of
+    :func:`tune`, which calls it with the Monte Carlo objective; any objective will do).
+
+    ``objective(U)`` scores each row of U (one generation, shape (m, D)) and returns m values;
+    ``x0`` (the baseline) is the first member of the first generation; ``n_cand`` candidates
+    are evaluated in all, at most ``pop`` per generation. Returns (best point, its value, the
+    value at x0).
+    """
     if method not in ("pso", "ga"):
         raise ValueError("method must be 'pso' or 'ga'")
-    if objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {OBJECTIVES}")
-    raw = read_raw(config_path)
-    cfg = config_from_dict(raw, base_overrides)
-    dims = search_space(cfg, span)
-    D = len(dims)
-    rng = np.random.default_rng(seed)
-    mc = draw_overrides(cfg, mc_n, seed)
-    hseed = heldout_seed if heldout_seed is not None else seed + 1000003
-    hmc = draw_overrides(cfg, heldout_n, hseed)
-    x0 = baseline_vector(cfg, dims)
-    n_cand = max(1, budget // mc_n)
-    pop = max(2, min(pop, n_cand))
-    t0 = time.perf_counter()
-    bar = Progress(n_cand * mc_n) if progress else None
-    history: list[dict] = []
-    best_u, best_f = x0.copy(), math.inf
-    used = 0
+    D = len(x0)
+    best_u, best_f = np.array(x0, dtype=float), math.inf
 
     def run_gen(U: np.ndarray) -> np.ndarray:
-        nonlocal used, best_u, best_f
-        cands = [candidate_overrides(cfg, dims, u) for u in U]
-        res = evaluate(raw, base_overrides, cands, mc, objective, torque_weight, workers, client)
-        f = np.array([r[0] for r in res])
-        used += len(U) * mc_n
+        nonlocal best_u, best_f
+        f = np.asarray(objective(U), dtype=float)
         i = int(np.argmin(f))
         if f[i] < best_f:
             best_f, best_u = float(f[i]), U[i].copy()
-        history.append({"sims": used, "gen_best": float(f[i]), "best": best_f,
-                        "gen_median": float(np.median(f))})
-        if bar:
-            bar.update(used, best_f)
         return f
 
     # initial population: the baseline plus random points (the baseline's score comes first)
-    P = pop
+    P = max(2, min(pop, n_cand))
     U = rng.uniform(0.0, 1.0, (P, D))
     U[0] = x0
     f = run_gen(U)
-    baseline_search = float(f[0])
+    baseline = float(f[0])
     remaining = n_cand - P
     if method == "pso":
         V = rng.normal(0.0, 0.1, (P, D))
@@ -237,7 +219,12 @@ def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
             r1, r2 = rng.uniform(size=(P, D)), rng.uniform(size=(P, D))
             V = w * V + c1 * r1 * (pbest - U) + c2 * r2 * (g - U)
             V = np.clip(V, -0.3, 0.3)
-            U = np.clip(U + V, 0.0, 1.0)
+            # reflecting walls: clipping to the wall (as before issue 15) piles the swarm
+            # up on it, and the search then stalls there (0.2 away from a known optimum)
+            X = U + V
+            lo, hi = X < 0.0, X > 1.0
+            U = np.clip(np.where(lo, -X, np.where(hi, 2.0 - X, X)), 0.0, 1.0)
+            V = np.where(lo | hi, -V, V)
             idx = np.arange(P)[:m] if m == P else rng.choice(P, m, replace=False)
             fn = run_gen(U[idx])
             for j, i in enumerate(idx):
@@ -268,6 +255,48 @@ def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
             popU, popf = allU[keep], allf[keep]
             sigma = max(0.03, sigma * 0.95)
             remaining -= m
+    return best_u, best_f, baseline
+
+
+def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
+         base_overrides: Sequence[str] = (), objective: str = "worst", torque_weight: float = 0.001,
+         mc_n: int = 16, heldout_n: int = 64, heldout_seed: int | None = None, pop: int = 12,
+         span: float = 3.0, workers=None, client=None, progress: bool = True,
+         log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    if method not in ("pso", "ga"):
+        raise ValueError("method must be 'pso' or 'ga'")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}")
+    raw = read_raw(config_path)
+    cfg = config_from_dict(raw, base_overrides)
+    dims = search_space(cfg, span)
+    rng = np.random.default_rng(seed)
+    mc = draw_overrides(cfg, mc_n, seed)
+    hseed = heldout_seed if heldout_seed is not None else seed + 1000003
+    hmc = draw_overrides(cfg, heldout_n, hseed)
+    x0 = baseline_vector(cfg, dims)
+    n_cand = max(1, budget // mc_n)
+    pop = max(2, min(pop, n_cand))
+    t0 = time.perf_counter()
+    bar = Progress(n_cand * mc_n) if progress else None
+    history: list[dict] = []
+    used = 0
+
+    def run_gen(U: np.ndarray) -> np.ndarray:
+        nonlocal used
+        cands = [candidate_overrides(cfg, dims, u) for u in U]
+        res = evaluate(raw, base_overrides, cands, mc, objective, torque_weight, workers, client)
+        f = np.array([r[0] for r in res])
+        used += len(U) * mc_n
+        best = min(float(f.min()), history[-1]["best"] if history else math.inf)
+        history.append({"sims": used, "gen_best": float(f.min()), "best": best,
+                        "gen_median": float(np.median(f))})
+        if bar:
+            bar.update(used, best)
+        return f
+
+    best_u, best_f, baseline_search = search(run_gen, x0, n_cand, pop, method, rng)
+    P = pop
     if bar:
         bar.close()
     search_wall = time.perf_counter() - t0

@@ -13,8 +13,12 @@ from plant_sitl import batch_jit
 from plant_sitl.batch import BatchSim, check_batchable, run_batch
 from plant_sitl.sim import run
 
-# the numpy path always; the compiled path too where numba is installed (extra 'fast')
-BACKENDS = ["numpy"] + (["jit"] if batch_jit.AVAILABLE else [])
+# the numpy path always; the compiled path too. Without numba (extra 'fast') the jit cases
+# are reported as skipped, with the reason, not dropped from the parametrization
+_NO_JIT = pytest.mark.skipif(not batch_jit.AVAILABLE,
+                             reason="numba is not installed (pip install '.[fast]'): "
+                                    "the compiled backend (plant_sitl.batch_jit) is not tested")
+BACKENDS = ["numpy", pytest.param("jit", marks=_NO_JIT)]
 
 FLIGHT = default_config_path("flight.yaml")
 PAPER = default_config_path("paper.yaml")
@@ -131,10 +135,11 @@ def test_structural_differences_are_refused_with_the_key():
         BatchSim([a], controller="px4-cascade")
 
 
+@_NO_JIT
 def test_backends_agree_bit_for_bit():
     cfgs = [load_config(FLIGHT, SHORT + m) for m in MEMBERS[:3]]
     ref = run_batch(cfgs, record="metrics", backend="numpy")
-    for be in BACKENDS[1:]:
+    for be in ("jit",):
         for a, b in zip(ref, run_batch(cfgs, record="metrics", backend=be)):
             assert {k: v for k, v in a.metrics.items() if k != "wall_s"} == \
                    {k: v for k, v in b.metrics.items() if k != "wall_s"}
