@@ -260,6 +260,13 @@ class BaselinesConfig:
     linear_smc_lambda_position: Vec3 = param((2.0,) * 3, unit="1/s", gt=0.0,
                                              doc="slope of the linear surface s = e_dot + lambda e")
     linear_smc_lambda_attitude: Vec3 = param((15.0,) * 3, unit="1/s", gt=0.0)
+    ntsm_beta_position: Vec3 = param((1.7,) * 3, gt=0.0, le=1e4,
+                                     doc="ntsm: s = e + (1/beta) sig(e_dot)^(p/q) (Feng, Yu, Man 2002)")
+    ntsm_beta_attitude: Vec3 = param((1.7,) * 3, gt=0.0, le=1e4)
+    ntsm_p_over_q: float = param(5.0 / 3.0, gt=1.0, lt=2.0, doc="ntsm: the exponent p/q of e_dot")
+    attitude_reference_accel_feedforward: bool = param(
+        True, doc="the model-based baselines (mb-tsmc, linear-smc, ntsm) feed the command "
+                  "filter's xi_d_ddot forward (eq. 17); ann-tsmc has no such term")
     px4_cascade: Px4CascadeConfig = param(default_factory=Px4CascadeConfig)
 
 

@@ -6,6 +6,8 @@
 * ``ann-tsmc``    the paper: RBF-network terminal sliding mode in both loops (eqs. 7-12, 15-20)
 * ``mb-tsmc``     model-based terminal sliding mode (eqs. 9, 17, d_hat = 0)
 * ``linear-smc``  model-based sliding mode on a linear surface s = e_dot + lambda e
+* ``ntsm``        model-based non-singular terminal sliding mode, s = e + (1/beta) sig(e_dot)^(p/q)
+                  (Feng, Yu, Man, Automatica 38 (2002) 2159-2167), the loops' c1, c2 and switching
 * ``px4-cascade`` PX4's position P / velocity PID / attitude P / rate PID with PX4's defaults
 """
 
@@ -17,8 +19,8 @@ from .px4_cascade import Px4AttitudeRateControl, Px4PositionControl
 from .rbf import RbfNetwork
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
-CONTROLLERS = ("ann-tsmc", "mb-tsmc", "linear-smc", "px4-cascade")
-_VARIANT = {"ann-tsmc": "ann", "mb-tsmc": "mb", "linear-smc": "linear"}
+CONTROLLERS = ("ann-tsmc", "mb-tsmc", "linear-smc", "ntsm", "px4-cascade")
+_VARIANT = {"ann-tsmc": "ann", "mb-tsmc": "mb", "linear-smc": "linear", "ntsm": "ntsm"}
 
 
 def _check(controller: str) -> None:
@@ -31,7 +33,8 @@ def build_position_law(controller: str, position_cfg, vehicle_cfg, baselines_cfg
     _check(controller)
     if controller == "px4-cascade":
         return Px4PositionControl(baselines_cfg.px4_cascade, vehicle_cfg)
-    return PositionTsmc(position_cfg, vehicle_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda_position)
+    return PositionTsmc(position_cfg, vehicle_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda_position,
+                        (baselines_cfg.ntsm_beta_position, baselines_cfg.ntsm_p_over_q))
 
 
 def build_attitude_law(controller: str, attitude_cfg, airframe_cfg, baselines_cfg):
@@ -39,7 +42,9 @@ def build_attitude_law(controller: str, attitude_cfg, airframe_cfg, baselines_cf
     _check(controller)
     if controller == "px4-cascade":
         return Px4AttitudeRateControl(baselines_cfg.px4_cascade, airframe_cfg)
-    return AttitudeTsmc(attitude_cfg, airframe_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda_attitude)
+    return AttitudeTsmc(attitude_cfg, airframe_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda_attitude,
+                        (baselines_cfg.ntsm_beta_attitude, baselines_cfg.ntsm_p_over_q),
+                        baselines_cfg.attitude_reference_accel_feedforward)
 
 
 __all__ = ["CONTROLLERS", "build_position_law", "build_attitude_law", "AttitudeTsmc",

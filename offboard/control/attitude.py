@@ -9,6 +9,8 @@ Pure: ``step(state, meas, cmd, dt) -> (torque_nm, state, diag)``.
     mb:  u = -J (c1 s + c2 sw(s) + f_xi(xi, xi_dot) - xi_d_ddot
                  + alpha beta |e|^(beta-1) e_dot)                             (17, d_hat = 0)
     linear: as mb with s = e_dot + lambda e.
+    ntsm: as mb with s = e + (1/b) sig(e_dot)^(p/q) (ntsm.py, Feng, Yu, Man 2002).
+    mb, linear and ntsm feed xi_d_ddot forward unless ``accel_feedforward`` is off.
 
 f_xi omits the gyroscopic J_r term (it needs rotor speeds the law does not see; ~1e-6 N m).
 """
@@ -18,11 +20,12 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from .ntsm import ntsm_rate_term, ntsm_surface
 from .rbf import RbfNetwork, Weights
 from .tsm import make_switch
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
-VARIANTS = ("ann", "mb", "linear")
+VARIANTS = ("ann", "mb", "linear", "ntsm")
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -78,12 +81,14 @@ class AttitudeLawState(NamedTuple):
 
 
 class AttitudeTsmc:
-    """The attitude sliding-mode law; ``variant`` is 'ann' (the paper), 'mb' or 'linear'.
+    """The attitude sliding-mode law; ``variant`` is 'ann' (the paper), 'mb', 'linear' or
+    'ntsm' (``ntsm`` = (beta per axis, p/q)).
 
     ``airframe`` supplies the inertia J (and drag, for 'mb') the law believes.
     """
 
-    def __init__(self, cfg, airframe, variant: str = "ann", linear_lambda=(2.0, 2.0, 2.0)):
+    def __init__(self, cfg, airframe, variant: str = "ann", linear_lambda=(2.0, 2.0, 2.0),
+                 ntsm=((1.7, 1.7, 1.7), 5.0 / 3.0), accel_feedforward: bool = True):
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}")
         self.variant = variant
@@ -95,6 +100,8 @@ class AttitudeTsmc:
         self.c2 = tuple(cfg.c2)
         self.e_min = cfg.e_min
         self.lam = tuple(linear_lambda)
+        self.ntsm_beta, self.ntsm_pq = tuple(ntsm[0]), float(ntsm[1])
+        self.accel_ff = bool(accel_feedforward)
         self.switch = make_switch(cfg.switching, cfg.eps)
         self._sign = cfg.switching == "sign"
         r = cfg.rbf
@@ -149,6 +156,9 @@ class AttitudeTsmc:
         if variant == "linear":
             lam = self.lam
             s0, s1, s2 = d0 + lam[0] * e0, d1 + lam[1] * e1, d2 + lam[2] * e2
+        elif variant == "ntsm":
+            nb, pq = self.ntsm_beta, self.ntsm_pq
+            s0, s1, s2 = ntsm_surface(e0, d0, nb[0], pq), ntsm_surface(e1, d1, nb[1], pq), ntsm_surface(e2, d2, nb[2], pq)
         else:
             s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
             s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
@@ -178,10 +188,15 @@ class AttitudeTsmc:
                 r0 = alpha[0] * beta[0] * max(abs(e0), em) ** (beta[0] - 1.0) * d0
                 r1 = alpha[1] * beta[1] * max(abs(e1), em) ** (beta[1] - 1.0) * d1
                 r2 = alpha[2] * beta[2] * max(abs(e2), em) ** (beta[2] - 1.0) * d2
+            elif variant == "ntsm":
+                r0, r1, r2 = ntsm_rate_term(d0, nb[0], pq), ntsm_rate_term(d1, nb[1], pq), ntsm_rate_term(d2, nb[2], pq)
             else:
                 lam = self.lam
                 r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
-            y0, y1, y2 = f0 - fr_dd + r0, f1 - fp_dd + r1, f2 - fy_dd + r2
+            if self.accel_ff:
+                y0, y1, y2 = f0 - fr_dd + r0, f1 - fp_dd + r1, f2 - fy_dd + r2
+            else:
+                y0, y1, y2 = f0 + r0, f1 + r1, f2 + r2
             nn = _ZERO3
         sw, c1, c2, J = self.switch, self.c1, self.c2, self.J
         if self._sign:       # sign(s) inlined: the paper's switching function

@@ -8,6 +8,8 @@ Pure: ``step(state, meas, ref, dt) -> (cmd, state, diag)``; no clock, no I/O.
     mb:     u = -m (c1 s + c2 sw(s) - k/m eta_dot - g z_I - eta_d_ddot
                     + alpha beta |e|^(beta-1) e_dot)                          (9, d_hat = 0)
     linear: as mb with s = e_dot + lambda e and lambda e_dot for the surface rate term.
+    ntsm:   as mb with the non-singular surface s = e + (1/b) sig(e_dot)^(p/q) and
+            (b q/p) sig(e_dot)^(2-p/q) for the rate term (ntsm.py, Feng, Yu, Man 2002).
 
 Then (eq. 6, ERRATA 7 and 11) u_T = |u|, phi_d = asin((u_x s_psi - u_y c_psi) / u_T),
 theta_d = atan2(u_x c_psi + u_y s_psi, u_z). Output limits (not in the paper, configurable):
@@ -20,11 +22,12 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from .ntsm import ntsm_rate_term, ntsm_surface
 from .rbf import RbfNetwork, Weights
 from .tsm import make_switch
 from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
-VARIANTS = ("ann", "mb", "linear")
+VARIANTS = ("ann", "mb", "linear", "ntsm")
 _ZERO3 = (0.0, 0.0, 0.0)
 # NamedTuple construction without the Python-level __new__ (the laws run at 1 kHz)
 _new = tuple.__new__
@@ -87,9 +90,11 @@ def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thru
 
 
 class PositionTsmc:
-    """The position sliding-mode law; ``variant`` is 'ann' (the paper), 'mb' or 'linear'."""
+    """The position sliding-mode law; ``variant`` is 'ann' (the paper), 'mb', 'linear' or
+    'ntsm' (``ntsm`` = (beta per axis, p/q))."""
 
-    def __init__(self, cfg, vehicle, variant: str = "ann", linear_lambda=(2.0, 2.0, 2.0)):
+    def __init__(self, cfg, vehicle, variant: str = "ann", linear_lambda=(2.0, 2.0, 2.0),
+                 ntsm=((1.7, 1.7, 1.7), 5.0 / 3.0)):
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}")
         self.variant = variant
@@ -102,6 +107,7 @@ class PositionTsmc:
         self.c2 = tuple(cfg.c2)
         self.e_min = cfg.e_min
         self.lam = tuple(linear_lambda)
+        self.ntsm_beta, self.ntsm_pq = tuple(ntsm[0]), float(ntsm[1])
         self.switch = make_switch(cfg.switching, cfg.eps)
         self._sign = cfg.switching == "sign"
         r = cfg.rbf
@@ -139,6 +145,9 @@ class PositionTsmc:
         if variant == "linear":
             lam = self.lam
             s0, s1, s2 = d0 + lam[0] * e0, d1 + lam[1] * e1, d2 + lam[2] * e2
+        elif variant == "ntsm":
+            nb, pq = self.ntsm_beta, self.ntsm_pq
+            s0, s1, s2 = ntsm_surface(e0, d0, nb[0], pq), ntsm_surface(e1, d1, nb[1], pq), ntsm_surface(e2, d2, nb[2], pq)
         else:
             s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
             s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
@@ -161,6 +170,8 @@ class PositionTsmc:
                 r0 = alpha[0] * beta[0] * max(abs(e0), em) ** (beta[0] - 1.0) * d0
                 r1 = alpha[1] * beta[1] * max(abs(e1), em) ** (beta[1] - 1.0) * d1
                 r2 = alpha[2] * beta[2] * max(abs(e2), em) ** (beta[2] - 1.0) * d2
+            elif variant == "ntsm":
+                r0, r1, r2 = ntsm_rate_term(d0, nb[0], pq), ntsm_rate_term(d1, nb[1], pq), ntsm_rate_term(d2, nb[2], pq)
             else:
                 lam = self.lam
                 r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2

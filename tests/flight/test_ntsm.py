@@ -1,0 +1,138 @@
+"""Issue 15, item 6: why mb-tsmc diverges on configs/paper.yaml, and the non-singular terminal
+sliding mode baseline ``ntsm`` (Feng, Yu, Man, Automatica 38 (2002) 2159-2167).
+
+The finding (docs/findings.md): the terminal surface's singular rate term
+alpha beta |e|^(beta-1) e_dot is NOT what makes mb-tsmc diverge there; the attitude loop's
+feed-forward of the command filter's xi_d_ddot, the second derivative of an attitude command
+that chatters with the position loop's sign(), is."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from offboard.config import default_config_path, load_config
+from offboard.control import AttitudeThrustCmd, build_attitude_law
+from offboard.control.ntsm import ntsm_rate_term, ntsm_surface, sig_pow
+from offboard.control.tsm import surface, surface_rate_term
+from plant_sitl.sim import run
+
+PAPER = default_config_path("paper.yaml")
+NO_FF = "baselines.attitude_reference_accel_feedforward=false"
+
+
+# ------------------------------------------------------------------ the two surfaces, 1 axis
+
+def test_ntsm_surface_and_rate_term_are_feng_yu_man():
+    b, pq = 1.7, 5.0 / 3.0
+    assert sig_pow(-8.0, 1.0 / 3.0) == pytest.approx(-2.0) and sig_pow(0.0, 0.5) == 0.0
+    assert ntsm_surface(0.3, -0.8, b, pq) == pytest.approx(0.3 - 0.8 ** pq / b)
+    # on s = e + (1/b) sig(e_dot)^(p/q), the rate term cancels s's e_dot: with
+    # e_ddot = -rate term, s_dot = e_dot + (p/q)/b |e_dot|^(p/q-1) e_ddot = 0
+    for e_dot in (-2.0, -0.1, 0.05, 1.5):
+        s_dot = e_dot + pq / b * abs(e_dot) ** (pq - 1.0) * -ntsm_rate_term(e_dot, b, pq)
+        assert s_dot == pytest.approx(0.0, abs=1e-12)
+
+
+def _double_integrator(law, e0, ed0, c1=15.0, c2=0.5, dt=1e-3, n=3000):
+    """e_ddot = u on one axis with u = -(rate term + c1 s + c2 sign(s)); returns max |u|, final e."""
+    e, ed, umax = e0, ed0, 0.0
+    for _ in range(n):
+        s, r = law(e, ed)
+        u = -(r + c1 * s + c2 * (1.0 if s > 0 else (-1.0 if s < 0 else 0.0)))
+        umax = max(umax, abs(u))
+        ed += u * dt
+        e += ed * dt
+    return umax, e
+
+
+def test_singular_rate_term_blows_the_command_up_as_e_goes_to_zero_and_ntsm_does_not():
+    """The classic TSM singularity, minimal case: a double integrator crossing e = 0 with
+    e_dot = 1. The TSM command grows as e_min^(beta-1) (only the guard bounds it); the NTSM
+    command does not depend on e at all near 0 and stays bounded."""
+    alpha, beta = 1.1, 0.5
+    tsm = {}
+    for e_min in (1e-3, 1e-5, 1e-7):
+        tsm[e_min] = _double_integrator(
+            lambda e, ed: (surface(e, ed, alpha, beta), surface_rate_term(e, ed, alpha, beta, e_min)),
+            0.0, 1.0)[0]
+    # x sqrt(100) per decade pair of the guard: the command is the guard's, not the plant's
+    assert tsm[1e-5] > 5.0 * tsm[1e-3] and tsm[1e-7] > 5.0 * tsm[1e-5], tsm
+    assert tsm[1e-7] > 1e3
+    b, pq = 1.7, 5.0 / 3.0
+    umax, e_end = _double_integrator(lambda e, ed: (ntsm_surface(e, ed, b, pq), ntsm_rate_term(ed, b, pq)),
+                                     0.0, 1.0)
+    # |u| <= (b q/p) |e_dot|^(1/3) + c1 |s| + c2 at the start, and it converges
+    assert umax <= b / pq * 1.0 + 15.0 / b + 0.5 + 1e-9, umax
+    assert abs(e_end) < 1e-2
+
+
+# ------------------------------------------------------------------ the real cause, 1 axis
+
+@pytest.mark.parametrize("controller", ["mb-tsmc", "ntsm", "linear-smc"])
+def test_chattering_command_becomes_torque_through_the_reference_accel_feedforward(controller):
+    """The attitude law at rest, fed a roll command that flips +-5 mrad every 1 ms step (what
+    a sign()-switching position loop sends): the 200 rad/s command filter's xi_d_ddot, fed
+    forward, turns it into about 1 N m of roll torque (J = 0.004 kg m^2, paper.yaml has no
+    torque limit); without the feed-forward the torque is ~ 20x smaller, as for ann-tsmc.
+    The guard e_min (1e-3 or 1, i.e. the singular growth of the rate term removed for
+    |e| < 1) changes nothing."""
+    cfg = load_config(PAPER)
+
+    def max_torque(ff, e_min, ctrl=controller):
+        law = build_attitude_law(ctrl, dataclasses.replace(cfg.attitude_controller, e_min=e_min), cfg.plant,
+                                 dataclasses.replace(cfg.baselines, attitude_reference_accel_feedforward=ff))
+        st, mx = law.initial_state(), 0.0
+        for k in range(200):
+            cmd = AttitudeThrustCmd(0.005 if k % 2 else -0.005, 0.0, 0.0, 7.26, 0.0)
+            tau, st, _ = law.step(st, ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), cmd, 1e-3)
+            mx = max(mx, abs(tau[0]))
+        return mx
+    with_ff = {em: max_torque(True, em) for em in (1e-3, 1.0)}
+    without = {em: max_torque(False, em) for em in (1e-3, 1.0)}
+    ann = max_torque(True, 1e-3, "ann-tsmc")
+    assert min(with_ff.values()) > 0.8, with_ff
+    assert max(without.values()) < 0.1 * min(with_ff.values()), (with_ff, without)
+    assert ann < 0.1 * min(with_ff.values())
+    assert with_ff[1.0] == pytest.approx(with_ff[1e-3], rel=0.05)
+
+
+# ------------------------------------------------------------------ the paper's scenario
+
+def _fly(controller, overrides=()):
+    return run(load_config(PAPER, list(overrides)), controller).metrics
+
+
+def test_mb_tsmc_diverges_on_paper_yaml_from_the_feedforward_not_the_singular_term():
+    m = _fly("mb-tsmc")
+    assert m["diverged"] and m["sim_s"] < 2.0, m["sim_s"]           # as issue 15 saw: 1.47 s
+    # the rate term's growth removed for |e| < 1 (e_min = 1, its largest value): still diverges
+    g = _fly("mb-tsmc", ["position_controller.e_min=1.0", "attitude_controller.e_min=1.0"])
+    assert g["diverged"] and g["sim_s"] < 2.0, g["sim_s"]
+    # the attitude reference acceleration not fed forward: it tracks the 20 s scenario
+    f = _fly("mb-tsmc", [NO_FF])
+    assert not f["diverged"] and f["pos_rms_3d_m"] < 0.02, f["pos_rms_3d_m"]
+
+
+def test_ntsm_flies_paper_yaml_without_the_feedforward():
+    """The non-singular baseline on the paper's scenario, gains and sign() switching (the
+    surface replaced, beta = 1.7, p/q = 5/3): it tracks when the filtered reference
+    acceleration is not fed forward, and, like mb-tsmc, diverges when it is."""
+    m = _fly("ntsm", [NO_FF])
+    assert not m["diverged"] and m["sim_s"] == pytest.approx(20.0), m["sim_s"]
+    assert m["pos_rms_3d_m"] < 0.02 and m["pos_max_3d_m"] < 0.1, (m["pos_rms_3d_m"], m["pos_max_3d_m"])
+    assert all(math.isfinite(v) for v in m["torque_tv_nm_s"])
+    assert _fly("ntsm")["diverged"]
+
+
+def test_compare_offers_ntsm(capsys):
+    from offboard.cli import main
+    rc = main(["compare", "--config", str(PAPER), "--controllers", "ntsm,mb-tsmc", "--set", NO_FF,
+               "--set", "scenario.duration_s=4"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    rows = {line.split("|")[1].strip(): line for line in out.splitlines() if line.startswith("| ")}
+    assert "ntsm" in rows and "mb-tsmc" in rows
+    assert rows["ntsm"].split("|")[-3].strip() == "no"         # diverged column
