@@ -14,7 +14,8 @@ import math
 import pytest
 
 from offboard.config import default_config_path, load_config
-from offboard.control import AttitudeThrustCmd, build_attitude_law
+from offboard.control import (AttitudeThrustCmd, RefSample, attitude_to_thrust_vector,
+                              build_attitude_law, build_position_law)
 from offboard.control.ntsm import ntsm_rate_term, ntsm_surface, sig_pow
 from offboard.control.tsm import surface, surface_rate_term
 from plant_sitl.sim import run
@@ -34,6 +35,33 @@ def test_ntsm_surface_and_rate_term_are_feng_yu_man():
     for e_dot in (-2.0, -0.1, 0.05, 1.5):
         s_dot = e_dot + pq / b * abs(e_dot) ** (pq - 1.0) * -ntsm_rate_term(e_dot, b, pq)
         assert s_dot == pytest.approx(0.0, abs=1e-12)
+
+
+def test_both_loops_of_ntsm_use_the_non_singular_surface_and_its_rate_term():
+    """The position law's thrust vector and the attitude law's torque are the model-based
+    law with s and the rate term of ntsm.py (paper.yaml: no limits, sign())."""
+    cfg = load_config(PAPER)
+    b, pq = cfg.baselines.ntsm_beta_position, cfg.baselines.ntsm_p_over_q
+    pos = build_position_law("ntsm", cfg.position_controller, cfg.vehicle, cfg.baselines)
+    p, v = (0.3, -0.2, 2.1), (-0.2, 0.4, 0.1)
+    ref = RefSample((0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (0.1, 0.0, 0.0), 0.0, 0.0)
+    cmd, _, diag = pos.step(pos.initial_state(), (p, v, 0.0), ref, 1e-3)
+    m, g, pc = cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2, cfg.position_controller
+    want = []
+    for i in range(3):
+        e, ed = p[i] - ref.pos_enu_m[i], v[i] - ref.vel_enu_m_s[i]
+        s = ntsm_surface(e, ed, b[i], pq)
+        assert diag.s[i] == pytest.approx(s, rel=1e-12)
+        y = -cfg.vehicle.drag_lin_n_s_m[i] / m * v[i] - ref.acc_enu_m_s2[i] + ntsm_rate_term(ed, b[i], pq)
+        want.append(-m * (y + pc.c1[i] * s + pc.c2[i] * math.copysign(1.0, s) - (g if i == 2 else 0.0)))
+    got = attitude_to_thrust_vector(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n)
+    assert got == pytest.approx(tuple(want), rel=1e-9)
+    ba = cfg.baselines.ntsm_beta_attitude
+    att = build_attitude_law("ntsm", cfg.attitude_controller, cfg.plant, cfg.baselines)
+    xi, xid = (0.05, -0.02, 0.01), (0.3, -0.1, 0.0)
+    tau, _, adiag = att.step(att.initial_state(), (xi, xid), AttitudeThrustCmd(0.0, 0.0, 0.0, 7.26, 0.0), 1e-3)
+    for i in range(3):
+        assert adiag.s[i] == pytest.approx(ntsm_surface(xi[i], xid[i], ba[i], pq), rel=1e-12)
 
 
 def _double_integrator(law, e0, ed0, c1=15.0, c2=0.5, dt=1e-3, n=3000):
