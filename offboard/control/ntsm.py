@@ -1,7 +1,7 @@
 """Non-singular terminal sliding mode (NTSM), per axis, on plain floats.
 
 Feng, Yu and Man, "Non-singular terminal sliding mode control of rigid manipulators",
-Automatica 38 (2002) 2159-2167, eqs. (6)-(8), for the error dynamics e_ddot = f + b u:
+Automatica 38 (2002) 2159-2167, for the error dynamics e_ddot = f + b u:
 
     s = e + (1/beta) sig(e_dot)^(p/q),     1 < p/q < 2,  beta > 0
     e_ddot = -(beta q/p) sig(e_dot)^(2 - p/q) - (c1 s + c2 sw(s))
