@@ -93,6 +93,10 @@ attitude_controller:
 baselines:
   linear_smc_lambda_position: [2.0, 2.0, 2.0]
   linear_smc_lambda_attitude: [15.0, 15.0, 15.0]
+  ntsm_beta_position: [1.7, 1.7, 1.7]
+  ntsm_beta_attitude: [1.7, 1.7, 1.7]
+  ntsm_p_over_q: 1.6666666666666667
+  attitude_reference_accel_feedforward: true
   px4_cascade: {MPC_XY_P: 0.95, MPC_Z_P: 1.0, MPC_XY_VEL_P_ACC: 1.8, MPC_XY_VEL_I_ACC: 0.4,
     MPC_XY_VEL_D_ACC: 0.2, MPC_Z_VEL_P_ACC: 4.0, MPC_Z_VEL_I_ACC: 2.0, MPC_Z_VEL_D_ACC: 0.0,
     MPC_XY_VEL_MAX: 12.0, MPC_Z_VEL_MAX_UP: 3.0, MPC_Z_VEL_MAX_DN: 1.5, MPC_TILTMAX_AIR: 45.0,
