@@ -8,6 +8,9 @@
 # changed keys: position_controller.eps=0.0358178; position_controller.rbf.gamma=31.4381; attitude_controller.eps=0.0708232; attitude_controller.rbf.gamma=81.825; position_controller.alpha=[1.85643, 1.85643, 2.63951]; position_controller.beta=[0.773547, 0.773547, 0.669625]; position_controller.c1=[6.49122, 6.49122, 8.58563]; position_controller.c2=[0.220026, 0.220026, 0.733982]; attitude_controller.alpha=[8.58681, 8.58681, 16.1492]; attitude_controller.beta=[0.574028, 0.574028, 0.52676]; attitude_controller.c1=[28.629, 28.629, 60.3029]; attitude_controller.c2=[1.7011, 1.7011, 4.50642]
 # held-out detail: worst pos_rms_3d_m 0.03031 -> 0.00515 m, worst roll/pitch torque_tv_nm_s 11.76 -> 4.88 N m/s, 0 diverged
 # Reproduced bit for bit by the compiled backend (plant_sitl.batch_jit): same search, same values.
+# Searched before issue 15 gave the PSO reflecting walls (it clipped particles onto the unit
+# cube's walls, where the swarm stalled): the same command now searches differently. The
+# held-out figures above are checked by tests/batch/test_tune.py.
 # Every other key is flight.yaml's (see its comments for the departures from the paper); this
 # file is the full effective configuration written by offboard.config.dump_config.
 vehicle:
@@ -90,6 +93,10 @@ attitude_controller:
 baselines:
   linear_smc_lambda_position: [2.0, 2.0, 2.0]
   linear_smc_lambda_attitude: [15.0, 15.0, 15.0]
+  ntsm_beta_position: [1.7, 1.7, 1.7]
+  ntsm_beta_attitude: [1.7, 1.7, 1.7]
+  ntsm_p_over_q: 1.6666666666666667
+  attitude_reference_accel_feedforward: true
   px4_cascade: {MPC_XY_P: 0.95, MPC_Z_P: 1.0, MPC_XY_VEL_P_ACC: 1.8, MPC_XY_VEL_I_ACC: 0.4,
     MPC_XY_VEL_D_ACC: 0.2, MPC_Z_VEL_P_ACC: 4.0, MPC_Z_VEL_I_ACC: 2.0, MPC_Z_VEL_D_ACC: 0.0,
     MPC_XY_VEL_MAX: 12.0, MPC_Z_VEL_MAX_UP: 3.0, MPC_Z_VEL_MAX_DN: 1.5, MPC_TILTMAX_AIR: 45.0,
