@@ -9,8 +9,14 @@ counted, never fatal) and builds the summary that ``offboard inspect`` prints:
 * ``systems``: every (sysid, compid) seen, with its HEARTBEAT type/autopilot and frame count;
 * ``messages``: count and mean rate (count / log duration) by message name, per source too;
   frames of message ids the dialect does not know appear as ``UNKNOWN_<id>``;
-* ``corrupt_frames`` (bad CRC / length / header / signature), ``unknown_frames``,
-  ``noise_bytes``;
+* ``corrupt_frames`` (bad CRC / length / header / signature), ``unknown_frames`` (unknown
+  message id from a system that also sent CRC-checked frames), ``noise_frames`` (unknown-id frames
+  from a system id that never sent a CRC-checked frame in the whole log: radio noise with
+  valid-looking framing; such ids are not listed as systems), ``noise_bytes``;
+* ``link_gaps``: more than :data:`LINK_GAP_S` without an autopilot heartbeat, per autopilot;
+* ``reboots``: an autopilot's ``time_boot_ms`` going back within one message stream;
+* ``estimator_resets`` and ``altitude``: LOCAL_POSITION_NED jumps that its own velocity does not
+  explain, and the height summarised per segment between them and stitched across them;
 * ``timeline``: a list of dicts ``{"t_s", "sysid", "compid", "kind", ...}`` where ``t_s`` is
   seconds from the first record and ``kind`` is one of :data:`TIMELINE_KINDS`.
 
@@ -34,7 +40,16 @@ from . import px4_modes
 from .transport.codec import MavCodec
 
 TIMELINE_KINDS = ("arm", "disarm", "mode", "system_status", "landed_state", "ack", "command",
-                  "statustext", "event", "invalid_setpoint")
+                  "statustext", "event", "invalid_setpoint", "link_gap", "reboot",
+                  "estimator_reset")
+
+LINK_GAP_S = 3.0              # no autopilot heartbeat for longer than this: a link gap
+# A LOCAL_POSITION_NED step is an estimator reset when, on some axis, it differs from what the
+# mean of the two samples' velocities explains over their time_boot_ms interval dt by more than
+# RESET_JUMP_M + RESET_ACCEL_M_S2 * dt**2 (the second term allows for the acceleration changing
+# between samples; real logs: at most 0.07 m at 30 Hz and 0.28 m at 0.36 Hz).
+RESET_JUMP_M = 1.0
+RESET_ACCEL_M_S2 = 1.0
 
 MAV_AUTOPILOT_INVALID = 8
 MSG_ID_EVENT = 410            # PX4's EVENT; pymavlink 2.4.50's common dialect lacks it
@@ -237,6 +252,12 @@ def inspect_tlog(path: str | Path) -> dict:
     hb_state: dict[tuple[int, int], dict] = {}
     landed: dict[tuple[int, int], int] = {}
     alt: dict[tuple[int, int], dict] = {}
+    verified_sysids: set[int] = set()          # sent at least one CRC-checked frame
+    autopilots: set[tuple[int, int]] = set()   # sent an autopilot heartbeat
+    hb_times: dict[tuple[int, int], list] = {}
+    boot: dict[tuple[int, int], dict] = {}     # time_boot_ms streams of each source
+    reboots: list[dict] = []
+    resets: list[dict] = []
 
     def sysentry(key):
         s = systems.get(key)
@@ -282,21 +303,28 @@ def inspect_tlog(path: str | Path) -> dict:
             continue
         for m in msgs:
             key = (m.get_srcSystem(), m.get_srcComponent())
+            verified_sysids.add(key[0])
             name = m.get_type()
             s = sysentry(key)
             s["frames"] += 1
             count(name, key)
             base = {"t_s": t_s, "sysid": key[0], "compid": key[1]}
+            tb = getattr(m, "time_boot_ms", None)
+            if tb is not None:
+                _boot_sample(boot.setdefault(key, {"boot": 0, "streams": {}}), name, int(tb),
+                             base, reboots)
             if name == "HEARTBEAT":
                 s["heartbeats"] += 1
                 s["type"] = _enum_name("MAV_TYPE", m.type)
                 s["autopilot"] = _enum_name("MAV_AUTOPILOT", m.autopilot)
                 if m.autopilot == MAV_AUTOPILOT_INVALID:
                     continue
+                autopilots.add(key)
+                hb_times.setdefault(key, []).append((t_s, s["frames"]))
                 _heartbeat_entries(m, base, hb_state.setdefault(key, {}), timeline)
             elif name == "LOCAL_POSITION_NED":
-                _altitude_sample(alt.setdefault(key, {}), t_s, -float(m.z),
-                                 hb_state.get(key, {}).get("armed"))
+                _position_sample(alt.setdefault(key, {}), m, base,
+                                 hb_state.get(key, {}).get("armed"), resets)
             elif name == "EXTENDED_SYS_STATE":
                 if landed.get(key) != m.landed_state:
                     landed[key] = m.landed_state
@@ -324,6 +352,25 @@ def inspect_tlog(path: str | Path) -> dict:
                                      "problems": problems, "time_boot_ms": int(m.time_boot_ms)})
 
     duration_s = (t_last - t0) / 1e6 if records else 0.0
+    # Only now, with the whole log read, is it known which system ids never sent a frame that
+    # could be verified: their (unknown-id, unchecked) frames are noise, not systems.
+    noise_keys = {k for k in systems if k[0] not in verified_sysids}
+    noise_frames = sum(systems.pop(k)["frames"] for k in noise_keys)
+    unknown -= noise_frames
+    noise_srcs = {f"{k[0]}/{k[1]}" for k in noise_keys}
+    for name in list(messages):
+        m = messages[name]
+        for src in noise_srcs & set(m["by_source"]):
+            m["count"] -= m["by_source"].pop(src)
+        if not m["count"]:
+            del messages[name]
+    timeline = [e for e in timeline if (e["sysid"], e["compid"]) not in noise_keys]
+    t_end = round(duration_s, 6)
+    gaps = [g for k in sorted(hb_times)
+            for g in _link_gaps(k, hb_times[k], t_end, systems[k]["frames"])]
+    reboots = [r for r in reboots if (r["sysid"], r["compid"]) in autopilots]
+    timeline += [dict(e) for e in gaps + reboots + resets]
+    timeline.sort(key=lambda e: e["t_s"])          # stable: same-time entries keep their order
     for m in messages.values():
         m["rate_hz"] = round(m["count"] / duration_s, 4) if duration_s > 0 else None
     return {
@@ -333,33 +380,125 @@ def inspect_tlog(path: str | Path) -> dict:
         "start_us": t0,
         "duration_s": round(duration_s, 6),
         "systems": [systems[k] for k in sorted(systems)],
-        "altitude": [{"sysid": k[0], "compid": k[1], **alt[k]} for k in sorted(alt)],
+        "altitude": [{"sysid": k[0], "compid": k[1], **_altitude_summary(alt[k])}
+                     for k in sorted(alt)],
+        "link_gaps": gaps,
+        "reboots": reboots,
+        "estimator_resets": resets,
         "messages": dict(sorted(messages.items())),
         "corrupt_frames": corrupt,
         "unknown_frames": unknown,
+        "noise_frames": noise_frames,
         "noise_bytes": noise_bytes,
         "noise_segments": noise_segments,
         "timeline": timeline,
     }
 
 
-def _altitude_sample(a: dict, t_s: float, up_m: float, armed: bool | None) -> None:
-    """Height above the local origin (-LOCAL_POSITION_NED.z): first sample, highest sample,
-    and the climb from the height at the first armed sample to the highest one after it."""
-    if not math.isfinite(up_m):
-        return
+def _link_gaps(key, beats: list, t_end: float, frames_end: int) -> list[dict]:
+    """Intervals longer than LINK_GAP_S between one autopilot's heartbeats (and after its last
+    one, to the end of the log: ``end_s`` None). ``beats`` holds (t_s, frames of this source so
+    far) at each heartbeat; ``other_frames`` counts the source's frames inside the gap."""
+    out = []
+    for (a, fa), nxt in zip(beats, beats[1:] + [None]):
+        b, fb = (None, frames_end + 1) if nxt is None else nxt
+        stop = t_end if b is None else b
+        if stop - a > LINK_GAP_S:
+            out.append({"t_s": a, "sysid": key[0], "compid": key[1], "kind": "link_gap",
+                        "end_s": b, "length_s": round(stop - a, 6),
+                        "to_end_of_log": b is None, "other_frames": fb - fa - 1})
+    return out
+
+
+def _boot_sample(st: dict, name: str, tb_ms: int, base: dict, reboots: list) -> None:
+    """One time_boot_ms of one source. Each message stream (source, message name) is monotonic
+    while the system runs (streams are not monotonic against each other: PX4 stamps
+    ATTITUDE_TARGET up to 1.7 s behind ATTITUDE), so a stream going back is a reboot; the other
+    streams that go back after it belong to the same reboot."""
+    streams = st["streams"]
+    prev = streams.get(name)
+    if prev is not None and tb_ms < prev[0]:
+        if prev[1] == st["boot"]:                    # first stream to go back: a new boot
+            st["boot"] += 1
+            before = max(v for v, b in streams.values() if b == prev[1])
+            reboots.append({**base, "kind": "reboot", "message": name, "time_boot_ms_before": before,
+                            "time_boot_ms_after": tb_ms})
+    streams[name] = (tb_ms, st["boot"])
+
+
+def _position_sample(a: dict, m, base: dict, armed: bool | None, resets: list) -> None:
+    """One LOCAL_POSITION_NED: detects estimator resets (see RESET_JUMP_M) and keeps the height
+    (-z) per segment between resets and stitched across them (each reset's unexplained z jump
+    removed, so the stitched height is in the first segment's frame)."""
+    pos = (float(m.x), float(m.y), float(m.z))
+    vel = (float(m.vx), float(m.vy), float(m.vz))
     if not a:
-        a.update(source="LOCAL_POSITION_NED", up_m_first=up_m, up_m_max=up_m, t_max_s=t_s,
-                 up_m_at_first_arm=None, t_first_arm_s=None, climb_after_arm_m=None,
-                 t_climb_max_s=None)
-    if up_m > a["up_m_max"]:
-        a["up_m_max"], a["t_max_s"] = up_m, t_s
-    if armed and a["up_m_at_first_arm"] is None:
-        a["up_m_at_first_arm"], a["t_first_arm_s"] = up_m, t_s
-    if a["up_m_at_first_arm"] is not None:
-        climb = up_m - a["up_m_at_first_arm"]
-        if a["climb_after_arm_m"] is None or climb > a["climb_after_arm_m"]:
-            a["climb_after_arm_m"], a["t_climb_max_s"] = climb, t_s
+        a.update(segments=[], z_offset_m=0.0, samples=[])
+    if not _finite(*pos):
+        return
+    tb = int(m.time_boot_ms)
+    t_s = base["t_s"]
+    prev = a.get("_prev")
+    if prev is None:
+        start = "log start"
+    else:
+        ppos, pvel, ptb = prev
+        dt = (tb - ptb) / 1000.0
+        start = None
+        if dt < 0:
+            start = "reboot"                         # a new estimator: nothing to stitch
+        else:
+            jump = []
+            for p0, p1, v0, v1 in zip(ppos, pos, pvel, vel):
+                pred = (v0 + v1) / 2 * dt if _finite(v0, v1) else 0.0
+                jump.append(p1 - p0 - pred)
+            lim = RESET_JUMP_M + RESET_ACCEL_M_S2 * dt * dt
+            jumped = [abs(j) > lim for j in jump]
+            if any(jumped):
+                start = "estimator reset"
+                if jumped[2]:
+                    a["z_offset_m"] += jump[2]
+                resets.append({**base, "kind": "estimator_reset", "message": "LOCAL_POSITION_NED", "time_boot_ms": tb,
+                               "dt_s": round(dt, 6), "limit_m": round(lim, 6),
+                               "jump_m": [round(j, 4) if k else 0.0
+                                          for j, k in zip(jump, jumped)]})
+    a["_prev"] = (pos, vel, tb)
+    up_m = -pos[2]
+    if start is not None:
+        a["segments"].append({"t_start_s": t_s, "start": start, "samples": 0,
+                              "up_m_first": up_m, "up_m_min": up_m, "up_m_max": up_m,
+                              "t_max_s": t_s})
+    seg = a["segments"][-1]
+    seg["samples"] += 1
+    seg["t_end_s"], seg["up_m_last"] = t_s, up_m
+    if up_m < seg["up_m_min"]:
+        seg["up_m_min"] = up_m
+    if up_m > seg["up_m_max"]:
+        seg["up_m_max"], seg["t_max_s"] = up_m, t_s
+    a["samples"].append((t_s, up_m + a["z_offset_m"], bool(armed)))
+
+
+def _altitude_summary(a: dict) -> dict:
+    """Height above the first segment's origin (stitched across estimator resets): first,
+    highest, and the climb from the height at the first armed sample to the highest after it;
+    then the raw per-segment figures (each in its own estimator frame)."""
+    out = {"source": "LOCAL_POSITION_NED", "up_m_first": None, "up_m_max": None, "t_max_s": None,
+           "up_m_at_first_arm": None, "t_first_arm_s": None, "climb_after_arm_m": None,
+           "t_climb_max_s": None}
+    for t_s, up_m, armed in a["samples"]:
+        if out["up_m_first"] is None:
+            out["up_m_first"] = up_m
+        if out["up_m_max"] is None or up_m > out["up_m_max"]:
+            out["up_m_max"], out["t_max_s"] = up_m, t_s
+        if armed and out["up_m_at_first_arm"] is None:
+            out["up_m_at_first_arm"], out["t_first_arm_s"] = up_m, t_s
+        if out["up_m_at_first_arm"] is not None:
+            climb = up_m - out["up_m_at_first_arm"]
+            if out["climb_after_arm_m"] is None or climb > out["climb_after_arm_m"]:
+                out["climb_after_arm_m"], out["t_climb_max_s"] = climb, t_s
+    out["resets"] = sum(seg["start"] == "estimator reset" for seg in a["segments"])
+    out["segments"] = a["segments"]
+    return out
 
 
 def _heartbeat_entries(m, base: dict, st: dict, timeline: list) -> None:
@@ -424,13 +563,23 @@ def describe(e: dict) -> str:
         return f"EVENT id 0x{e['event_id']:08x} [{e['log_level']}] seq {e['sequence']}"
     if k == "invalid_setpoint":
         return f"INVALID {e['message']}: {'; '.join(e['problems'])}"
+    if k == "link_gap":
+        end = "the end of the log" if e["end_s"] is None else f"{e['end_s']:.3f} s"
+        return (f"LINK GAP: no heartbeat for {e['length_s']:.2f} s (until {end}; "
+                f"{e['other_frames']} other frames from it meanwhile)")
+    if k == "reboot":
+        return (f"REBOOT: {e['message']}.time_boot_ms {e['time_boot_ms_before']} -> "
+                f"{e['time_boot_ms_after']}")
+    if k == "estimator_reset":
+        j = ", ".join(f"{v:+.2f}" for v in e["jump_m"])
+        return f"ESTIMATOR RESET: LOCAL_POSITION_NED jump [{j}] m over {e['dt_s']:.3f} s"
     return k
 
 
 def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
     lines = [f"{s['file']}: {s['records']} records over {s['duration_s']:.1f} s, "
              f"{s['corrupt_frames']} corrupt frames, {s['unknown_frames']} unknown-id frames, "
-             f"{s['noise_bytes']} noise bytes", "", "systems:"]
+             f"{s['noise_frames']} noise frames, {s['noise_bytes']} noise bytes", "", "systems:"]
     lines.append(f"  {'sys/comp':9s} {'frames':>7s} {'hb':>5s}  type / autopilot")
     for sy in s["systems"]:
         lines.append(f"  {sy['sysid']:>3d}/{sy['compid']:<5d} {sy['frames']:>7d} {sy['heartbeats']:>5d}  "
@@ -443,8 +592,24 @@ def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
     for a in s["altitude"]:
         climb = ("-" if a["climb_after_arm_m"] is None else
                  f"{a['climb_after_arm_m']:.2f} m after the first arm (highest at {a['t_climb_max_s']:.2f} s)")
-        lines += ["", f"altitude of {a['sysid']}/{a['compid']} ({a['source']}): first {a['up_m_first']:.2f} m, "
+        if a["up_m_first"] is None:
+            continue
+        lines += ["", f"altitude of {a['sysid']}/{a['compid']} ({a['source']}, stitched across "
+                      f"{a['resets']} estimator resets): first {a['up_m_first']:.2f} m, "
                       f"highest {a['up_m_max']:.2f} m at {a['t_max_s']:.2f} s, climb {climb}"]
+        if len(a["segments"]) > 1:
+            for g in a["segments"]:
+                lines.append(f"  segment from {g['t_start_s']:.2f} s ({g['start']}) to "
+                             f"{g['t_end_s']:.2f} s: {g['samples']} samples, height "
+                             f"{g['up_m_first']:.2f} .. {g['up_m_min']:.2f}-{g['up_m_max']:.2f} m "
+                             f"(own frame)")
+    for title, rows in (("link gaps (no autopilot heartbeat for more than "
+                         f"{LINK_GAP_S:g} s)", s["link_gaps"]),
+                        ("reboots (time_boot_ms going back)", s["reboots"]),
+                        ("estimator resets (LOCAL_POSITION_NED jumps)", s["estimator_resets"])):
+        lines += ["", f"{title}: {len(rows) or 'none'}"]
+        for e in rows:
+            lines.append(f"  {e['t_s']:9.3f}  {e['sysid']:>3d}/{e['compid']:<3d} {describe(e)}")
     tl = s["timeline"]
     lines += ["", f"timeline ({len(tl)} entries):"]
     shown = tl if max_timeline is None else tl[:max_timeline]
