@@ -114,11 +114,12 @@ _MAX_GAP_US = 24 * 3600 * 1_000_000
 
 
 def _crc_ok(mav, frame: bytes) -> bool:
+    """The frame decodes with its CRC checked (a frame of an unknown id cannot be checked)."""
     try:
-        mav.decode(bytearray(frame))
+        m = mav.decode(bytearray(frame))
     except Exception:                 # pymavlink's MAVError: not a frame here
         return False
-    return True
+    return not isinstance(m, mavlink2.MAVLink_unknown)
 
 
 def scan_tlog(data: bytes) -> Iterator[Record | Noise]:
@@ -127,7 +128,10 @@ def scan_tlog(data: bytes) -> Iterator[Record | Noise]:
     A record is 8 timestamp bytes followed by a frame whose length its header gives (the
     framing of ``read_tlog``). Noise can imitate that, so after the first record a candidate
     is taken only if its timestamp is within a day of the previous record's and either the
-    next record (or the end of the file) follows it or its frame decodes (CRC checked)."""
+    next record (a frame start after a timestamp within a day of this one) or the end of the
+    file follows it, or its frame decodes (CRC checked, so not an unknown id). A truncated
+    frame therefore does not swallow the record after it: its bytes are noise and the scan
+    resynchronises."""
     i = 0
     n = len(data)
     noise_start = None
@@ -140,7 +144,8 @@ def scan_tlog(data: bytes) -> Iterator[Record | Noise]:
             t = _TS.unpack_from(data, i)[0]
             j = i + 8 + ln
             ok = abs(t - t_prev) <= _MAX_GAP_US
-            if ok and noise_start is not None and not (j == n or _frame_len(data, j + 8) is not None):
+            if ok and not (j == n or (_frame_len(data, j + 8) is not None
+                                      and abs(_TS.unpack_from(data, j)[0] - t) <= _MAX_GAP_US)):
                 if checker is None:
                     checker = mavlink2.MAVLink(None)
                 ok = _crc_ok(checker, data[i + 8:j])
