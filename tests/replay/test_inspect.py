@@ -1,9 +1,12 @@
-"""offboard inspect on the two real PX4 logs of tests/data, and on a synthetic damaged log.
+"""offboard inspect on the real PX4 logs of tests/data, and on a synthetic damaged log.
 
-The facts asserted here were read off the logs (and agree with tests/data/SOURCES.md)."""
+Message counts are checked against pymavlink's own reading of the same file (the ``oracle``
+fixture: ``mavutil.mavlink_connection`` + ``recv_match``), not against figures read off this
+project's decoder. The flight facts (times, modes, ACKs) agree with tests/data/SOURCES.md."""
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 from pathlib import Path
@@ -18,6 +21,36 @@ from offboard.transport.tlog import TlogWriter
 DATA = Path(__file__).resolve().parents[1] / "data"
 REAL = DATA / "px4_quad_real_manual_offboard-rejected_2020-06-12.tlog"
 SITL = DATA / "px4_sih_sitl_offboard_attitude.tlog"
+MAV1 = DATA / "px4_quad_bench_mavlink1_2014-11-18.tlog"
+
+
+def pymavlink_reading(path: Path) -> dict:
+    """pymavlink's reading of a .tlog (common dialect, the one our codec uses): messages by
+    type and by (type, "sys/comp"), BAD_DATA apart. mavutil keeps its dialect and
+    MAVLINK20 in module and process globals; both are restored afterwards."""
+    from pymavlink import mavutil
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAVLINK20", "1")          # the v2 dialect module reads MAVLink 1 frames too
+        mp.setattr(mavutil, "mavlink", mavutil.mavlink)
+        mp.setattr(mavutil, "current_dialect", mavutil.current_dialect)
+        conn = mavutil.mavlink_connection(str(path), dialect="common")
+        by_type, by_source, bad = collections.Counter(), collections.Counter(), 0
+        try:
+            while (m := conn.recv_match(blocking=False)) is not None:
+                name = m.get_type()
+                if name == "BAD_DATA":
+                    bad += 1
+                    continue
+                by_type[name] += 1
+                by_source[(name, f"{m.get_srcSystem()}/{m.get_srcComponent()}")] += 1
+        finally:
+            conn.close()
+    return {"by_type": by_type, "by_source": by_source, "bad_data": bad}
+
+
+@pytest.fixture(scope="module")
+def oracle():
+    return {p: pymavlink_reading(p) for p in (REAL, SITL, MAV1)}
 
 
 @pytest.fixture(scope="module")
@@ -42,18 +75,46 @@ def first(summary, pred, after=0.0):
     raise AssertionError("no such timeline entry")
 
 
+# --------------------------------------------------------------- against pymavlink
+@pytest.mark.parametrize("path", [REAL, SITL, MAV1], ids=lambda p: p.name[:20])
+def test_counts_agree_with_pymavlink(oracle, path):
+    ours = inspect_tlog(path)
+    theirs = oracle[path]
+    assert sum(theirs["by_type"].values()) > 100
+    # every message type, unknown ids included, the same number of times
+    assert {k: v["count"] for k, v in ours["messages"].items()} == dict(theirs["by_type"])
+    assert ours["records"] == sum(theirs["by_type"].values())
+    for name, m in ours["messages"].items():
+        if name.startswith("UNKNOWN_"):
+            # pymavlink's MAVLink_unknown carries no header: it reports source 0/0, where we read
+            # the source from the frame header. Same total, so only the attribution differs.
+            assert dict(theirs["by_source"]).get((name, "0/0")) == m["count"]
+            assert "0/0" not in m["by_source"]
+        else:
+            assert m["by_source"] == {src: n for (t, src), n in theirs["by_source"].items()
+                                      if t == name}
+    # unknown_frames counts the UNKNOWN_<id> frames pymavlink also reports as unknown
+    assert ours["unknown_frames"] == sum(n for k, n in theirs["by_type"].items()
+                                         if k.startswith("UNKNOWN_"))
+    # pymavlink reports bytes outside any frame as BAD_DATA (one per run of them, its own
+    # granularity); we count the bytes: there are some exactly when it reports some
+    assert (ours["noise_bytes"] > 0) == (theirs["bad_data"] > 0)
+    assert ours["corrupt_frames"] == 0 and ours["noise_frames"] == 0
+
+
 # --------------------------------------------------------------- the real vehicle (2020)
-def test_real_log_systems_and_counts(real):
-    assert real["records"] == 12191
+def test_real_log_systems_and_counts(real, oracle):
+    assert real["records"] == sum(oracle[REAL]["by_type"].values())
     assert real["corrupt_frames"] == 0
     assert real["unknown_frames"] == 0
+    assert oracle[REAL]["bad_data"] == 1
     assert real["noise_bytes"] == 85          # the file ends in 85 zero bytes of padding
     assert real["noise_segments"] == [{"offset": 692139, "length": 85}]
     ids = {(s["sysid"], s["compid"]): s for s in real["systems"]}
     assert set(ids) == {(1, 1), (255, 0)}
     assert (ids[(1, 1)]["type"], ids[(1, 1)]["autopilot"]) == ("QUADROTOR", "PX4")
     assert ids[(255, 0)]["type"] == "GCS"
-    assert real["messages"]["ATTITUDE"]["count"] == 4178
+    assert real["messages"]["ATTITUDE"]["count"] == oracle[REAL]["by_type"]["ATTITUDE"]
     assert real["messages"]["ATTITUDE"]["rate_hz"] == pytest.approx(7.0, abs=0.1)
     assert real["messages"]["RC_CHANNELS"]["rate_hz"] == pytest.approx(1.75, abs=0.05)
     assert real["duration_s"] == pytest.approx(597.6, abs=0.1)
@@ -88,19 +149,28 @@ def test_real_log_offboard_rejections_and_battery(real):
 
 
 # --------------------------------------------------------------- the genuine PX4 SITL session
-def test_sitl_log_both_directions(sitl):
-    assert sitl["records"] == 14110
-    assert sitl["corrupt_frames"] == 0 and sitl["noise_bytes"] == 0
-    assert sitl["unknown_frames"] == 114      # ids 8, 380, 410, 411, 436: not in pymavlink's common
+def test_sitl_log_both_directions(sitl, oracle):
+    theirs = oracle[SITL]
+    assert sitl["records"] == sum(theirs["by_type"].values())
+    assert sitl["corrupt_frames"] == 0 and sitl["noise_bytes"] == 0 and theirs["bad_data"] == 0
+    # ids 8, 380, 410, 411, 436: not in pymavlink's common, all from the vehicle
+    unknown = {k: n for k, n in theirs["by_type"].items() if k.startswith("UNKNOWN_")}
+    assert set(unknown) == {"UNKNOWN_8", "UNKNOWN_380", "UNKNOWN_410", "UNKNOWN_411",
+                            "UNKNOWN_436"}
+    assert sitl["unknown_frames"] == sum(unknown.values())
     ids = {(s["sysid"], s["compid"]): s for s in sitl["systems"]}
     assert set(ids) == {(4, 1), (245, 191)}
-    assert ids[(4, 1)]["frames"] == 13496 and ids[(245, 191)]["frames"] == 614
+    # pymavlink gives unknown-id frames no source (0/0): they are the vehicle's (4/1)
+    assert ids[(4, 1)]["frames"] == sum(n for (_, src), n in theirs["by_source"].items()
+                                        if src in ("4/1", "0/0"))
+    assert ids[(245, 191)]["frames"] == sum(n for (_, src), n in theirs["by_source"].items()
+                                            if src == "245/191")
     assert ids[(245, 191)]["type"] == "ONBOARD_CONTROLLER"
     msgs = sitl["messages"]
-    assert msgs["SET_ATTITUDE_TARGET"]["by_source"] == {"245/191": 562}
-    assert msgs["LOCAL_POSITION_NED"]["count"] == 1158
-    assert msgs["UNKNOWN_410"]["count"] == 37
-    assert len(kinds(sitl, "event")) == 37
+    assert msgs["SET_ATTITUDE_TARGET"]["by_source"] == {
+        "245/191": theirs["by_source"][("SET_ATTITUDE_TARGET", "245/191")]}
+    assert msgs["LOCAL_POSITION_NED"]["count"] == theirs["by_type"]["LOCAL_POSITION_NED"]
+    assert len(kinds(sitl, "event")) == msgs["UNKNOWN_410"]["count"] == unknown["UNKNOWN_410"]
 
 
 def test_sitl_log_offboard_accepted_while_disarmed(sitl):
