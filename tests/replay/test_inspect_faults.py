@@ -136,6 +136,14 @@ def write(tmp_path: Path, name: str, data: bytes) -> Path:
     return path
 
 
+def tlog_bytes(records) -> bytes:
+    return b"".join(t.to_bytes(8, "big") + p for t, p in records)
+
+
+def inspect_records(tmp_path: Path, name: str, records) -> dict:
+    return inspect_tlog(write(tmp_path, name, tlog_bytes(records)))
+
+
 def systems(summary) -> set:
     return {(s["sysid"], s["compid"]) for s in summary["systems"]}
 
@@ -200,8 +208,7 @@ def test_noise_system_later_verified_is_a_system(tmp_path):
     hb = bytes(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(late))
     recs = (recs[:10] + [(recs[10][0], noise_frame(rng, 77))] + recs[10:]
             + [(recs[-1][0] + 1000, hb)])
-    s = inspect_tlog(write(tmp_path, "late.tlog", b"".join(t.to_bytes(8, "big") + p
-                                                           for t, p in recs)))
+    s = inspect_records(tmp_path, "late.tlog", recs)
     assert (77, 1) in systems(s)
     assert s["noise_frames"] == 0
     assert s["unknown_frames"] == inspect_tlog(SITL)["unknown_frames"] + 1
@@ -209,8 +216,7 @@ def test_noise_system_later_verified_is_a_system(tmp_path):
 
 def test_heartbeat_gap_reported(tmp_path):
     recs = drop_window(read_records(SITL), 15.0, 20.0)
-    s = inspect_tlog(write(tmp_path, "gap.tlog", b"".join(t.to_bytes(8, "big") + p
-                                                          for t, p in recs)))
+    s = inspect_records(tmp_path, "gap.tlog", recs)
     (gap,) = s["link_gaps"]
     assert (gap["sysid"], gap["compid"]) == (4, 1)
     assert 14.0 <= gap["t_s"] < 15.0 and 20.0 < gap["end_s"] <= 21.0
@@ -227,8 +233,7 @@ def test_heartbeat_gap_reported(tmp_path):
 
 def test_reboot_reported(tmp_path):
     recs = reboot_after(read_records(SITL), 4, 16.0)
-    s = inspect_tlog(write(tmp_path, "reboot.tlog", b"".join(t.to_bytes(8, "big") + p
-                                                             for t, p in recs)))
+    s = inspect_records(tmp_path, "reboot.tlog", recs)
     (rb,) = s["reboots"]
     assert (rb["sysid"], rb["compid"]) == (4, 1)
     assert rb["t_s"] == pytest.approx(16.0, abs=0.05)
@@ -243,8 +248,7 @@ def test_estimator_reset_does_not_make_a_climb(tmp_path):
     """A 20 m z reset (and 3 m / -2 m in x / y) while hovering at 1.4 m: no 20 m climb."""
     clean = inspect_tlog(SITL)["altitude"][0]
     recs = reset_after(read_records(SITL), 4, 16.0, (3.0, -2.0, -20.0))
-    s = inspect_tlog(write(tmp_path, "reset.tlog", b"".join(t.to_bytes(8, "big") + p
-                                                            for t, p in recs)))
+    s = inspect_records(tmp_path, "reset.tlog", recs)
     (rs,) = s["estimator_resets"]
     assert rs["t_s"] == pytest.approx(16.0, abs=0.05) and (rs["sysid"], rs["compid"]) == (4, 1)
     assert rs["jump_m"] == pytest.approx([3.0, -2.0, -20.0], abs=0.05)
