@@ -605,9 +605,9 @@ def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
         if len(a["segments"]) > 1:
             for g in a["segments"]:
                 lines.append(f"  segment from {g['t_start_s']:.2f} s ({g['start']}) to "
-                             f"{g['t_end_s']:.2f} s: {g['samples']} samples, height "
-                             f"{g['up_m_first']:.2f} .. {g['up_m_min']:.2f}-{g['up_m_max']:.2f} m "
-                             f"(own frame)")
+                             f"{g['t_end_s']:.2f} s: {g['samples']} samples, height (own frame) "
+                             f"first {g['up_m_first']:.2f}, min {g['up_m_min']:.2f}, "
+                             f"max {g['up_m_max']:.2f}, last {g['up_m_last']:.2f} m")
     for title, rows in (("link gaps (no autopilot heartbeat for more than "
                          f"{LINK_GAP_S:g} s)", s["link_gaps"]),
                         ("reboots (time_boot_ms going back)", s["reboots"]),
