@@ -193,9 +193,10 @@ class MavCodec:
                 c.bytes_ok += ln
                 if m is SKIPPED:                # valid, but not built (not in decode_ids)
                     mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-                else:
+                else:                           # (MAVLink 1 frames are built by pymavlink)
                     mid = m.get_msgId()
-                    out.append(m)
+                    if self._fast.decode_ids is None or mid in self._fast.decode_ids:
+                        out.append(m)
                 by_id[mid] = by_id.get(mid, 0) + 1
             i += ln
         if c.frames_ok != ok0:
