@@ -16,7 +16,8 @@ counted, never fatal) and builds the summary that ``offboard inspect`` prints:
 * ``link_gaps``: more than :data:`LINK_GAP_S` without an autopilot heartbeat, per autopilot;
 * ``reboots``: an autopilot's ``time_boot_ms`` going back within one message stream;
 * ``estimator_resets`` and ``altitude``: LOCAL_POSITION_NED jumps that its own velocity does not
-  explain, and the height summarised per segment between them and stitched across them;
+  explain (the height is summarised per segment between them and stitched across them), and
+  steps of ODOMETRY.reset_counter (the estimator's own count; any reset, attitude included);
 * ``timeline``: a list of dicts ``{"t_s", "sysid", "compid", "kind", ...}`` where ``t_s`` is
   seconds from the first record and ``kind`` is one of :data:`TIMELINE_KINDS`.
 
@@ -263,6 +264,7 @@ def inspect_tlog(path: str | Path) -> dict:
     boot: dict[tuple[int, int], dict] = {}     # time_boot_ms streams of each source
     reboots: list[dict] = []
     resets: list[dict] = []
+    odo_resets: dict[tuple[int, int], int] = {}
 
     def sysentry(key):
         s = systems.get(key)
@@ -330,6 +332,14 @@ def inspect_tlog(path: str | Path) -> dict:
             elif name == "LOCAL_POSITION_NED":
                 _position_sample(alt.setdefault(key, {}), m, base,
                                  hb_state.get(key, {}).get("armed"), resets)
+            elif name == "ODOMETRY":
+                rc = getattr(m, "reset_counter", None)       # a MAVLink 2 extension field
+                prev_rc = odo_resets.get(key)
+                odo_resets[key] = rc
+                if rc is not None and prev_rc is not None and rc != prev_rc:
+                    resets.append({**base, "kind": "estimator_reset", "message": "ODOMETRY",
+                                   "reset_counter_before": int(prev_rc),
+                                   "reset_counter_after": int(rc)})
             elif name == "EXTENDED_SYS_STATE":
                 if landed.get(key) != m.landed_state:
                     landed[key] = m.landed_state
@@ -575,6 +585,9 @@ def describe(e: dict) -> str:
     if k == "reboot":
         return (f"REBOOT: {e['message']}.time_boot_ms {e['time_boot_ms_before']} -> "
                 f"{e['time_boot_ms_after']}")
+    if k == "estimator_reset" and e["message"] == "ODOMETRY":
+        return (f"ESTIMATOR RESET: ODOMETRY.reset_counter {e['reset_counter_before']} -> "
+                f"{e['reset_counter_after']}")
     if k == "estimator_reset":
         j = ", ".join(f"{v:+.2f}" for v in e["jump_m"])
         return f"ESTIMATOR RESET: LOCAL_POSITION_NED jump [{j}] m over {e['dt_s']:.3f} s"
@@ -611,7 +624,8 @@ def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
     for title, rows in (("link gaps (no autopilot heartbeat for more than "
                          f"{LINK_GAP_S:g} s)", s["link_gaps"]),
                         ("reboots (time_boot_ms going back)", s["reboots"]),
-                        ("estimator resets (LOCAL_POSITION_NED jumps)", s["estimator_resets"])):
+                        ("estimator resets (LOCAL_POSITION_NED jumps, ODOMETRY.reset_counter steps)",
+                         s["estimator_resets"])):
         lines += ["", f"{title}: {len(rows) or 'none'}"]
         for e in rows:
             lines.append(f"  {e['t_s']:9.3f}  {e['sysid']:>3d}/{e['compid']:<3d} {describe(e)}")

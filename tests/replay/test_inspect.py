@@ -6,7 +6,6 @@ project's decoder. The flight facts (times, modes, ACKs) agree with tests/data/S
 
 from __future__ import annotations
 
-import collections
 import json
 import math
 from pathlib import Path
@@ -17,35 +16,12 @@ from offboard import cli
 from offboard.logtools import armed_spells, inspect_tlog, setpoint_problems
 from offboard.transport.codec import MavCodec
 from offboard.transport.tlog import TlogWriter
+from tests.pymavlink_oracle import pymavlink_reading
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 REAL = DATA / "px4_quad_real_manual_offboard-rejected_2020-06-12.tlog"
 SITL = DATA / "px4_sih_sitl_offboard_attitude.tlog"
 MAV1 = DATA / "px4_quad_bench_mavlink1_2014-11-18.tlog"
-
-
-def pymavlink_reading(path: Path) -> dict:
-    """pymavlink's reading of a .tlog (common dialect, the one our codec uses): messages by
-    type and by (type, "sys/comp"), BAD_DATA apart. mavutil keeps its dialect and
-    MAVLINK20 in module and process globals; both are restored afterwards."""
-    from pymavlink import mavutil
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("MAVLINK20", "1")          # the v2 dialect module reads MAVLink 1 frames too
-        mp.setattr(mavutil, "mavlink", mavutil.mavlink)
-        mp.setattr(mavutil, "current_dialect", mavutil.current_dialect)
-        conn = mavutil.mavlink_connection(str(path), dialect="common")
-        by_type, by_source, bad = collections.Counter(), collections.Counter(), 0
-        try:
-            while (m := conn.recv_match(blocking=False)) is not None:
-                name = m.get_type()
-                if name == "BAD_DATA":
-                    bad += 1
-                    continue
-                by_type[name] += 1
-                by_source[(name, f"{m.get_srcSystem()}/{m.get_srcComponent()}")] += 1
-        finally:
-            conn.close()
-    return {"by_type": by_type, "by_source": by_source, "bad_data": bad}
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +76,33 @@ def test_counts_agree_with_pymavlink(oracle, path):
     # granularity); we count the bytes: there are some exactly when it reports some
     assert (ours["noise_bytes"] > 0) == (theirs["bad_data"] > 0)
     assert ours["corrupt_frames"] == 0 and ours["noise_frames"] == 0
+
+
+@pytest.mark.parametrize("path", [REAL, SITL, MAV1], ids=lambda p: p.name[:20])
+def test_link_gaps_and_odometry_resets_agree_with_pymavlink(oracle, path):
+    """The gaps between autopilot heartbeats (more than 3 s, or from the last one to the end of
+    the log) and the ODOMETRY.reset_counter steps, as pymavlink's reading gives them."""
+    ours = inspect_tlog(path)
+    theirs = oracle[path]
+    t0, end_s = theirs["first_us"], (theirs["last_us"] - theirs["first_us"]) / 1e6
+    want = []
+    for src, beats in sorted(theirs["autopilot_heartbeats"].items()):
+        ts = [(t - t0) / 1e6 for t in beats]
+        for a, b in zip(ts, ts[1:] + [None]):
+            if (end_s if b is None else b) - a > 3.0:
+                want.append((src, a, (end_s if b is None else b) - a, b is None))
+    got = [((g["sysid"], g["compid"]), g["t_s"], g["length_s"], g["to_end_of_log"])
+           for g in ours["link_gaps"]]
+    assert [(w[0], w[3]) for w in want] == [(g[0], g[3]) for g in got]
+    assert [w[1:3] for w in want] == [pytest.approx(g[1:3], abs=1e-5) for g in got]
+    steps = [(src, (t - t0) / 1e6, a, b) for src, rows in sorted(theirs["odometry_reset_counter"].items())
+             for (_, a), (t, b) in zip(rows, rows[1:]) if a != b]
+    odo = [e for e in ours["estimator_resets"] if e["message"] == "ODOMETRY"]
+    assert [((e["sysid"], e["compid"]), e["reset_counter_before"], e["reset_counter_after"])
+            for e in odo] == [(s, a, b) for s, _, a, b in steps]
+    assert [e["t_s"] for e in odo] == pytest.approx([t for _, t, _, _ in steps], abs=1e-5)
+    assert len(want) == {REAL: 3, SITL: 0, MAV1: 1}[path]
+    assert len(steps) == {REAL: 0, SITL: 4, MAV1: 0}[path]      # PX4's resets while booting
 
 
 # --------------------------------------------------------------- the real vehicle (2020)

@@ -148,6 +148,10 @@ def systems(summary) -> set:
     return {(s["sysid"], s["compid"]) for s in summary["systems"]}
 
 
+def lpn_resets(summary) -> list:
+    return [e for e in summary["estimator_resets"] if e["message"] == "LOCAL_POSITION_NED"]
+
+
 def counts(summary) -> dict:
     return {k: v["by_source"] for k, v in summary["messages"].items()}
 
@@ -157,7 +161,7 @@ def counts(summary) -> dict:
 def test_clean_logs_have_no_noise_reboot_or_reset(path):
     s = inspect_tlog(path)
     assert s["noise_frames"] == 0 and s["corrupt_frames"] == 0
-    assert s["reboots"] == [] and s["estimator_resets"] == []
+    assert s["reboots"] == [] and lpn_resets(s) == []
 
 
 def test_clean_real_log_link_gaps():
@@ -228,7 +232,7 @@ def test_heartbeat_gap_reported(tmp_path):
         and gap["t_s"] < (t - t0) / 1e6 < gap["end_s"])
     (entry,) = [e for e in s["timeline"] if e["kind"] == "link_gap"]
     assert entry["t_s"] == gap["t_s"]
-    assert s["estimator_resets"] == [] and s["reboots"] == []     # 5 s without samples is no reset
+    assert lpn_resets(s) == [] and s["reboots"] == []     # 5 s without samples is no reset
 
 
 def test_reboot_reported(tmp_path):
@@ -241,7 +245,7 @@ def test_reboot_reported(tmp_path):
     assert [e["t_s"] for e in s["timeline"] if e["kind"] == "reboot"] == [rb["t_s"]]
     (alt,) = s["altitude"]
     assert [g["start"] for g in alt["segments"]] == ["log start", "reboot"]
-    assert s["estimator_resets"] == []
+    assert lpn_resets(s) == []
 
 
 def test_estimator_reset_does_not_make_a_climb(tmp_path):
@@ -249,7 +253,7 @@ def test_estimator_reset_does_not_make_a_climb(tmp_path):
     clean = inspect_tlog(SITL)["altitude"][0]
     recs = reset_after(read_records(SITL), 4, 16.0, (3.0, -2.0, -20.0))
     s = inspect_records(tmp_path, "reset.tlog", recs)
-    (rs,) = s["estimator_resets"]
+    (rs,) = lpn_resets(s)
     assert rs["t_s"] == pytest.approx(16.0, abs=0.05) and (rs["sysid"], rs["compid"]) == (4, 1)
     assert rs["jump_m"] == pytest.approx([3.0, -2.0, -20.0], abs=0.05)
     (alt,) = s["altitude"]
@@ -259,7 +263,8 @@ def test_estimator_reset_does_not_make_a_climb(tmp_path):
     first, second = alt["segments"]
     assert (first["start"], second["start"]) == ("log start", "estimator reset")
     assert first["up_m_max"] < 2.5 and second["up_m_min"] > 19.0       # raw, each its own frame
-    assert [e["kind"] for e in s["timeline"]].count("estimator_reset") == 1
+    assert [e["message"] for e in s["timeline"] if e["kind"] == "estimator_reset"].count(
+        "LOCAL_POSITION_NED") == 1
     assert s["reboots"] == [] and s["link_gaps"] == []
 
 
@@ -278,7 +283,7 @@ def test_cli_json_on_noisy_damaged_log(tmp_path, capsys):
     (gap,) = s["link_gaps"]
     assert 14.0 <= gap["t_s"] < 15.0 and gap["end_s"] > 20.0
     assert [round(r["t_s"]) for r in s["reboots"]] == [30]
-    assert [round(r["t_s"]) for r in s["estimator_resets"]] == [26]
+    assert [round(r["t_s"]) for r in lpn_resets(s)] == [26]
     assert s["altitude"][0]["up_m_max"] < 2.5
     kinds = {e["kind"] for e in s["timeline"]}
     assert {"link_gap", "reboot", "estimator_reset"} <= kinds
