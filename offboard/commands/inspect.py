@@ -1,8 +1,10 @@
-"""offboard inspect: what a .tlog holds (systems, message rates, corrupt frames, timeline)."""
+"""offboard inspect: what a .tlog holds (systems, message rates, corrupt frames and radio noise,
+link gaps, reboots, estimator resets, altitude, timeline)."""
 
 from __future__ import annotations
 
-HELP = "summarise a .tlog: systems, message counts and rates, corrupt frames, timeline"
+HELP = ("summarise a .tlog: systems, message counts and rates, corrupt frames and radio noise, "
+        "link gaps, reboots, estimator resets, altitude, timeline")
 
 import json
 import sys
