@@ -517,7 +517,11 @@ def daemon_report(folder: Path) -> None:
         print(f"  {name:5s} error spectrum: peak above 0.5 Hz at {f:.2f} Hz, {100 * frac:.0f} % of the "
               f"power above 0.5 Hz (overall peak {f_all:.2f} Hz)")
     # attitude against the daemon's attitude target over the same window
-    _, at_t, atq = series(recs, "ATTITUDE", sys_id, ["roll", "pitch", "yaw"])
+    if sum(src == sys_id for _, src, _ in recs["ATTITUDE"]) > 0.5 * len(recs["ATTITUDE_QUATERNION"]):
+        _, at_t, atq = series(recs, "ATTITUDE", sys_id, ["roll", "pitch", "yaw"])
+    else:   # the daemon asks PX4 for ATTITUDE_QUATERNION
+        _, at_t, aq = series(recs, "ATTITUDE_QUATERNION", sys_id, ["q1", "q2", "q3", "q4"])
+        atq = euler_from_q(aq)
     sp_rows = [(a, m) for a, s, m in recs["SET_ATTITUDE_TARGET"] if m.target_system == sys_id]
     sp_t = np.array([m.time_boot_ms for _, m in sp_rows], dtype=float) / 1000.0
     sp = euler_from_q([m.q for _, m in sp_rows])
