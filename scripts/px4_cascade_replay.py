@@ -125,7 +125,7 @@ def simulate(variant_set: set[str], cfg, params, sp_t, sp_q, sp_thr, t0, t1, x0_
     P = plant_params(cfg.plant)
     rate_hz = 250.0 if "+250hz" in variant_set else float(cfg.attitude_controller.rate_hz)
     dt = 1.0 / rate_hz
-    sub = max(1, int(round(dt / 0.001)))           # plant steps of <= 1 ms
+    sub = max(1, int(round(dt / 0.002)))           # plant RK4 steps of <= 2 ms
     plant = Rk4Plant(P, dt / sub)
     tau_m = params["SIH_T_TAU"] if "+motor" in variant_set else 0.0
     gyro = "+gyro" in variant_set
