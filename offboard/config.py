@@ -557,6 +557,10 @@ class DaemonConfig:
                                    doc="how long the trajectory is tracked")
     metrics_start_s: float = param(2.0, unit="s", ge=0.0, doc="metrics window starts this long "
                                                               "into the tracking phase")
+    tracking_bound_m: float = param(0.10, unit="m", gt=0.0, le=100.0,
+                                    doc="a flight whose pos_rms_3d_m over the metrics window is "
+                                        "above this missed its bound (verdict missed_bound; "
+                                        "the exit code stays about safety)")
     descend_height_m: float | None = param(
         1.0, unit="m", ge=0.0, le=100.0,
         doc="after the trajectory, descend in OFFBOARD (quintic, peak descend_speed_m_s) to "

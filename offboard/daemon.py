@@ -88,6 +88,7 @@ class Phase(enum.Enum):
 
 
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
+_TRACK_CODE = PHASE_CODES[Phase.TRACK]
 _TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
 
 
@@ -159,6 +160,7 @@ class DaemonCore:
         self.takeoff_ref = None
         self.track_t0_tb: Optional[int] = None
         self.track_ref = None
+        self.track_last_tb: Optional[int] = None   # the last sample stepped on in TRACK
         self._hold_sampler = None       # where LAND holds the stream: the same sample at any time
         self.descent_ref = None
         self.descent_t0_tb: Optional[int] = None
@@ -173,6 +175,7 @@ class DaemonCore:
         self.failsafe_action: Optional[str] = None
         self.intervals_pending: list[int] = []
         self.reason_pending = ""
+        self.stop_requests: list[tuple[float, str]] = []   # (now, why) of request_stop (replay)
         # the loop delay (TIMESYNC) and the commands in flight, for the predictor
         self._k_over_m = tuple(k / cfg.vehicle.mass_kg for k in cfg.vehicle.drag_lin_n_s_m)
         self._mass_g = (cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2)
@@ -249,6 +252,7 @@ class DaemonCore:
         wait for the disarm; otherwise stop at once. A second request stops at once."""
         if self.done:
             return []
+        self.stop_requests.append((now, why))
         in_flight = self.session.armed and self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND, Phase.LAND)
         if self.phase is Phase.FAILSAFE or not in_flight:
             self._finish(now, ExitCode.SIGNAL, f"{why}: stopped in phase {self.phase.value}"
@@ -809,6 +813,8 @@ class DaemonCore:
         # the raw (immutable) pieces; trace_row() flattens them (after the flight, or in the
         # trace writer's chunks)
         ph = PHASE_CODES[self.phase]
+        if ph == _TRACK_CODE:
+            self.track_last_tb = tb
         entry = (now, tb, ph, dt, pos, vel, self.att_euler, ref, cmd, sp, diag, self._w_norm, adapt)
         self.trace_phase = ph
         self.trace_len += 1

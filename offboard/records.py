@@ -23,6 +23,7 @@ import csv
 import json
 import math
 import struct
+from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
 from typing import Iterator, Optional
@@ -174,17 +175,126 @@ def read_trace_csv(path: Path) -> np.ndarray:
     return np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
 
 
-def telemetry_metrics(core, tr: np.ndarray, wall_s: Optional[float] = None) -> dict:
-    """Tracking metrics of the tracking phase, from the telemetry the daemon saw."""
+VERDICTS = ("ok", "missed_bound", "cut_short", "diverged")
+
+
+@dataclass(frozen=True)
+class TrackingWindow:
+    """The samples both metric sets (telemetry and ground truth) are computed over: vehicle
+    time (time_boot_ms) from the start of the tracking phase to the last sample the daemon
+    stepped on in it. ``completed``: the tracking phase ran its ``planned_s`` to the end
+    (the flight went on to DESCEND or LAND); otherwise it was cut short (a signal, a breach,
+    a lost link, the mode taken) and ``ended_by`` says how."""
+    t0_tb: Optional[int]
+    last_tb: Optional[int]
+    planned_s: float
+    completed: bool
+    ended_by: str
+
+    @property
+    def tracked_s(self) -> float:
+        if self.t0_tb is None or self.last_tb is None:
+            return 0.0
+        return (self.last_tb - self.t0_tb) / 1000.0
+
+    def select(self, time_boot_ms: np.ndarray) -> np.ndarray:
+        """The samples inside the window (a boolean mask)."""
+        tb = np.asarray(time_boot_ms)
+        if self.t0_tb is None or self.last_tb is None:
+            return np.zeros(tb.shape, bool)
+        return (tb >= self.t0_tb) & (tb <= self.last_tb)
+
+    def as_dict(self) -> dict:
+        return {"t0_time_boot_ms": self.t0_tb, "last_time_boot_ms": self.last_tb,
+                "tracked_s": self.tracked_s, "planned_s": self.planned_s,
+                "cut_short": not self.completed, "ended_by": self.ended_by}
+
+
+def tracking_window(core) -> TrackingWindow:
+    """The tracking window of a flight (see :class:`TrackingWindow`); one definition for
+    metrics.json and truth_metrics.json."""
+    completed = "descend" in core.phase_times or "land" in core.phase_times
+    if completed:
+        ended_by = "the trajectory's end"
+    elif core.track_t0_tb is None:
+        ended_by = (f"no tracking phase (exit {core.exit_code}: {core.reason})" if core.done
+                    else "no tracking phase")
+    else:
+        ended_by = f"exit {core.exit_code}: {core.reason}" if core.done else "the flight did not end"
+    return TrackingWindow(core.track_t0_tb, getattr(core, "track_last_tb", None),
+                          float(core.cfg.daemon.track_vehicle_s), completed, ended_by)
+
+
+def tracking_verdict(m: dict, window: TrackingWindow, bound_m: float) -> str:
+    """One word for a metrics dict, by the first rule that holds:
+
+    ``diverged``     the error left 10 m, went non-finite, or the tilt passed 90 deg
+                     (inside the window);
+    ``cut_short``    the tracking phase did not run to its end (or never began);
+    ``missed_bound`` pos_rms_3d_m over the metrics window is above ``bound_m``
+                     (``daemon.tracking_bound_m``), or could not be measured;
+    ``ok``           otherwise."""
+    if m.get("diverged"):
+        return "diverged"
+    if not window.completed:
+        return "cut_short"
+    rms = m.get("pos_rms_3d_m")
+    if rms is None or not rms <= bound_m:
+        return "missed_bound"
+    return "ok"
+
+
+def judge(m: dict, window: TrackingWindow, bound_m: float) -> dict:
+    """``m`` with its ``tracking_window``, ``tracking_bound_m`` and ``verdict``."""
+    m["tracking_window"] = window.as_dict()
+    m["tracking_bound_m"] = bound_m
+    m["verdict"] = tracking_verdict(m, window, bound_m)
+    return m
+
+
+class ClockSpan:
+    """Both clocks over the tracking window's trace rows: the daemon's (``recv_s``: wall
+    time live, simulation time in a replay) and the vehicle's (``time_boot_ms``). The loop
+    rate in vehicle time is what the controller ran at; their ratio is the speed-up over
+    real time (1 live against a real vehicle, many times more in lockstep)."""
+
+    def __init__(self):
+        self.n = 0
+        self.first: Optional[tuple] = None      # (recv_s, time_boot_ms)
+        self.last: Optional[tuple] = None
+
+    def add(self, rows: np.ndarray) -> None:
+        if len(rows):
+            if self.first is None:
+                self.first = (float(rows[0, 0]), float(rows[0, 1]))
+            self.last = (float(rows[-1, 0]), float(rows[-1, 1]))
+            self.n += len(rows)
+
+    def summary(self) -> dict:
+        if self.n < 2:
+            return {"rate_vehicle_hz": None, "speedup_over_real_time": None}
+        vehicle_s = (self.last[1] - self.first[1]) / 1000.0
+        daemon_s = self.last[0] - self.first[0]
+        return {"rate_vehicle_hz": (self.n - 1) / vehicle_s if vehicle_s > 0 else None,
+                "speedup_over_real_time": vehicle_s / daemon_s if daemon_s > 0 else None}
+
+
+def telemetry_metrics(core, tr: np.ndarray, wall_s: Optional[float] = None,
+                      clocks: Optional[ClockSpan] = None) -> dict:
+    """Tracking metrics of the tracking phase, from the telemetry the daemon saw
+    (``clocks``, if given, is fed the window's rows)."""
     d = core.cfg.daemon
-    sel = col(tr, "phase") == TRACK_CODE if len(tr) else np.zeros(0, bool)
+    win = tracking_window(core)
+    sel = win.select(col(tr, "time_boot_ms")) if len(tr) else np.zeros(0, bool)
     trk = tr[sel]
+    if clocks is not None:
+        clocks.add(trk)
     if len(trk) < 2 or core.track_t0_tb is None:
         m = tracking_metrics(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),
                              window_start_s=d.metrics_start_s)
         m["diverged"] = None
         m["unavailable"] = sorted(set(m["unavailable"]) | {"diverged"})
-        return m
+        return judge(m, win, d.tracking_bound_m)
     t = (col(trk, "time_boot_ms") - core.track_t0_tb) / 1000.0
     att = col(trk, "roll_rad", "pitch_rad", "yaw_rad")
     att_ref = col(trk, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad")
@@ -196,19 +306,23 @@ def telemetry_metrics(core, tr: np.ndarray, wall_s: Optional[float] = None) -> d
                          tilt=tilt, ctrl_t=t, torque=None, thrust=col(trk, "cmd_thrust_n"),
                          rotor_sat=None, nn_pos=nn, nn_att=None, sim_s=float(t[-1] - t[0]),
                          wall_s=wall_s)
-    return m
+    return judge(m, win, d.tracking_bound_m)
 
 
-def telemetry_metrics_streamed(core, path: Path, wall_s: Optional[float] = None) -> dict:
+def telemetry_metrics_streamed(core, path: Path, wall_s: Optional[float] = None,
+                               clocks: Optional[ClockSpan] = None) -> dict:
     """As :func:`telemetry_metrics`, from a streamed trace.csv read chunk by chunk."""
     d = core.cfg.daemon
+    win = tracking_window(core)
     acc = TrackingAccumulator(d.metrics_start_s, att=True, ctrl=True, tilt=True, nn=True)
     n = 0
     for tr in iter_trace_chunks(path):
-        trk = tr[col(tr, "phase") == TRACK_CODE]
+        trk = tr[win.select(col(tr, "time_boot_ms"))]
         if not len(trk):
             continue
         n += len(trk)
+        if clocks is not None:
+            clocks.add(trk)
         if core.track_t0_tb is None:
             continue
         t = (col(trk, "time_boot_ms") - core.track_t0_tb) / 1000.0
@@ -220,24 +334,26 @@ def telemetry_metrics_streamed(core, path: Path, wall_s: Optional[float] = None)
                 nn_pos=np.linalg.norm(col(trk, "nn_x", "nn_y", "nn_z"), axis=1))
     if n < 2 or core.track_t0_tb is None:
         return telemetry_metrics(core, np.zeros((0, len(TRACE_FIELDS))), wall_s)
-    return acc.result(sim_s=acc.t_last - acc.t_first, wall_s=wall_s)
+    return judge(acc.result(sim_s=acc.t_last - acc.t_first, wall_s=wall_s), win, d.tracking_bound_m)
 
 
 def ground_truth_metrics(core, truth: dict) -> dict:
     """Tracking metrics of the SITL's ground truth (truth.npz) against the daemon's reference,
     aligned by the vehicle clock (time_boot_ms) over the same tracking window."""
     d = core.cfg.daemon
+    win = tracking_window(core)
     if core.track_t0_tb is None or core.track_ref is None:
-        return {"pos_rms_3d_m": None, "note": "no tracking phase"}
+        return judge({"pos_rms_3d_m": None, "diverged": None, "note": "no tracking phase"},
+                     win, d.tracking_bound_m)
     tb = np.asarray(truth["time_boot_ms"], dtype=float)
-    t = (tb - core.track_t0_tb) / 1000.0
-    sel = (t >= 0.0) & (t < d.track_vehicle_s)
-    t = t[sel]
+    sel = win.select(tb)
+    t = (tb[sel] - core.track_t0_tb) / 1000.0
     pos_ned = np.asarray(truth["pos_ned_m"], dtype=float)[sel]
     pos_enu = np.stack([pos_ned[:, 1], pos_ned[:, 0], -pos_ned[:, 2]], axis=1)
     ref = np.array([core.track_ref(float(x)).pos_enu_m for x in t]).reshape(-1, 3)
-    return tracking_metrics(t, pos_enu, ref, window_start_s=d.metrics_start_s,
-                            sim_s=float(t[-1] - t[0]) if len(t) else None)
+    return judge(tracking_metrics(t, pos_enu, ref, window_start_s=d.metrics_start_s,
+                                  sim_s=float(t[-1] - t[0]) if len(t) else None),
+                 win, d.tracking_bound_m)
 
 
 def iter_npz_chunks(path: Path, names, chunk_rows: int = READ_CHUNK_ROWS) -> Iterator[dict]:
@@ -275,20 +391,23 @@ def iter_npz_chunks(path: Path, names, chunk_rows: int = READ_CHUNK_ROWS) -> Ite
 def ground_truth_metrics_npz(core, path: Path) -> dict:
     """As :func:`ground_truth_metrics`, reading truth.npz a chunk at a time."""
     d = core.cfg.daemon
+    win = tracking_window(core)
     if core.track_t0_tb is None or core.track_ref is None:
-        return {"pos_rms_3d_m": None, "note": "no tracking phase"}
+        return judge({"pos_rms_3d_m": None, "diverged": None, "note": "no tracking phase"},
+                     win, d.tracking_bound_m)
     acc = TrackingAccumulator(d.metrics_start_s)
     for ch in iter_npz_chunks(path, ("time_boot_ms", "pos_ned_m")):
-        t = (np.asarray(ch["time_boot_ms"], dtype=float) - core.track_t0_tb) / 1000.0
-        sel = (t >= 0.0) & (t < d.track_vehicle_s)
-        t = t[sel]
+        tb = np.asarray(ch["time_boot_ms"], dtype=float)
+        sel = win.select(tb)
+        t = (tb[sel] - core.track_t0_tb) / 1000.0
         if not len(t):
             continue
         pos_ned = np.asarray(ch["pos_ned_m"], dtype=float)[sel]
         pos_enu = np.stack([pos_ned[:, 1], pos_ned[:, 0], -pos_ned[:, 2]], axis=1)
         ref = np.array([core.track_ref(float(x)).pos_enu_m for x in t]).reshape(-1, 3)
         acc.add(t, pos_enu, ref)
-    return acc.result(sim_s=(acc.t_last - acc.t_first) if acc.n else None)
+    return judge(acc.result(sim_s=(acc.t_last - acc.t_first) if acc.n else None),
+                 win, d.tracking_bound_m)
 
 
 def _clean(o):
@@ -316,17 +435,20 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
         if writer.path != out / "trace.csv":
             raise ValueError(f"the trace was streamed to {writer.path}, not into {out}")
         tr = None
-        m = telemetry_metrics_streamed(core, writer.bin_path, wall_s)   # the same rows, faster
+        clocks = ClockSpan()
+        m = telemetry_metrics_streamed(core, writer.bin_path, wall_s, clocks)   # the same rows, faster
     else:
         tr = trace_array(core)
         write_trace_csv(out / "trace.csv", tr)
-        m = telemetry_metrics(core, tr, wall_s)
+        clocks = ClockSpan()
+        m = telemetry_metrics(core, tr, wall_s, clocks)
     m["source"] = "telemetry (LOCAL_POSITION_NED, ATTITUDE_QUATERNION) of the tracking phase"
-    m["loop"] = {"tracking": loop_stats.summary({TRACK_CODE}), "all": loop_stats.summary(None),
-                 "endpoint": loop_stats.endpoint}
+    m["loop"] = {"tracking": {**loop_stats.summary({TRACK_CODE}), **clocks.summary()},
+                 "all": loop_stats.summary(None), "endpoint": loop_stats.endpoint}
     m["daemon"] = {"exit_code": core.exit_code, "reason": core.reason, "connect": url,
                    "phases": core.phase_times, "track_t0_time_boot_ms": core.track_t0_tb,
                    "takeoff_point_enu_m": core.origin_enu,
+                   "stop_requests": [list(r) for r in getattr(core, "stop_requests", ())],
                    "time_base_us": getattr(loop_stats, "time_base_us", None), **core.stats()}
     if extra:
         m.update(extra)

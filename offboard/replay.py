@@ -82,16 +82,35 @@ def fire_due(core: ReplayCore, now: float, emit: Callable[[float, list[bytes]], 
 
 
 def drive(core: ReplayCore, incoming: Iterable[tuple[float, bytes]],
-          until: Optional[float] = None) -> list[tuple[float, bytes]]:
-    """Feed (now, datagram) pairs in order, firing timers in between; returns (now, sent)."""
+          until: Optional[float] = None,
+          calls: Iterable[tuple[float, Callable[[float], list[bytes]]]] = ()
+          ) -> list[tuple[float, bytes]]:
+    """Feed (now, datagram) pairs in order, firing timers in between; returns (now, sent).
+
+    ``calls``: (t, fn) of what the live adapter did besides datagrams and timers, e.g. a
+    signal's ``core.request_stop``: ``fn(t)`` runs at ``t``, after the timers due by then
+    (as the adapter's signal handler) and after the datagrams stamped up to ``t``."""
     out: list[tuple[float, bytes]] = []
 
     def emit(t: float, datagrams: list[bytes]) -> None:
         out.extend((t, b) for b in datagrams)
 
+    pending = sorted(calls, key=lambda c: c[0])
+    j = 0
+
+    def call_up_to(t: float, inclusive: bool) -> None:
+        nonlocal j
+        while j < len(pending) and (pending[j][0] < t or (inclusive and pending[j][0] <= t)):
+            tc, fn = pending[j]
+            j += 1
+            fire_due(core, tc, emit)
+            emit(tc, fn(tc))
+
     for now, data in incoming:
+        call_up_to(now, inclusive=False)
         fire_due(core, now, emit)
         emit(now, core.on_datagram(data, now))
+    call_up_to(math.inf if until is None else until, inclusive=True)
     if until is not None:
         fire_due(core, until, emit, max_calls=10_000_000)
     return out
@@ -180,9 +199,22 @@ class Comparison:
         return max((f.max_abs for f in self.fields.values()), default=0.0)
 
     def within(self, tolerance: float) -> bool:
-        if self.only_recorded or self.only_replayed or self.matched == 0:
+        if self.only_recorded or self.only_replayed:
             return False
+        if self.matched == 0:          # nothing to compare: equal only if neither sent any
+            return self.setpoints_recorded == 0 and self.setpoints_replayed == 0
         return self.max_abs_diff <= tolerance
+
+    def verdict(self, tolerance: float) -> str:
+        if self.bit_identical:
+            return "bit-identical"
+        if self.only_recorded or self.only_replayed:
+            return (f"{self.only_recorded} setpoints only in the recording, "
+                    f"{self.only_replayed} only in the replay")
+        if self.matched == 0:
+            return "no setpoints, recorded or replayed"
+        return (f"max |difference| {self.max_abs_diff:.6g} "
+                + ("within" if self.within(tolerance) else "beyond") + f" tolerance {tolerance:g}")
 
     def report(self) -> str:
         lines = [f"setpoints: recorded {self.setpoints_recorded}, replayed {self.setpoints_replayed}, "
@@ -315,24 +347,56 @@ def daemon_time_base(rec: Recording, time_base_us: Optional[int] = None) -> int:
     return t0
 
 
-def read_time_base(tlog_path) -> Optional[int]:
-    """``daemon.time_base_us`` from the metrics.json beside a run directory's tlog."""
+def _recorded_daemon(tlog_path) -> Optional[dict]:
+    """The ``daemon`` section of the metrics.json beside a run directory's tlog."""
     import json
     from pathlib import Path
     p = Path(tlog_path).with_name("metrics.json")
     if not p.is_file():
         return None
     try:
-        v = json.loads(p.read_text()).get("daemon", {}).get("time_base_us")
+        d = json.loads(p.read_text()).get("daemon", {})
     except (ValueError, AttributeError):
         return None
+    return d if isinstance(d, dict) else None
+
+
+def read_time_base(tlog_path) -> Optional[int]:
+    """``daemon.time_base_us`` from the metrics.json beside a run directory's tlog."""
+    v = (_recorded_daemon(tlog_path) or {}).get("time_base_us")
     return int(v) if isinstance(v, (int, float)) else None
 
 
+@dataclass
+class RecordedEnding:
+    """How the recorded flight ended, from its metrics.json: exit code and reason, when the
+    core was done (core time), and the stop requests (signals) it got, which the tlog does
+    not hold."""
+    exit_code: Optional[int]
+    reason: str
+    done_s: Optional[float]
+    stop_requests: list[tuple[float, str]]
+
+
+def read_recorded_ending(tlog_path) -> Optional[RecordedEnding]:
+    d = _recorded_daemon(tlog_path)
+    if d is None or "exit_code" not in d:
+        return None
+    done = (d.get("phases") or {}).get("done")
+    stops = [(float(t), str(why)) for t, why in d.get("stop_requests") or []]
+    return RecordedEnding(d.get("exit_code"), d.get("reason") or "",
+                          float(done) if isinstance(done, (int, float)) else None, stops)
+
+
 def replay_daemon_flight(cfg, data: bytes, signing_key: Optional[bytes] = None,
-                         time_base_us: Optional[int] = None) -> DaemonReplay:
+                         time_base_us: Optional[int] = None,
+                         ending: Optional[RecordedEnding] = None) -> DaemonReplay:
     """Feed a daemon flight.tlog's received packets through a fresh ``DaemonCore(cfg)`` with
-    the adapter's rules (time 0 = start; timers at their deadlines, before later datagrams)."""
+    the adapter's rules (time 0 = start; timers at their deadlines, before later datagrams).
+
+    ``ending`` (:func:`read_recorded_ending`): the recorded stop requests are made again at
+    their times, and the timers run at least to the time the recorded core was done (a lost
+    link is declared by a timer after the last record)."""
     from .daemon import DaemonCore
     from .transport.codec import MavCodec
     own = (cfg.daemon.source_system, cfg.daemon.source_component)
@@ -345,7 +409,14 @@ def replay_daemon_flight(cfg, data: bytes, signing_key: Optional[bytes] = None,
     incoming = [((t - t0) / 1e6, d) for t, d in rec.incoming]
     last = max([t for t, _ in rec.incoming] + [t for t, _ in rec.outgoing])
     sent = [(0.0, b) for b in core.start(0.0)]
-    sent += drive(core, incoming, until=(last - t0) / 1e6)
+    until = (last - t0) / 1e6
+    calls = []
+    if ending is not None:
+        if ending.done_s is not None:
+            until = max(until, ending.done_s)
+        calls = [(t, (lambda why: lambda now: core.request_stop(now, why))(why))
+                 for t, why in ending.stop_requests]
+    sent += drive(core, incoming, until=until, calls=calls)
     if incoming and rec.outgoing[0][0] > rec.incoming[0][0]:
         # listening (udpin): nothing could be sent before the peer was heard
         sent = [(t, b) for t, b in sent if t >= incoming[0][0]]

@@ -27,7 +27,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..config import load_config
-    from ..replay import ReplayError, read_time_base, replay_daemon_flight
+    from ..replay import ReplayError, read_recorded_ending, read_time_base, replay_daemon_flight
     tlog = Path(args.tlog)
     cfg_path = Path(args.config) if args.config else tlog.with_name("config.yaml")
     if not tlog.is_file():
@@ -41,27 +41,43 @@ def run(args) -> int:
     if args.signing_key:
         from ..transport.codec import read_signing_key_file
         key = read_signing_key_file(args.signing_key)
+    ending = read_recorded_ending(tlog)
     try:
         result = replay_daemon_flight(cfg, tlog.read_bytes(), signing_key=key,
-                                      time_base_us=read_time_base(tlog))
+                                      time_base_us=read_time_base(tlog), ending=ending)
     except ReplayError as exc:
         print(f"offboard replay: {exc}", file=sys.stderr)
         return 2
     c = result.comparison
-    ok = c.within(args.tolerance)
+    within = c.within(args.tolerance)
+    # the ending must be the recorded one too (exit code and reason), when it is known
+    same_end = ending is None or (result.exit_code == ending.exit_code
+                                  and result.reason == ending.reason)
+    ok = within and same_end
     if args.json:
-        json.dump({**c.as_dict(), "tolerance": args.tolerance, "within_tolerance": ok,
+        json.dump({**c.as_dict(), "tolerance": args.tolerance, "within_tolerance": within,
                    "config": str(cfg_path), "overrides": list(args.overrides),
-                   "replayed_exit_code": result.exit_code, "replayed_reason": result.reason},
+                   "replayed_exit_code": result.exit_code, "replayed_reason": result.reason,
+                   "recorded_exit_code": ending.exit_code if ending else None,
+                   "recorded_reason": ending.reason if ending else None,
+                   "stop_requests_replayed": [list(r) for r in ending.stop_requests] if ending else [],
+                   "ending_matches": same_end if ending else None, "ok": ok},
                   sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         print(f"offboard replay: {tlog} with {cfg_path}"
               + (f" + {' '.join(args.overrides)}" if args.overrides else "")
-              + f": {len(result.incoming)} received packets fed over {result.span_s:.2f} s")
+              + f": {len(result.incoming)} received packets fed over {result.span_s:.2f} s"
+              + (f", {len(ending.stop_requests)} stop request(s) made again at their recorded "
+                 f"times ({', '.join(f'{w} at {t:.3f} s' for t, w in ending.stop_requests)})"
+                 if ending and ending.stop_requests else ""))
         print(c.report())
-        verdict = ("bit-identical" if c.bit_identical else
-                   f"max |difference| {c.max_abs_diff:.6g} "
-                   + ("within" if ok else "beyond") + f" tolerance {args.tolerance:g}")
-        print(f"replayed core: exit {result.exit_code} ({result.reason}); {verdict}")
+        if ending is None:
+            end = "recorded ending unknown (no metrics.json beside the tlog)"
+        elif same_end:
+            end = "as recorded"
+        else:
+            end = f"but the recording ended exit {ending.exit_code} ({ending.reason})"
+        print(f"replayed core: exit {result.exit_code} ({result.reason}), {end}; "
+              f"{c.verdict(args.tolerance)}")
     return 0 if ok else 1

@@ -52,14 +52,6 @@ def default_out(prefix: str) -> Path:
     return Path("runs") / f"{prefix}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}"
 
 
-def printer(t0: list, file=sys.stdout):
-    def log(now, level, text):
-        if not t0:
-            t0.append(now)
-        print(f"[{now - t0[0]:8.3f}] {level:10s} {text}", file=file, flush=True)
-    return log
-
-
 def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = True,
         quiet: bool = False, ready=None, extra_after=None, stats=None, after_flight=None,
         log_hook=None, drain=None):
@@ -71,15 +63,15 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     from ..transport.codec import read_signing_key_file
     from ..transport.tlog import TlogWriter
     url = parse_url(url_text)
+    from ..console import LogPrinter
     clock = MonotonicClock()
-    t0: list = []
-    show = None if quiet else printer(t0)
+    show = None if quiet else LogPrinter()
     plots = plots and _have_matplotlib()
     fig_child: dict = {}
 
     def log(now, level, text):
         if show is not None:
-            show(now, level, text)
+            show(now, level, text, core.last_pos_tb)
         if log_hook is not None:
             log_hook(now, level, text, core)
         # the figures show take-off and tracking: draw them in a forked child while the
@@ -110,6 +102,8 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
         gc.unfreeze()
         if gc_was_enabled:
             gc.enable()
+        if show is not None:
+            show.flush()
     wall = time.monotonic() - w0
     if after_flight is not None:
         after_flight(core)
@@ -178,6 +172,24 @@ def run(args) -> int:
     return int(core.exit_code)
 
 
+def describe_verdict(m: dict) -> str:
+    """One line for a metrics dict's verdict (offboard.records.tracking_verdict)."""
+    v = m.get("verdict")
+    rms, bound = m.get("pos_rms_3d_m"), m.get("tracking_bound_m")
+    w = m.get("tracking_window") or {}
+    if v == "ok":
+        return f"ok (pos_rms_3d_m {rms:.4g} m <= daemon.tracking_bound_m {bound:g} m)"
+    if v == "missed_bound":
+        got = f"{rms:.4g} m" if rms is not None else "not measured"
+        return f"missed_bound: pos_rms_3d_m {got} > daemon.tracking_bound_m {bound:g} m"
+    if v == "cut_short":
+        return (f"cut_short: tracked {w.get('tracked_s', 0.0):.2f} s of {w.get('planned_s', 0.0):g} s "
+                f"({w.get('ended_by', '')})")
+    if v == "diverged":
+        return "diverged: the error left 10 m, went non-finite, or the tilt passed 90 deg"
+    return "n/a"
+
+
 def print_summary(m: dict, out: Path, truth: dict | None = None, file=None) -> None:
     file = file if file is not None else sys.stdout
     def f(v, unit="", digits=4):
@@ -190,13 +202,18 @@ def print_summary(m: dict, out: Path, truth: dict | None = None, file=None) -> N
     d = m.get("daemon", {})
     rows = [("exit", f"{d.get('exit_code')} ({d.get('reason')})")]
     if truth is not None:
+        rows.append(("tracking (ground truth)", describe_verdict(truth)))
+    rows.append(("tracking (telemetry)", describe_verdict(m)))
+    if truth is not None:
         rows.append(("pos_rms_3d_m (ground truth)", f(truth.get("pos_rms_3d_m"))))
         rows.append(("pos_max_3d_m (ground truth)", f(truth.get("pos_max_3d_m"))))
+    speedup = lp.get("speedup_over_real_time")
     rows += [("pos_rms_3d_m (telemetry)", f(m.get("pos_rms_3d_m"))),
              ("pos_max_3d_m (telemetry)", f(m.get("pos_max_3d_m"))),
              ("tilt_max_rad", f(m.get("tilt_max_rad"))),
-             ("loop rate (tracking)", f(lp.get("achieved_rate_hz"), " Hz")),
-             ("latency p50 / p99", f"{f(lp.get('latency_p50_ms'), ' ms')} / {f(lp.get('latency_p99_ms'), ' ms')}"),
+             ("loop rate (tracking, vehicle time)", f(lp.get("rate_vehicle_hz"), " Hz")),
+             ("speed-up over real time", f"{speedup:.3g}x" if speedup is not None else "n/a"),
+             ("latency p50 / p99 (wall)", f"{f(lp.get('latency_p50_ms'), ' ms')} / {f(lp.get('latency_p99_ms'), ' ms')}"),
              ("setpoints sent", f(d.get("setpoints_sent"))),
              ("run directory", f"{out} ({', '.join(m.get('_files', []))})")]
     w = max(len(r[0]) for r in rows)
