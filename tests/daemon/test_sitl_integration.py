@@ -143,6 +143,30 @@ def when_tracked(core, vehicle_s, fn, poll_s=0.002):
     check()
 
 
+def assert_replays_as_recorded(run_dir, exit_code):
+    """`offboard replay` of the flight just flown: every setpoint bit for bit, the same
+    ending (exit code and reason) as recorded, exit 0."""
+    from offboard import cli
+    import contextlib
+    import io
+    rec = json.loads((run_dir / "metrics.json").read_text())["daemon"]
+    assert rec["exit_code"] == exit_code, rec["reason"]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(["replay", str(run_dir / "flight.tlog"), "--json"])
+    j = json.loads(buf.getvalue())
+    assert (j["replayed_exit_code"], j["replayed_reason"]) == (rec["exit_code"], rec["reason"])
+    assert j["bit_identical"] and j["only_recorded"] == j["only_replayed"] == 0, j
+    assert rc == 0
+    assert j["ending_matches"] and j["recorded_exit_code"] == exit_code
+    # the text verdict says the same
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert cli.main(["replay", str(run_dir / "flight.tlog")]) == 0
+    assert f"replayed core: exit {exit_code} (" in buf.getvalue()
+    assert "as recorded; bit-identical" in buf.getvalue()
+
+
 # ------------------------------------------------------------------------------------------
 
 def test_demo_full_flight_lands_disarms_and_tracks(tmp_path, capsys):
@@ -191,6 +215,34 @@ def test_signal_during_tracking_lands_stops_streaming_exits_nonzero(tmp_path):
     assert not [t for t, msg in msgs if msg.get_type() == "SET_ATTITUDE_TARGET" and t > t_land]
     tr = truth(tmp_path)
     assert not tr["armed"][-1] and tr["pos_ned_m"][-1][2] > -0.1       # on the ground
+    assert_replays_as_recorded(tmp_path, ExitCode.SIGNAL)
+
+
+def test_truth_metrics_after_sigint_use_the_tracking_window_and_say_cut_short(tmp_path):
+    """SIGINT 1.5 s into tracking: the ground-truth metrics cover the same tracked samples as
+    the telemetry metrics (not the failsafe landing against the reference that went on), and
+    both say the flight was cut short."""
+    from offboard.records import ground_truth_metrics_npz
+
+    def on_phase(phase, core, sitl, st):
+        if phase == "track":
+            when_tracked(core, 1.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    core, m, rc, _ = flight(tmp_path, SHORT, on_phase, sitl_overrides=["sitl.px4.COM_OF_LOSS_T=0.1"])
+    assert core.exit_code == ExitCode.SIGNAL, core.reason
+    g = ground_truth_metrics_npz(core, tmp_path / "truth.npz")
+    assert g["diverged"] is False and g["pos_rms_3d_m"] < 0.01 and g["pos_max_3d_m"] < 0.02, g
+    for mm in (m, g):
+        w = mm["tracking_window"]
+        assert mm["verdict"] == "cut_short" and w["cut_short"], mm
+        assert 1.5 <= w["tracked_s"] < 2.5 and w["planned_s"] == 6.0
+        assert "SIGINT" in w["ended_by"]
+        assert mm["diverged"] is False
+        assert mm["pos_rms_3d_m"] < 0.01 and mm["pos_max_3d_m"] < 0.02, mm
+    assert g["tracking_window"] == m["tracking_window"]
+    # the same samples: truth is published with every LOCAL_POSITION_NED the daemon steps on
+    assert g["pos_rms_3d_m"] == pytest.approx(m["pos_rms_3d_m"], rel=0.05)
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["verdict"] == "cut_short"
 
 
 def test_heartbeat_loss_stops_streaming_and_exits_nonzero(tmp_path):
@@ -211,6 +263,7 @@ def test_heartbeat_loss_stops_streaming_and_exits_nonzero(tmp_path):
     last_sp = max(t for t, msg in msgs if msg.get_type() == "SET_ATTITUDE_TARGET")
     # nothing was sent after the loss was declared (the tlog is wall microseconds)
     assert not [t for t, msg in msgs if t > last_sp and msg.get_type() == "SET_ATTITUDE_TARGET"]
+    assert_replays_as_recorded(tmp_path, ExitCode.LINK_LOST)
 
 
 def test_mode_taken_away_stops_commanding_and_reports(tmp_path):
@@ -228,6 +281,17 @@ def test_mode_taken_away_stops_commanding_and_reports(tmp_path):
     msgs = tlog_messages(tmp_path / "flight.tlog", 191)
     cmds = [msg.command for t, msg in msgs if msg.get_type() == "COMMAND_LONG"]
     assert 21 not in cmds and cmds.count(176) == 1          # no fight: no landing, no re-request
+    assert_replays_as_recorded(tmp_path, ExitCode.MODE_TAKEN)
+
+
+def test_breach_fails_safe_lands_and_replays(tmp_path):
+    # the hover point is 2 m above take-off: a 1.2 m ceiling is breached during the climb
+    core, m, rc, _ = flight(tmp_path, SHORT + ["safety.max_altitude_m=1.2"],
+                            sitl_overrides=["sitl.px4.COM_OF_LOSS_T=0.1"])
+    assert core.exit_code == ExitCode.BREACH, core.reason
+    assert "max_altitude_m" in core.reason and "landed and disarmed" in core.reason
+    assert_replays_as_recorded(tmp_path, ExitCode.BREACH)
+    assert m["verdict"] == "cut_short"
 
 
 class DroppingProxy:
