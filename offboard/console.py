@@ -9,7 +9,7 @@ Repeated identical lines (same level and text, one after the other) are printed 
 their count and the stamp of the last: ``ack SET_MESSAGE_INTERVAL: ACCEPTED (x16, last at
 0.038 s wall)``. To know a line is not repeated the printer holds it until a different line
 comes, the flight ends (:meth:`LogPrinter.flush`), or ``hold_s`` of wall time pass (a timer
-on the running event loop, if there is one), so nothing is held for long.
+on the running event loop, if there is one: live, nothing is held for long).
 """
 
 from __future__ import annotations
@@ -58,8 +58,7 @@ class LogPrinter:
         try:
             loop = asyncio.get_running_loop()
         except RuntimeError:
-            self.flush()                # no event loop to wake us: print at once
-            return
+            return                      # no event loop: held until the next line or flush()
         if self._timer is not None:
             self._timer.cancel()
         self._timer = loop.call_later(self.hold_s, self.flush)
