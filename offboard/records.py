@@ -468,12 +468,13 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
     return m
 
 
-def flight_rows_for_figures(path: Path, max_rows: Optional[int] = None) -> np.ndarray:
-    """The take-off and tracking rows of a streamed trace.csv, thinned as write_figures
-    thins them (every k-th, at most MAX_PLOT_POINTS), in two passes over the file."""
-    codes = list(FLIGHT_CODES)
+def flight_rows_for_figures(path: Path, max_rows: Optional[int] = None, codes=FLIGHT_CODES,
+                            max_points: int = MAX_PLOT_POINTS) -> np.ndarray:
+    """The take-off and tracking rows (phases ``codes``) of a streamed trace.csv, thinned as
+    write_figures thins them (every k-th, at most ``max_points``), in two passes over the file."""
+    codes = list(codes)
     n = sum(int(np.isin(col(tr, "phase"), codes).sum()) for tr in iter_trace_chunks(path, max_rows))
-    step = int(np.ceil(n / MAX_PLOT_POINTS)) if n > MAX_PLOT_POINTS else 1
+    step = int(np.ceil(n / max_points)) if n > max_points else 1
     keep = []
     i0 = 0
     for tr in iter_trace_chunks(path, max_rows):
@@ -508,3 +509,69 @@ def _figures(out: Path, core, fl: np.ndarray) -> list[str]:
             "att_ref": col(fl, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad"),
             "w_t": t, "pos_w_norm": col(fl, "w_norm"), "att_w_norm": None}
     return plotmod.figures(data, out, title="(offboard run, telemetry)")
+
+
+# the phases in which the daemon flies against its own reference (the error figure's rows)
+REFERENCE_CODES = {PHASE_CODES[Phase.TAKEOFF], PHASE_CODES[Phase.TRACK], PHASE_CODES[Phase.DESCEND]}
+MAX_ERROR_POINTS = 4000
+
+
+def write_error_figure(out: Path, core, trace=None, truth_path: Optional[Path] = None) -> list[str]:
+    """Fig. 7 (:func:`offboard.plots.error_figure`) of a daemon flight: position and attitude
+    tracking errors from take-off to landing, from telemetry (the trace: ``trace`` is an
+    array, a trace file, or None for the core's own trace) and, with ``truth_path``, from the
+    SITL's ground truth at the same samples (time_boot_ms) against the same reference. The
+    errors exist where the daemon flew against its reference (take-off, tracking, descent);
+    the landing after it (NAV_LAND or a failsafe's action) is shaded to the disarm."""
+    from . import frames
+    from . import plots as plotmod
+    if trace is None:
+        w = getattr(core, "trace_writer", None)
+        trace = w.read_path if w is not None else trace_array(core)
+    if isinstance(trace, np.ndarray):
+        fl = trace[np.isin(col(trace, "phase"), list(REFERENCE_CODES))] if len(trace) else trace
+        if len(fl) > MAX_ERROR_POINTS:
+            fl = fl[::int(np.ceil(len(fl) / MAX_ERROR_POINTS))]
+    else:
+        fl = flight_rows_for_figures(Path(trace), codes=REFERENCE_CODES, max_points=MAX_ERROR_POINTS)
+    if len(fl) < 2:
+        return []
+    tb = col(fl, "time_boot_ms")
+    t0 = core.track_t0_tb if core.track_t0_tb is not None else tb[0]
+    t = (tb - t0) / 1000.0
+    pos_ref = col(fl, "ref_e_m", "ref_n_m", "ref_u_m")
+    att_ref = col(fl, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad")
+    series = [plotmod.ErrorSeries("telemetry", t, col(fl, "pos_e_m", "pos_n_m", "pos_u_m") - pos_ref,
+                                  t, plotmod.wrap_angle(col(fl, "roll_rad", "pitch_rad", "yaw_rad")
+                                                        - att_ref))]
+    if truth_path is not None and Path(truth_path).is_file():
+        ttb, tpos, tq = [], [], []
+        for ch in iter_npz_chunks(truth_path, ("time_boot_ms", "pos_ned_m", "q_ned_frd")):
+            keep = np.isin(ch["time_boot_ms"], tb)
+            ttb.append(ch["time_boot_ms"][keep])
+            tpos.append(ch["pos_ned_m"][keep])
+            tq.append(ch["q_ned_frd"][keep])
+        if ttb and sum(len(a) for a in ttb):
+            ttb_a, ned = np.concatenate(ttb), np.concatenate(tpos)
+            q = np.concatenate(tq)
+            idx = np.searchsorted(tb, ttb_a)           # the trace row of each truth sample
+            enu = np.stack([ned[:, 1], ned[:, 0], -ned[:, 2]], axis=1)
+            att = np.array([frames.paper_euler_from_q_ned_frd(tuple(r)) for r in q]).reshape(-1, 3)
+            tt = (ttb_a - t0) / 1000.0
+            series.append(plotmod.ErrorSeries("ground truth", tt, enu - pos_ref[idx], tt,
+                                              plotmod.wrap_angle(att - att_ref[idx])))
+    names = {PHASE_CODES[p]: p.value for p in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)}
+    ph = col(fl, "phase")
+    spans = []
+    for code in sorted(set(ph.tolist()), key=lambda c: t[ph == c][0]):
+        sel = ph == code
+        spans.append((names[int(code)], float(t[sel][0]), float(t[sel][-1])))
+    t_end = float(t[-1])
+    if core.last_pos_tb is not None and (core.last_pos_tb - t0) / 1000.0 > t_end:
+        end = (core.last_pos_tb - t0) / 1000.0
+        spans.append(("failsafe" if "failsafe" in core.phase_times else "land", t_end, end))
+        t_end = end
+    title = "(offboard run" + (", telemetry and ground truth)" if len(series) > 1 else ", telemetry)")
+    return plotmod.error_figure(series, out, title=title, spans=spans,
+                                bound_m=core.cfg.daemon.tracking_bound_m,
+                                t_range=(float(t[0]), t_end))

@@ -82,7 +82,8 @@ def run(args) -> int:
     from ..config import default_config_path, load_config
     from ..records import ground_truth_metrics_npz
     from ..transport.endpoint import free_udp_port
-    from .run import default_out, fly, overrides_of, print_summary, signing_key_path
+    from .run import (_have_matplotlib, default_out, draw_error_figure, fly, overrides_of,
+                      print_summary, signing_key_path)
 
     w0 = time.monotonic()
     config_path = Path(args.config) if args.config else default_config_path("flight.yaml")
@@ -169,7 +170,8 @@ def run(args) -> int:
     try:
         core, m = fly(cfg, cfg.daemon.connect, out, signing_key_file=key,
                       plots=not args.no_plots, quiet=args.quiet, ready=ready,
-                      after_flight=after_flight, drain=drain if proxy is None else None)
+                      after_flight=after_flight, drain=drain if proxy is None else None,
+                      error_figure=False)
         times["records_done"] = time.monotonic()
     except RuntimeError as exc:
         print(f"offboard demo: {exc}", file=sys.stderr)
@@ -189,8 +191,11 @@ def run(args) -> int:
         saved = json.loads(mfile.read_text())
         saved["ground_truth"] = truth
         mfile.write_text(json.dumps(saved, indent=2) + "\n")
-    wall = time.monotonic() - w0
     m.setdefault("_files", [])
+    if not args.no_plots and _have_matplotlib():      # Fig. 7, ground truth beside telemetry
+        m["_files"] = m["_files"] + draw_error_figure(out, core, out / "trace.csv",
+                                                      truth_path if truth is not None else None)
+    wall = time.monotonic() - w0
     m["_files"] = m["_files"] + sorted(f for f in ("sitl.tlog", "sitl_metrics.json", "truth.npz",
                                                    "truth_metrics.json", "sitl.log", "proxy.json",
                                                    "proxy.log")

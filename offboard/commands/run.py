@@ -54,8 +54,10 @@ def default_out(prefix: str) -> Path:
 
 def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = True,
         quiet: bool = False, ready=None, extra_after=None, stats=None, after_flight=None,
-        log_hook=None, drain=None):
-    """Run one flight; returns (core, metrics). Writes the run directory."""
+        log_hook=None, drain=None, error_figure: bool = True):
+    """Run one flight; returns (core, metrics). Writes the run directory (with
+    ``error_figure``, Fig. 7 from telemetry after the flight; the demo draws it itself, with
+    the ground truth beside)."""
     from ..daemon import DaemonCore
     from ..daemon_io import LoopStats, parse_url, run_core
     from ..records import TraceWriter, write_run_dir
@@ -116,8 +118,21 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
         if status != 0 or not figs:
             print(f"offboard: drawing the figures failed (status {status})", file=sys.stderr)
         m["_files"] = m["_files"] + figs
+    if plots and error_figure:
+        m["_files"] = m["_files"] + draw_error_figure(out, core, core.trace_writer.bin_path)
     core.trace_writer.remove_binary()          # the figures child read it; trace.csv is written
     return core, m
+
+
+def draw_error_figure(out: Path, core, trace, truth_path=None) -> list[str]:
+    """Fig. 7 after the flight (offboard.records.write_error_figure); a failure to draw is
+    reported and costs nothing else."""
+    from ..records import write_error_figure
+    try:
+        return write_error_figure(out, core, trace, truth_path)
+    except Exception as exc:                  # noqa: BLE001  (a figure never fails a flight)
+        print(f"offboard: drawing the error figure failed: {exc!r}", file=sys.stderr)
+        return []
 
 
 def _have_matplotlib() -> bool:

@@ -81,7 +81,8 @@ class Gcs:
         self.sock.close()
 
 
-def flight(tmp_path, overrides, on_phase=None, sitl_overrides=None, before=None, timeout_s=60.0):
+def flight(tmp_path, overrides, on_phase=None, sitl_overrides=None, before=None, timeout_s=60.0,
+           plots=False):
     """Fly the daemon against a fresh SITL; ``on_phase(phase, core, sitl, loop)`` is called at
     each phase change. Returns (core, metrics, sitl return code, sitl)."""
     ports = ports4()
@@ -100,7 +101,7 @@ def flight(tmp_path, overrides, on_phase=None, sitl_overrides=None, before=None,
 
     t0 = time.monotonic()
     try:
-        core, m = fly(cfg, cfg.daemon.connect, tmp_path, plots=False, quiet=True, ready=ready,
+        core, m = fly(cfg, cfg.daemon.connect, tmp_path, plots=plots, quiet=True, ready=ready,
                       log_hook=hook)
     finally:
         if sitl.proc is not None and sitl.proc.poll() is None:
@@ -143,6 +144,16 @@ def when_tracked(core, vehicle_s, fn, poll_s=0.002):
     check()
 
 
+def error_figure_info(run_dir):
+    """Fig. 7's sources and x range, from the PNG's Description."""
+    from PIL import Image
+    with Image.open(run_dir / "fig7_tracking_error.png") as im:
+        desc = im.info["Description"]
+    series, t = desc.split("; t: ")
+    lo, hi = t.rstrip(" s").split(" .. ")
+    return series[len("series: "):].split("; "), float(lo), float(hi)
+
+
 def assert_replays_as_recorded(run_dir, exit_code):
     """`offboard replay` of the flight just flown: every setpoint bit for bit, the same
     ending (exit code and reason) as recorded, exit 0."""
@@ -180,10 +191,17 @@ def test_demo_full_flight_lands_disarms_and_tracks(tmp_path, capsys):
     assert rc == 0, out
     assert wall < 90.0
     for f in ("flight.tlog", "trace.csv", "metrics.json", "config.yaml", "fig4_position.png",
-              "fig6_trajectory_3d.png", "sitl.tlog", "sitl_metrics.json", "truth.npz",
-              "truth_metrics.json"):
+              "fig6_trajectory_3d.png", "fig7_tracking_error.png", "sitl.tlog",
+              "sitl_metrics.json", "truth.npz", "truth_metrics.json"):
         assert (tmp_path / f).is_file(), f
     m = json.loads((tmp_path / "metrics.json").read_text())
+    # Fig. 7: ground truth beside telemetry, from take-off (5 s before the tracking start)
+    # to the landing
+    series, t_lo, t_hi = error_figure_info(tmp_path)
+    assert series == ["telemetry", "ground truth"]
+    assert t_lo == pytest.approx(-5.0, abs=0.011)
+    assert t_hi > 20.0 + 1.0          # past the tracking (20 s) and the descent
+    assert m["verdict"] == m["ground_truth"]["verdict"] == "ok"
     assert m["ground_truth"]["pos_rms_3d_m"] <= 0.005
     assert m["pos_rms_3d_m"] <= 0.005
     assert m["torque_tv_nm_s"] is None and "torque_tv_nm_s" in m["unavailable"]
@@ -227,8 +245,16 @@ def test_truth_metrics_after_sigint_use_the_tracking_window_and_say_cut_short(tm
     def on_phase(phase, core, sitl, st):
         if phase == "track":
             when_tracked(core, 1.5, lambda: os.kill(os.getpid(), signal.SIGINT))
-    core, m, rc, _ = flight(tmp_path, SHORT, on_phase, sitl_overrides=["sitl.px4.COM_OF_LOSS_T=0.1"])
+    core, m, rc, _ = flight(tmp_path, SHORT, on_phase, sitl_overrides=["sitl.px4.COM_OF_LOSS_T=0.1"],
+                            plots=True)
     assert core.exit_code == ExitCode.SIGNAL, core.reason
+    # offboard run's Fig. 7 (telemetry): from take-off (3 s before tracking) to the disarm
+    # after the failsafe landing
+    series, t_lo, t_hi = error_figure_info(tmp_path)
+    assert series == ["telemetry"]
+    assert t_lo == pytest.approx(-3.0, abs=0.011)
+    assert t_hi == pytest.approx((core.last_pos_tb - core.track_t0_tb) / 1000.0, abs=1e-9)
+    assert t_hi > 1.5 + 1.0
     g = ground_truth_metrics_npz(core, tmp_path / "truth.npz")
     assert g["diverged"] is False and g["pos_rms_3d_m"] < 0.01 and g["pos_max_3d_m"] < 0.02, g
     for mm in (m, g):

@@ -19,9 +19,13 @@ def test_sim_writes_the_run_directory(tmp_path, capsys):
     assert rc == 0
     names = {p.name for p in out.iterdir()}
     assert {"trace.npz", "metrics.json", "config.yaml"} <= names
-    # the paper's figures: weight norms of both loops (2-3), position (4), attitude (5), 3-D (6)
+    # the paper's figures: weight norms of both loops (2-3), position (4), attitude (5), 3-D (6),
+    # and the tracking errors over time (7)
     pngs = sorted(n for n in names if n.endswith(".png"))
-    assert [n[:4] for n in pngs] == ["fig2", "fig3", "fig4", "fig5", "fig6"], pngs
+    assert [n[:4] for n in pngs] == ["fig2", "fig3", "fig4", "fig5", "fig6", "fig7"], pngs
+    from PIL import Image
+    with Image.open(out / "fig7_tracking_error.png") as im:
+        assert im.info["Description"] == "series: simulation (ground truth); t: 0.000 .. 4.000 s"
     m = json.loads(mj.read_text())
     assert m["sim_s"] == 4.0 and not m["diverged"]
     tr = np.load(out / "trace.npz")
