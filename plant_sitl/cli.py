@@ -7,6 +7,12 @@ When ready it prints one line to stdout (``plant-sitl ready: sysid=1
 offboard=127.0.0.1:14580->127.0.0.1:14540 gcs=127.0.0.1:18570->127.0.0.1:14550``); SIGINT or
 SIGTERM stop it cleanly (counters printed, logs written, exit 0). With ``--log-dir`` it writes
 ``sitl.tlog`` (every packet in and out), ``sitl_metrics.json`` and ``truth.npz``.
+
+    plant-sitl recover-truth DIR
+
+assembles ``DIR/truth.npz`` from the ``DIR/truth.npz.parts/`` a SITL killed without closing
+(SIGKILL, a crash) leaves (plant_sitl/truth.py); exit 0, or 2 when there is nothing to
+recover.
 """
 
 from __future__ import annotations
@@ -69,7 +75,27 @@ def _early_stop(signum, frame) -> None:
     _EARLY_STOP["requested"] = True
 
 
+def recover_truth(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="plant-sitl recover-truth",
+                                description="assemble DIR/truth.npz from DIR/truth.npz.parts/ "
+                                            "(left by a SITL killed without closing)")
+    p.add_argument("dir", metavar="DIR", help="the SITL's --log-dir")
+    args = p.parse_args(argv)
+    from .truth import recover
+    try:
+        n = recover(args.dir)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"plant-sitl recover-truth: {exc}", file=sys.stderr)
+        return 2
+    print(f"plant-sitl recover-truth: wrote {os.path.join(args.dir, 'truth.npz')} "
+          f"({n} samples)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "recover-truth":
+        return recover_truth(argv[1:])
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _early_stop)
     args = build_parser().parse_args(argv)

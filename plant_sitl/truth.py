@@ -11,10 +11,18 @@ hour of flight never sits in memory. Either way ``truth.npz`` holds the same arr
     q_ned_frd (N, 4) float64, armed (N,) bool, nav_state (N,) int64
 
 (np.savez's layout: an uncompressed zip of .npy files; ``np.load`` reads both alike).
+
+A SITL that dies without closing (SIGKILL, a crash, the power) leaves ``truth.npz.parts/``
+(every field's samples up to the last whole chunk written, ``CHUNK_SAMPLES``: one second at
+100 Hz) and no ``truth.npz``. ``plant-sitl recover-truth DIR`` (:func:`recover`) assembles
+``DIR/truth.npz`` from them: each field cut to the samples all fields hold whole, so a
+chunk torn by the kill is dropped, never misaligned. The npz is written to a temporary
+name and renamed, so a ``truth.npz`` that exists is whole.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import zipfile
 from array import array
@@ -28,7 +36,7 @@ FIELDS = (("t_s", "d", np.float64, 1), ("time_boot_ms", "q", np.int64, 1),
           ("pos_ned_m", "d", np.float64, 3), ("vel_ned_m_s", "d", np.float64, 3),
           ("q_ned_frd", "d", np.float64, 4), ("armed", "b", np.bool_, 1),
           ("nav_state", "q", np.int64, 1))
-CHUNK_SAMPLES = 1000
+CHUNK_SAMPLES = 100
 COPY_BYTES = 1 << 20
 
 
@@ -85,22 +93,7 @@ class TruthRecorder:
             np.savez(path, **self.arrays())
             return
         self.flush()
-        with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
-            for name, tc, dt, k in FIELDS:
-                shape = (self.n, k) if k > 1 else (self.n,)
-                part = self._parts / name
-                with zf.open(name + ".npy", "w", force_zip64=True) as out:
-                    # the header np.save writes for this dtype and shape
-                    np.lib.format.write_array_header_1_0(
-                        out, {"descr": np.lib.format.dtype_to_descr(np.dtype(dt)),
-                              "fortran_order": False, "shape": shape})
-                    if part.exists():
-                        with open(part, "rb") as f:
-                            while True:
-                                blk = f.read(COPY_BYTES)
-                                if not blk:
-                                    break
-                                out.write(_to_dtype(blk, tc, dt))
+        assemble_npz(self._parts, path, self.n)
 
     def close(self) -> None:
         """Write the npz (streaming recorders) and remove the parts. Once only."""
@@ -111,6 +104,61 @@ class TruthRecorder:
             self.write_npz(self.path)
         if self._parts is not None and self._parts.exists():
             shutil.rmtree(self._parts)
+
+
+def _sample_bytes(typecode: str, k: int) -> int:
+    return array(typecode).itemsize * k
+
+
+def assemble_npz(parts: Path, path: Path, n: int) -> None:
+    """truth.npz from a parts directory: the first ``n`` samples of every field, copied in
+    blocks; written to ``path``'s temporary sibling, then renamed over ``path``."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, tc, dt, k in FIELDS:
+            shape = (n, k) if k > 1 else (n,)
+            part = Path(parts) / name
+            left = n * _sample_bytes(tc, k)
+            with zf.open(name + ".npy", "w", force_zip64=True) as out:
+                # the header np.save writes for this dtype and shape
+                np.lib.format.write_array_header_1_0(
+                    out, {"descr": np.lib.format.dtype_to_descr(np.dtype(dt)),
+                          "fortran_order": False, "shape": shape})
+                if part.exists():
+                    with open(part, "rb") as f:
+                        while left > 0:
+                            blk = f.read(min(COPY_BYTES, left))
+                            if not blk:
+                                break
+                            left -= len(blk)
+                            out.write(_to_dtype(blk, tc, dt))
+            if left > 0:
+                raise ValueError(f"{part}: {left} bytes short of {n} samples")
+    os.replace(tmp, path)
+
+
+def whole_samples(parts: Path) -> int:
+    """How many samples every field of a parts directory holds whole."""
+    counts = []
+    for name, tc, _, k in FIELDS:
+        p = Path(parts) / name
+        counts.append(p.stat().st_size // _sample_bytes(tc, k) if p.exists() else 0)
+    return min(counts)
+
+
+def recover(log_dir: Path) -> int:
+    """``plant-sitl recover-truth DIR``: assemble DIR/truth.npz from the
+    DIR/truth.npz.parts/ a killed SITL left, then remove the parts; returns the samples
+    recovered. Raises FileNotFoundError when there are no parts."""
+    log_dir = Path(log_dir)
+    parts = log_dir / "truth.npz.parts"
+    if not parts.is_dir():
+        raise FileNotFoundError(f"{parts}: no such directory (nothing to recover)")
+    n = whole_samples(parts)
+    assemble_npz(parts, log_dir / "truth.npz", n)
+    shutil.rmtree(parts)
+    return n
 
 
 def _to_dtype(blk: bytes, typecode: str, dtype) -> bytes:
