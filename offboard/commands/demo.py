@@ -211,4 +211,7 @@ def run(args) -> int:
     if not ok and core.exit_code == 0:
         print("offboard demo: the flight was clean but the SITL did not stop cleanly or left no "
               "truth.npz", file=sys.stderr)
+    if truth is None and (out / "truth.npz.parts").is_dir():
+        print(f"offboard demo: the SITL left its ground truth in parts: "
+              f"plant-sitl recover-truth {out} assembles truth.npz", file=sys.stderr)
     return 0 if ok else (core.exit_code or 1)

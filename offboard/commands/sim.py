@@ -61,6 +61,12 @@ def run(args) -> int:
     except ValueError as e:
         print(f"offboard sim: {e}", file=sys.stderr)
         return 2
+    from ..records import TrackingWindow, judge
+    # the whole simulated run is the window; it is never cut short
+    judge(result.metrics, TrackingWindow(None, None, float(cfg.scenario.duration_s), True,
+                                         "the scenario's end"), cfg.daemon.tracking_bound_m)
+    result.metrics["tracking_window"] = {"planned_s": float(cfg.scenario.duration_s),
+                                         "cut_short": False, "ended_by": "the scenario's end"}
     loaded = f", compiled loop loaded in {load_s:.2f} s before the clock" if backend == "jit" else ""
     print(f"offboard sim: {args.controller}, {result.metrics['sim_s']:.2f} s simulated in "
           f"{result.metrics['wall_s']:.3f} s wall "

@@ -28,6 +28,7 @@ def test_sim_writes_the_run_directory(tmp_path, capsys):
         assert im.info["Description"] == "series: simulation (ground truth); t: 0.000 .. 4.000 s"
     m = json.loads(mj.read_text())
     assert m["sim_s"] == 4.0 and not m["diverged"]
+    assert m["verdict"] == "ok" and m["tracking_bound_m"] == 0.10
     tr = np.load(out / "trace.npz")
     assert tr["state"].shape[1] == 12
     # the recorded effective config reloads to the same run
@@ -41,7 +42,7 @@ def test_sim_without_plots_and_a_diverging_controller_exits_zero(tmp_path):
                "--no-plots", "--out", str(tmp_path)])
     assert rc == 0
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert m["diverged"] is True
+    assert m["diverged"] is True and m["verdict"] == "diverged"
     assert not list(tmp_path.glob("*.png"))
 
 
