@@ -13,18 +13,9 @@ import pytest
 
 from offboard.commands.demo import Sitl
 from offboard.config import default_config_path
-from offboard.transport.endpoint import free_udp_port
 from plant_sitl import truth as truth_mod
 from plant_sitl.truth import CHUNK_SAMPLES, FIELDS, TruthRecorder
-
-
-def ports4():
-    ps = []
-    while len(ps) < 4:
-        p = free_udp_port()
-        if p not in ps:
-            ps.append(p)
-    return ps
+from tests.daemon.test_sitl_integration import ports4
 
 
 def recover_cli(d: Path):
