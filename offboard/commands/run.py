@@ -201,7 +201,10 @@ def describe_verdict(m: dict) -> str:
         return (f"cut_short: tracked {w.get('tracked_s', 0.0):.2f} s of {w.get('planned_s', 0.0):g} s "
                 f"({w.get('ended_by', '')})")
     if v == "diverged":
-        return "diverged: the error left 10 m, went non-finite, or the tilt passed 90 deg"
+        mx, tilt = m.get("pos_max_3d_m"), m.get("tilt_max_rad")
+        return ("diverged: the error left 10 m, went non-finite, or the tilt passed 90 deg"
+                + (f" (pos_max_3d_m {mx:.4g} m" if mx is not None else " (pos_max_3d_m n/a")
+                + (f", tilt_max_rad {tilt:.3g})" if tilt is not None else ")"))
     return "n/a"
 
 
