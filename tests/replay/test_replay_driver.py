@@ -149,3 +149,31 @@ def test_daemon_timers_fire_at_their_exact_deadlines():
     core.on_datagram(v.encode(v.mav.heartbeat_encode(2, 12, 29, 0x03040000, 3, 3)), h)
     fire_due(core, h + 10.0, lambda t, d: None, max_calls=100)
     assert core.session.link_lost or core.done
+
+
+def test_no_setpoints_on_either_side_is_a_match_and_says_so():
+    """A flight that ended before its stream began (no heartbeat, refused at once) sent no
+    setpoint; its replay sending none either is no difference (before: exit 1 with "max
+    |difference| 0 beyond tolerance 0")."""
+    c = compare_outputs([], [])
+    assert c.within(0.0) and c.verdict(0.0) == "no setpoints, recorded or replayed"
+    a = MavCodec(1, 191)
+    one = [a.encode(a.mav.set_attitude_target_encode(10, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5))]
+    c = compare_outputs(one, [])
+    assert not c.within(1.0)
+    assert c.verdict(1.0) == "1 setpoints only in the recording, 0 only in the replay"
+
+
+def test_drive_makes_calls_at_their_times_after_due_timers():
+    core = ToyCore(0.1)
+    seen = []
+
+    def stop(t):
+        seen.append((t, core.next_deadline()))
+        return [b"stop"]
+    out = drive(core, [(0.0, b""), (2.5, b"")], until=3.5, calls=[(1.5, stop), (2.5, stop)])
+    # the timer due at 1 fired before the call at 1.5; the call at 2.5 comes after the
+    # datagram stamped 2.5 (and after the timer at 2)
+    assert [t for t, _ in out] == [0.0, 1.0, 1.5, 2.0, 2.5, 3.0]
+    assert seen == [(1.5, 2.0), (2.5, 3.0)]
+    assert [d for _, d in out].count(b"stop") == 2
