@@ -6,7 +6,8 @@
 When ready it prints one line to stdout (``plant-sitl ready: sysid=1
 offboard=127.0.0.1:14580->127.0.0.1:14540 gcs=127.0.0.1:18570->127.0.0.1:14550``); SIGINT or
 SIGTERM stop it cleanly (counters printed, logs written, exit 0). With ``--log-dir`` it writes
-``sitl.tlog`` (every packet in and out), ``sitl_metrics.json`` and ``truth.npz``.
+``sitl-offboard.tlog`` and ``sitl-gcs.tlog`` (every packet in and out, one tlog per link),
+``sitl_metrics.json`` and ``truth.npz``.
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true",
                    help="wait for the setpoint answering each position sample (see README)")
     p.add_argument("--log-dir", default=None, metavar="DIR",
-                   help="write DIR/sitl.tlog, DIR/sitl_metrics.json and DIR/truth.npz")
+                   help="write DIR/sitl-offboard.tlog, DIR/sitl-gcs.tlog (one tlog per link), "
+                        "DIR/sitl_metrics.json and DIR/truth.npz")
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help=f"MAVLink 2 signing passphrase file (or ${ENV_SIGNING_KEY}); outgoing "
                         "frames are signed")

@@ -56,6 +56,8 @@ GRID_SIM_S = 0.01          # simulation time per wake-up when the SITL keeps up
 MAX_SLEEP_S = 0.01
 MIN_SLEEP_S = 0.001
 DRAIN_MAX_ROUNDS = 1000
+# --log-dir: one tlog per link, each with that link's frames in and out only
+TLOG_NAMES = {"offboard": "sitl-offboard.tlog", "gcs": "sitl-gcs.tlog"}
 
 
 class SitlRunner:
@@ -70,9 +72,11 @@ class SitlRunner:
         self.log_dir = Path(log_dir) if log_dir else None
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.wall = MonotonicClock()
-        self.tlog: TlogWriter | None = None      # opened by open(), once the ports are bound
-        # incoming packets are logged as the server reads them; outgoing ones by _flush, each
-        # batch with one timestamp
+        # one tlog per link (TLOG_NAMES), as QGC and MAVProxy record one link each, so each
+        # holds one sequence counter per direction (pymavlink's mavloss reads it); opened by
+        # open(), once the ports are bound. Incoming packets are logged as the server reads
+        # them; outgoing ones by _flush, each batch with one timestamp
+        self.tlogs: dict[str, TlogWriter] = {}
         self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
                                  packet_log=self._log_packet if self.log_dir is not None else None,
                                  log_outgoing=False)
@@ -97,7 +101,7 @@ class SitlRunner:
 
     # ------------------------------------------------------------------ I/O glue
     def _log_packet(self, direction: str, link: str, frame: bytes) -> None:
-        self.tlog.write(self.wall.wall_us(), frame)
+        self.tlogs[link].write(self.wall.wall_us(), frame)
 
     def _on_datagram(self, link: str):
         def cb(data: bytes, addr, t: float) -> None:
@@ -116,8 +120,9 @@ class SitlRunner:
         for name, link in self.server.links.items():
             out = link.out
             if out:
-                if self.tlog is not None:
-                    self.tlog.write_many(self.wall.wall_us(), out)
+                tlog = self.tlogs.get(name)
+                if tlog is not None:
+                    tlog.write_many(self.wall.wall_us(), out)
                 ep = self.endpoints.get(name)
                 sent = ep.sendto_many(out) if ep is not None else 0
                 st = self.stats
@@ -146,7 +151,7 @@ class SitlRunner:
             raise
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
+            self.tlogs = {link: TlogWriter(self.log_dir / TLOG_NAMES[link]) for link in TLOG_NAMES}
             self.server.truth = TruthRecorder(self.log_dir / "truth.npz")   # streamed to disk
 
     def ready_line(self) -> str:
@@ -334,8 +339,8 @@ class SitlRunner:
                   f"lockstep_waits={s['lockstep_waits']} lockstep_timeouts={s['lockstep_timeouts']}")
 
     def write_logs(self) -> None:
-        if self.tlog is not None:
-            self.tlog.close()
+        for tlog in self.tlogs.values():
+            tlog.close()
         if self.log_dir is None:
             return
         m = self.server.metrics()

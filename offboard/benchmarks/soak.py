@@ -15,13 +15,14 @@ are exact equalities, per direction:
 
 * daemon -> SITL: daemon sent == flight.tlog outgoing records == SITL received (offboard link)
   + SITL socket drops + daemon datagrams sent after the SITL's socket closed; SITL received
-  (both links) == sitl.tlog incoming records; and record by record, the SITL's incoming
-  records are the daemon's outgoing ones, in order;
-* SITL -> daemon: SITL frames encoded (both links) == sitl.tlog outgoing records == datagrams
-  accepted by its sendto (both links); SITL sent (offboard link) == daemon received + daemon
-  socket drops; daemon received == flight.tlog incoming records; and record by record, the
-  daemon's incoming records are, in order, the SITL's outgoing ones less exactly the GCS
-  link's frames and the dropped ones.
+  on each link == that link's tlog (sitl-offboard.tlog, sitl-gcs.tlog) incoming records; and
+  record by record, the SITL's offboard incoming records are the daemon's outgoing ones, in
+  order;
+* SITL -> daemon: SITL frames encoded on each link == that link's tlog outgoing records ==
+  datagrams accepted by its sendto on that link; SITL sent (offboard link) == daemon received
+  + daemon socket drops; daemon received == flight.tlog incoming records; and record by
+  record, the daemon's incoming records are, in order, sitl-offboard.tlog's outgoing ones less
+  exactly the dropped ones.
 
 RSS growth is measured from the end of the warm-up (the first 20 % of the samples: start-up,
 take-off) to the last sample while both processes run the flight (before the SITL stops),
@@ -196,9 +197,9 @@ def accounting_checks(out: Path) -> tuple[dict, list]:
     s_off, s_gcs = s_ep["offboard"], s_ep["gcs"]
     links = sm["links"]
     s_encoded = links["offboard"]["sent_frames"] + links["gcs"]["sent_frames"]
-    s_recv_all = s_off["received"] + s_gcs["received"]
     d_sent_tlog, d_recv_tlog = _split(out / "flight.tlog", d_own)
-    s_sent_tlog, s_recv_tlog = _split(out / "sitl.tlog", s_own)
+    s_sent_tlog, s_recv_tlog = _split(out / "sitl-offboard.tlog", s_own)
+    g_sent_tlog, g_recv_tlog = _split(out / "sitl-gcs.tlog", s_own)
     d_drops = ep.get("kernel_drops")
     s_drops = s_off.get("kernel_drops")
     info = {"peer_closed_before_ours": ep.get("peer_closed_before_ours"),
@@ -211,17 +212,21 @@ def accounting_checks(out: Path) -> tuple[dict, list]:
         ("daemon sent == flight.tlog outgoing records", ep["sent"], _count(d_sent_tlog())),
         ("daemon sent == SITL received (offboard) + SITL drops + sent after SITL closed",
          ep["sent"], s_off["received"] + (s_drops or 0) + (ep.get("sent_after_peer_closed") or 0)),
-        ("SITL received (both links) == sitl.tlog incoming records", s_recv_all, _count(s_recv_tlog())),
-        ("sitl.tlog incoming records found in order in flight.tlog outgoing", m1 + u1, m1),
+        ("SITL received (offboard) == sitl-offboard.tlog incoming records", s_off["received"],
+         _count(s_recv_tlog())),
+        ("SITL received (GCS) == sitl-gcs.tlog incoming records", s_gcs["received"], _count(g_recv_tlog())),
+        ("sitl-offboard.tlog incoming records found in order in flight.tlog outgoing", m1 + u1, m1),
         ("SITL -> daemon", None, None),
-        ("SITL frames encoded (both links) == sitl.tlog outgoing records", s_encoded, _count(s_sent_tlog())),
+        ("SITL frames encoded (offboard) == sitl-offboard.tlog outgoing records",
+         links["offboard"]["sent_frames"], _count(s_sent_tlog())),
+        ("SITL frames encoded (GCS) == sitl-gcs.tlog outgoing records", links["gcs"]["sent_frames"],
+         _count(g_sent_tlog())),
         ("SITL frames encoded (both links) == datagrams to sendto (both links)", s_encoded,
          s_off["sent"] + s_gcs["sent"]),
         ("SITL sent (offboard) == daemon received + daemon drops", s_off["sent"],
          ep["received"] + (d_drops or 0)),
         ("daemon received == flight.tlog incoming records", ep["received"], _count(d_recv_tlog())),
-        ("flight.tlog incoming records found in order in sitl.tlog outgoing", m2 + u2, m2),
-        ("sitl.tlog outgoing records not received == GCS link sent + daemon drops", l2,
-         s_gcs["sent"] + (d_drops or 0)),
+        ("flight.tlog incoming records found in order in sitl-offboard.tlog outgoing", m2 + u2, m2),
+        ("sitl-offboard.tlog outgoing records not received == daemon drops", l2, d_drops or 0),
     ]
     return info, checks

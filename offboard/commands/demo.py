@@ -2,7 +2,7 @@
 the same configuration file, flies the configured trajectory (the paper's helix with
 configs/flight.yaml) through real MAVLink/UDP, lands, stops the SITL and writes the run
 directory: the daemon's records (flight.tlog, trace.csv, metrics.json, config.yaml, figures)
-and, beside them, the SITL's (sitl.tlog, sitl_metrics.json, truth.npz, sitl.log) and
+and, beside them, the SITL's (sitl-offboard.tlog, sitl-gcs.tlog, sitl_metrics.json, truth.npz, sitl.log) and
 truth_metrics.json (ground-truth tracking error against the daemon's reference).
 
 Timing: lockstep by default (the SITL advances one position period per setpoint, so the
@@ -196,7 +196,7 @@ def run(args) -> int:
         mfile.write_text(json.dumps(saved, indent=2) + "\n")
     wall = time.monotonic() - w0
     m.setdefault("_files", [])
-    m["_files"] = m["_files"] + sorted(f for f in ("sitl.tlog", "sitl_metrics.json", "truth.npz",
+    m["_files"] = m["_files"] + sorted(f for f in ("sitl-offboard.tlog", "sitl-gcs.tlog", "sitl_metrics.json", "truth.npz",
                                                    "truth_metrics.json", "sitl.log", "proxy.json",
                                                    "proxy.log")
                                        if (out / f).is_file())

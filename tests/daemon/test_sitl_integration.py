@@ -156,7 +156,7 @@ def test_demo_full_flight_lands_disarms_and_tracks(tmp_path, capsys):
     assert rc == 0, out
     assert wall < 90.0
     for f in ("flight.tlog", "trace.csv", "metrics.json", "config.yaml", "fig4_position.png",
-              "fig6_trajectory_3d.png", "sitl.tlog", "sitl_metrics.json", "truth.npz",
+              "fig6_trajectory_3d.png", "sitl-offboard.tlog", "sitl-gcs.tlog", "sitl_metrics.json", "truth.npz",
               "truth_metrics.json"):
         assert (tmp_path / f).is_file(), f
     m = json.loads((tmp_path / "metrics.json").read_text())

@@ -65,7 +65,7 @@ def test_sitl_fails_safe_after_com_of_loss_t_and_returns(cut_run):
     sm = json.loads((run / "sitl_metrics.json").read_text())
     cfg_loss_t = 1.0                                              # COM_OF_LOSS_T of the config
     mav = mavlink2.MAVLink(None)
-    sps = [mav.decode(bytearray(r.packet)) for r in src(frames(run / "sitl.tlog"), DAEMON)
+    sps = [mav.decode(bytearray(r.packet)) for r in src(frames(run / "sitl-offboard.tlog"), DAEMON)
            if frame_header(r.packet)[2] == mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET]
     # a setpoint carries the time_boot_ms of the sample it answers: the SITL received the last
     # one at most a few ms of simulation time later
@@ -73,14 +73,14 @@ def test_sitl_fails_safe_after_com_of_loss_t_and_returns(cut_run):
     failsafe = [t for t, text in sm["events"] if text.startswith("Failsafe")]
     assert len(failsafe) == 1 and sm["autopilot"]["failsafes"] == 1
     assert cfg_loss_t <= failsafe[0] - last_sp_s <= cfg_loss_t + 0.6
-    s = inspect_tlog(run / "sitl.tlog")
+    s = inspect_tlog(run / "sitl-offboard.tlog")
     modes = [e["mode"] for e in s["timeline"] if e["kind"] == "mode"]
     assert modes[-1] in ("AUTO.RTL", "AUTO.LAND") and "OFFBOARD" in modes
 
 
 def test_no_record_missing_from_either_tlog_up_to_the_cut(cut_run):
     run, _ = cut_run
-    d, s = frames(run / "flight.tlog"), frames(run / "sitl.tlog")
+    d, s = frames(run / "flight.tlog"), frames(run / "sitl-offboard.tlog")
     # daemon -> SITL: what the SITL received is exactly what the daemon sent, up to the cut
     d_out = [r.packet for r in src(d, DAEMON)]
     s_in = [r.packet for r in src(s, DAEMON)]

@@ -261,7 +261,18 @@ def test_clean_exit_counters_and_logs(session):
     assert n > 100 and tr["pos_ned_m"].shape == (n, 3) and tr["q_ned_frd"].shape == (n, 4)
     assert tr["armed"].any() and set(np.unique(tr["nav_state"])) >= {OFFBOARD, RTL}
     np.testing.assert_array_equal(tr["time_boot_ms"], np.round(tr["t_s"] * 1e3).astype(np.int64))
-    recs = list(read_tlog(d / "sitl.tlog"))
+    assert not (d / "sitl.tlog").exists()
+    recs = list(read_tlog(d / "sitl-offboard.tlog"))
     assert len(recs) > 1000
     srcs = {pkt[5] for _, pkt in recs if pkt[0] == 0xFD}
     assert {1, 245} <= srcs                              # both directions
+    # one tlog per link: each holds its own link's frames only, so the SITL's outgoing
+    # sequence numbers run without a gap (pymavlink's mavloss reads 0 %), as many as the
+    # link encoded; the GCS link (nobody listening) sent only its heartbeats and STATUSTEXT
+    for name in ("offboard", "gcs"):
+        out = [pkt for _, pkt in read_tlog(d / f"sitl-{name}.tlog") if pkt[0] == 0xFD and pkt[5] == 1]
+        assert len(out) == metrics["links"][name]["sent_frames"] > 0, name
+        seqs = [pkt[4] for pkt in out]
+        assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:])), name
+    gcs = [pkt for _, pkt in read_tlog(d / "sitl-gcs.tlog")]
+    assert {pkt[7] | pkt[8] << 8 for pkt in gcs} == {0, 253}     # msgid (low bytes)
