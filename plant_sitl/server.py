@@ -32,11 +32,18 @@ from pymavlink.dialects.v20 import common as mavlink2
 from offboard.control import AttitudeThrustCmd
 from offboard.transport.codec import SIGNING_EPOCH_US, MavCodec
 
-from . import wire
+from . import streams, wire
 from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot,
                         Setpoint, SetpointKind)
 from .clock import SimClock
 from .framing import FastEncoder
+from .geo import GeoOrigin, LocalGeo
+# message ids, and the stream tables of each link
+from .streams import (ALTITUDE, ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, AUTOPILOT_VERSION,
+                      BATTERY_STATUS, EXTENDED_SYS_STATE, GCS_RATES_HZ, GLOBAL_POSITION_INT,
+                      HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED, ODOMETRY,
+                      ONBOARD_RATES_HZ, PING, POSITION_TARGET_LOCAL_NED, SYS_STATUS, SYSTEM_TIME,
+                      TIMESYNC, VFR_HUD)
 from .noise import TelemetryModel
 from .truth import TruthRecorder
 from .vehicle_jit import make_vehicle
@@ -44,28 +51,6 @@ from .vehicle_jit import make_vehicle
 M = mavlink2
 NAN = float("nan")
 
-# message ids
-HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING = 0, 1, 2, 4
-ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
-VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED = 74, 83, 85
-HIGHRES_IMU, TIMESYNC, ALTITUDE, BATTERY_STATUS = 105, 111, 141, 147
-AUTOPILOT_VERSION, HOME_POSITION, EXTENDED_SYS_STATE, ODOMETRY = 148, 242, 245, 331
-
-# default rates (Hz) of PX4's MAVLINK_MODE_ONBOARD (mavlink_main.cpp) for what we implement
-ONBOARD_RATES_HZ = {
-    HEARTBEAT: 1.0, SYS_STATUS: 5.0, SYSTEM_TIME: 1.0, PING: 1.0, ATTITUDE: 100.0,
-    ATTITUDE_QUATERNION: 50.0, LOCAL_POSITION_NED: 30.0, GLOBAL_POSITION_INT: 50.0,
-    VFR_HUD: 10.0, ATTITUDE_TARGET: 10.0, POSITION_TARGET_LOCAL_NED: 10.0, HIGHRES_IMU: 50.0,
-    TIMESYNC: 10.0, ALTITUDE: 10.0, BATTERY_STATUS: 0.5, HOME_POSITION: 0.5,
-    EXTENDED_SYS_STATE: 5.0, ODOMETRY: 30.0,
-}
-# the GCS link (normal mode; px4-rc.mavlink raises the position/attitude streams to 50 Hz)
-GCS_RATES_HZ = {
-    HEARTBEAT: 1.0, SYS_STATUS: 1.0, SYSTEM_TIME: 1.0, ATTITUDE: 50.0, ATTITUDE_QUATERNION: 50.0,
-    LOCAL_POSITION_NED: 50.0, GLOBAL_POSITION_INT: 50.0, VFR_HUD: 4.0, ATTITUDE_TARGET: 50.0,
-    POSITION_TARGET_LOCAL_NED: 50.0, ALTITUDE: 1.0, BATTERY_STATUS: 0.5, HOME_POSITION: 0.5,
-    EXTENDED_SYS_STATE: 1.0,
-}
 STREAMABLE = frozenset(ONBOARD_RATES_HZ) | {HIGHRES_IMU, TIMESYNC, ODOMETRY}
 REQUESTABLE = STREAMABLE | {AUTOPILOT_VERSION}
 
@@ -95,7 +80,6 @@ _BROADCAST_OK = {CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_PROTOCOL_VERSIO
 
 # PX4 accepts these unsigned even when signing is required
 _EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
-_EARTH_RADIUS_M = 6371000.0
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 STATUSTEXT_MAX_CHARS = 126      # PX4's mavlink_log.text is char[127], NUL-terminated
 _NAN21 = (float("nan"),) * 21
@@ -125,6 +109,7 @@ class Link:
         self.peer_ids: tuple[int, int] | None = None
         self.fast = FastEncoder(codec)
         self.statustext_id = 0                  # PX4's per-link STATUSTEXT id counter
+        self.sent_once: set[int] = set()        # streams sent on change only, already sent
 
     def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
         if interval_us is None:
@@ -222,6 +207,8 @@ class SitlServer:
         # log_outgoing=False: the owner of the sockets logs what it takes from ``link.out``
         self._log_out = packet_log if log_outgoing else None
         self.clock = SimClock(cfg.sim.plant_rate_hz)
+        h = sc.home
+        self.geo = LocalGeo(GeoOrigin(h.lat_deg, h.lon_deg, h.alt_m))   # the local NED origin
         yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(sc.initial_heading_ned_deg))
         self.vehicle = make_vehicle(cfg, yaw0)
         self.physics_backend = getattr(self.vehicle, "backend", "python")
@@ -415,7 +402,9 @@ class SitlServer:
                     due[mid] = t_next
                     if link.quiet and mid != HEARTBEAT:
                         continue
-                    self._send(link, self._build(mid, link))
+                    msg = self._build(mid, link)
+                    if msg is not None:                  # None: nothing to say (streams.py)
+                        self._send(link, msg)
                     if mid == LOCAL_POSITION_NED and link.name == "offboard":
                         self.pos_sample_ms = self.clock.time_boot_ms
                         self._record_truth()
@@ -508,7 +497,7 @@ class SitlServer:
             p, v = s.pos_ned, s.vel_ned
             return (M.MAVLink_local_position_ned_message, (ms, p[0], p[1], p[2], v[0], v[1], v[2]))
         if mid == GLOBAL_POSITION_INT:
-            lat, lon, alt = self._global(s.pos_ned)
+            lat, lon, alt = self.geo.global_int_from_ned(s.pos_ned)
             v = s.vel_ned
             hdg = int(round(math.degrees(s.euler_ned[2]) * 100.0)) % 36000
             return (M.MAVLink_global_position_int_message,
@@ -526,7 +515,7 @@ class SitlServer:
             a, w = s.acc_frd, s.rates_frd
             mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
             alt = self.cfg.sitl.home.alt_m - s.pos_ned[2]
-            press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+            press = streams.pressure_hpa(alt)
             return (M.MAVLink_highres_imu_message,
                     (us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0,
                      alt, 25.0, 0x1FFF, 0))
@@ -546,13 +535,7 @@ class SitlServer:
             return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0,
                                                 0x5349544C00000000 + self.sysid - 1)
-        raise KeyError(mid)
-
-    def _global(self, pos_ned):
-        h = self.cfg.sitl.home
-        lat = h.lat_deg + math.degrees(pos_ned[0] / _EARTH_RADIUS_M)
-        lon = h.lon_deg + math.degrees(pos_ned[1] / (_EARTH_RADIUS_M * math.cos(math.radians(h.lat_deg))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7)), h.alt_m - pos_ned[2]
+        return streams.build(self, mid, link)
 
     # ------------------------------------------------------------------ receive
     def receive(self, link_name: str, datagram: bytes) -> None:
@@ -742,9 +725,12 @@ class SitlServer:
             else:
                 mid = AUTOPILOT_VERSION if p[0] == 1.0 else -1
             if mid in REQUESTABLE:
-                self._ack(link, m, cmd, ACCEPTED)
-                self._send(link, self._build(mid, link))
-                return
+                link.sent_once.discard(mid)            # a request sends it again
+                msg = self._build(mid, link)
+                if msg is not None:
+                    self._ack(link, m, cmd, ACCEPTED)
+                    self._send(link, msg)
+                    return
             result = DENIED
         else:
             self.counters["unsupported_commands"] += 1

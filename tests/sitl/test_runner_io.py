@@ -192,5 +192,5 @@ def test_a_second_sitl_on_the_same_ports_is_refused_and_writes_nothing(tmp_path)
         for ep in first.endpoints.values():
             ep.close()
         first.poller.close()
-        if first.tlog is not None:
-            first.tlog.close()
+        for tlog in first.tlogs.values():
+            tlog.close()

@@ -6,10 +6,12 @@ import math
 
 import pytest
 from pymavlink.dialects.v20 import common as M
+from pymavlink.dialects.v20 import development as D
 
 from offboard.transport.codec import MavCodec
 from plant_sitl.framing import FastEncoder
 from plant_sitl.server import AUTOPILOT_VERSION, ONBOARD_RATES_HZ, STATUSTEXT_MAX_CHARS
+from plant_sitl.streams import GPS_GLOBAL_ORIGIN, POSITION_TARGET_GLOBAL_INT, WHEN_AVAILABLE
 
 from .harness import Harness
 
@@ -17,9 +19,13 @@ OFFBOARD_REFUSED = "Switching to Offboard is currently not available: no offboar
 
 
 def _reference(cls, values):
-    """pymavlink's own frame of the same message (its ``xxx_encode`` fills the extensions)."""
+    """pymavlink's own frame of the same message (its ``xxx_encode`` fills the extensions);
+    messages its common dialect lacks (CURRENT_MODE) from its development dialect."""
     codec = MavCodec(1, 1)
-    return codec.encode(getattr(codec.mav, cls.msgname.lower() + "_encode")(*values))
+    name = cls.msgname.lower() + "_encode"
+    if not hasattr(codec.mav, name):
+        return codec.encode(getattr(D.MAVLink(None, 1, 1), name)(*values))
+    return codec.encode(getattr(codec.mav, name)(*values))
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +45,11 @@ def flying():
 def test_every_built_message_encodes_as_pymavlink(flying, mid):
     h = flying
     link = h.srv.links["offboard"]
+    link.sent_once.discard(GPS_GLOBAL_ORIGIN)
     built = h.srv._build(mid, link)
+    if mid == POSITION_TARGET_GLOBAL_INT:           # OFFBOARD: no navigator setpoint, as PX4
+        assert built is None and mid in WHEN_AVAILABLE
+        return
     enc = FastEncoder(MavCodec(1, 1))
     if built.__class__ is tuple:
         cls, values = built
@@ -48,7 +58,12 @@ def test_every_built_message_encodes_as_pymavlink(flying, mid):
     else:
         ours = enc.encode(built)
         assert ours == MavCodec(1, 1).encode(built)
-    (m,) = MavCodec(245, 191).decode(ours)
+    dec = MavCodec(245, 191)
+    if not hasattr(dec.mav, built[0].msgname.lower() + "_encode" if built.__class__ is tuple
+                   else "heartbeat_encode"):
+        m = D.MAVLink(None).decode(bytearray(ours))
+    else:
+        (m,) = dec.decode(ours)
     assert m.get_msgId() == mid
 
 
