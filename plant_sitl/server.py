@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
-import zlib
 from typing import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -38,6 +37,7 @@ from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPOR
 from .clock import SimClock
 from .framing import FastEncoder
 from .geo import GeoOrigin, LocalGeo
+from .identity import CAPABILITIES, FLIGHT_SW_VERSION
 # message ids, and the stream tables of each link
 from .streams import (ALTITUDE, ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, AUTOPILOT_VERSION,
                       BATTERY_STATUS, EXTENDED_SYS_STATE, GCS_RATES_HZ, GLOBAL_POSITION_INT,
@@ -45,6 +45,7 @@ from .streams import (ALTITUDE, ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, 
                       ONBOARD_RATES_HZ, PING, POSITION_TARGET_LOCAL_NED, SYS_STATUS, SYSTEM_TIME,
                       TIMESYNC, VFR_HUD)
 from .noise import TelemetryModel
+from .params import HASH_NAME, PARAM_LIST, UINT32, BURST_PERIOD_US, ListSender, ParamTable
 from .truth import TruthRecorder
 from .vehicle_jit import make_vehicle
 
@@ -54,15 +55,7 @@ NAN = float("nan")
 STREAMABLE = frozenset(ONBOARD_RATES_HZ) | {HIGHRES_IMU, TIMESYNC, ODOMETRY}
 REQUESTABLE = STREAMABLE | {AUTOPILOT_VERSION}
 
-# MAV_PROTOCOL_CAPABILITY bits the SITL really implements
-CAPABILITIES = (2        # PARAM_FLOAT
-                | 8      # COMMAND_INT
-                | 16     # PARAM_ENCODE_BYTEWISE
-                | 64     # SET_ATTITUDE_TARGET
-                | 128    # SET_POSITION_TARGET_LOCAL_NED
-                | 2048   # FLIGHT_TERMINATION
-                | 8192)  # MAVLINK2
-FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0     # 0.1.0, type dev
+# AUTOPILOT_VERSION: the capability table and PX4's version encoding live in identity.py
 
 # SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude stab., yaw,
 # altitude control, xy control, motor outputs, AHRS, pre-arm check
@@ -110,6 +103,8 @@ class Link:
         self.fast = FastEncoder(codec)
         self.statustext_id = 0                  # PX4's per-link STATUSTEXT id counter
         self.sent_once: set[int] = set()        # streams sent on change only, already sent
+        self.param_list = ListSender()          # PARAM_REQUEST_LIST, paced (params.py)
+        self.param_done = False                 # the list is out: its schedule ends
 
     def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
         if interval_us is None:
@@ -119,77 +114,6 @@ class Link:
             self.interval_us[mid] = interval_us
             self.next_us[mid] = now_us + interval_us if mid in self.next_us else now_us
         self.next_min = min(self.next_us.values(), default=math.inf)
-
-
-class ParamTable:
-    """The SITL's parameters (PX4 names), INT32 values byte-wise in the float field."""
-    INT32, REAL32 = 6, 9
-
-    def __init__(self, server: "SitlServer"):
-        cfg = server.cfg
-        self.server = server
-        self.values: dict = {}
-        self.types: dict = {}
-        self.bounds: dict = {}
-        self.readonly: set = set()
-        for f in dataclasses.fields(cfg.sitl.px4):
-            v = getattr(cfg.sitl.px4, f.name)
-            self._add(f.name, v, self.INT32 if isinstance(v, int) else self.REAL32,
-                      (f.metadata.get("ge"), f.metadata.get("gt"), f.metadata.get("le"),
-                       f.metadata.get("lt")))
-        for name, v in (("MAV_SYS_ID", server.sysid), ("MAV_COMP_ID", server.compid),
-                        ("MAV_TYPE", 2), ("COM_RC_IN_MODE", 4), ("NAV_DLL_ACT", 0)):
-            self._add(name, v, self.INT32, (None,) * 4)
-            self.readonly.add(name)
-        ac = cfg.attitude_controller
-        axes = "RPY"
-        for key in ("alpha", "beta", "c1", "c2"):
-            for i, ax in enumerate(axes):
-                self._add(f"ATC_{key.upper()}_{ax}", float(getattr(ac, key)[i]), self.REAL32,
-                          (None, 0.0, 1.0 if key == "beta" else 1e5, None) if key != "c2"
-                          else (0.0, None, 1e5, None))
-        self._add("ATC_EPS", float(ac.eps), self.REAL32, (None, 0.0, 100.0, None))
-        self._add("ATC_RBF_GAMMA", float(ac.rbf.gamma), self.REAL32, (0.0, None, 1e6, None))
-        self.names = list(self.values)
-
-    def _add(self, name, value, ptype, bounds) -> None:
-        assert len(name) <= 16, name
-        self.values[name] = value
-        self.types[name] = ptype
-        self.bounds[name] = bounds
-
-    def wire_value(self, name: str) -> float:
-        v = self.values[name]
-        if self.types[name] == self.INT32:
-            return struct.unpack("<f", struct.pack("<i", int(v)))[0]
-        return float(v)
-
-    def from_wire(self, name: str, value: float, ptype: int):
-        if self.types[name] == self.INT32:
-            if ptype in (1, 2, 3, 4, 5, 6):        # integer types, byte-wise
-                return struct.unpack("<i", struct.pack("<f", value))[0]
-            return int(round(value)) if math.isfinite(value) else None
-        return float(value)
-
-    def set(self, name: str, value) -> bool:
-        if value is None or name in self.readonly:
-            return False
-        if isinstance(value, float) and not math.isfinite(value):
-            return False
-        ge, gt, le, lt = self.bounds[name]
-        if (ge is not None and value < ge) or (gt is not None and value <= gt) \
-                or (le is not None and value > le) or (lt is not None and value >= lt):
-            return False
-        self.values[name] = value
-        if name.startswith("ATC_"):
-            self.server._apply_attitude_gains()
-        return True
-
-    def hash_check(self) -> int:
-        h = 0
-        for n in self.names:
-            h = zlib.crc32(n.encode() + struct.pack("<f", self.wire_value(n)), h)
-        return struct.unpack("<i", struct.pack("<I", h))[0]
 
 
 class SitlServer:
@@ -222,7 +146,7 @@ class SitlServer:
         self.ap_every = max(1, int(round(cfg.sim.plant_rate_hz / 100.0)))
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
         self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
-                         "commands": 0, "unsupported_commands": 0, "param_sets": 0,
+                         "commands": 0, "unsupported_commands": 0, "param_sets": 0, "param_unknown": 0,
                          "statustexts": 0, "pings_answered": 0, "timesync_answered": 0, "ftp_nak": 0,
                          "signing_installed": 0, "signing_refused_armed": 0}
         self.refused_reasons: dict[str, int] = {}
@@ -402,14 +326,21 @@ class SitlServer:
                     due[mid] = t_next
                     if link.quiet and mid != HEARTBEAT:
                         continue
-                    msg = self._build(mid, link)
-                    if msg is not None:                  # None: nothing to say (streams.py)
-                        self._send(link, msg)
-                    if mid == LOCAL_POSITION_NED and link.name == "offboard":
-                        self.pos_sample_ms = self.clock.time_boot_ms
-                        self._record_truth()
+                    if mid == PARAM_LIST:
+                        self._param_burst(link)
+                    else:
+                        msg = self._build(mid, link)
+                        if msg is not None:              # None: nothing to say (streams.py)
+                            self._send(link, msg)
+                        if mid == LOCAL_POSITION_NED and link.name == "offboard":
+                            self.pos_sample_ms = self.clock.time_boot_ms
+                            self._record_truth()
                 if t_next < lmin:
                     lmin = t_next
+            if link.param_done:
+                link.param_done = False
+                link.set_interval(PARAM_LIST, None, now)
+                lmin = link.next_min
             link.next_min = lmin
             if lmin < nxt:
                 nxt = lmin
@@ -598,12 +529,10 @@ class SitlServer:
         elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             self._set_position_target(m)
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            if self._for_me(m.target_system, m.target_component):
-                for i, n in enumerate(self.params.names):
-                    self._param_value(link, n, i)
-                self._send(link, link.codec.mav.param_value_encode(
-                    b"_HASH_CHECK", struct.unpack("<f", struct.pack("<i", self.params.hash_check()))[0],
-                    ParamTable.INT32, len(self.params.names), 65535))
+            if m.target_system == self.sysid and m.target_component in (self.compid, 0):
+                if link.param_list.request():
+                    link.set_interval(PARAM_LIST, BURST_PERIOD_US, self.clock.t_us)
+                    self._reschedule()
             else:
                 self.counters["foreign_target"] += 1
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
@@ -616,18 +545,26 @@ class SitlServer:
                     self._param_value(link, names[m.param_index], m.param_index)
             else:
                 name = _pid(m.param_id)
-                if name in self.params.values:
-                    self._param_value(link, name, names.index(name))
+                if name == HASH_NAME:
+                    self._param_value(link, HASH_NAME, -1)
+                elif name in self.params.values:
+                    self._param_value(link, name, self.params.index[name])
+                else:
+                    self.counters["param_unknown"] += 1
         elif mid == M.MAVLINK_MSG_ID_PARAM_SET:
             if not self._for_me(m.target_system, m.target_component):
                 self.counters["foreign_target"] += 1
                 return
             name = _pid(m.param_id)
-            if name in self.params.values:
+            if name == HASH_NAME:                      # "stop sending" (MAV_HASH_CHK_EN 1)
+                link.param_list.stop()
+            elif name in self.params.values:
                 value = self.params.from_wire(name, m.param_value, m.param_type)
                 if self.params.set(name, value):
                     self.counters["param_sets"] += 1
-                self._param_value(link, name, self.params.names.index(name))
+                self._param_value(link, name, self.params.index[name])
+            else:                                      # PX4: console "unknown param", no answer
+                self.counters["param_unknown"] += 1
         elif mid == M.MAVLINK_MSG_ID_PING:
             if m.target_system == 0 and m.target_component == 0:
                 self.counters["pings_answered"] += 1
@@ -661,9 +598,20 @@ class SitlServer:
             self._ignore(mid)
 
     def _param_value(self, link: Link, name: str, index: int) -> None:
-        self._send(link, link.codec.mav.param_value_encode(
-            name.encode(), self.params.wire_value(name), self.params.types[name],
-            len(self.params.names), index))
+        if name == HASH_NAME:
+            value, ptype = self.params.hash_wire_value(), UINT32
+        else:
+            value, ptype = self.params.wire_value(name), self.params.types[name]
+        self._send(link, (M.MAVLink_param_value_message,
+                          (name.encode(), value, ptype, len(self.params.names), index & 0xFFFF)))
+
+    def _param_burst(self, link: Link) -> None:
+        """The next burst of a PARAM_REQUEST_LIST on ``link`` (params.py)."""
+        names = link.param_list.burst(self.params)
+        for name in names or ():
+            self._param_value(link, name, -1 if name == HASH_NAME else self.params.index[name])
+        if link.param_list.next_index is None:
+            link.param_done = True
 
     def _ack(self, link: Link, m, command: int, result: int) -> None:
         self._send(link, link.codec.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(),

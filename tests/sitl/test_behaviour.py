@@ -213,10 +213,11 @@ def test_param_round_trip_and_bytewise_int():
     assert h.of("PARAM_VALUE")[-1].msg.param_value == pytest.approx(2.5)
     n = len(h.of("PARAM_VALUE"))
     h.send(h.mav.param_request_list_encode(1, 1))
+    h.run(h.t + 0.2)
     lst = h.of("PARAM_VALUE")[n:]
     count = lst[0].msg.param_count
-    assert len(lst) == count + 1 and lst[-1].msg.param_id == "_HASH_CHECK"
-    assert sorted(r.msg.param_index for r in lst[:-1]) == list(range(count))
+    assert len(lst) == count + 1 and lst[0].msg.param_id == "_HASH_CHECK"     # PX4: hash first
+    assert [r.msg.param_index for r in lst[1:]] == list(range(count))
 
 
 def test_ftp_requests_get_a_nak_so_clients_fall_back():

@@ -50,7 +50,8 @@ def session(tmp_path_factory):
         c.send(c.conn.mav.param_request_read_encode(1, 1, b"COM_OF_LOSS_T", -1))
         c.send(c.conn.mav.param_set_encode(1, 1, b"COM_DISARM_LAND", 2.0, 9))
         c.send(c.conn.mav.param_request_list_encode(1, 1))
-        c.until(lambda c: any(m.param_id == "_HASH_CHECK" for _, m in c.of("PARAM_VALUE")), what="params")
+        c.until(lambda c: any(m.param_index == m.param_count - 1 for _, m in c.of("PARAM_VALUE")),
+                what="params")
         rec["params"] = [m for t, m in c.rx[i:] if m.get_type() == "PARAM_VALUE"]
         # SET_MESSAGE_INTERVAL: LOCAL_POSITION_NED at 100 Hz, then back to the default
         i = len(c.rx)
@@ -188,7 +189,7 @@ def test_parameter_round_trip(session):
     lst = pv[2:]
     count = lst[0].param_count
     names = [m.param_id for m in lst]
-    assert len(lst) == count + 1 and names[-1] == "_HASH_CHECK"
+    assert len(lst) == count + 1 and names[0] == "_HASH_CHECK"        # PX4: the hash first
     for n in ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_DISARM_LAND", "COM_DISARM_PRFLT",
               "MPC_THR_HOVER", "ATC_ALPHA_R", "ATC_C1_Y"):
         assert n in names

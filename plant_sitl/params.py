@@ -1,0 +1,203 @@
+"""The SITL's parameters: PX4's full set, as genuine PX4 serves it over MAVLink.
+
+``data/px4_params_sihsim_quadx.csv`` is PX4's parameter set (887 parameters and the
+``_HASH_CHECK`` row) read back over MAVLink from genuine PX4 main of 2026-03-02 (commit
+02e73e3b6f48, ``px4_sitl_default``, airframe 10040 sihsim_quadx, every parameter at its
+default); see ``data/PROVENANCE.md``. Each parameter the SITL serves is one of:
+
+* **wired**: the SITL's behaviour reads it (``sitl.px4`` of the config: COM_OF_LOSS_T,
+  COM_DISARM_LAND, MPC_* speeds, MIS_TAKEOFF_ALT, RTL_*, LNDMC_TRIG_TIME ...; the attitude
+  law's gains ``ATC_*``, which PX4 does not have); settable within the config's bounds, and a
+  new value takes effect at once;
+* **derived**: it describes the simulated vehicle and is computed from the active config
+  (SIH_MASS, SIH_IXX/IYY/IZZ, SIH_L_ROLL/PITCH, SIH_T_MAX, SIH_KDV, SIH_T_TAU, SIH_LOC_*,
+  MAV_SYS_ID, MAV_COMP_ID); setting it is stored and echoed, and changes nothing (as on PX4,
+  where SIH reads its parameters at start);
+* **served**: everything else, at the CSV's default; PARAM_SET stores and echoes it, and
+  nothing reads it (PX4's own inner loop gains MC_* among them: the SITL's inner loop is the
+  paper's attitude ANN-TSMC, whose gains are the ``ATC_*``).
+
+Wire encoding as PX4: INT32 (6) byte-wise in the float field, REAL32 (9). Index order: by
+name, as PX4 orders its used parameters. PARAM_REQUEST_LIST is answered as PX4's
+``MavlinkParametersManager`` does (``mavlink_parameters.cpp``): ``_HASH_CHECK`` first (type
+UINT32, index -1), then the parameters by index, at most ``BURST`` per iteration of its
+MAVLink loop over UDP, every ``BURST_PERIOD_US`` (``MAVLINK_MIN_INTERVAL``, the period of
+the loop on a 4 MB/s SITL link): 888 messages in about 67 ms, never a burst of 888 datagrams.
+A request while a list is being sent restarts it at index 0 without the hash; PARAM_SET of
+``_HASH_CHECK`` stops it (MAV_HASH_CHK_EN 1). An unknown name in PARAM_SET or
+PARAM_REQUEST_READ gets no answer (PX4 logs "unknown param" on its console).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import struct
+import zlib
+from pathlib import Path
+
+from . import wire
+
+INT32, REAL32, UINT32 = 6, 9, 5
+HASH_NAME = "_HASH_CHECK"
+BURST = 20                       # mavlink_parameters.cpp send(): 20 at once over UDP
+BURST_PERIOD_US = 1500           # mavlink_main.h MAVLINK_MIN_INTERVAL
+PARAM_LIST = -22                 # the link's stream-table key of a list being sent (not a msg id)
+PX4_CSV = Path(__file__).with_name("data") / "px4_params_sihsim_quadx.csv"
+# names the SITL identifies itself with: PARAM_SET refused (they would need a restart)
+READONLY = frozenset({"MAV_SYS_ID", "MAV_COMP_ID", "MAV_TYPE"})
+
+
+def load_px4_defaults(path: Path = PX4_CSV) -> dict[str, tuple[int, float | int]]:
+    """name -> (mav_param_type, value) of the CSV (without ``_HASH_CHECK``)."""
+    out: dict[str, tuple[int, float | int]] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            name, ptype = row["name"], int(row["mav_param_type"])
+            if name == HASH_NAME:
+                continue
+            if ptype == INT32:
+                out[name] = (INT32, int(row["value"]))
+            elif ptype == REAL32:
+                out[name] = (REAL32, _f32(float(row["value"])))
+            else:
+                raise ValueError(f"{path}: {name}: parameter type {ptype} is not INT32 or REAL32")
+    return out
+
+
+def _f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def derived_values(cfg, sysid: int, compid: int) -> dict[str, float | int]:
+    """PX4's names for what the active config says about the simulated vehicle."""
+    p = cfg.plant
+    ixx, iyy, izz = p.true_inertia_kg_m2
+    h = cfg.sitl.home
+    t_max = p.rotor_thrust_max_n if p.rotor_thrust_max_n is not None \
+        else wire.full_scale_thrust_n(p) / 4.0          # what thrust 1.0 gives per rotor
+    return {"SIH_MASS": p.true_mass_kg, "SIH_IXX": ixx, "SIH_IYY": iyy, "SIH_IZZ": izz,
+            "SIH_IXY": 0.0, "SIH_IXZ": 0.0, "SIH_IYZ": 0.0,
+            "SIH_L_ROLL": p.arm_length_m, "SIH_L_PITCH": p.arm_length_m,
+            "SIH_T_MAX": t_max, "SIH_KDV": p.drag_lin_n_s_m[0] * p.drag_scale,
+            "SIH_T_TAU": 0.0,                            # no motor lag in the plant
+            "SIH_LOC_LAT0": h.lat_deg, "SIH_LOC_LON0": h.lon_deg, "SIH_LOC_H0": h.alt_m,
+            "MAV_SYS_ID": sysid, "MAV_COMP_ID": compid, "MAV_TYPE": 2}
+
+
+class ParamTable:
+    """The parameters, their types, bounds (wired ones) and kinds; values live in
+    ``values`` (name -> int | float), which the autopilot reads."""
+    INT32, REAL32 = INT32, REAL32
+
+    def __init__(self, server, px4_defaults: dict | None = None):
+        cfg = server.cfg
+        self.server = server
+        defaults = load_px4_defaults() if px4_defaults is None else px4_defaults
+        self.values: dict = {}
+        self.types: dict = {}
+        self.bounds: dict = {}
+        self.kind: dict = {}                            # wired | derived | served
+        self.readonly: set = set(READONLY)
+        for name, (ptype, v) in defaults.items():
+            self._add(name, v, ptype, (None,) * 4, "served")
+        for name, v in derived_values(cfg, server.sysid, server.compid).items():
+            ptype = defaults.get(name, (REAL32 if isinstance(v, float) else INT32,))[0]
+            self._add(name, v, ptype, (None,) * 4, "derived")
+        for f in dataclasses.fields(cfg.sitl.px4):
+            v = getattr(cfg.sitl.px4, f.name)
+            ptype = defaults.get(f.name, (INT32 if isinstance(v, int) else REAL32,))[0]
+            self._add(f.name, v, ptype, (f.metadata.get("ge"), f.metadata.get("gt"),
+                                         f.metadata.get("le"), f.metadata.get("lt")), "wired")
+        ac = cfg.attitude_controller
+        for key in ("alpha", "beta", "c1", "c2"):
+            for i, ax in enumerate("RPY"):
+                self._add(f"ATC_{key.upper()}_{ax}", float(getattr(ac, key)[i]), REAL32,
+                          (None, 0.0, 1.0 if key == "beta" else 1e5, None) if key != "c2"
+                          else (0.0, None, 1e5, None), "wired")
+        self._add("ATC_EPS", float(ac.eps), REAL32, (None, 0.0, 100.0, None), "wired")
+        self._add("ATC_RBF_GAMMA", float(ac.rbf.gamma), REAL32, (0.0, None, 1e6, None), "wired")
+        self.names = sorted(self.values)
+        self.index = {n: i for i, n in enumerate(self.names)}
+
+    def _add(self, name, value, ptype, bounds, kind) -> None:
+        assert len(name) <= 16, name
+        if ptype == INT32:
+            value = int(round(value))
+        self.values[name] = value
+        self.types[name] = ptype
+        self.bounds[name] = bounds
+        self.kind[name] = kind
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def wire_value(self, name: str) -> float:
+        v = self.values[name]
+        if self.types[name] == INT32:
+            return struct.unpack("<f", struct.pack("<i", int(v)))[0]
+        return float(v)
+
+    def from_wire(self, name: str, value: float, ptype: int):
+        if self.types[name] == INT32:
+            if ptype in (1, 2, 3, 4, 5, 6):        # integer types, byte-wise
+                return struct.unpack("<i", struct.pack("<f", value))[0]
+            return int(round(value)) if math.isfinite(value) else None
+        return float(value)
+
+    def set(self, name: str, value) -> bool:
+        """Store a value (wired: within its bounds, applied at once). False: refused, kept."""
+        if value is None or name in self.readonly:
+            return False
+        if isinstance(value, float) and not math.isfinite(value):
+            return False
+        ge, gt, le, lt = self.bounds[name]
+        if (ge is not None and value < ge) or (gt is not None and value <= gt) \
+                or (le is not None and value > le) or (lt is not None and value >= lt):
+            return False
+        self.values[name] = _f32(value) if self.types[name] == REAL32 and self.kind[name] != "wired" \
+            else value
+        if name.startswith("ATC_"):
+            self.server._apply_attitude_gains()
+        return True
+
+    def hash_check(self) -> int:
+        """CRC-32 over names and wire values (QGC compares it with its cache), as uint32."""
+        h = 0
+        for n in self.names:
+            h = zlib.crc32(n.encode() + struct.pack("<f", self.wire_value(n)), h)
+        return h & 0xFFFFFFFF
+
+    def hash_wire_value(self) -> float:
+        return struct.unpack("<f", struct.pack("<I", self.hash_check()))[0]
+
+
+class ListSender:
+    """PARAM_REQUEST_LIST on one link: where the list is (-1 = the hash next, None = idle)."""
+
+    def __init__(self):
+        self.next_index: int | None = None
+
+    def request(self) -> bool:
+        """A PARAM_REQUEST_LIST: start (hash first), or restart at 0 if sending. Returns
+        True if the sender was idle (so its schedule must start)."""
+        idle = self.next_index is None
+        self.next_index = -1 if idle else 0
+        return idle
+
+    def stop(self) -> None:
+        self.next_index = None
+
+    def burst(self, table: ParamTable):
+        """The next up to BURST (name or HASH_NAME) entries; None when the list is done."""
+        if self.next_index is None:
+            return None
+        out = []
+        i = self.next_index
+        n = len(table.names)
+        while len(out) < BURST and i < n:
+            out.append(HASH_NAME if i < 0 else table.names[i])
+            i += 1
+        self.next_index = i if i < n else None
+        return out
