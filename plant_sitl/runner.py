@@ -26,7 +26,9 @@ wake-up queued goes out link by link, one datagram per message, logged to the tl
 Lockstep (``--lockstep``). After publishing the LOCAL_POSITION_NED sample for simulation time
 t on the offboard link, the SITL waits for a valid setpoint stamped with time_boot_ms >= t,
 but only while valid setpoints have arrived within the last COM_OF_LOSS_T of simulation time,
-and never longer than ``LOCKSTEP_WAIT_S`` of wall time. While it is locked it does not pace
+the last of them from a client that stamps vehicle time (``lockstep.py``: a client that stamps
+its own clock, as MAVSDK does, is not locked to; the SITL says so once, naming it), and never
+longer than ``LOCKSTEP_WAIT_S`` of wall time. While it is locked it does not pace
 (it runs as fast as the setpoints come); otherwise it runs free at ``speed``, so silence still
 leads to the failsafe.
 """
@@ -106,10 +108,20 @@ class SitlRunner:
     def _on_datagram(self, link: str):
         def cb(data: bytes, addr, t: float) -> None:
             self.server.receive(link, data)
+            if self.server.stamps.notes:
+                self._lockstep_notes()
             self._flush()
             if self._want_ms is not None and self.server.ap.last_sp_stamp_ms >= self._want_ms:
                 self._sp_arrived = True
         return cb
+
+    def _lockstep_notes(self) -> None:
+        """Once per client judged not to stamp vehicle time (lockstep.py): say so."""
+        notes = self.server.stamps.notes
+        if self.lockstep:
+            for note in notes:
+                self.log(f"plant-sitl: {note} (x{self.speed:g})")
+        notes.clear()
 
     def _read_inputs(self) -> None:
         for ep in self.endpoints.values():

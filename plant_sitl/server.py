@@ -44,6 +44,7 @@ from .streams import (ALTITUDE, ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, 
                       HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED, ODOMETRY,
                       ONBOARD_RATES_HZ, PING, POSITION_TARGET_LOCAL_NED, SYS_STATUS, SYSTEM_TIME,
                       TIMESYNC, VFR_HUD)
+from .lockstep import StampCheck
 from .noise import TelemetryModel
 from .params import HASH_NAME, PARAM_LIST, UINT32, BURST_PERIOD_US, ListSender, ParamTable
 from .truth import TruthRecorder
@@ -139,6 +140,7 @@ class SitlServer:
         self._vadvance = getattr(self.vehicle, "advance", None)
         self.params = ParamTable(self)
         self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self.stamps = StampCheck()          # does each client stamp vehicle time (lockstep)
         self.links = {
             "offboard": Link("offboard", MavCodec(self.sysid, self.compid), ONBOARD_RATES_HZ),
             "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ, quiet_until_heard=True),
@@ -745,7 +747,7 @@ class SitlServer:
                     (not mask & 4 and not math.isfinite(rates[2])):
                 return self._refuse("rates_nonfinite")
             sp = Setpoint(SetpointKind.RATES, rates_flu=wire.flu_from_frd(rates), thrust_n=thrust_n)
-        self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
+        self._accept_setpoint(m, sp)
 
     def _set_position_target(self, m) -> None:
         if not self._for_me(m.target_system, m.target_component):
@@ -788,6 +790,13 @@ class SitlServer:
                       pos_enu_m=wire.enu_from_ned(tuple(pos)) if any(pos_used) else None,
                       vel_enu_m_s=wire.enu_from_ned(tuple(vel)) if any(vel_used) else None,
                       yaw_enu_rad=yaw, yaw_rate_rad_s=yaw_rate)
+        self._accept_setpoint(m, sp)
+
+    def _accept_setpoint(self, m, sp: Setpoint) -> None:
+        """A valid setpoint message ``m``: to the autopilot, its stamp to the lockstep check
+        (every setpoint message the SITL accepts goes through here)."""
+        self.stamps.observe((m.get_srcSystem(), m.get_srcComponent()), m.time_boot_ms,
+                            self.clock.time_boot_ms, 1000.0 * self.ap.p["COM_OF_LOSS_T"])
         self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
 
     # ------------------------------------------------------------------ attitude gains
@@ -802,8 +811,9 @@ class SitlServer:
 
     # ------------------------------------------------------------------ lockstep + report
     def lockstep_engaged(self) -> bool:
-        """Valid setpoints arrived within COM_OF_LOSS_T of simulation time."""
-        return self.ap.signal_fresh(self.t_s)
+        """Valid setpoints arrived within COM_OF_LOSS_T of simulation time, the last of them
+        from a client that stamps vehicle time (lockstep.py)."""
+        return self.ap.signal_fresh(self.t_s) and self.stamps.lockable()
 
     def link_counters(self) -> dict:
         return {name: link.codec.counters.as_dict() for name, link in self.links.items()}
@@ -817,6 +827,8 @@ class SitlServer:
         out["ignored_by_id"] = {str(k): v for k, v in self.ignored_by_id.items()}
         out["autopilot"] = dict(self.ap.counters)
         out["links"] = self.link_counters()
+        out["lockstep_unstamped_clients"] = {f"{c[0]}/{c[1]}": {"stamp_ms": v[0], "sitl_ms": v[1]}
+                                             for c, v in self.stamps.unstamped.items()}
         out["events"] = [(round(e.t_s, 3), e.text) for e in self.ap.events[-200:]]
         return out
 
