@@ -6,7 +6,9 @@ frame) and also reports the bytes that are not part of any record (noise, paddin
 record with :class:`~offboard.transport.codec.MavCodec` (so a corrupt or unknown frame is
 counted, never fatal) and builds the summary that ``offboard inspect`` prints:
 
-* ``systems``: every (sysid, compid) seen, with its HEARTBEAT type/autopilot and frame count;
+* ``systems``: every (sysid, compid) seen, with its HEARTBEAT type/autopilot, frame count
+  and ``seq_lost``, the frames missing from its sequence numbers (as pymavlink's mavloss counts
+  them, but frames of ids unknown to pymavlink count as received: 0 on a tlog of one link);
 * ``messages``: count and mean rate (count / log duration) by message name, per source too;
   frames of message ids the dialect does not know appear as ``UNKNOWN_<id>``;
 * ``corrupt_frames`` (bad CRC / length / header / signature), ``unknown_frames``,
@@ -242,8 +244,19 @@ def inspect_tlog(path: str | Path) -> dict:
         s = systems.get(key)
         if s is None:
             s = systems[key] = {"sysid": key[0], "compid": key[1], "frames": 0,
-                                "heartbeats": 0, "type": None, "autopilot": None}
+                                "heartbeats": 0, "type": None, "autopilot": None, "seq_lost": 0}
         return s
+
+    last_seq: dict[tuple[int, int], int] = {}
+
+    def sequence(key, packet):
+        # frames missing from the sender's sequence (per system/component, as pymavlink's
+        # mavloss counts them; frames of ids unknown to the dialect count as received)
+        seq = packet[4] if packet[0] == 0xFD else packet[2]
+        prev = last_seq.get(key)
+        if prev is not None:
+            systems[key]["seq_lost"] += (seq - prev - 1) % 256
+        last_seq[key] = seq
 
     def count(name, key):
         m = messages.setdefault(name, {"count": 0, "by_source": {}})
@@ -269,6 +282,7 @@ def inspect_tlog(path: str | Path) -> dict:
             unknown += 1
             key = (hdr[0], hdr[1])
             sysentry(key)["frames"] += 1
+            sequence(key, item.packet)
             count(f"UNKNOWN_{hdr[2]}", key)
             if hdr[2] == MSG_ID_EVENT:
                 ev = decode_px4_event(item.packet)
@@ -285,6 +299,8 @@ def inspect_tlog(path: str | Path) -> dict:
             name = m.get_type()
             s = sysentry(key)
             s["frames"] += 1
+            if len(msgs) == 1:
+                sequence(key, item.packet)
             count(name, key)
             base = {"t_s": t_s, "sysid": key[0], "compid": key[1]}
             if name == "HEARTBEAT":
@@ -431,9 +447,10 @@ def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
     lines = [f"{s['file']}: {s['records']} records over {s['duration_s']:.1f} s, "
              f"{s['corrupt_frames']} corrupt frames, {s['unknown_frames']} unknown-id frames, "
              f"{s['noise_bytes']} noise bytes", "", "systems:"]
-    lines.append(f"  {'sys/comp':9s} {'frames':>7s} {'hb':>5s}  type / autopilot")
+    lines.append(f"  {'sys/comp':9s} {'frames':>7s} {'lost':>5s} {'hb':>5s}  type / autopilot")
     for sy in s["systems"]:
-        lines.append(f"  {sy['sysid']:>3d}/{sy['compid']:<5d} {sy['frames']:>7d} {sy['heartbeats']:>5d}  "
+        lines.append(f"  {sy['sysid']:>3d}/{sy['compid']:<5d} {sy['frames']:>7d} {sy['seq_lost']:>5d} "
+                     f"{sy['heartbeats']:>5d}  "
                      f"{sy['type'] or '-'} / {sy['autopilot'] or '-'}")
     lines += ["", "messages:", f"  {'name':32s} {'count':>7s} {'rate_hz':>9s}  sources"]
     for name, m in sorted(s["messages"].items(), key=lambda kv: -kv[1]["count"]):

@@ -95,6 +95,9 @@ def test_sitl_log_both_directions(sitl):
     ids = {(s["sysid"], s["compid"]): s for s in sitl["systems"]}
     assert set(ids) == {(4, 1), (245, 191)}
     assert ids[(4, 1)]["frames"] == 13496 and ids[(245, 191)]["frames"] == 614
+    # one link in both directions: no frame missing from either sequence (pymavlink's mavloss
+    # says 0.8 %: it cannot decode the 114 frames of ids its dialect lacks)
+    assert ids[(4, 1)]["seq_lost"] == 0 and ids[(245, 191)]["seq_lost"] == 0
     assert ids[(245, 191)]["type"] == "ONBOARD_CONTROLLER"
     msgs = sitl["messages"]
     assert msgs["SET_ATTITUDE_TARGET"]["by_source"] == {"245/191": 562}

@@ -275,5 +275,8 @@ def test_clean_exit_counters_and_logs(session):
         assert len(out) == metrics["links"][name]["sent_frames"] > 0, name
         seqs = [pkt[4] for pkt in out]
         assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:])), name
+    from offboard.logtools import inspect_tlog
+    summary = inspect_tlog(d / "sitl-offboard.tlog")     # offboard inspect: no frame missing
+    assert {(sy["sysid"], sy["seq_lost"]) for sy in summary["systems"]} == {(1, 0), (245, 0)}
     gcs = [pkt for _, pkt in read_tlog(d / "sitl-gcs.tlog")]
     assert {pkt[7] | pkt[8] << 8 for pkt in gcs} == {0, 253}     # msgid (low bytes)
