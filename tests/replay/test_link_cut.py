@@ -95,6 +95,8 @@ def test_no_record_missing_from_either_tlog_up_to_the_cut(cut_run):
     assert is_subsequence(d_in, [r.packet for r in src(s, VEHICLE)])
     # and each side's tlog holds every frame its codec counted as sent / accepted
     dm = json.loads((run / "metrics.json").read_text())["daemon"]["link"]
-    assert dm["frames_ok"] == len(d_in)
+    # (CURRENT_MODE, 436, which PX4 sends too, is not in pymavlink's common dialect: the
+    # daemon's codec counts it as an unknown id, not as accepted)
+    assert dm["frames_ok"] + dm["unknown_id"] == len(d_in) and dm["unknown_id"] >= 1
     sm = json.loads((run / "sitl_metrics.json").read_text())["links"]["offboard"]
     assert sm["frames_ok"] == len(s_in)
