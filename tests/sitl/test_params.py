@@ -138,6 +138,13 @@ def test_request_list_is_paced_as_px4_hash_first_restart_and_stop():
     ids = [(r.msg.param_id, r.msg.param_index) for r in h.of("PARAM_VALUE")[n:]]
     assert ids[0] == ("_HASH_CHECK", 65535)
     assert ids.count(("_HASH_CHECK", 65535)) == 1 and ids[20][1] >= 19 and (h.srv.params.names[0], 0) in ids[21:]
+    # PX4 answers a list request addressed to its own system id only (not to 0)
+    h.send(h.mav.param_set_encode(1, 1, b"_HASH_CHECK", 0.0, 5))
+    n = len(h.of("PARAM_VALUE"))
+    h.send(h.mav.param_request_list_encode(0, 0))
+    h.run(h.t + 0.1)
+    assert len(h.of("PARAM_VALUE")) == n
+    h.send(h.mav.param_request_list_encode(1, 1))
     # PARAM_SET _HASH_CHECK: the ground station has the list cached, stop sending
     h.send(h.mav.param_set_encode(1, 1, b"_HASH_CHECK", 0.0, 5))
     n = len(h.of("PARAM_VALUE"))
