@@ -26,7 +26,9 @@ wake-up queued goes out link by link, one datagram per message, logged to the tl
 Lockstep (``--lockstep``). After publishing the LOCAL_POSITION_NED sample for simulation time
 t on the offboard link, the SITL waits for a valid setpoint stamped with time_boot_ms >= t,
 but only while valid setpoints have arrived within the last COM_OF_LOSS_T of simulation time,
-and never longer than ``LOCKSTEP_WAIT_S`` of wall time. While it is locked it does not pace
+the last of them from a client that stamps vehicle time (``lockstep.py``: a client that stamps
+its own clock, as MAVSDK does, is not locked to; the SITL says so once, naming it), and never
+longer than ``LOCKSTEP_WAIT_S`` of wall time. While it is locked it does not pace
 (it runs as fast as the setpoints come); otherwise it runs free at ``speed``, so silence still
 leads to the failsafe.
 """
@@ -56,6 +58,8 @@ GRID_SIM_S = 0.01          # simulation time per wake-up when the SITL keeps up
 MAX_SLEEP_S = 0.01
 MIN_SLEEP_S = 0.001
 DRAIN_MAX_ROUNDS = 1000
+# --log-dir: one tlog per link, each with that link's frames in and out only
+TLOG_NAMES = {"offboard": "sitl-offboard.tlog", "gcs": "sitl-gcs.tlog"}
 
 
 class SitlRunner:
@@ -70,9 +74,11 @@ class SitlRunner:
         self.log_dir = Path(log_dir) if log_dir else None
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.wall = MonotonicClock()
-        self.tlog: TlogWriter | None = None      # opened by open(), once the ports are bound
-        # incoming packets are logged as the server reads them; outgoing ones by _flush, each
-        # batch with one timestamp
+        # one tlog per link (TLOG_NAMES), as QGC and MAVProxy record one link each, so each
+        # holds one sequence counter per direction (pymavlink's mavloss reads it); opened by
+        # open(), once the ports are bound. Incoming packets are logged as the server reads
+        # them; outgoing ones by _flush, each batch with one timestamp
+        self.tlogs: dict[str, TlogWriter] = {}
         self.server = SitlServer(cfg, unix_epoch_us=self.wall.wall_us(),
                                  packet_log=self._log_packet if self.log_dir is not None else None,
                                  log_outgoing=False)
@@ -97,15 +103,25 @@ class SitlRunner:
 
     # ------------------------------------------------------------------ I/O glue
     def _log_packet(self, direction: str, link: str, frame: bytes) -> None:
-        self.tlog.write(self.wall.wall_us(), frame)
+        self.tlogs[link].write(self.wall.wall_us(), frame)
 
     def _on_datagram(self, link: str):
         def cb(data: bytes, addr, t: float) -> None:
             self.server.receive(link, data)
+            if self.server.stamps.notes:
+                self._lockstep_notes()
             self._flush()
             if self._want_ms is not None and self.server.ap.last_sp_stamp_ms >= self._want_ms:
                 self._sp_arrived = True
         return cb
+
+    def _lockstep_notes(self) -> None:
+        """Once per client judged not to stamp vehicle time (lockstep.py): say so."""
+        notes = self.server.stamps.notes
+        if self.lockstep:
+            for note in notes:
+                self.log(f"plant-sitl: {note} (x{self.speed:g})")
+        notes.clear()
 
     def _read_inputs(self) -> None:
         for ep in self.endpoints.values():
@@ -116,8 +132,9 @@ class SitlRunner:
         for name, link in self.server.links.items():
             out = link.out
             if out:
-                if self.tlog is not None:
-                    self.tlog.write_many(self.wall.wall_us(), out)
+                tlog = self.tlogs.get(name)
+                if tlog is not None:
+                    tlog.write_many(self.wall.wall_us(), out)
                 ep = self.endpoints.get(name)
                 sent = ep.sendto_many(out) if ep is not None else 0
                 st = self.stats
@@ -146,7 +163,7 @@ class SitlRunner:
             raise
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            self.tlog = TlogWriter(self.log_dir / "sitl.tlog")
+            self.tlogs = {link: TlogWriter(self.log_dir / TLOG_NAMES[link]) for link in TLOG_NAMES}
             self.server.truth = TruthRecorder(self.log_dir / "truth.npz")   # streamed to disk
 
     def ready_line(self) -> str:
@@ -334,8 +351,8 @@ class SitlRunner:
                   f"lockstep_waits={s['lockstep_waits']} lockstep_timeouts={s['lockstep_timeouts']}")
 
     def write_logs(self) -> None:
-        if self.tlog is not None:
-            self.tlog.close()
+        for tlog in self.tlogs.values():
+            tlog.close()
         if self.log_dir is None:
             return
         m = self.server.metrics()

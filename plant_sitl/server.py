@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
-import zlib
 from typing import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -32,52 +31,32 @@ from pymavlink.dialects.v20 import common as mavlink2
 from offboard.control import AttitudeThrustCmd
 from offboard.transport.codec import SIGNING_EPOCH_US, MavCodec
 
-from . import wire
+from . import streams, wire
 from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot,
                         Setpoint, SetpointKind)
 from .clock import SimClock
 from .framing import FastEncoder
+from .geo import GeoOrigin, LocalGeo
+from .identity import CAPABILITIES, FLIGHT_SW_VERSION
+# message ids, and the stream tables of each link
+from .streams import (ALTITUDE, ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, AUTOPILOT_VERSION,
+                      BATTERY_STATUS, EXTENDED_SYS_STATE, GCS_RATES_HZ, GLOBAL_POSITION_INT,
+                      HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED, ODOMETRY,
+                      ONBOARD_RATES_HZ, PING, POSITION_TARGET_LOCAL_NED, SYS_STATUS, SYSTEM_TIME,
+                      TIMESYNC, VFR_HUD)
+from .lockstep import StampCheck
 from .noise import TelemetryModel
+from .params import HASH_NAME, PARAM_LIST, UINT32, BURST_PERIOD_US, ListSender, ParamTable
 from .truth import TruthRecorder
 from .vehicle_jit import make_vehicle
 
 M = mavlink2
 NAN = float("nan")
 
-# message ids
-HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING = 0, 1, 2, 4
-ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
-VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED = 74, 83, 85
-HIGHRES_IMU, TIMESYNC, ALTITUDE, BATTERY_STATUS = 105, 111, 141, 147
-AUTOPILOT_VERSION, HOME_POSITION, EXTENDED_SYS_STATE, ODOMETRY = 148, 242, 245, 331
-
-# default rates (Hz) of PX4's MAVLINK_MODE_ONBOARD (mavlink_main.cpp) for what we implement
-ONBOARD_RATES_HZ = {
-    HEARTBEAT: 1.0, SYS_STATUS: 5.0, SYSTEM_TIME: 1.0, PING: 1.0, ATTITUDE: 100.0,
-    ATTITUDE_QUATERNION: 50.0, LOCAL_POSITION_NED: 30.0, GLOBAL_POSITION_INT: 50.0,
-    VFR_HUD: 10.0, ATTITUDE_TARGET: 10.0, POSITION_TARGET_LOCAL_NED: 10.0, HIGHRES_IMU: 50.0,
-    TIMESYNC: 10.0, ALTITUDE: 10.0, BATTERY_STATUS: 0.5, HOME_POSITION: 0.5,
-    EXTENDED_SYS_STATE: 5.0, ODOMETRY: 30.0,
-}
-# the GCS link (normal mode; px4-rc.mavlink raises the position/attitude streams to 50 Hz)
-GCS_RATES_HZ = {
-    HEARTBEAT: 1.0, SYS_STATUS: 1.0, SYSTEM_TIME: 1.0, ATTITUDE: 50.0, ATTITUDE_QUATERNION: 50.0,
-    LOCAL_POSITION_NED: 50.0, GLOBAL_POSITION_INT: 50.0, VFR_HUD: 4.0, ATTITUDE_TARGET: 50.0,
-    POSITION_TARGET_LOCAL_NED: 50.0, ALTITUDE: 1.0, BATTERY_STATUS: 0.5, HOME_POSITION: 0.5,
-    EXTENDED_SYS_STATE: 1.0,
-}
 STREAMABLE = frozenset(ONBOARD_RATES_HZ) | {HIGHRES_IMU, TIMESYNC, ODOMETRY}
 REQUESTABLE = STREAMABLE | {AUTOPILOT_VERSION}
 
-# MAV_PROTOCOL_CAPABILITY bits the SITL really implements
-CAPABILITIES = (2        # PARAM_FLOAT
-                | 8      # COMMAND_INT
-                | 16     # PARAM_ENCODE_BYTEWISE
-                | 64     # SET_ATTITUDE_TARGET
-                | 128    # SET_POSITION_TARGET_LOCAL_NED
-                | 2048   # FLIGHT_TERMINATION
-                | 8192)  # MAVLINK2
-FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0     # 0.1.0, type dev
+# AUTOPILOT_VERSION: the capability table and PX4's version encoding live in identity.py
 
 # SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude stab., yaw,
 # altitude control, xy control, motor outputs, AHRS, pre-arm check
@@ -95,7 +74,6 @@ _BROADCAST_OK = {CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_PROTOCOL_VERSIO
 
 # PX4 accepts these unsigned even when signing is required
 _EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
-_EARTH_RADIUS_M = 6371000.0
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 STATUSTEXT_MAX_CHARS = 126      # PX4's mavlink_log.text is char[127], NUL-terminated
 _NAN21 = (float("nan"),) * 21
@@ -125,6 +103,9 @@ class Link:
         self.peer_ids: tuple[int, int] | None = None
         self.fast = FastEncoder(codec)
         self.statustext_id = 0                  # PX4's per-link STATUSTEXT id counter
+        self.sent_once: set[int] = set()        # streams sent on change only, already sent
+        self.param_list = ListSender()          # PARAM_REQUEST_LIST, paced (params.py)
+        self.param_done = False                 # the list is out: its schedule ends
 
     def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
         if interval_us is None:
@@ -134,77 +115,6 @@ class Link:
             self.interval_us[mid] = interval_us
             self.next_us[mid] = now_us + interval_us if mid in self.next_us else now_us
         self.next_min = min(self.next_us.values(), default=math.inf)
-
-
-class ParamTable:
-    """The SITL's parameters (PX4 names), INT32 values byte-wise in the float field."""
-    INT32, REAL32 = 6, 9
-
-    def __init__(self, server: "SitlServer"):
-        cfg = server.cfg
-        self.server = server
-        self.values: dict = {}
-        self.types: dict = {}
-        self.bounds: dict = {}
-        self.readonly: set = set()
-        for f in dataclasses.fields(cfg.sitl.px4):
-            v = getattr(cfg.sitl.px4, f.name)
-            self._add(f.name, v, self.INT32 if isinstance(v, int) else self.REAL32,
-                      (f.metadata.get("ge"), f.metadata.get("gt"), f.metadata.get("le"),
-                       f.metadata.get("lt")))
-        for name, v in (("MAV_SYS_ID", server.sysid), ("MAV_COMP_ID", server.compid),
-                        ("MAV_TYPE", 2), ("COM_RC_IN_MODE", 4), ("NAV_DLL_ACT", 0)):
-            self._add(name, v, self.INT32, (None,) * 4)
-            self.readonly.add(name)
-        ac = cfg.attitude_controller
-        axes = "RPY"
-        for key in ("alpha", "beta", "c1", "c2"):
-            for i, ax in enumerate(axes):
-                self._add(f"ATC_{key.upper()}_{ax}", float(getattr(ac, key)[i]), self.REAL32,
-                          (None, 0.0, 1.0 if key == "beta" else 1e5, None) if key != "c2"
-                          else (0.0, None, 1e5, None))
-        self._add("ATC_EPS", float(ac.eps), self.REAL32, (None, 0.0, 100.0, None))
-        self._add("ATC_RBF_GAMMA", float(ac.rbf.gamma), self.REAL32, (0.0, None, 1e6, None))
-        self.names = list(self.values)
-
-    def _add(self, name, value, ptype, bounds) -> None:
-        assert len(name) <= 16, name
-        self.values[name] = value
-        self.types[name] = ptype
-        self.bounds[name] = bounds
-
-    def wire_value(self, name: str) -> float:
-        v = self.values[name]
-        if self.types[name] == self.INT32:
-            return struct.unpack("<f", struct.pack("<i", int(v)))[0]
-        return float(v)
-
-    def from_wire(self, name: str, value: float, ptype: int):
-        if self.types[name] == self.INT32:
-            if ptype in (1, 2, 3, 4, 5, 6):        # integer types, byte-wise
-                return struct.unpack("<i", struct.pack("<f", value))[0]
-            return int(round(value)) if math.isfinite(value) else None
-        return float(value)
-
-    def set(self, name: str, value) -> bool:
-        if value is None or name in self.readonly:
-            return False
-        if isinstance(value, float) and not math.isfinite(value):
-            return False
-        ge, gt, le, lt = self.bounds[name]
-        if (ge is not None and value < ge) or (gt is not None and value <= gt) \
-                or (le is not None and value > le) or (lt is not None and value >= lt):
-            return False
-        self.values[name] = value
-        if name.startswith("ATC_"):
-            self.server._apply_attitude_gains()
-        return True
-
-    def hash_check(self) -> int:
-        h = 0
-        for n in self.names:
-            h = zlib.crc32(n.encode() + struct.pack("<f", self.wire_value(n)), h)
-        return struct.unpack("<i", struct.pack("<I", h))[0]
 
 
 class SitlServer:
@@ -222,12 +132,15 @@ class SitlServer:
         # log_outgoing=False: the owner of the sockets logs what it takes from ``link.out``
         self._log_out = packet_log if log_outgoing else None
         self.clock = SimClock(cfg.sim.plant_rate_hz)
+        h = sc.home
+        self.geo = LocalGeo(GeoOrigin(h.lat_deg, h.lon_deg, h.alt_m))   # the local NED origin
         yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(sc.initial_heading_ned_deg))
         self.vehicle = make_vehicle(cfg, yaw0)
         self.physics_backend = getattr(self.vehicle, "backend", "python")
         self._vadvance = getattr(self.vehicle, "advance", None)
         self.params = ParamTable(self)
         self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self.stamps = StampCheck()          # does each client stamp vehicle time (lockstep)
         self.links = {
             "offboard": Link("offboard", MavCodec(self.sysid, self.compid), ONBOARD_RATES_HZ),
             "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ, quiet_until_heard=True),
@@ -235,7 +148,7 @@ class SitlServer:
         self.ap_every = max(1, int(round(cfg.sim.plant_rate_hz / 100.0)))
         self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
         self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
-                         "commands": 0, "unsupported_commands": 0, "param_sets": 0,
+                         "commands": 0, "unsupported_commands": 0, "param_sets": 0, "param_unknown": 0,
                          "statustexts": 0, "pings_answered": 0, "timesync_answered": 0, "ftp_nak": 0,
                          "signing_installed": 0, "signing_refused_armed": 0}
         self.refused_reasons: dict[str, int] = {}
@@ -415,12 +328,21 @@ class SitlServer:
                     due[mid] = t_next
                     if link.quiet and mid != HEARTBEAT:
                         continue
-                    self._send(link, self._build(mid, link))
-                    if mid == LOCAL_POSITION_NED and link.name == "offboard":
-                        self.pos_sample_ms = self.clock.time_boot_ms
-                        self._record_truth()
+                    if mid == PARAM_LIST:
+                        self._param_burst(link)
+                    else:
+                        msg = self._build(mid, link)
+                        if msg is not None:              # None: nothing to say (streams.py)
+                            self._send(link, msg)
+                        if mid == LOCAL_POSITION_NED and link.name == "offboard":
+                            self.pos_sample_ms = self.clock.time_boot_ms
+                            self._record_truth()
                 if t_next < lmin:
                     lmin = t_next
+            if link.param_done:
+                link.param_done = False
+                link.set_interval(PARAM_LIST, None, now)
+                lmin = link.next_min
             link.next_min = lmin
             if lmin < nxt:
                 nxt = lmin
@@ -508,7 +430,7 @@ class SitlServer:
             p, v = s.pos_ned, s.vel_ned
             return (M.MAVLink_local_position_ned_message, (ms, p[0], p[1], p[2], v[0], v[1], v[2]))
         if mid == GLOBAL_POSITION_INT:
-            lat, lon, alt = self._global(s.pos_ned)
+            lat, lon, alt = self.geo.global_int_from_ned(s.pos_ned)
             v = s.vel_ned
             hdg = int(round(math.degrees(s.euler_ned[2]) * 100.0)) % 36000
             return (M.MAVLink_global_position_int_message,
@@ -526,7 +448,7 @@ class SitlServer:
             a, w = s.acc_frd, s.rates_frd
             mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
             alt = self.cfg.sitl.home.alt_m - s.pos_ned[2]
-            press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+            press = streams.pressure_hpa(alt)
             return (M.MAVLink_highres_imu_message,
                     (us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0,
                      alt, 25.0, 0x1FFF, 0))
@@ -546,13 +468,7 @@ class SitlServer:
             return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0,
                                                 0x5349544C00000000 + self.sysid - 1)
-        raise KeyError(mid)
-
-    def _global(self, pos_ned):
-        h = self.cfg.sitl.home
-        lat = h.lat_deg + math.degrees(pos_ned[0] / _EARTH_RADIUS_M)
-        lon = h.lon_deg + math.degrees(pos_ned[1] / (_EARTH_RADIUS_M * math.cos(math.radians(h.lat_deg))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7)), h.alt_m - pos_ned[2]
+        return streams.build(self, mid, link)
 
     # ------------------------------------------------------------------ receive
     def receive(self, link_name: str, datagram: bytes) -> None:
@@ -615,12 +531,10 @@ class SitlServer:
         elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             self._set_position_target(m)
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            if self._for_me(m.target_system, m.target_component):
-                for i, n in enumerate(self.params.names):
-                    self._param_value(link, n, i)
-                self._send(link, link.codec.mav.param_value_encode(
-                    b"_HASH_CHECK", struct.unpack("<f", struct.pack("<i", self.params.hash_check()))[0],
-                    ParamTable.INT32, len(self.params.names), 65535))
+            if m.target_system == self.sysid and m.target_component in (self.compid, 0):
+                if link.param_list.request():
+                    link.set_interval(PARAM_LIST, BURST_PERIOD_US, self.clock.t_us)
+                    self._reschedule()
             else:
                 self.counters["foreign_target"] += 1
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
@@ -633,18 +547,26 @@ class SitlServer:
                     self._param_value(link, names[m.param_index], m.param_index)
             else:
                 name = _pid(m.param_id)
-                if name in self.params.values:
-                    self._param_value(link, name, names.index(name))
+                if name == HASH_NAME:
+                    self._param_value(link, HASH_NAME, -1)
+                elif name in self.params.values:
+                    self._param_value(link, name, self.params.index[name])
+                else:
+                    self.counters["param_unknown"] += 1
         elif mid == M.MAVLINK_MSG_ID_PARAM_SET:
             if not self._for_me(m.target_system, m.target_component):
                 self.counters["foreign_target"] += 1
                 return
             name = _pid(m.param_id)
-            if name in self.params.values:
+            if name == HASH_NAME:                      # "stop sending" (MAV_HASH_CHK_EN 1)
+                link.param_list.stop()
+            elif name in self.params.values:
                 value = self.params.from_wire(name, m.param_value, m.param_type)
                 if self.params.set(name, value):
                     self.counters["param_sets"] += 1
-                self._param_value(link, name, self.params.names.index(name))
+                self._param_value(link, name, self.params.index[name])
+            else:                                      # PX4: console "unknown param", no answer
+                self.counters["param_unknown"] += 1
         elif mid == M.MAVLINK_MSG_ID_PING:
             if m.target_system == 0 and m.target_component == 0:
                 self.counters["pings_answered"] += 1
@@ -678,9 +600,20 @@ class SitlServer:
             self._ignore(mid)
 
     def _param_value(self, link: Link, name: str, index: int) -> None:
-        self._send(link, link.codec.mav.param_value_encode(
-            name.encode(), self.params.wire_value(name), self.params.types[name],
-            len(self.params.names), index))
+        if name == HASH_NAME:
+            value, ptype = self.params.hash_wire_value(), UINT32
+        else:
+            value, ptype = self.params.wire_value(name), self.params.types[name]
+        self._send(link, (M.MAVLink_param_value_message,
+                          (name.encode(), value, ptype, len(self.params.names), index & 0xFFFF)))
+
+    def _param_burst(self, link: Link) -> None:
+        """The next burst of a PARAM_REQUEST_LIST on ``link`` (params.py)."""
+        names = link.param_list.burst(self.params)
+        for name in names or ():
+            self._param_value(link, name, -1 if name == HASH_NAME else self.params.index[name])
+        if link.param_list.next_index is None:
+            link.param_done = True
 
     def _ack(self, link: Link, m, command: int, result: int) -> None:
         self._send(link, link.codec.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(),
@@ -742,9 +675,12 @@ class SitlServer:
             else:
                 mid = AUTOPILOT_VERSION if p[0] == 1.0 else -1
             if mid in REQUESTABLE:
-                self._ack(link, m, cmd, ACCEPTED)
-                self._send(link, self._build(mid, link))
-                return
+                link.sent_once.discard(mid)            # a request sends it again
+                msg = self._build(mid, link)
+                if msg is not None:
+                    self._ack(link, m, cmd, ACCEPTED)
+                    self._send(link, msg)
+                    return
             result = DENIED
         else:
             self.counters["unsupported_commands"] += 1
@@ -811,7 +747,7 @@ class SitlServer:
                     (not mask & 4 and not math.isfinite(rates[2])):
                 return self._refuse("rates_nonfinite")
             sp = Setpoint(SetpointKind.RATES, rates_flu=wire.flu_from_frd(rates), thrust_n=thrust_n)
-        self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
+        self._accept_setpoint(m, sp)
 
     def _set_position_target(self, m) -> None:
         if not self._for_me(m.target_system, m.target_component):
@@ -854,6 +790,13 @@ class SitlServer:
                       pos_enu_m=wire.enu_from_ned(tuple(pos)) if any(pos_used) else None,
                       vel_enu_m_s=wire.enu_from_ned(tuple(vel)) if any(vel_used) else None,
                       yaw_enu_rad=yaw, yaw_rate_rad_s=yaw_rate)
+        self._accept_setpoint(m, sp)
+
+    def _accept_setpoint(self, m, sp: Setpoint) -> None:
+        """A valid setpoint message ``m``: to the autopilot, its stamp to the lockstep check
+        (every setpoint message the SITL accepts goes through here)."""
+        self.stamps.observe((m.get_srcSystem(), m.get_srcComponent()), m.time_boot_ms,
+                            self.clock.time_boot_ms, 1000.0 * self.ap.p["COM_OF_LOSS_T"])
         self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
 
     # ------------------------------------------------------------------ attitude gains
@@ -868,8 +811,9 @@ class SitlServer:
 
     # ------------------------------------------------------------------ lockstep + report
     def lockstep_engaged(self) -> bool:
-        """Valid setpoints arrived within COM_OF_LOSS_T of simulation time."""
-        return self.ap.signal_fresh(self.t_s)
+        """Valid setpoints arrived within COM_OF_LOSS_T of simulation time, the last of them
+        from a client that stamps vehicle time (lockstep.py)."""
+        return self.ap.signal_fresh(self.t_s) and self.stamps.lockable()
 
     def link_counters(self) -> dict:
         return {name: link.codec.counters.as_dict() for name, link in self.links.items()}
@@ -883,6 +827,8 @@ class SitlServer:
         out["ignored_by_id"] = {str(k): v for k, v in self.ignored_by_id.items()}
         out["autopilot"] = dict(self.ap.counters)
         out["links"] = self.link_counters()
+        out["lockstep_unstamped_clients"] = {f"{c[0]}/{c[1]}": {"stamp_ms": v[0], "sitl_ms": v[1]}
+                                             for c, v in self.stamps.unstamped.items()}
         out["events"] = [(round(e.t_s, 3), e.text) for e in self.ap.events[-200:]]
         return out
 

@@ -168,6 +168,9 @@ def test_sitl_log_both_directions(sitl, oracle):
                                         if src in ("4/1", "0/0"))
     assert ids[(245, 191)]["frames"] == sum(n for (_, src), n in theirs["by_source"].items()
                                             if src == "245/191")
+    # one link in both directions: no frame missing from either sequence (pymavlink's mavloss
+    # says 0.8 %: it cannot decode the 114 frames of ids its dialect lacks)
+    assert ids[(4, 1)]["seq_lost"] == 0 and ids[(245, 191)]["seq_lost"] == 0
     assert ids[(245, 191)]["type"] == "ONBOARD_CONTROLLER"
     msgs = sitl["messages"]
     assert msgs["SET_ATTITUDE_TARGET"]["by_source"] == {

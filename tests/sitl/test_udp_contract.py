@@ -50,7 +50,8 @@ def session(tmp_path_factory):
         c.send(c.conn.mav.param_request_read_encode(1, 1, b"COM_OF_LOSS_T", -1))
         c.send(c.conn.mav.param_set_encode(1, 1, b"COM_DISARM_LAND", 2.0, 9))
         c.send(c.conn.mav.param_request_list_encode(1, 1))
-        c.until(lambda c: any(m.param_id == "_HASH_CHECK" for _, m in c.of("PARAM_VALUE")), what="params")
+        c.until(lambda c: any(m.param_index == m.param_count - 1 for _, m in c.of("PARAM_VALUE")),
+                what="params")
         rec["params"] = [m for t, m in c.rx[i:] if m.get_type() == "PARAM_VALUE"]
         # SET_MESSAGE_INTERVAL: LOCAL_POSITION_NED at 100 Hz, then back to the default
         i = len(c.rx)
@@ -188,7 +189,7 @@ def test_parameter_round_trip(session):
     lst = pv[2:]
     count = lst[0].param_count
     names = [m.param_id for m in lst]
-    assert len(lst) == count + 1 and names[-1] == "_HASH_CHECK"
+    assert len(lst) == count + 1 and names[0] == "_HASH_CHECK"        # PX4: the hash first
     for n in ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_DISARM_LAND", "COM_DISARM_PRFLT",
               "MPC_THR_HOVER", "ATC_ALPHA_R", "ATC_C1_Y"):
         assert n in names
@@ -261,7 +262,21 @@ def test_clean_exit_counters_and_logs(session):
     assert n > 100 and tr["pos_ned_m"].shape == (n, 3) and tr["q_ned_frd"].shape == (n, 4)
     assert tr["armed"].any() and set(np.unique(tr["nav_state"])) >= {OFFBOARD, RTL}
     np.testing.assert_array_equal(tr["time_boot_ms"], np.round(tr["t_s"] * 1e3).astype(np.int64))
-    recs = list(read_tlog(d / "sitl.tlog"))
+    assert not (d / "sitl.tlog").exists()
+    recs = list(read_tlog(d / "sitl-offboard.tlog"))
     assert len(recs) > 1000
     srcs = {pkt[5] for _, pkt in recs if pkt[0] == 0xFD}
     assert {1, 245} <= srcs                              # both directions
+    # one tlog per link: each holds its own link's frames only, so the SITL's outgoing
+    # sequence numbers run without a gap (pymavlink's mavloss reads 0 %), as many as the
+    # link encoded; the GCS link (nobody listening) sent only its heartbeats and STATUSTEXT
+    for name in ("offboard", "gcs"):
+        out = [pkt for _, pkt in read_tlog(d / f"sitl-{name}.tlog") if pkt[0] == 0xFD and pkt[5] == 1]
+        assert len(out) == metrics["links"][name]["sent_frames"] > 0, name
+        seqs = [pkt[4] for pkt in out]
+        assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:])), name
+    from offboard.logtools import inspect_tlog
+    summary = inspect_tlog(d / "sitl-offboard.tlog")     # offboard inspect: no frame missing
+    assert {(sy["sysid"], sy["seq_lost"]) for sy in summary["systems"]} == {(1, 0), (245, 0)}
+    gcs = [pkt for _, pkt in read_tlog(d / "sitl-gcs.tlog")]
+    assert {pkt[7] | pkt[8] << 8 for pkt in gcs} == {0, 253}     # msgid (low bytes)
