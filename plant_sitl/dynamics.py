@@ -17,14 +17,16 @@ Disturbance d (held over a step): (d_x, d_y, d_z, d_phi, d_theta, d_psi), accele
                   + u_psi) / J_psi + d_psi                                        (ERRATA 6)
 
 Everything here is a pure function of (state, input, disturbance, parameters).
-:func:`rk4_step` is the hand-inlined fixed-step RK4 the loops use; :func:`deriv` is the
-readable right-hand side it is tested against.
+:func:`plant_deriv`, :func:`rk4_step` and :func:`mix_rotors` are laws (offboard.control.compile):
+every simulator, compiled or not, calls these same functions.
 """
 
 from __future__ import annotations
 
 import math
 from typing import NamedTuple
+
+from offboard.control.compile import law
 
 State = tuple  # 12 floats, see the module docstring
 
@@ -62,66 +64,166 @@ def plant_params(cfg) -> PlantParams:
     )
 
 
-def mix(P: PlantParams, thrust_n: float, tau0: float, tau1: float, tau2: float):
-    """Eq. 2 inverted: rotor commands for (u_T, u_phi, u_theta, u_psi), clipped per rotor.
+class MixerGeometry(NamedTuple):
+    """Rotor geometry and motor facts as data for :func:`mix_rotors` (another airframe is the
+    same function with other numbers). Rotor i's thrust is k_T Omega_i, in [lo, hi] Omega units.
 
-    Returns (u, saturated) with u = (u_T, u_phi, u_theta, u_psi, omega_bar) as realised by
-    the clipped rotors. Rotor i's thrust is k_T Omega_i, limited to [min, max] N.
-    """
+    ``inverse[i]`` = rotor i's (thrust, roll, pitch, yaw) coefficients on the normalised demand
+    (u_T / k_T, u_phi / (k_T l), u_theta / (k_T l), u_psi / k_tau); ``forward[i]`` = rotor i's
+    (roll, pitch, yaw) coefficients back to torque (thrust is the plain sum); ``omega_bar[i]``
+    its sign in omega_bar (ERRATA 10)."""
+    kt: float
+    kt_l: float
+    ktau: float
+    lo: float
+    hi: float
+    inverse: tuple
+    forward: tuple
+    omega_bar: tuple
+
+
+# the paper's plus configuration (eq. 2): rotor 1 front (+pitch), 2 left (+roll), 3 back, 4 right
+PLUS_INVERSE = ((0.25, 0.0, 0.5, 0.25), (0.25, 0.5, 0.0, -0.25), (0.25, 0.0, -0.5, 0.25),
+                (0.25, -0.5, 0.0, -0.25))
+PLUS_FORWARD = ((0.0, 1.0, 1.0), (1.0, 0.0, -1.0), (0.0, -1.0, 1.0), (-1.0, 0.0, -1.0))
+PLUS_OMEGA_BAR = (-1.0, -1.0, 1.0, 1.0)
+
+
+def mixer_geometry(P: PlantParams) -> MixerGeometry:
     kt = P.thrust_coeff
-    a = thrust_n / kt
-    b = tau0 / (kt * P.arm_length_m)
-    c = tau1 / (kt * P.arm_length_m)
-    d = tau2 / P.torque_coeff
-    w13 = 0.5 * (a + d)
-    w24 = 0.5 * (a - d)
-    w1 = 0.5 * (w13 + c)
-    w3 = 0.5 * (w13 - c)
-    w2 = 0.5 * (w24 + b)
-    w4 = 0.5 * (w24 - b)
-    lo = P.rotor_thrust_min_n / kt
-    hi = P.rotor_thrust_max_n / kt
-    sat = False
-    if w1 < lo: w1, sat = lo, True
-    elif w1 > hi: w1, sat = hi, True
-    if w2 < lo: w2, sat = lo, True
-    elif w2 > hi: w2, sat = hi, True
-    if w3 < lo: w3, sat = lo, True
-    elif w3 > hi: w3, sat = hi, True
-    if w4 < lo: w4, sat = lo, True
-    elif w4 > hi: w4, sat = hi, True
-    if sat:
-        l_kt = kt * P.arm_length_m
-        u = (kt * (w1 + w2 + w3 + w4), l_kt * (w2 - w4), l_kt * (w1 - w3),
-             P.torque_coeff * (w1 - w2 + w3 - w4), w4 + w3 - w2 - w1)
-    else:
-        u = (thrust_n, tau0, tau1, tau2, w4 + w3 - w2 - w1)
-    return u, sat
+    return MixerGeometry(kt, kt * P.arm_length_m, P.torque_coeff, P.rotor_thrust_min_n / kt,
+                         P.rotor_thrust_max_n / kt, PLUS_INVERSE, PLUS_FORWARD, PLUS_OMEGA_BAR)
+
+
+@law
+def rotor_command(m, a: float, b: float, c: float, d: float, lo: float, hi: float):
+    """One rotor's Omega for the normalised demand (a, b, c, d) and its row m of the inverse
+    allocation, clipped to [lo, hi]: (Omega, clipped)."""
+    w = (m[0] * a + m[3] * d) + (m[1] * b + m[2] * c)
+    if w < lo:
+        return lo, True
+    if w > hi:
+        return hi, True
+    return w, False
+
+
+@law
+def mix_rotors(geo, thrust_n: float, tau0: float, tau1: float, tau2: float):
+    """Eq. 2 inverted for a four-rotor geometry ``geo`` (MixerGeometry): rotor commands for
+    (u_T, u_phi, u_theta, u_psi), clipped per rotor. Returns (u_T, u_phi, u_theta, u_psi,
+    omega_bar, saturated) as realised by the clipped rotors (the demand when none clipped)."""
+    a = thrust_n / geo.kt
+    b = tau0 / geo.kt_l
+    c = tau1 / geo.kt_l
+    d = tau2 / geo.ktau
+    inv, lo, hi = geo.inverse, geo.lo, geo.hi
+    w1, c1 = rotor_command(inv[0], a, b, c, d, lo, hi)
+    w2, c2 = rotor_command(inv[1], a, b, c, d, lo, hi)
+    w3, c3 = rotor_command(inv[2], a, b, c, d, lo, hi)
+    w4, c4 = rotor_command(inv[3], a, b, c, d, lo, hi)
+    o = geo.omega_bar
+    ob = 0.0 + o[3] * w4 + o[2] * w3 + o[1] * w2 + o[0] * w1     # Omega_4 + Omega_3 - ...
+    if not (c1 or c2 or c3 or c4):
+        return thrust_n, tau0, tau1, tau2, ob, False
+    f1, f2, f3, f4 = geo.forward
+    ut = 0.0 + w1 + w2 + w3 + w4
+    r = 0.0 + f1[0] * w1 + f2[0] * w2 + f3[0] * w3 + f4[0] * w4
+    p = 0.0 + f1[1] * w1 + f2[1] * w2 + f3[1] * w3 + f4[1] * w4
+    y = 0.0 + f1[2] * w1 + f2[2] * w2 + f3[2] * w3 + f4[2] * w4
+    return geo.kt * ut, geo.kt_l * r, geo.kt_l * p, geo.ktau * y, ob, True
+
+
+def mix(P: PlantParams, thrust_n: float, tau0: float, tau1: float, tau2: float):
+    """:func:`mix_rotors` for the plant P: (u, saturated), u = (u_T, u_phi, u_theta, u_psi,
+    omega_bar)."""
+    ut, uph, uth, ups, ob, sat = mix_rotors(mixer_geometry(P), thrust_n, tau0, tau1, tau2)
+    return (ut, uph, uth, ups, ob), sat
+
+
+def plant_constants(P: PlantParams) -> tuple:
+    """What :func:`rk4_step` reads: (1/m, g, k_x/m, k_y/m, k_z/m, 1/J_x, 1/J_y, 1/J_z,
+    J_y - J_z, J_z - J_x, J_x - J_y, J_r, k_phi, k_theta, k_psi)."""
+    jx, jy, jz = P.inertia_kg_m2
+    return (1.0 / P.mass_kg, P.gravity_m_s2) + tuple(P.drag_lin_over_m) + (
+        1.0 / jx, 1.0 / jy, 1.0 / jz, jy - jz, jz - jx, jx - jy, P.rotor_inertia_kg_m2) \
+        + tuple(P.drag_ang)
+
+
+@law
+def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: float, p: float,
+                q: float, r: float, ct: float, bp: float, bq: float, br: float, jro: float,
+                dx: float, dy: float, dz: float):
+    """Eqs. 1a-1b at one state: (phi_ddot, theta_ddot, psi_ddot, x_ddot, y_ddot, z_ddot).
+    c = plant_constants(P); ct = u_T / m; b* = torque / J + disturbance; jro = J_r omega_bar."""
+    kx, ky, kz = c[2], c[3], c[4]
+    ijx, ijy, ijz = c[5], c[6], c[7]
+    a1, a2, a3 = c[8], c[9], c[10]
+    kp, kq, kr = c[12], c[13], c[14]
+    pd = (q * (r * a1 - jro) - kp * p * abs(p)) * ijx + bp
+    qd = (p * (r * a2 - jro) - kq * q * abs(q)) * ijy + bq
+    rd = (p * q * a3 - kr * r * abs(r)) * ijz + br
+    cph, sph, cth, sth, cps, sps = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    ax = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
+    ay = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
+    az = -kz * vz + cph * cth * ct - c[1] + dz
+    return pd, qd, rd, ax, ay, az
+
+
+@law
+def rk4_combine(x: float, h6: float, k1: float, k2: float, k3: float, k4: float) -> float:
+    """RK4's combination of the four stage slopes (h6 = h / 6)."""
+    return x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+@law
+def rk4_step(c, h: float, x, u, d):
+    """x(t + h) by classic RK4 for input u and disturbance d held over the step (state, input
+    and disturbance layouts: module doc; c = plant_constants(P))."""
+    px, py, pz, vx, vy, vz, ph, th, ps, p, q, r = x
+    ut, uph, uth, ups, ob = u
+    dx, dy, dz, dph, dth, dps = d
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    ct = ut * c[0]
+    # terms that do not change within the step: torque/J + disturbance, gyroscopic J_r ob
+    bp = uph * c[5] + dph
+    bq = uth * c[6] + dth
+    br = ups * c[7] + dps
+    jro = c[11] * ob
+    p1, q1, r1 = p, q, r
+    pd1, qd1, rd1, ax1, ay1, az1 = plant_deriv(c, ph, th, ps, vx, vy, vz, p1, q1, r1, ct, bp, bq, br, jro, dx, dy, dz)
+    p2, q2, r2 = p + h2 * pd1, q + h2 * qd1, r + h2 * rd1
+    ph2, th2, ps2 = ph + h2 * p1, th + h2 * q1, ps + h2 * r1
+    vx2, vy2, vz2 = vx + h2 * ax1, vy + h2 * ay1, vz + h2 * az1
+    pd2, qd2, rd2, ax2, ay2, az2 = plant_deriv(c, ph2, th2, ps2, vx2, vy2, vz2, p2, q2, r2, ct, bp, bq, br, jro, dx, dy, dz)
+    p3, q3, r3 = p + h2 * pd2, q + h2 * qd2, r + h2 * rd2
+    ph3, th3, ps3 = ph + h2 * p2, th + h2 * q2, ps + h2 * r2
+    vx3, vy3, vz3 = vx + h2 * ax2, vy + h2 * ay2, vz + h2 * az2
+    pd3, qd3, rd3, ax3, ay3, az3 = plant_deriv(c, ph3, th3, ps3, vx3, vy3, vz3, p3, q3, r3, ct, bp, bq, br, jro, dx, dy, dz)
+    p4, q4, r4 = p + h * pd3, q + h * qd3, r + h * rd3
+    ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3
+    vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
+    pd4, qd4, rd4, ax4, ay4, az4 = plant_deriv(c, ph4, th4, ps4, vx4, vy4, vz4, p4, q4, r4, ct, bp, bq, br, jro, dx, dy, dz)
+    return (rk4_combine(px, h6, vx, vx2, vx3, vx4), rk4_combine(py, h6, vy, vy2, vy3, vy4),
+            rk4_combine(pz, h6, vz, vz2, vz3, vz4), rk4_combine(vx, h6, ax1, ax2, ax3, ax4),
+            rk4_combine(vy, h6, ay1, ay2, ay3, ay4), rk4_combine(vz, h6, az1, az2, az3, az4),
+            rk4_combine(ph, h6, p1, p2, p3, p4), rk4_combine(th, h6, q1, q2, q3, q4),
+            rk4_combine(ps, h6, r1, r2, r3, r4), rk4_combine(p, h6, pd1, pd2, pd3, pd4),
+            rk4_combine(q, h6, qd1, qd2, qd3, qd4), rk4_combine(r, h6, rd1, rd2, rd3, rd4))
 
 
 def deriv(x: State, u, d, P: PlantParams) -> tuple:
-    """dx/dt of eqs. 1a-1b (readable reference implementation)."""
-    _, _, _, vx, vy, vz, ph, th, ps, p, q, r = x
+    """dx/dt of eqs. 1a-1b (:func:`plant_deriv` on whole tuples)."""
+    c = plant_constants(P)
     ut, uph, uth, ups, ob = u
-    m, g = P.mass_kg, P.gravity_m_s2
-    kx, ky, kz = P.drag_lin_over_m
-    jx, jy, jz = P.inertia_kg_m2
-    jr = P.rotor_inertia_kg_m2
-    kp, kq, kr = P.drag_ang
-    cph, sph = math.cos(ph), math.sin(ph)
-    cth, sth = math.cos(th), math.sin(th)
-    cps, sps = math.cos(ps), math.sin(ps)
-    ax = -kx * vx + (cph * cps * sth + sph * sps) * ut / m + d[0]
-    ay = -ky * vy + (cph * sps * sth - sph * cps) * ut / m + d[1]
-    az = -kz * vz + cph * cth * ut / m - g + d[2]
-    pd = (q * r * (jy - jz) - jr * q * ob - kp * p * abs(p) + uph) / jx + d[3]
-    qd = (p * r * (jz - jx) - jr * p * ob - kq * q * abs(q) + uth) / jy + d[4]
-    rd = (p * q * (jx - jy) - kr * r * abs(r) + ups) / jz + d[5]
-    return (vx, vy, vz, ax, ay, az, p, q, r, pd, qd, rd)
+    pd, qd, rd, ax, ay, az = plant_deriv(c, x[6], x[7], x[8], x[3], x[4], x[5], x[9], x[10], x[11],
+                                         ut * c[0], uph * c[5] + d[3], uth * c[6] + d[4],
+                                         ups * c[7] + d[5], c[11] * ob, d[0], d[1], d[2])
+    return (x[3], x[4], x[5], ax, ay, az, x[9], x[10], x[11], pd, qd, rd)
 
 
 def rk4_generic(x: State, u, d, dt: float, P: PlantParams) -> tuple:
-    """Classic RK4 on :func:`deriv` (slow; the oracle for :func:`rk4_step`)."""
+    """Classic RK4 written generically on :func:`deriv` (slow; the oracle for :func:`rk4_step`)."""
     k1 = deriv(x, u, d, P)
     k2 = deriv(tuple(a + 0.5 * dt * b for a, b in zip(x, k1)), u, d, P)
     k3 = deriv(tuple(a + 0.5 * dt * b for a, b in zip(x, k2)), u, d, P)
@@ -131,95 +233,15 @@ def rk4_generic(x: State, u, d, dt: float, P: PlantParams) -> tuple:
 
 
 class Rk4Plant:
-    """Fast fixed-step RK4 for one parameter set: the constants are bound once."""
+    """Fixed-step RK4 for one parameter set: the constants are bound once."""
 
     __slots__ = ("params", "dt", "_c", "step")
 
     def __init__(self, P: PlantParams, dt: float):
         self.params = P
         self.dt = dt
-        jx, jy, jz = P.inertia_kg_m2
-        self._c = (1.0 / P.mass_kg, P.gravity_m_s2) + tuple(P.drag_lin_over_m) + (
-            1.0 / jx, 1.0 / jy, 1.0 / jz, jy - jz, jz - jx, jx - jy, P.rotor_inertia_kg_m2) \
-            + tuple(P.drag_ang)
-        self.step = _make_rk4(self._c, dt)
-
-
-def _make_rk4(c, h):
-    """Build the hand-inlined RK4 step with the constants bound as closure cells."""
-    (im, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, jr, kp, kq, kr) = c
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    cos, sin = math.cos, math.sin
-
-    def step(x: State, u, d) -> tuple:
-        """x(t + dt) for input u and disturbance d held over the step."""
-        px, py, pz, vx, vy, vz, ph, th, ps, p, q, r = x
-        ut, uph, uth, ups, ob = u
-        dx, dy, dz, dph, dth, dps = d
-        ct = ut * im
-        # terms that do not change within the step: torque/J + disturbance, gyroscopic J_r ob
-        bp = uph * ijx + dph
-        bq = uth * ijy + dth
-        br = ups * ijz + dps
-        jro = jr * ob
-        # ---- stage 1
-        p1, q1, r1 = p, q, r
-        pd1 = (q1 * (r1 * a1 - jro) - kp * p1 * abs(p1)) * ijx + bp
-        qd1 = (p1 * (r1 * a2 - jro) - kq * q1 * abs(q1)) * ijy + bq
-        rd1 = (p1 * q1 * a3 - kr * r1 * abs(r1)) * ijz + br
-        cph, sph, cth, sth, cps, sps = cos(ph), sin(ph), cos(th), sin(th), cos(ps), sin(ps)
-        ax1 = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
-        ay1 = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
-        az1 = -kz * vz + cph * cth * ct - g + dz
-        # ---- stage 2
-        p2, q2, r2 = p + h2 * pd1, q + h2 * qd1, r + h2 * rd1
-        ph2, th2, ps2 = ph + h2 * p1, th + h2 * q1, ps + h2 * r1
-        vx2, vy2, vz2 = vx + h2 * ax1, vy + h2 * ay1, vz + h2 * az1
-        pd2 = (q2 * (r2 * a1 - jro) - kp * p2 * abs(p2)) * ijx + bp
-        qd2 = (p2 * (r2 * a2 - jro) - kq * q2 * abs(q2)) * ijy + bq
-        rd2 = (p2 * q2 * a3 - kr * r2 * abs(r2)) * ijz + br
-        cph, sph, cth, sth, cps, sps = cos(ph2), sin(ph2), cos(th2), sin(th2), cos(ps2), sin(ps2)
-        ax2 = -kx * vx2 + (cph * cps * sth + sph * sps) * ct + dx
-        ay2 = -ky * vy2 + (cph * sps * sth - sph * cps) * ct + dy
-        az2 = -kz * vz2 + cph * cth * ct - g + dz
-        # ---- stage 3
-        p3, q3, r3 = p + h2 * pd2, q + h2 * qd2, r + h2 * rd2
-        ph3, th3, ps3 = ph + h2 * p2, th + h2 * q2, ps + h2 * r2
-        vx3, vy3, vz3 = vx + h2 * ax2, vy + h2 * ay2, vz + h2 * az2
-        pd3 = (q3 * (r3 * a1 - jro) - kp * p3 * abs(p3)) * ijx + bp
-        qd3 = (p3 * (r3 * a2 - jro) - kq * q3 * abs(q3)) * ijy + bq
-        rd3 = (p3 * q3 * a3 - kr * r3 * abs(r3)) * ijz + br
-        cph, sph, cth, sth, cps, sps = cos(ph3), sin(ph3), cos(th3), sin(th3), cos(ps3), sin(ps3)
-        ax3 = -kx * vx3 + (cph * cps * sth + sph * sps) * ct + dx
-        ay3 = -ky * vy3 + (cph * sps * sth - sph * cps) * ct + dy
-        az3 = -kz * vz3 + cph * cth * ct - g + dz
-        # ---- stage 4
-        p4, q4, r4 = p + h * pd3, q + h * qd3, r + h * rd3
-        ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3
-        vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
-        pd4 = (q4 * (r4 * a1 - jro) - kp * p4 * abs(p4)) * ijx + bp
-        qd4 = (p4 * (r4 * a2 - jro) - kq * q4 * abs(q4)) * ijy + bq
-        rd4 = (p4 * q4 * a3 - kr * r4 * abs(r4)) * ijz + br
-        cph, sph, cth, sth, cps, sps = cos(ph4), sin(ph4), cos(th4), sin(th4), cos(ps4), sin(ps4)
-        ax4 = -kx * vx4 + (cph * cps * sth + sph * sps) * ct + dx
-        ay4 = -ky * vy4 + (cph * sps * sth - sph * cps) * ct + dy
-        az4 = -kz * vz4 + cph * cth * ct - g + dz
-        return (
-            px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
-            py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
-            pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4),
-            vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4),
-            vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4),
-            vz + h6 * (az1 + 2.0 * (az2 + az3) + az4),
-            ph + h6 * (p1 + 2.0 * (p2 + p3) + p4),
-            th + h6 * (q1 + 2.0 * (q2 + q3) + q4),
-            ps + h6 * (r1 + 2.0 * (r2 + r3) + r4),
-            p + h6 * (pd1 + 2.0 * (pd2 + pd3) + pd4),
-            q + h6 * (qd1 + 2.0 * (qd2 + qd3) + qd4),
-            r + h6 * (rd1 + 2.0 * (rd2 + rd3) + rd4),
-        )
-    return step
+        self._c = c = plant_constants(P)
+        self.step = lambda x, u, d: rk4_step(c, dt, x, u, d)
 
 
 def hover_input(P: PlantParams) -> tuple:

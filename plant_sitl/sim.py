@@ -31,7 +31,7 @@ from offboard.metrics import tracking_metrics
 from offboard.trajectory import make_trajectory, sample_table
 
 from .disturbance import Disturbance
-from .dynamics import Rk4Plant, mix, plant_params
+from .dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
 
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__
 
@@ -73,6 +73,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
     P = plant_params(cfg.plant)
     plant_step = Rk4Plant(P, dt).step
+    geo = mixer_geometry(P)
     traj = make_trajectory(cfg.scenario.trajectory)
     dist = Disturbance(cfg.scenario.disturbance, dt)
 
@@ -127,7 +128,8 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
             if att_cnt == 0:
                 att_cnt = att_every
                 tau, astate, adiag = att_step(astate, (x[6:9], x[9:12]), cur_cmd, dt_att)
-                u, rsat = mix(P, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
+                *u, rsat = mix_rotors(geo, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
+                u = tuple(u)
                 att_app((k, cur_cmd, tau, rsat, adiag))
             att_cnt -= 1
             x = plant_step(x, u, dtab[k])

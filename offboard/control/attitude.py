@@ -18,20 +18,27 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .rbf import RbfNetwork, Weights
-from .tsm import make_switch
+from .compile import law
+from .position import ANN, LINEAR, MB, VARIANTS
+from .rbf import RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
+from .tsm import SWITCH_KINDS, linear_surface, surface, surface_rate_term, switch
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
-VARIANTS = ("ann", "mb", "linear")
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
-_ZERO3 = (0.0, 0.0, 0.0)
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__
 
 
 def wrap_pi(a: float) -> float:
     """Angle wrapped into [-pi, pi)."""
     return (a + math.pi) % _TWO_PI - math.pi
+
+
+@law
+def filter_matrix(omega: float, dt: float):
+    """The command filter's exact (ZOH) transition matrix over dt: (m00, m01, m10, m11)."""
+    ex = math.exp(-omega * dt)
+    return (ex * (1.0 + omega * dt), ex * dt, -ex * omega * omega * dt, ex * (1.0 - omega * dt))
 
 
 class CommandFilter:
@@ -51,9 +58,7 @@ class CommandFilter:
 
     def _matrix(self, dt: float):
         if dt != self._dt:
-            w = self.omega
-            ex = math.exp(-w * dt)
-            self._m = (ex * (1.0 + w * dt), ex * dt, -ex * w * w * dt, ex * (1.0 - w * dt))
+            self._m = filter_matrix(self.omega, dt)
             self._dt = dt
         return self._m
 
@@ -62,12 +67,19 @@ class CommandFilter:
 
         Returns (x, x_dot, x_ddot) at the end of the period.
         """
-        m00, m01, m10, m11 = self._matrix(dt)
-        de = x - u
-        dr = xd - rate
-        de, dr = m00 * de + m01 * dr, m10 * de + m11 * dr
+        m = self._matrix(dt)
         w = self.omega
-        return de + u + rate * dt, dr + rate, -w * w * de - 2.0 * w * dr
+        return filter_axis(m, w * w, 2.0 * w, x, xd, u, rate, dt)
+
+
+@law
+def filter_axis(m, w2: float, w_2: float, x: float, xd: float, u: float, rate: float, dt: float):
+    """One axis of the command filter over dt (m = filter_matrix(omega, dt), w2 = omega^2,
+    w_2 = 2 omega): (x, x_dot, x_ddot) at the end of the period."""
+    a = x - u
+    b = xd - rate
+    a, b = m[0] * a + m[1] * b, m[2] * a + m[3] * b
+    return a + u + rate * dt, b + rate, -w2 * a - w_2 * b
 
 
 class AttitudeLawState(NamedTuple):
@@ -75,6 +87,110 @@ class AttitudeLawState(NamedTuple):
     # command filter (x, x_dot) for roll, pitch, yaw; yaw x is unwrapped (continuous)
     filt: tuple[float, float, float, float, float, float]
     primed: bool    # the filter was initialised on the first reference
+
+
+class AttitudeGains(NamedTuple):
+    """Everything :func:`attitude_tsmc` reads (from the configuration, in AttitudeTsmc)."""
+    variant: int                 # ANN, MB or LINEAR
+    J: tuple                     # inertia the law believes
+    k_ang: tuple                 # angular drag the law believes (mb)
+    alpha: tuple
+    beta: tuple
+    c1: tuple
+    c2: tuple
+    e_min: float
+    lam: tuple
+    switch_kind: int
+    inv_eps: float
+    errors_input: bool
+    freeze_when_saturated: bool
+    w2: float                    # command filter omega^2
+    w_2: float                   # and 2 omega
+    torque_max: tuple            # inf: no limit
+    rbf: RbfParams
+
+
+@law
+def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p: float,
+                  q: float, r: float, rd: float, pd: float, yd: float, yaw_rate: float,
+                  f0: float, f1: float, f2: float, f3: float, f4: float, f5: float,
+                  dt: float, adapt: bool):
+    """One period of the attitude law (module doc; gains ``gn``: AttitudeGains), the command
+    filter (state f0..f5, matrix fm = filter_matrix(omega, dt)) included. Weight columns
+    w0..w2 are adapted in place; ``z`` and ``phi`` are work buffers. Returns (tau0, tau1, tau2,
+    s0, s1, s2, nn0, nn1, nn2, saturated, weights_changed, f0..f5)."""
+    # command filter, three axes; yaw unwrapped next to the filter's continuous yaw, with the
+    # yaw-rate feed-forward
+    yd_u = f4 + ((yd - f4 + _PI) % _TWO_PI - _PI)
+    fr, fr_d, fr_dd = filter_axis(fm, gn.w2, gn.w_2, f0, f1, rd, 0.0, dt)
+    fp, fp_d, fp_dd = filter_axis(fm, gn.w2, gn.w_2, f2, f3, pd, 0.0, dt)
+    fy, fy_d, fy_dd = filter_axis(fm, gn.w2, gn.w_2, f4, f5, yd_u, yaw_rate, dt)
+    e0 = ph - rd                                                            # eq. 15
+    e1 = th - pd
+    e2 = (ps - yd + _PI) % _TWO_PI - _PI                                    # wrap_pi
+    d0, d1, d2 = p - fr_d, q - fp_d, r - fy_d
+    variant = gn.variant
+    alpha, beta = gn.alpha, gn.beta
+    if variant == LINEAR:
+        lam = gn.lam
+        s0 = linear_surface(e0, d0, lam[0])
+        s1 = linear_surface(e1, d1, lam[1])
+        s2 = linear_surface(e2, d2, lam[2])
+    else:                                                                   # eq. 16
+        s0 = surface(e0, d0, alpha[0], beta[0])
+        s1 = surface(e1, d1, alpha[1], beta[1])
+        s2 = surface(e2, d2, alpha[2], beta[2])
+    anyp = False
+    if variant == ANN:                                                      # eqs. 18, 19
+        if gn.errors_input:
+            z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
+        else:
+            z[0] = ph; z[1] = th; z[2] = ps; z[3] = p; z[4] = q; z[5] = r
+            z[6] = rd; z[7] = pd; z[8] = yd; z[9] = fr_d; z[10] = fp_d; z[11] = fy_d
+            z[12] = fr_dd; z[13] = fp_dd; z[14] = fy_dd
+        anyp = rbf_basis(gn.rbf, z, phi)
+        if anyp:
+            y0, y1, y2 = rbf_output(w0, w1, w2, phi, gn.rbf.nodes)
+        else:
+            y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
+        n0, n1, n2 = y0, y1, y2
+    else:                                                                   # eq. 17, d_hat = 0
+        J, k = gn.J, gn.k_ang
+        a0 = (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0]
+        a1 = (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1]
+        a2 = (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2]
+        if variant == MB:
+            em = gn.e_min
+            r0 = surface_rate_term(e0, d0, alpha[0], beta[0], em)
+            r1 = surface_rate_term(e1, d1, alpha[1], beta[1], em)
+            r2 = surface_rate_term(e2, d2, alpha[2], beta[2], em)
+        else:
+            lam = gn.lam
+            r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
+        y0, y1, y2 = a0 - fr_dd + r0, a1 - fp_dd + r1, a2 - fy_dd + r2
+        n0 = n1 = n2 = 0.0
+    c1, c2, J, kind, inv = gn.c1, gn.c2, gn.J, gn.switch_kind, gn.inv_eps
+    t0 = -J[0] * (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv))
+    t1 = -J[1] * (y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv))
+    t2 = -J[2] * (y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv))
+    sat = False
+    tm = gn.torque_max
+    if t0 > tm[0]:
+        t0, sat = tm[0], True
+    elif t0 < -tm[0]:
+        t0, sat = -tm[0], True
+    if t1 > tm[1]:
+        t1, sat = tm[1], True
+    elif t1 < -tm[1]:
+        t1, sat = -tm[1], True
+    if t2 > tm[2]:
+        t2, sat = tm[2], True
+    elif t2 < -tm[2]:
+        t2, sat = -tm[2], True
+    changed = False
+    if variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 20
+        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
+    return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 
 
 class AttitudeTsmc:
@@ -88,27 +204,19 @@ class AttitudeTsmc:
             raise ValueError(f"variant must be one of {VARIANTS}")
         self.variant = variant
         self.J = tuple(airframe.inertia_kg_m2)
-        self.k_ang = tuple(airframe.drag_ang_n_s_rad)
-        self.alpha = tuple(cfg.alpha)
-        self.beta = tuple(cfg.beta)
-        self.c1 = tuple(cfg.c1)
-        self.c2 = tuple(cfg.c2)
-        self.e_min = cfg.e_min
-        self.lam = tuple(linear_lambda)
-        self.switch = make_switch(cfg.switching, cfg.eps)
-        self._sign = cfg.switching == "sign"
         r = cfg.rbf
-        self.rbf = RbfNetwork(r.nodes, r.input_dim, r.centres(), r.width, r.expanded_scale(),
-                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs,
-                              e_modification=r.e_modification)
+        self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
         self.errors_input = r.input == "errors"
         self.freeze_when_saturated = r.freeze_when_saturated
         self.filter = CommandFilter(cfg.command_filter_rad_s)
         w = self.filter.omega
-        self._w2 = (w * w, 2.0 * w)
-        self._fdt = None
-        self._fm = None
         self.torque_max = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else None
+        self.gains = AttitudeGains(
+            VARIANTS.index(variant), self.J, tuple(airframe.drag_ang_n_s_rad), tuple(cfg.alpha),
+            tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
+            SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
+            self.errors_input, self.freeze_when_saturated, w * w, 2.0 * w,
+            self.torque_max if self.torque_max is not None else (math.inf,) * 3, self.rbf.params)
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
@@ -120,90 +228,15 @@ class AttitudeTsmc:
              dt: float, adapt: bool = True):
         xi, xid = meas
         rd, pd, yd, _, yaw_rate = cmd
-        f = state[1]
-        if not state[2]:
-            f = (rd, 0.0, pd, 0.0, yd, 0.0)
-        # command filter, three axes (CommandFilter.step inlined); yaw unwrapped next to
-        # the filter's continuous yaw, with the yaw-rate feed-forward
-        if dt != self._fdt:
-            self._fm = self.filter._matrix(dt)
-            self._fdt = dt
-        m00, m01, m10, m11 = self._fm
-        w2, w_2 = self._w2
-        yd_u = f[4] + ((yd - f[4] + _PI) % _TWO_PI - _PI)
-        a, b = f[0] - rd, f[1]
-        a, b = m00 * a + m01 * b, m10 * a + m11 * b
-        fr, fr_d, fr_dd = a + rd, b, -w2 * a - w_2 * b
-        a, b = f[2] - pd, f[3]
-        a, b = m00 * a + m01 * b, m10 * a + m11 * b
-        fp, fp_d, fp_dd = a + pd, b, -w2 * a - w_2 * b
-        a, b = f[4] - yd_u, f[5] - yaw_rate
-        a, b = m00 * a + m01 * b, m10 * a + m11 * b
-        fy, fy_d, fy_dd = a + yd_u + yaw_rate * dt, b + yaw_rate, -w2 * a - w_2 * b
-        e0 = xi[0] - rd
-        e1 = xi[1] - pd
-        e2 = (xi[2] - yd + _PI) % _TWO_PI - _PI      # wrap_pi, inlined
-        d0, d1, d2 = xid[0] - fr_d, xid[1] - fp_d, xid[2] - fy_d
-        alpha, beta = self.alpha, self.beta
-        variant = self.variant
-        if variant == "linear":
-            lam = self.lam
-            s0, s1, s2 = d0 + lam[0] * e0, d1 + lam[1] * e1, d2 + lam[2] * e2
-        else:
-            s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
-            s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
-            s2 = d2 + (alpha[2] * e2 ** beta[2] if e2 > 0.0 else (-alpha[2] * (-e2) ** beta[2] if e2 < 0.0 else 0.0))
-        wts = state[0]
-        phi = None
-        if variant == "ann":
-            if self.errors_input:
-                z = (e0, e1, e2, d0, d1, d2)
-            else:
-                z = xi + xid + (rd, pd, yd, fr_d, fp_d, fy_d, fr_dd, fp_dd, fy_dd)
-            phi = self.rbf.basis(z)
-            if phi is not self.rbf._zeros and any(phi):
-                y0, y1, y2 = RbfNetwork.output(wts, phi)
-                nn = (y0, y1, y2)
-            else:
-                y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
-                nn = _ZERO3
-        else:
-            J, k = self.J, self.k_ang
-            p, q, r = xid
-            f0 = (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0]
-            f1 = (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1]
-            f2 = (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2]
-            if variant == "mb":
-                em = self.e_min
-                r0 = alpha[0] * beta[0] * max(abs(e0), em) ** (beta[0] - 1.0) * d0
-                r1 = alpha[1] * beta[1] * max(abs(e1), em) ** (beta[1] - 1.0) * d1
-                r2 = alpha[2] * beta[2] * max(abs(e2), em) ** (beta[2] - 1.0) * d2
-            else:
-                lam = self.lam
-                r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
-            y0, y1, y2 = f0 - fr_dd + r0, f1 - fp_dd + r1, f2 - fy_dd + r2
-            nn = _ZERO3
-        sw, c1, c2, J = self.switch, self.c1, self.c2, self.J
-        if self._sign:       # sign(s) inlined: the paper's switching function
-            w0 = 1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)
-            w1 = 1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)
-            w2 = 1.0 if s2 > 0.0 else (-1.0 if s2 < 0.0 else 0.0)
-        else:
-            w0, w1, w2 = sw(s0), sw(s1), sw(s2)
-        t0 = -J[0] * (y0 + c1[0] * s0 + c2[0] * w0)
-        t1 = -J[1] * (y1 + c1[1] * s1 + c2[1] * w1)
-        t2 = -J[2] * (y2 + c1[2] * s2 + c2[2] * w2)
-        sat = False
-        tm = self.torque_max
-        if tm is not None:
-            if t0 > tm[0]: t0, sat = tm[0], True
-            elif t0 < -tm[0]: t0, sat = -tm[0], True
-            if t1 > tm[1]: t1, sat = tm[1], True
-            elif t1 < -tm[1]: t1, sat = -tm[1], True
-            if t2 > tm[2]: t2, sat = tm[2], True
-            elif t2 < -tm[2]: t2, sat = -tm[2], True
-        s = (s0, s1, s2)
-        if phi is not None and adapt and not (sat and self.freeze_when_saturated):
-            wts = self.rbf.update(wts, phi, s, dt)
-        new_state = _new(AttitudeLawState, (wts, (fr, fr_d, fp, fp_d, fy, fy_d), True))
-        return (t0, t1, t2), new_state, _new(LawDiag, (s, nn, sat))
+        f = state[1] if state[2] else (rd, 0.0, pd, 0.0, yd, 0.0)
+        w = state[0]
+        cols = [list(w[0]), list(w[1]), list(w[2])]
+        rn = self.rbf.params
+        (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, *filt) = attitude_tsmc(
+            self.gains, cols[0], cols[1], cols[2], [0.0] * rn.n_inputs, [0.0] * rn.nodes,
+            self.filter._matrix(dt), xi[0], xi[1], xi[2], xid[0], xid[1], xid[2], rd, pd, yd,
+            yaw_rate, f[0], f[1], f[2], f[3], f[4], f[5], dt, adapt)
+        if changed:
+            w = (tuple(cols[0]), tuple(cols[1]), tuple(cols[2]))
+        new_state = _new(AttitudeLawState, (w, tuple(filt), True))
+        return (t0, t1, t2), new_state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

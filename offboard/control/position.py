@@ -20,11 +20,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .rbf import RbfNetwork, Weights
-from .tsm import make_switch
+from .compile import law
+from .rbf import RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
+from .tsm import SWITCH_KINDS, linear_surface, surface, surface_rate_term, switch
 from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
 VARIANTS = ("ann", "mb", "linear")
+ANN, MB, LINEAR = 0, 1, 2
 _ZERO3 = (0.0, 0.0, 0.0)
 # NamedTuple construction without the Python-level __new__ (the laws run at 1 kHz)
 _new = tuple.__new__
@@ -34,6 +36,31 @@ class PositionLawState(NamedTuple):
     weights: Weights
 
 
+class PositionGains(NamedTuple):
+    """Everything :func:`position_tsmc` reads (from the configuration, in PositionTsmc)."""
+    variant: int                 # ANN, MB or LINEAR
+    mass: float
+    g: float
+    k_over_m: tuple              # k_x/m, k_y/m, k_z/m the controller believes
+    alpha: tuple
+    beta: tuple
+    c1: tuple
+    c2: tuple
+    e_min: float
+    lam: tuple                   # the linear surface's lambda
+    switch_kind: int             # SWITCH_KINDS
+    inv_eps: float
+    errors_input: bool
+    freeze_when_saturated: bool
+    limited: bool                # some output limit is configured
+    tilt_max: float              # nan: no tilt limit
+    thrust_min: float
+    thrust_max: float
+    xy_margin: float
+    rbf: RbfParams
+
+
+@law
 def thrust_vector_to_attitude(ux: float, uy: float, uz: float, yaw: float) -> tuple[float, float, float]:
     """Eq. 6: (roll, pitch, u_T) that realise the thrust vector u for the yaw ``yaw``."""
     ut = math.sqrt(ux * ux + uy * uy + uz * uz)
@@ -55,23 +82,27 @@ def attitude_to_thrust_vector(roll: float, pitch: float, yaw: float, ut: float) 
     return ((cr * cy * sp + sr * sy) * ut, (cr * sy * sp - sr * cy) * ut, cr * cp * ut)
 
 
+@law
 def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thrust_max: float,
-                        tilt_max: float | None, xy_margin: float = 0.0) -> tuple[float, float, float, bool]:
+                        tilt_max, xy_margin: float = 0.0) -> tuple[float, float, float, bool]:
     """Vertical thrust into [thrust_min, thrust_max] (keeping ``xy_margin`` of horizontal
     thrust available, like PX4's MPC_THR_XY_MARG), then the horizontal part limited by the
-    tilt limit and by the thrust left."""
+    tilt limit (None or nan: none) and by the thrust left."""
     sat = False
     h2 = ux * ux + uy * uy
     vmax = thrust_max
     if xy_margin > 0.0 and thrust_max != math.inf:
-        m = min(math.sqrt(h2), xy_margin)
-        vmax = math.sqrt(max(thrust_max * thrust_max - m * m, 0.0))
+        m = math.sqrt(h2)
+        if xy_margin < m:
+            m = xy_margin
+        t = thrust_max * thrust_max - m * m
+        vmax = math.sqrt(t if not (0.0 > t) else 0.0)     # max(t, 0.0)
     if uz < thrust_min:
         uz, sat = thrust_min, True
     elif uz > vmax:
         uz, sat = vmax, True
     hmax2 = math.inf
-    if tilt_max is not None:
+    if tilt_max is not None and tilt_max == tilt_max:
         t = uz * math.tan(tilt_max)
         hmax2 = t * t
     if thrust_max != math.inf:
@@ -86,6 +117,69 @@ def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thru
     return ux, uy, uz, sat
 
 
+@law
+def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: float, v1: float,
+                  v2: float, rp0: float, rp1: float, rp2: float, rv0: float, rv1: float, rv2: float,
+                  ra0: float, ra1: float, ra2: float, yaw: float, dt: float, adapt: bool):
+    """One period of the position law (module doc; gains ``gn``: PositionGains). The weight
+    columns w0..w2 are adapted in place; ``z`` (n_inputs) and ``phi`` (nodes) are work buffers.
+    Returns (roll, pitch, u_T, s0, s1, s2, nn0, nn1, nn2, saturated, weights_changed)."""
+    e0, e1, e2 = p0 - rp0, p1 - rp1, p2 - rp2                               # eq. 7
+    d0, d1, d2 = v0 - rv0, v1 - rv1, v2 - rv2
+    variant = gn.variant
+    alpha, beta = gn.alpha, gn.beta
+    if variant == LINEAR:
+        lam = gn.lam
+        s0 = linear_surface(e0, d0, lam[0])
+        s1 = linear_surface(e1, d1, lam[1])
+        s2 = linear_surface(e2, d2, lam[2])
+    else:                                                                   # eq. 8
+        s0 = surface(e0, d0, alpha[0], beta[0])
+        s1 = surface(e1, d1, alpha[1], beta[1])
+        s2 = surface(e2, d2, alpha[2], beta[2])
+    anyp = False
+    if variant == ANN:                                                      # eqs. 10, 11
+        if gn.errors_input:
+            z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
+        else:
+            z[0] = p0; z[1] = p1; z[2] = p2; z[3] = v0; z[4] = v1; z[5] = v2
+            z[6] = rp0; z[7] = rp1; z[8] = rp2; z[9] = rv0; z[10] = rv1; z[11] = rv2
+            z[12] = ra0; z[13] = ra1; z[14] = ra2
+        anyp = rbf_basis(gn.rbf, z, phi)
+        if anyp:
+            y0, y1, y2 = rbf_output(w0, w1, w2, phi, gn.rbf.nodes)
+        else:
+            y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
+        n0, n1, n2 = y0, y1, y2
+    else:                                                                   # eq. 9, d_hat = 0
+        km = gn.k_over_m
+        if variant == MB:
+            em = gn.e_min
+            r0 = surface_rate_term(e0, d0, alpha[0], beta[0], em)
+            r1 = surface_rate_term(e1, d1, alpha[1], beta[1], em)
+            r2 = surface_rate_term(e2, d2, alpha[2], beta[2], em)
+        else:
+            lam = gn.lam
+            r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
+        y0 = -km[0] * v0 - ra0 + r0
+        y1 = -km[1] * v1 - ra1 + r1
+        y2 = -km[2] * v2 - ra2 + r2
+        n0 = n1 = n2 = 0.0
+    c1, c2, m, kind, inv = gn.c1, gn.c2, gn.mass, gn.switch_kind, gn.inv_eps
+    ux = -m * (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv))
+    uy = -m * (y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv))
+    uz = -m * (y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv) - gn.g)
+    sat = False
+    if gn.limited or uz < gn.thrust_min:
+        ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
+                                              gn.tilt_max, gn.xy_margin)
+    roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)           # eq. 6
+    changed = False
+    if variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 12
+        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
+    return roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed
+
+
 class PositionTsmc:
     """The position sliding-mode law; ``variant`` is 'ann' (the paper), 'mb' or 'linear'."""
 
@@ -95,27 +189,23 @@ class PositionTsmc:
         self.variant = variant
         self.mass = vehicle.mass_kg
         self.g = vehicle.gravity_m_s2
-        self.k_over_m = tuple(k / vehicle.mass_kg for k in vehicle.drag_lin_n_s_m)
-        self.alpha = tuple(cfg.alpha)
-        self.beta = tuple(cfg.beta)
-        self.c1 = tuple(cfg.c1)
-        self.c2 = tuple(cfg.c2)
-        self.e_min = cfg.e_min
-        self.lam = tuple(linear_lambda)
-        self.switch = make_switch(cfg.switching, cfg.eps)
-        self._sign = cfg.switching == "sign"
         r = cfg.rbf
-        self.rbf = RbfNetwork(r.nodes, r.input_dim, r.centres(), r.width, r.expanded_scale(),
-                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs,
-                              e_modification=r.e_modification)
+        self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
         self.errors_input = r.input == "errors"
         self.freeze_when_saturated = r.freeze_when_saturated
         self.tilt_max = cfg.tilt_max_rad
         self.thrust_min = cfg.thrust_min_n
         self.thrust_max = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
         self.xy_margin = cfg.thrust_xy_margin_n
-        self._limited = (self.tilt_max is not None or self.thrust_max != math.inf
-                         or self.thrust_min > 0.0)
+        limited = self.tilt_max is not None or self.thrust_max != math.inf or self.thrust_min > 0.0
+        self.gains = PositionGains(
+            VARIANTS.index(variant), self.mass, self.g,
+            tuple(k / vehicle.mass_kg for k in vehicle.drag_lin_n_s_m), tuple(cfg.alpha),
+            tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
+            SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
+            self.errors_input, self.freeze_when_saturated, limited,
+            math.nan if self.tilt_max is None else float(self.tilt_max), float(self.thrust_min),
+            float(self.thrust_max), float(self.xy_margin), self.rbf.params)
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
@@ -132,61 +222,14 @@ class PositionTsmc:
         """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
         p, v, _ = meas
         pd, vd, ad, yaw, yaw_rate = ref
-        e0, e1, e2 = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]
-        d0, d1, d2 = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]
-        alpha, beta = self.alpha, self.beta
-        variant = self.variant
-        if variant == "linear":
-            lam = self.lam
-            s0, s1, s2 = d0 + lam[0] * e0, d1 + lam[1] * e1, d2 + lam[2] * e2
-        else:
-            s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
-            s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
-            s2 = d2 + (alpha[2] * e2 ** beta[2] if e2 > 0.0 else (-alpha[2] * (-e2) ** beta[2] if e2 < 0.0 else 0.0))
         w = state[0]
-        phi = None
-        if variant == "ann":
-            z = (e0, e1, e2, d0, d1, d2) if self.errors_input else p + v + pd + vd + ad
-            phi = self.rbf.basis(z)
-            if phi is not self.rbf._zeros and any(phi):
-                y0, y1, y2 = RbfNetwork.output(w, phi)
-                nn = (y0, y1, y2)
-            else:
-                y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
-                nn = _ZERO3
-        else:
-            km = self.k_over_m
-            if variant == "mb":
-                em = self.e_min
-                r0 = alpha[0] * beta[0] * max(abs(e0), em) ** (beta[0] - 1.0) * d0
-                r1 = alpha[1] * beta[1] * max(abs(e1), em) ** (beta[1] - 1.0) * d1
-                r2 = alpha[2] * beta[2] * max(abs(e2), em) ** (beta[2] - 1.0) * d2
-            else:
-                lam = self.lam
-                r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
-            y0 = -km[0] * v[0] - ad[0] + r0
-            y1 = -km[1] * v[1] - ad[1] + r1
-            y2 = -km[2] * v[2] - ad[2] + r2
-            nn = _ZERO3
-        sw, c1, c2, m = self.switch, self.c1, self.c2, self.mass
-        if self._sign:       # sign(s) inlined: the paper's switching function
-            w0 = 1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)
-            w1 = 1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)
-            w2 = 1.0 if s2 > 0.0 else (-1.0 if s2 < 0.0 else 0.0)
-        else:
-            w0, w1, w2 = sw(s0), sw(s1), sw(s2)
-        ux = -m * (y0 + c1[0] * s0 + c2[0] * w0)
-        uy = -m * (y1 + c1[1] * s1 + c2[1] * w1)
-        uz = -m * (y2 + c1[2] * s2 + c2[2] * w2 - self.g)
-        sat = False
-        if self._limited or uz < self.thrust_min:
-            ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, self.thrust_min, self.thrust_max,
-                                                  self.tilt_max, self.xy_margin)
-        roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)
+        cols = [list(w[0]), list(w[1]), list(w[2])]
+        rn = self.rbf.params
+        roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
+            self.gains, cols[0], cols[1], cols[2], [0.0] * rn.n_inputs, [0.0] * rn.nodes,
+            p[0], p[1], p[2], v[0], v[1], v[2], pd[0], pd[1], pd[2], vd[0], vd[1], vd[2],
+            ad[0], ad[1], ad[2], yaw, dt, adapt)
+        if changed:
+            state = _new(PositionLawState, ((tuple(cols[0]), tuple(cols[1]), tuple(cols[2])),))
         cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))
-        s = (s0, s1, s2)
-        if phi is not None and adapt and not (sat and self.freeze_when_saturated):
-            w2 = self.rbf.update(w, phi, s, dt)
-            if w2 is not w:
-                state = _new(PositionLawState, (w2,))
-        return cmd, state, _new(LawDiag, (s, nn, sat))
+        return cmd, state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

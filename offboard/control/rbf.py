@@ -14,16 +14,147 @@ the loop period, then projected onto |W|_F <= bound. ``literal_sign`` takes the 
 from __future__ import annotations
 
 import math
-from itertools import repeat
-from operator import add, mul
-from typing import Sequence
+from typing import NamedTuple, Sequence
+
+from .compile import law, vector_norm
 
 Weights = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
 
 
+class RbfParams(NamedTuple):
+    """What the RBF laws read; the per-node and per-input fields are tuples in CPython and
+    arrays in the compiled kernels (the same code indexes both)."""
+    nodes: int
+    n_inputs: int
+    inv_scale: Sequence[float]
+    unit: bool                  # every input scale is 1
+    k2: float                   # 1 / (2 mu^2)
+    inv_n: float
+    lin: Sequence[float]        # exponent_j = -k2 S2 + lin_j S1 + const_j
+    const: Sequence[float]
+    gamma: float
+    leakage: float
+    e_mod: float
+    bound: float                # inf: no projection
+    sign: float                 # -1 for the paper's printed sign (literal_sign)
+
+
+@law
+def rbf_basis(net, z, phi) -> bool:
+    """phi(z) into ``phi`` (eqs. 10, 18); ``z`` is scaled in place. False when every Gaussian
+    underflowed to exactly 0."""
+    n = net.n_inputs
+    if not net.unit:
+        for i in range(n):
+            z[i] = z[i] * net.inv_scale[i]
+    s1 = 0.0
+    for i in range(n):
+        s1 += z[i]
+    h = vector_norm(z)          # correctly rounded sum of squares
+    s2 = h * h
+    # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
+    # exp() is exactly 0.0 in double precision, so skip evaluating them
+    if net.k2 * (s2 - s1 * s1 * net.inv_n) > 746.0:
+        for j in range(net.nodes):
+            phi[j] = 0.0
+        return False
+    base = -net.k2 * s2
+    anyp = False
+    for j in range(net.nodes):
+        v = math.exp(base + net.lin[j] * s1 + net.const[j])
+        phi[j] = v
+        if v != 0.0:
+            anyp = True
+    return anyp
+
+
+@law
+def rbf_output(w0, w1, w2, phi, nodes: int):
+    """y = W^T phi (one column per output axis)."""
+    y0 = 0.0
+    y1 = 0.0
+    y2 = 0.0
+    for j in range(nodes):
+        y0 += w0[j] * phi[j]
+    for j in range(nodes):
+        y1 += w1[j] * phi[j]
+    for j in range(nodes):
+        y2 += w2[j] * phi[j]
+    return y0, y1, y2
+
+
+@law
+def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float,
+               dt: float) -> bool:
+    """One forward-Euler step of W_dot = gamma (phi s^T - sigma W) (eqs. 12, 20, ERRATA 8)
+    on the columns in place, then the projection onto |W|_F <= bound. False when W is
+    unchanged (frozen, or nothing to learn and no leakage)."""
+    forget = net.leakage
+    if net.e_mod != 0.0:
+        forget += net.e_mod * math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    if net.gamma == 0.0 or (not anyp and forget == 0.0):
+        return False
+    g = net.gamma * dt * net.sign
+    decay = 1.0
+    if forget != 0.0:
+        decay = 1.0 - net.gamma * dt * forget
+        if decay < 0.0:
+            decay = 0.0
+    g0 = g * s0
+    g1 = g * s1
+    g2 = g * s2
+    nodes = net.nodes
+    for j in range(nodes):
+        a0 = w0[j]
+        a1 = w1[j]
+        a2 = w2[j]
+        if forget != 0.0:
+            a0 = a0 * decay
+            a1 = a1 * decay
+            a2 = a2 * decay
+        w0[j] = a0 + phi[j] * g0
+        w1[j] = a1 + phi[j] * g1
+        w2[j] = a2 + phi[j] * g2
+    if net.bound < math.inf:
+        n0 = 0.0
+        n1 = 0.0
+        n2 = 0.0
+        for j in range(nodes):
+            n0 += w0[j] * w0[j]
+        for j in range(nodes):
+            n1 += w1[j] * w1[j]
+        for j in range(nodes):
+            n2 += w2[j] * w2[j]
+        n2 = n0 + n1 + n2
+        if n2 > net.bound * net.bound:
+            f = net.bound / math.sqrt(n2)
+            for j in range(nodes):
+                w0[j] = w0[j] * f
+                w1[j] = w1[j] * f
+                w2[j] = w2[j] * f
+    return True
+
+
+@law
+def rbf_norm(w0, w1, w2, nodes: int) -> float:
+    """|W|_F (Figs. 2-3 plot it)."""
+    n0 = 0.0
+    n1 = 0.0
+    n2 = 0.0
+    for j in range(nodes):
+        n0 += w0[j] * w0[j]
+    for j in range(nodes):
+        n1 += w1[j] * w1[j]
+    for j in range(nodes):
+        n2 += w2[j] * w2[j]
+    return math.sqrt(0.0 + n0 + n1 + n2)
+
+
 class RbfNetwork:
+    """The network's constants (:class:`RbfParams`) and tuple-valued wrappers of the laws."""
+
     __slots__ = ("nodes", "n_inputs", "centres", "width", "inv_scale", "gamma", "leakage",
-                 "bound", "sign", "e_mod", "_k2", "_lin", "_const", "_unit", "_pairs", "_inv_n", "_zeros")
+                 "bound", "sign", "e_mod", "params")
 
     def __init__(self, nodes: int, n_inputs: int, centres: Sequence[float], width: float,
                  scale: Sequence[float] | None = None, gamma: float = 1.0, leakage: float = 0.0,
@@ -39,26 +170,24 @@ class RbfNetwork:
         if len(scale) != n_inputs:
             raise ValueError(f"scale must have {n_inputs} elements")
         self.inv_scale = tuple(1.0 / s for s in scale)
-        self._unit = all(s == 1.0 for s in scale)
         self.gamma = float(gamma)
         self.leakage = float(leakage)
         self.e_mod = float(e_modification)
         self.bound = bound
         self.sign = -1.0 if literal_sign else 1.0
         k = 1.0 / (2.0 * self.width * self.width)
-        self._k2 = k
         # exponent_j = -k (S2 - 2 c_j S1 + n c_j^2) = -k S2 + lin_j S1 + const_j
-        self._lin = tuple(2.0 * k * c for c in self.centres)
-        self._const = tuple(-k * n_inputs * c * c for c in self.centres)
-        self._pairs = tuple(zip(self._lin, self._const))
-        self._inv_n = 1.0 / n_inputs
-        self._zeros = (0.0,) * nodes
+        self.params = RbfParams(
+            nodes, n_inputs, self.inv_scale, all(s == 1.0 for s in scale), k, 1.0 / n_inputs,
+            tuple(2.0 * k * c for c in self.centres), tuple(-k * n_inputs * c * c for c in self.centres),
+            self.gamma, self.leakage, self.e_mod, math.inf if bound is None else float(bound), self.sign)
 
     @classmethod
-    def from_config(cls, cfg) -> "RbfNetwork":
-        """Build from an :class:`offboard.config.RbfConfig` (or the literal-sign flag's owner)."""
+    def from_config(cls, cfg, literal_sign: bool = False) -> "RbfNetwork":
+        """Build from an :class:`offboard.config.RbfConfig`."""
         return cls(cfg.nodes, cfg.input_dim, cfg.centres(), cfg.width, cfg.expanded_scale(),
-                   cfg.gamma, cfg.leakage, cfg.weight_bound, e_modification=cfg.e_modification)
+                   cfg.gamma, cfg.leakage, cfg.weight_bound, literal_sign=literal_sign,
+                   e_modification=cfg.e_modification)
 
     def zero_weights(self) -> Weights:
         z = (0.0,) * self.nodes
@@ -66,23 +195,14 @@ class RbfNetwork:
 
     def basis(self, z: Sequence[float]) -> tuple[float, ...]:
         """phi(z), length ``nodes``."""
-        if not self._unit:
-            z = list(map(mul, z, self.inv_scale))
-        s1 = sum(z)
-        h = math.hypot(*z)      # C-level sum of squares (correctly rounded)
-        s2 = h * h
-        # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
-        # exp() is exactly 0.0 in double precision, so skip evaluating them
-        if self._k2 * (s2 - s1 * s1 * self._inv_n) > 746.0:
-            return self._zeros
-        base = -self._k2 * s2
-        exp = math.exp
-        return tuple([exp(base + a * s1 + b) for a, b in self._pairs])
+        phi = [0.0] * self.nodes
+        rbf_basis(self.params, list(z), phi)
+        return tuple(phi)
 
     def basis_jacobian(self, z: Sequence[float]) -> list[list[float]]:
         """d phi_j / d z_i (nodes x n_inputs), closed form."""
         phi = self.basis(z)
-        k2 = 2.0 * self._k2
+        k2 = 2.0 * self.params.k2
         out = []
         for p, c in zip(phi, self.centres):
             out.append([-k2 * p * (zi * si - c) * si for zi, si in zip(z, self.inv_scale)])
@@ -91,39 +211,16 @@ class RbfNetwork:
     @staticmethod
     def output(w: Weights, phi: Sequence[float]) -> tuple[float, float, float]:
         """y = W^T phi."""
-        return (sum(map(mul, w[0], phi)), sum(map(mul, w[1], phi)), sum(map(mul, w[2], phi)))
+        return rbf_output(w[0], w[1], w[2], phi, len(phi))
 
     def update(self, w: Weights, phi: Sequence[float], s: Sequence[float], dt: float) -> Weights:
         """One forward-Euler step of the adaptive law, with leakage and projection."""
-        forget = self.leakage
-        if self.e_mod != 0.0:
-            forget += self.e_mod * math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
-        if self.gamma == 0.0 or (phi is self._zeros and forget == 0.0):
-            return w                         # frozen, or every Gaussian underflowed
-        g = self.gamma * dt * self.sign
-        n = self.nodes
-        c0, c1, c2 = w
-        if forget != 0.0:
-            decay = 1.0 - self.gamma * dt * forget
-            if decay < 0.0:
-                decay = 0.0
-            c0 = map(mul, c0, repeat(decay, n))
-            c1 = map(mul, c1, repeat(decay, n))
-            c2 = map(mul, c2, repeat(decay, n))
-        elif not any(phi):
+        cols = [list(w[0]), list(w[1]), list(w[2])]
+        if not rbf_update(self.params, cols[0], cols[1], cols[2], phi, any(phi), s[0], s[1], s[2], dt):
             return w
-        cols = (tuple(map(add, c0, map(mul, phi, repeat(g * s[0], n)))),
-                tuple(map(add, c1, map(mul, phi, repeat(g * s[1], n)))),
-                tuple(map(add, c2, map(mul, phi, repeat(g * s[2], n)))))
-        if self.bound is not None:
-            n2 = sum(map(mul, cols[0], cols[0])) + sum(map(mul, cols[1], cols[1])) \
-                + sum(map(mul, cols[2], cols[2]))
-            if n2 > self.bound * self.bound:
-                f = self.bound / math.sqrt(n2)
-                cols = tuple(tuple([wi * f for wi in col]) for col in cols)
-        return cols  # type: ignore[return-value]
+        return (tuple(cols[0]), tuple(cols[1]), tuple(cols[2]))
 
     @staticmethod
     def norm(w: Weights) -> float:
         """Frobenius norm |W|_F (Figs. 2-3 plot it)."""
-        return math.sqrt(sum(sum(map(mul, col, col)) for col in w))
+        return rbf_norm(w[0], w[1], w[2], len(w[0]))

@@ -9,43 +9,58 @@ from __future__ import annotations
 
 import math
 
+from .compile import law
 
+SWITCH_KINDS = {"sign": 0, "sat": 1, "tanh": 2}     # the compiled laws take the kind's number
+
+
+@law
 def sign(x: float) -> float:
     """sign(x) with sign(0) = 0."""
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
+@law
 def sat(x: float) -> float:
     return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
 
 
+@law
+def switch(kind: int, s: float, inv_eps: float) -> float:
+    """sw(s) for the kind's number (SWITCH_KINDS): sign(s), sat(s/eps) or tanh(s/eps)."""
+    if kind == 0:
+        return sign(s)
+    if kind == 1:
+        return sat(s * inv_eps)
+    return math.tanh(s * inv_eps)
+
+
 def make_switch(kind: str, eps: float):
-    """The reaching-law switching function sw(s): sign(s), sat(s/eps) or tanh(s/eps)."""
-    if kind == "sign":
-        return sign
-    inv = 1.0 / eps
-    if kind == "sat":
-        def sw_sat(s: float) -> float:
-            x = s * inv
-            return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
-        return sw_sat
-    if kind == "tanh":
-        tanh = math.tanh
-        def sw_tanh(s: float) -> float:
-            return tanh(s * inv)
-        return sw_tanh
-    raise ValueError(f"unknown switching function {kind!r}")
+    """The reaching-law switching function sw(s) of ``kind`` as a one-argument function."""
+    if kind not in SWITCH_KINDS:
+        raise ValueError(f"unknown switching function {kind!r}")
+    k = SWITCH_KINDS[kind]
+    inv = 0.0 if k == 0 else 1.0 / eps
+    return lambda s: switch(k, s, inv)
 
 
+@law
 def surface(e: float, e_dot: float, alpha: float, beta: float) -> float:
     """Terminal sliding variable s = e_dot + alpha |e|^beta sign(e)."""
     if e > 0.0:
         return e_dot + alpha * e ** beta
     if e < 0.0:
-        return e_dot - alpha * (-e) ** beta
-    return e_dot
+        return e_dot + -alpha * (-e) ** beta
+    return e_dot + 0.0
 
 
+@law
+def linear_surface(e: float, e_dot: float, lam: float) -> float:
+    """The linear-surface baseline's s = e_dot + lambda e."""
+    return e_dot + lam * e
+
+
+@law
 def surface_rate_term(e: float, e_dot: float, alpha: float, beta: float, e_min: float) -> float:
     """alpha beta |e|^(beta-1) e_dot with |e| floored at e_min (the singularity guard)."""
     a = abs(e)

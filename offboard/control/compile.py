@@ -1,0 +1,144 @@
+"""One source, compiled or not (STYLE 16): the marker for the laws and the one place that
+compiles them.
+
+A law is a plain function on floats, tuples and arrays. ``@law`` records it in ``LAWS`` and
+returns it unchanged: importing a law imports no compiler, so the daemon (which never
+compiles) runs the functions as CPython runs them. A simulator that wants them fast calls
+:func:`kernel` on its own entry point (a plain function calling the laws): that imports
+numba, registers every law with ``numba.extending.register_jitable`` (the same function
+object, now also resolvable inside compiled code) and compiles the entry point with
+``numba.njit(cache=True)``, without fast-math, so the compiled code computes the same floats.
+Without numba, or with ``NUMBA_DISABLE_JIT=1``, :func:`kernel` returns the function itself.
+
+``vector_norm(z)`` is CPython's ``math.hypot(*z)``; numba has only the two-argument hypot, so
+compiled code gets CPython's algorithm (``Modules/mathmodule.c`` ``vector_norm``) through an
+overload registered here, bit-exact for normal inputs (tests/flight/test_laws_one_source.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+LAWS: dict[str, object] = {}          # qualified name -> the one function object
+_state = {"registered": False}
+
+
+def law(fn):
+    """Mark ``fn`` as a law: recorded in :data:`LAWS`, returned unchanged."""
+    LAWS[f"{fn.__module__}.{fn.__qualname__}"] = fn
+    return fn
+
+
+@law
+def vector_norm(z):
+    """sqrt(sum z_i^2), correctly rounded like CPython's ``math.hypot(*z)``."""
+    return math.hypot(*z)
+
+
+def numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def jit_disabled() -> bool:
+    return os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
+
+
+def _register() -> None:
+    if _state["registered"]:
+        return
+    from numba import extending
+    _overload_vector_norm(extending)
+    for fn in LAWS.values():
+        if fn is not vector_norm:
+            extending.register_jitable(fn)
+    for fn in (_two_square, _hypot, _hypot_scaled):
+        extending.register_jitable(fn)
+    _state["registered"] = True
+
+
+def kernel(fn, **options):
+    """``fn`` compiled with numba (cache on, no fast-math), every law callable inside it; ``fn``
+    itself when numba is missing or disabled. The laws must be imported (so registered) first."""
+    if not numba_available() or jit_disabled():
+        return fn
+    import numba
+    _register()
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True, **options)(fn)
+
+
+def _overload_vector_norm(extending) -> None:
+    @extending.overload(vector_norm, jit_options={"fastmath": False})
+    def _ov(z):
+        def impl(z):
+            return _hypot(z, len(z))
+        return impl
+
+
+def _two_square(x):
+    """(hi, lo) with hi = fl(x x) and hi + lo = x x exactly (Veltkamp-Dekker)."""
+    hi = x * x
+    c = x * 134217729.0
+    xh = c - (c - x)
+    xl = x - xh
+    lo = xl * xl - (((hi - xh * xh) - xl * xh) - xh * xl)
+    return hi, lo
+
+
+def _hypot(z, n):
+    """CPython 3.11+ vector_norm(z[:n]) (compiled code's math.hypot(*z))."""
+    mx = 0.0
+    found_nan = False
+    for i in range(n):
+        a = abs(z[i])
+        if a != a:
+            found_nan = True
+        elif a > mx:
+            mx = a
+    if math.isinf(mx):
+        return mx
+    if found_nan:
+        return math.nan
+    if mx == 0.0 or n <= 1:
+        return mx
+    m, e = math.frexp(mx)
+    if e < -1021:
+        # subnormal range: CPython scales by 1/DBL_MIN first
+        dmin = 2.2250738585072014e-308
+        zz = [z[i] / dmin for i in range(n)]
+        return dmin * _hypot_scaled(zz, n, 0.0)
+    return _hypot_scaled(z, n, math.ldexp(1.0, -e))
+
+
+def _hypot_scaled(z, n, scale):
+    if scale == 0.0:          # the rescaled subnormal-range vector: its own scale
+        mx = 0.0
+        for i in range(n):
+            a = abs(z[i])
+            if a > mx:
+                mx = a
+        if mx == 0.0:
+            return 0.0
+        m, e = math.frexp(mx)
+        scale = math.ldexp(1.0, -e)
+    csum = 1.0
+    f1 = 0.0
+    f2 = 0.0
+    for i in range(n):
+        hi, lo = _two_square(z[i] * scale)
+        s = csum + hi
+        f2 += (csum - s) + hi
+        csum = s
+        f1 += lo
+    h = math.sqrt(csum - 1.0 + (f1 + f2))
+    hi, lo = _two_square(h)
+    s = csum - hi
+    f2 += (csum - s) - hi
+    f1 -= lo
+    x = s - 1.0 + (f1 + f2)
+    h += x / (2.0 * h)
+    return h / scale
