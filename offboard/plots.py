@@ -90,7 +90,7 @@ def figures(data: dict, out: Path, title: str = "") -> list[str]:
 
 
 def figures_from_sim(trace: dict, out: Path, title: str = "") -> list[str]:
-    """Figures from a :func:`plant_sitl.sim.run` trace."""
+    """Figures from a :func:`offline_sim.sim.run` trace."""
     st = trace["state"]
     data = {"t": trace["t"], "pos": st[:, 0:3], "pos_ref": trace["pos_ref"]}
     if "att_t" in trace:

@@ -5,7 +5,7 @@ modes, and ground contact. Paper frame (ENU / FLU); no wire meaning here.
 One :meth:`VehicleSim.step` is one plant step (``sim.plant_rate_hz``); the attitude law runs
 every ``plant_rate / attitude_controller.rate_hz`` steps, the position law (when the
 autopilot flies a position reference) every ``plant_rate / 100 Hz`` steps, as in
-``plant_sitl.sim``. What drives the attitude law is chosen by the autopilot:
+``offline_sim.sim``. What drives the attitude law is chosen by the autopilot:
 
 * ``motors_off()``            - disarmed or idle on the ground: no thrust, no torque;
 * ``set_attitude(cmd)``       - an AttitudeThrustCmd (angles in the paper frame, thrust in N);

@@ -3,7 +3,7 @@
 :class:`JitVehicleSim` is a :class:`plant_sitl.vehicle.VehicleSim` whose plant steps run in
 :func:`vehicle_kernel`, n steps per call, bit-identical to ``VehicleSim.step`` (the tests
 step both side by side). The kernel calls the compiled attitude law, mixer and RK4 step of
-:mod:`plant_sitl.batch_jit` (``att_law``, ``mix_rotors``, ``rk4``: one compiled copy of those
+:mod:`offline_sim.kernel` (``att_law``, ``mix_rotors``, ``rk4``: one compiled copy of those
 expressions, shared with the batched simulator) and adds what ``VehicleSim.step`` does around
 them: the attitude-loop divider, ground contact, the disturbance table, acc_enu, the torque,
 input and rotor-saturation records, and :class:`FlightStats`.
@@ -67,7 +67,7 @@ def make_vehicle(cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-t
 
 
 def pack_law(law: AttitudeTsmc, attitude_cfg, P, plant_c, dt_att: float):
-    """PM, PV and the RBF tables of :mod:`plant_sitl.batch_jit` for one vehicle (B = 1), the
+    """PM, PV and the RBF tables of :mod:`offline_sim.kernel` for one vehicle (B = 1), the
     constants taken from the law and plant objects as ``batch.BatchSim`` takes them."""
     from .batch import _Rbf
     PMI, PVI = _bj.PMI, _bj.PVI

@@ -15,7 +15,7 @@ DATA = REPO / "tests" / "data"
 def sim_metrics(config: str, overrides: tuple[str, ...] = (), controller: str = "ann-tsmc"):
     """Run the in-process closed loop once per (config, overrides, controller) per session."""
     from offboard.config import load_config
-    from plant_sitl.sim import run
+    from offline_sim.sim import run
     cfg = load_config(CONFIGS / config, overrides)
     return run(cfg, controller)
 

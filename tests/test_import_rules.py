@@ -63,12 +63,12 @@ def test_the_rule_checker_sees_violations(tmp_path):
     """The AST scan is not vacuous: it finds top-level, nested and relative imports."""
     f = REPO / "offboard" / "_tmp_rule_probe.py"
     try:
-        f.write_text("import plant_sitl.sim\nif True:\n    from plant_sitl import dynamics\n"
+        f.write_text("import offline_sim.sim\nif True:\n    from plant_sitl import dynamics\n"
                      "def g():\n    import plant_sitl\nfrom . import frames\n")
         got = _imports(f)
     finally:
         f.unlink()
-    assert ("plant_sitl.sim", True) in got and ("plant_sitl", True) in got
+    assert ("offline_sim.sim", True) in got and ("plant_sitl", True) in got
     assert ("plant_sitl", False) in got and ("offboard.frames", True) in got
 
 

@@ -2,7 +2,7 @@
 
 Prints simulated vehicle-seconds per wall second for B members (default 256) at the config's
 plant rate, in one process and split over the local cores, beside the single-vehicle
-``plant_sitl.sim.run`` figure; each figure is the median of ``--repeat`` runs (the machine
+``offline_sim.sim.run`` figure; each figure is the median of ``--repeat`` runs (the machine
 may be shared: look at the spread).
 """
 
@@ -26,8 +26,8 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..config import load_config
-    from plant_sitl.batch import BatchSim, LIBM_PATH, run_many
-    from plant_sitl.sim import run as simulate
+    from offline_sim.batch import BatchSim, LIBM_PATH, run_many
+    from offline_sim.sim import run as simulate
     base = list(args.overrides) + [f"scenario.duration_s={args.duration}",
                                    f"scenario.metrics_start_s={min(2.0, args.duration / 2)}"]
     cfg0 = load_config(args.config, base)
@@ -53,7 +53,7 @@ def run(args) -> int:
           f"{cfg0.attitude_controller.rate_hz:g} Hz, position {cfg0.position_controller.rate_hz:g} Hz, "
           f"{args.duration:g} s per member, {args.repeat} repeats, {os.cpu_count()} cores "
           f"(load average {os.getloadavg()[0]:.2f})")
-    print(f"  single vehicle (plant_sitl.sim.run):     median {med(single):8.1f} vehicle-s/s  "
+    print(f"  single vehicle (offline_sim.sim.run):     median {med(single):8.1f} vehicle-s/s  "
           f"(min {min(single):.1f}, max {max(single):.1f})")
     print(f"  batch B={B}, 1 process (loop only):      median {med(one):8.1f} vehicle-s/s  "
           f"(min {min(one):.1f}, max {max(one):.1f})")

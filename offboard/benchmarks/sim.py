@@ -35,7 +35,7 @@ def _per_call(fn, calls, repeat=3) -> float:
 
 def bench_compiled(cfg, controller: str, repeat: int) -> dict | str:
     """wall_s of the compiled loop over ``repeat`` fresh runs, or why it cannot run."""
-    from plant_sitl.sim import compiled_unavailable, run_compiled
+    from offline_sim.sim import compiled_unavailable, run_compiled
     why = compiled_unavailable(cfg, controller)
     if why:
         return why
@@ -52,7 +52,7 @@ def bench_config(path, controller: str, repeat: int, backends=("python", "jit"))
     from ..control import AttitudeThrustCmd, build_attitude_law, build_position_law
     from ..trajectory import make_trajectory
     from plant_sitl.dynamics import Rk4Plant, mix, plant_params
-    from plant_sitl.sim import run as simulate
+    from offline_sim.sim import run as simulate
     cfg = load_config(path)
     walls = []
     res = None

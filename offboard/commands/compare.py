@@ -51,7 +51,7 @@ def run(args) -> int:
     bad = [c for c in names if c not in CONTROLLERS]
     if bad:
         raise SystemExit(f"offboard compare: unknown controller(s) {bad}")
-    from plant_sitl.sim import run as simulate
+    from offline_sim.sim import run as simulate
     results = {name: simulate(cfg, name).metrics for name in names}
     table = markdown_table(results)
     print(table, end="")

@@ -49,7 +49,7 @@ def run(args) -> int:
     if n < 1:
         print("offboard montecarlo: --n must be >= 1", file=sys.stderr)
         return 2
-    from plant_sitl.montecarlo import run_montecarlo, write_outputs
+    from offline_sim.montecarlo import run_montecarlo, write_outputs
     client = connect_scheduler(args.scheduler)
     try:
         res = run_montecarlo(args.config, n, seed, args.overrides, workers=args.workers, client=client)

@@ -55,7 +55,7 @@ def print_metrics(m: dict, file=None) -> None:
 
 def run(args) -> int:
     cfg = load_config(args.config, args.overrides)
-    from plant_sitl.sim import simulate     # lazy: only the simulating commands need it
+    from offline_sim.sim import simulate     # lazy: only the simulating commands need it
     try:
         result, backend, load_s = simulate(cfg, args.controller, args.backend)
     except ValueError as e:

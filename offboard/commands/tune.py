@@ -39,7 +39,7 @@ def run(args) -> int:
     if args.budget < args.mc_n or args.mc_n < 1 or args.heldout_n < 1:
         print("offboard tune: need --budget >= --mc-n >= 1 and --heldout-n >= 1", file=sys.stderr)
         return 2
-    from plant_sitl.tune import tune, write_outputs
+    from offline_sim.tune import tune, write_outputs
     from .montecarlo import connect_scheduler
     client = connect_scheduler(args.scheduler)
     try:

@@ -142,3 +142,37 @@ def _hypot_scaled(z, n, scale):
     x = s - 1.0 + (f1 + f2)
     h += x / (2.0 * h)
     return h / scale
+
+
+def for_kernel(params):
+    """A law's parameter NamedTuple (PositionGains, AttitudeGains, RbfParams, MixerGeometry,
+    ...) with the types the compiled code is specialised on, derived from its annotations:
+    ``float``/``int``/``bool`` fields coerced, ``tuple`` fields as (nested) tuples of floats,
+    ``Sequence[float]`` fields (per-node, per-input) as float64 arrays, NamedTuple fields
+    converted the same way. One conversion for every law, so a new field needs no packing code."""
+    import numpy as np
+    hints = type(params).__annotations__
+    out = []
+    for name in params._fields:
+        v = getattr(params, name)
+        h = hints[name]
+        kind = h if isinstance(h, str) else getattr(h, "__forward_arg__", getattr(h, "__name__", str(h)))
+        if hasattr(v, "_fields"):
+            out.append(for_kernel(v))
+        elif kind == "float":
+            out.append(float(v))
+        elif kind == "int":
+            out.append(int(v))
+        elif kind == "bool":
+            out.append(bool(v))
+        elif kind.startswith("Sequence"):
+            out.append(np.ascontiguousarray(v, dtype=np.float64))
+        elif kind == "tuple":
+            out.append(_float_tuple(v))
+        else:
+            raise TypeError(f"{type(params).__name__}.{name}: no kernel type for {kind!r}")
+    return type(params)(*out)
+
+
+def _float_tuple(v):
+    return tuple(_float_tuple(x) for x in v) if isinstance(v, (tuple, list)) else float(v)

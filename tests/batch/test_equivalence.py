@@ -1,4 +1,4 @@
-"""The batched simulator reproduces plant_sitl.sim.run per member (flight.yaml: 1e-9 on
+"""The batched simulator reproduces offline_sim.sim.run per member (flight.yaml: 1e-9 on
 traces and metrics; paper.yaml: metrics within 1 %)."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import pytest
 
 from offboard.config import default_config_path, load_config
 from plant_sitl import batch_jit
-from plant_sitl.batch import BatchSim, check_batchable, run_batch
-from plant_sitl.sim import run
+from offline_sim.batch import BatchSim, check_batchable, run_batch
+from offline_sim.sim import run
 
 # the numpy path always; the compiled path too where numba is installed (extra 'fast')
 BACKENDS = ["numpy"] + (["jit"] if batch_jit.AVAILABLE else [])

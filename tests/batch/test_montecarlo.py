@@ -9,7 +9,7 @@ import pytest
 
 from offboard.cli import main
 from offboard.config import default_config_path, load_config
-from plant_sitl.sim import run
+from offline_sim.sim import run
 
 FLIGHT = str(default_config_path("flight.yaml"))
 SHORT = ["--set", "scenario.duration_s=2", "--set", "scenario.metrics_start_s=1.0"]
@@ -63,7 +63,7 @@ def test_worst_case_reproduces_with_offboard_sim(mc, tmp_path):
 
 
 def test_same_seed_same_members_and_bad_input_refused(tmp_path, capsys):
-    from plant_sitl.montecarlo import draw_overrides
+    from offline_sim.montecarlo import draw_overrides
     cfg = load_config(FLIGHT)
     assert draw_overrides(cfg, 5, 9) == draw_overrides(cfg, 5, 9)
     assert draw_overrides(cfg, 5, 9) != draw_overrides(cfg, 5, 10)

@@ -6,7 +6,7 @@ import json
 
 from offboard.cli import main
 from offboard.config import default_config_path, load_config
-from plant_sitl.tune import baseline_vector, candidate_overrides, search_space
+from offline_sim.tune import baseline_vector, candidate_overrides, search_space
 
 
 def test_tune_tiny_budget_writes_loadable_config(tmp_path):

@@ -78,7 +78,7 @@ SHORT = ["scenario.duration_s=3", "scenario.metrics_start_s=1.0"]
 def test_sim_backend_choice_and_refusals(capsys):
     from offboard.config import load_config
     from plant_sitl import batch_jit
-    from plant_sitl.sim import simulate
+    from offline_sim.sim import simulate
     cfg = load_config(CONFIGS / "flight.yaml", SHORT)
     # the other controllers exist in the python loop only: auto falls back, jit refuses
     res, backend, load_s = simulate(cfg, "px4-cascade", "auto")
@@ -96,11 +96,11 @@ def test_sim_backend_choice_and_refusals(capsys):
     assert rc == 0 and "backend python)" in capsys.readouterr().out
 
 
-@pytest.mark.skipif(not __import__("plant_sitl.batch_jit").batch_jit.AVAILABLE,
+@pytest.mark.skipif(not __import__("offline_sim.kernel").batch_jit.AVAILABLE,
                     reason="the compiled loop needs the extra 'fast' (numba)")
 def test_compiled_sim_is_the_python_loop(capsys):
     from offboard.config import load_config
-    from plant_sitl.sim import run, run_compiled
+    from offline_sim.sim import run, run_compiled
     cfg = load_config(CONFIGS / "flight.yaml", SHORT + ["sim.link_delay_s=0.005"])
     py = run(cfg)
     jit, load_s = run_compiled(cfg)

@@ -86,7 +86,7 @@ def test_trace_is_consistent():
 
 def test_simulation_is_deterministic():
     from offboard.config import load_config
-    from plant_sitl.sim import run
+    from offline_sim.sim import run
     from tests.conftest import CONFIGS
     cfg = load_config(CONFIGS / "flight.yaml", ["scenario.duration_s=3"])
     a, b = run(cfg), run(cfg)

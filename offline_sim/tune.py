@@ -312,7 +312,7 @@ def write_outputs(result: dict, out_yaml: Path, command: str, plots: bool = True
     cfg = result.pop("_best_cfg")
     ov = result["objective_values"]
     header = [
-        "# Gains found by `offboard tune` on the batched simulator (plant_sitl.batch).",
+        "# Gains found by `offboard tune` on the batched simulator (offline_sim.batch).",
         f"# command: {command}",
         f"# method {result['method']}, seed {result['seed']}, budget {result['budget']} sims "
         f"({result['sims_search']} used), objective '{result['objective']}' "

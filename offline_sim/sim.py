@@ -30,8 +30,8 @@ from offboard.control import (AttitudeMeas, AttitudeThrustCmd, PositionMeas, Rbf
 from offboard.metrics import tracking_metrics
 from offboard.trajectory import make_trajectory, sample_table
 
-from .disturbance import Disturbance
-from .dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
+from plant_sitl.disturbance import Disturbance
+from plant_sitl.dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
 
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__
 
@@ -224,8 +224,8 @@ BACKENDS = ("auto", "python", "jit")
 
 def compiled_unavailable(cfg, controller: str = "ann-tsmc") -> str | None:
     """Why :func:`run_compiled` cannot run this, or None when it can."""
-    from . import batch_jit
-    if not batch_jit.AVAILABLE:
+    from offboard.control.compile import numba_available
+    if not numba_available():
         return "numba is not installed (pip install '.[fast]')"
     if controller != "ann-tsmc":
         return f"the compiled loop implements ann-tsmc only (got {controller!r})"
@@ -234,7 +234,7 @@ def compiled_unavailable(cfg, controller: str = "ann-tsmc") -> str | None:
 
 def run_compiled(cfg, controller: str = "ann-tsmc") -> tuple[Any, float]:
     """The same closed loop as :func:`run`, stepped by the compiled kernel of
-    :mod:`plant_sitl.batch_jit` as a batch of one (numba, extra ``fast``).
+    :mod:`offline_sim.kernel` as a batch of one (numba, extra ``fast``).
 
     It implements the same expressions in the same order (tests/batch/test_equivalence.py
     pins it to :func:`run`: flight.yaml within 1e-9 on every trace and metric; paper.yaml's

@@ -1,0 +1,614 @@
+"""The closed loop of :mod:`offline_sim.sim`, vectorised over a batch of B vehicles (numpy).
+
+``run_batch(cfgs)`` simulates every configuration of ``cfgs`` at once (ann-tsmc in both loops)
+and returns, per member, what ``offline_sim.sim.run(cfg)`` returns for it: the same metrics and,
+with ``record="trace"``, the same trace arrays, bit for bit on the configurations tested
+(flight.yaml and paper.yaml, 20 s). Bit-exactness matters: with beta < 1 the terminal surface
+|e|^beta amplifies a last-bit difference to 1e-6 within seconds. So the operation order of
+sim.py and the laws is kept expression by expression, every transcendental function gives the
+C library's value (what ``math`` calls; numpy's SIMD exp/power/arcsin/arctan2 differ by an ulp,
+see ``LIBM_PATH``), and the RBF input norm is CPython's ``math.hypot`` algorithm, vectorised.
+
+Every numerically relevant value may differ between members: plant truth (mass, inertia,
+drag, scales, rotor limits), what the controller believes (vehicle), both laws' gains,
+boundary layers, RBF parameters (width, centres, input scales, gamma, leakage, bound,
+freeze_when_saturated), torque/thrust/tilt limits, command filter, initial state, disturbance
+(scale, sinusoid, wind, gusts with their own seed) and the link and telemetry delays. What
+fixes the loop's structure must be shared (loop and plant rates, duration, metric window,
+trajectory, switching-function kind, RBF node count and input kind); :func:`check_batchable`
+names the first key that differs, and :func:`run_many` groups members by structure.
+
+Two backends give the same bits: the numpy loop here (arrays are (rows, B); the internal plant
+state is laid out [pos, euler, vel, euler_rate] so that the RK4 stage increments are two
+contiguous blocks) and, when numba is installed (extra ``fast``), the compiled per-member loop
+of :mod:`offline_sim.kernel`. Traces are returned in sim.py's layout.
+
+Divergence is checked as in sim.py (every 10 ms: position error > 10 m, tilt > 90 deg or a
+non-finite state); a diverged member's trace ends there, and it is parked (reset) so that
+it cannot slow the others down. When a single-vehicle run hits a Python floating-point
+exception between two checks (math.sin(inf)), its trace ends a few steps earlier than the
+batch's; the ``diverged`` flag agrees, the other metrics of such members may not.
+
+``wall_s`` of a batch member is the batch loop's wall time divided by B.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from offboard.control.attitude import AttitudeTsmc
+from offboard.control.compile import for_kernel, jit_disabled, numba_available
+from offboard.control.position import PositionTsmc
+from offboard.metrics import METRIC_KEYS, _f, _list
+from offboard.schema import to_dict
+from offboard.trajectory import make_trajectory, sample_table
+
+from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
+
+from . import kernel as kernel_mod
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_CHUNK = 4096          # = Disturbance._CHUNK: gust draws happen in the same pieces
+# sim.py layout [pos, vel, euler, rate] <- internal [pos, euler, vel, rate]
+_TO_SIM = np.array([0, 1, 2, 6, 7, 8, 3, 4, 5, 9, 10, 11])
+
+# keys that may differ between the members of one batch (prefix match on dotted keys)
+PER_MEMBER_PREFIXES = (
+    "vehicle.", "plant.", "scenario.initial.", "scenario.disturbance.",
+    "sim.link_delay_s", "sim.telemetry_delay_s",
+    "baselines.", "sitl.", "safety.", "daemon.", "montecarlo.",      # not read by the loop
+)
+_LAW_PER_MEMBER = ("alpha", "beta", "c1", "c2", "eps", "e_min", "literal_signs", "tilt_max_rad",
+                   "thrust_min_n", "thrust_max_n", "thrust_xy_margin_n", "command_filter_rad_s",
+                   "torque_max_nm", "rbf.width", "rbf.centre_range", "rbf.input_scale",
+                   "rbf.gamma", "rbf.leakage", "rbf.e_modification", "rbf.weight_bound",
+                   "rbf.freeze_when_saturated")
+PER_MEMBER_PREFIXES += tuple(f"{loop}.{k}" for loop in ("position_controller", "attitude_controller")
+                             for k in _LAW_PER_MEMBER)
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+    else:
+        out[prefix[:-1]] = d
+    return out
+
+
+@functools.lru_cache(maxsize=4096)
+def _per_member(key: str) -> bool:
+    return any(key == p or key.startswith(p if p.endswith(".") else p + ".") or key == p.rstrip(".")
+               for p in PER_MEMBER_PREFIXES)
+
+
+def check_batchable(cfgs: Sequence) -> None:
+    """Raise ValueError naming the first structural key on which the members differ."""
+    if not cfgs:
+        raise ValueError("empty batch")
+    ref = {k: v for k, v in _flatten(to_dict(cfgs[0])).items() if not _per_member(k)}
+    for i, c in enumerate(cfgs[1:], 1):
+        flat = {k: v for k, v in _flatten(to_dict(c)).items() if not _per_member(k)}
+        if flat != ref:
+            for k in sorted(set(ref) | set(flat)):
+                if ref.get(k) != flat.get(k):
+                    raise ValueError(f"batch member {i} differs from member 0 in {k} "
+                                     f"({flat.get(k)!r} vs {ref.get(k)!r}): only per-member "
+                                     f"values may differ within one batch")
+
+
+def structure_key(cfg) -> tuple:
+    """Members with equal keys can share one batch."""
+    return tuple(sorted((k, repr(v)) for k, v in _flatten(to_dict(cfg)).items() if not _per_member(k)))
+
+
+def _col(values) -> np.ndarray:
+    """list over members of scalars or tuples -> (rows, B) float array (rows=1 squeezed)."""
+    a = np.array(values, dtype=float)
+    return a.T.copy() if a.ndim > 1 else a
+
+
+def _steps(rate_hz: float, plant_hz: float) -> int:
+    return max(1, int(round(plant_hz / rate_hz)))
+
+
+@dataclass
+class BatchResult:
+    """One member's result, shaped like sim.SimResult (``trace`` is None unless recorded)."""
+    controller: str
+    metrics: dict[str, Any]
+    trace: dict[str, np.ndarray] | None = None
+
+
+class BatchSim:
+    """The closed loop for B structurally identical configurations (see the module doc)."""
+
+    def __init__(self, cfgs: Sequence, controller: str = "ann-tsmc", checked: bool = False):
+        if controller != "ann-tsmc":
+            raise ValueError(f"the batched simulator implements ann-tsmc only (got {controller!r}); "
+                             f"use offline_sim.sim.run for the other controllers")
+        cfgs = list(cfgs)
+        if not checked:          # run_many has grouped them by structure_key already
+            check_batchable(cfgs)
+        self.cfgs = cfgs
+        self.controller = controller
+        c0 = cfgs[0]
+        B = self.B = len(cfgs)
+        plant_hz = c0.sim.plant_rate_hz
+        self.dt = dt = 1.0 / plant_hz
+        self.n = int(round(c0.scenario.duration_s * plant_hz))
+        self.pos_every = _steps(c0.position_controller.rate_hz, plant_hz)
+        self.att_every = _steps(c0.attitude_controller.rate_hz, plant_hz)
+        self.dt_pos = self.pos_every * dt
+        self.dt_att = self.att_every * dt
+        self.check_every = _steps(100.0, plant_hz)
+        self.n_link = np.array([int(round(c.sim.link_delay_s * plant_hz)) for c in cfgs])
+        self.n_tel = np.array([int(round(c.sim.telemetry_delay_s * plant_hz)) for c in cfgs])
+        self.traj = make_trajectory(c0.scenario.trajectory)
+        self.window_start_s = c0.scenario.metrics_start_s
+
+        # per member: the laws' own gains, the plant constants and the mixer geometry, in the
+        # types the kernel is compiled for (offboard.control.compile.for_kernel)
+        Ps = [plant_params(c.plant) for c in cfgs]
+        self.plant_c = [plant_constants(P) for P in Ps]
+        self.geo = [for_kernel(mixer_geometry(P)) for P in Ps]
+        pls = [PositionTsmc(c.position_controller, c.vehicle, "ann") for c in cfgs]
+        als = [AttitudeTsmc(c.attitude_controller, c.plant, "ann") for c in cfgs]
+        self.p_gains = [for_kernel(l.gains) for l in pls]
+        self.a_gains = [for_kernel(l.gains) for l in als]
+        self.f_m = [l.filter._matrix(self.dt_att) for l in als]
+        self.p_nodes, self.p_nin = pls[0].rbf.nodes, pls[0].rbf.n_inputs
+        self.a_nodes, self.a_nin = als[0].rbf.nodes, als[0].rbf.n_inputs
+        self.hover_thrust = np.array([c.vehicle.mass_kg * c.vehicle.gravity_m_s2 for c in cfgs])
+
+        # initial state, internal layout
+        ini = np.array([tuple(c.scenario.initial.pos_m) + tuple(c.scenario.initial.euler_rad)
+                        + tuple(c.scenario.initial.vel_m_s) + tuple(c.scenario.initial.euler_rate_rad_s)
+                        for c in cfgs], dtype=float)
+        self.X0 = ini.T.copy()
+        self._dist_setup(cfgs)
+
+    # ---------------------------------------------------------------- disturbances
+    def _dist_setup(self, cfgs) -> None:
+        n, dt, B = self.n, self.dt, self.B
+        t = np.arange(n) * dt
+        self.d_scale = np.array([c.scenario.disturbance.scale for c in cfgs])
+        self.d_wind = _col([tuple(c.scenario.disturbance.wind_m_s2) for c in cfgs]).reshape(3, B)
+        pamp, aamp = [], []
+        sin_tabs: dict[float, np.ndarray] = {}
+        pidx, aidx = [], []
+        for c in cfgs:
+            s = c.scenario.disturbance.sinusoid
+            if s is None:
+                pamp.append((0.0,) * 3)
+                aamp.append((0.0,) * 3)
+                pf = af = 0.0
+            else:
+                pamp.append(tuple(s.pos_amp_m_s2))
+                aamp.append(tuple(s.att_amp_rad_s2))
+                pf, af = s.pos_freq_rad_s, s.att_freq_rad_s
+            for f in (pf, af):
+                if f not in sin_tabs:
+                    sin_tabs[f] = np.sin(f * t)          # as Disturbance.table
+            pidx.append(pf)
+            aidx.append(af)
+        keys = list(sin_tabs)
+        self.sin_tab = np.stack([sin_tabs[k] for k in keys]) if keys else np.zeros((1, n))
+        self.d_pidx = np.array([keys.index(f) for f in pidx])
+        self.d_aidx = np.array([keys.index(f) for f in aidx])
+        self.d_pamp = _col(pamp).reshape(3, B)
+        self.d_aamp = _col(aamp).reshape(3, B)
+        self.d_active = np.array([c.scenario.disturbance.scale != 0.0 and (
+            c.scenario.disturbance.sinusoid is not None or any(c.scenario.disturbance.wind_m_s2)
+            or c.scenario.disturbance.gusts is not None) for c in cfgs])
+        gm = [i for i, c in enumerate(cfgs) if c.scenario.disturbance.gusts is not None]
+        self.g_members = np.array(gm, dtype=int)
+        self.g_rngs = []
+        if gm:
+            a, b, std, st = [], [], [], []
+            for i in gm:
+                gc = cfgs[i].scenario.disturbance.gusts
+                rng = np.random.default_rng(gc.seed)
+                aa = math.exp(-dt / gc.tau_s)
+                a.append(aa)
+                b.append(math.sqrt(1.0 - aa * aa))
+                sd = np.asarray(gc.std_m_s2, dtype=float)
+                std.append(sd)
+                st.append(sd * rng.standard_normal(3))
+                self.g_rngs.append(rng)
+            self.g_a = np.array(a)
+            self.g_b = b
+            self.g_std = std
+            self.g_state = np.array(st).T.copy()               # (3, G)
+
+    def _gust_chunk(self) -> np.ndarray:
+        """The next _CHUNK gust samples (CHUNK, 3, G) of the gust members (Disturbance._fill)."""
+        G = len(self.g_members)
+        W = np.empty((_CHUNK, 3, G))
+        for j, rng in enumerate(self.g_rngs):
+            W[:, :, j] = rng.standard_normal((_CHUNK, 3)) * self.g_std[j] * self.g_b[j]
+        out = np.empty((_CHUNK, 3, G))
+        g = self.g_state
+        a = self.g_a
+        for i in range(_CHUNK):
+            g = a * g + W[i]
+            out[i] = g
+        self.g_state = g
+        return out
+
+    def _dist_chunk(self, k0: int, k1: int) -> np.ndarray:
+        """(C, 6, B) disturbance for steps k0..k1-1, as Disturbance.table computes it."""
+        C = k1 - k0
+        D = np.empty((C, 6, self.B))
+        A = self.sin_tab[self.d_pidx, k0:k1].T              # (C, B)
+        Bs = self.sin_tab[self.d_aidx, k0:k1].T
+        D[:, 0:3, :] = self.d_wind[None, :, :]
+        D[:, 0:3, :] += A[:, None, :] * self.d_pamp[None, :, :]
+        D[:, 3:6, :] = Bs[:, None, :] * self.d_aamp[None, :, :]
+        if len(self.g_members):
+            D[:, 0:3, self.g_members] += self._gust_chunk()[:C]
+        D *= self.d_scale
+        if not self.d_active.all():
+            D[:, :, ~self.d_active] = 0.0
+        return D
+
+    # ---------------------------------------------------------------- loop
+    def run(self, record: str = "metrics", backend: str = "auto") -> list[BatchResult]:
+        """Simulate; ``record`` is 'metrics' (streaming, any B) or 'trace' (full traces).
+
+        ``backend``: 'jit' (the kernel compiled by numba), 'python' (the same kernel run by
+        CPython per member: exact, slow) or 'auto' (environment variable
+        PLANT_SITL_BATCH_BACKEND, else jit when numba is installed). Both give the same bits.
+        """
+        if record not in ("metrics", "trace"):
+            raise ValueError("record must be 'metrics' or 'trace'")
+        self.backend = resolve_backend(backend)
+        return self._run(record)
+
+    def _run(self, record: str) -> list[BatchResult]:
+        f = kernel_mod.chunk() if self.backend == "jit" else kernel_mod.member_chunk
+        B, n, dt = self.B, self.n, self.dt
+        traj = self.traj
+        sink = _TraceSink(self) if record == "trace" else _MetricsSink(self)
+        X = self.X0.T.copy()                              # (B, 12): each member contiguous
+        XF = np.empty((B, 12))
+        flags = np.zeros((B, 2), dtype=np.int64)
+        flags[:, 0] = 1
+        flags[:, 1] = n
+        Wp = np.zeros((B, 3, self.p_nodes))
+        Wa = np.zeros((B, 3, self.a_nodes))
+        F = np.zeros((B, 6))
+        U = np.zeros((B, 5))
+        R = int(self.n_link.max()) // self.pos_every + 2
+        CB = np.zeros((B, R, 5))
+        L = int(self.n_tel.max()) + 1
+        H = np.zeros((B, L, 12))
+        zp, phip = np.empty(self.p_nin), np.empty(self.p_nodes)
+        za, phia = np.empty(self.a_nin), np.empty(self.a_nodes)
+        pe, ae, ce = self.pos_every, self.att_every, self.check_every
+        hover_yaw = float(traj(0.0).yaw_rad)
+        # wall_s counts the trajectory tables: sim.run samples the trajectory inside its loop
+        t0 = time.perf_counter()
+        # trajectory tables: position-loop samples traj(k dt), check samples traj(k dt + dt)
+        REFP = np.ascontiguousarray(sample_table(traj, np.arange(n // pe + 2) * pe * dt))
+        REFC = np.ascontiguousarray(sample_table(traj, np.arange(n // ce + 2) * ce * dt + dt)[:, 0:3])
+        DM = np.zeros((B, 11))
+        DM[:, 0] = self.d_active
+        DM[:, 1] = self.d_scale
+        DM[:, 2:5] = self.d_wind.T
+        DM[:, 5:8] = self.d_pamp.T
+        DM[:, 8:11] = self.d_aamp.T
+        gidx = {int(m): j for j, m in enumerate(self.g_members)}
+        SINT = np.ascontiguousarray(self.sin_tab)
+        stream = record == "metrics"
+        MA = np.zeros((B, 27))
+        MA[:, 4] = MA[:, 7] = MA[:, 25] = MA[:, 26] = -np.inf
+        MA[:, 5] = MA[:, 6] = -1.0
+        REFALL = sink.ref if stream else np.zeros((1, 3))
+        no_gust = np.zeros((0, 3))
+        start_s = float(self.window_start_s)
+        for k0 in range(0, n, _CHUNK):
+            k1 = min(n, k0 + _CHUNK)
+            GST = self._gust_chunk()[:k1 - k0] if len(self.g_members) else None
+            sink.begin_chunk(k0, k1)
+            kp0 = -(-k0 // pe) * pe
+            ka0 = -(-k0 // ae) * ae
+            kc0 = -(-k0 // ce) * ce
+            PK = np.arange(kp0, k1, pe)
+            AK = np.arange(ka0, k1, ae)
+            WK = np.arange(kc0, k1, ce)
+            C = k1 - k0
+            shape = (1, 1) if stream else (C, len(PK), len(AK), len(WK))
+            SCm = np.empty((B, shape[0], 12))
+            PRm = np.empty((B, shape[-3] if not stream else 1, 11))
+            ARm = np.empty((B, shape[-2] if not stream else 1, 14))
+            WRm = np.empty((B, shape[-1] if not stream else 1, 2))
+            for b in range(B):
+                g = gidx.get(b)
+                gust = no_gust if g is None else np.ascontiguousarray(GST[:, :, g])
+                f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
+                  self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], int(self.n_link[b]),
+                  int(self.n_tel[b]), float(self.hover_thrust[b]), hover_yaw, DM[b],
+                  SINT[self.d_pidx[b]], SINT[self.d_aidx[b]], gust, X[b], self.X0[:, b].copy(),
+                  Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b], XF[b], REFP, REFC, SCm[b],
+                  PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream, MA[b], REFALL, start_s,
+                  zp, phip, za, phia)
+            if stream:
+                continue
+            sink.states[:C] = SCm.transpose(1, 2, 0)
+            sink.blocks(PK, np.ascontiguousarray(PRm.transpose(1, 2, 0)), AK,
+                        np.ascontiguousarray(ARm.transpose(1, 2, 0)), WK,
+                        np.ascontiguousarray(WRm.transpose(1, 2, 0)))
+            sink.end_chunk(k0, k1, flags[:, 1])
+        wall = time.perf_counter() - t0
+        alive = flags[:, 0] != 0
+        XF[alive] = X[alive]
+        XF = XF.T.copy()
+        k_end = flags[:, 1].copy()
+        sink.k_end = k_end
+        self.wall_s = wall
+        if stream:
+            MA = MA.T
+            sink.sq = MA[0:3].copy()
+            sink.cnt = MA[3].copy()
+            sink.emax = MA[4].copy()
+            sink.last5 = MA[5].astype(int)
+            sink.last10 = MA[6].astype(int)
+            sink.tilt = MA[7].copy()
+            sink.finite = MA[8] == 0.0
+            sink.att_sq = MA[9:11].copy()
+            sink.att_cnt = MA[11].copy()
+            sink.tv = MA[12:15].copy()
+            sink.thr_tv = MA[15].copy()
+            has = MA[20] != 0.0
+            sink.t_first = np.where(has, MA[21], np.nan)
+            sink.t_last = np.where(has, MA[22], np.nan)
+            sink.n_ctrl = MA[23].copy()
+            sink.sat_cnt = MA[24].copy()
+            sink.nn_pos = MA[25].copy()
+            sink.nn_att = MA[26].copy()
+        return sink.finish(XF, k_end, ~alive, wall)
+
+
+_SAID = {"python": False}
+BACKENDS = ("auto", "python", "jit")
+
+
+def resolve_backend(backend: str = "auto") -> str:
+    """'jit' or 'python' for a batch backend choice (auto: PLANT_SITL_BATCH_BACKEND, else jit
+    when numba is installed). Without numba, auto says once that the fast extra makes it fast."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)} (got {backend!r})")
+    if backend == "auto":
+        backend = os.environ.get("PLANT_SITL_BATCH_BACKEND", "auto")
+        if backend == "numpy":
+            raise ValueError("PLANT_SITL_BATCH_BACKEND=numpy is gone: the batch runs the laws' one "
+                             "source, compiled (jit) or by CPython per member (python); set "
+                             "PLANT_SITL_BATCH_BACKEND=python")
+        if backend not in BACKENDS:
+            raise ValueError(f"PLANT_SITL_BATCH_BACKEND must be auto, python or jit (got {backend!r})")
+    fast = numba_available() and not jit_disabled()
+    if backend == "jit" and not numba_available():
+        raise ValueError("backend 'jit' needs numba: pip install 'ann-tsmc-offboard[fast]'")
+    if backend == "auto":
+        backend = "jit" if fast else "python"
+        if backend == "python" and not _SAID["python"]:
+            _SAID["python"] = True
+            print("offline_sim: numba is not installed, so the batch runs the laws in CPython "
+                  "per member (exact, slow); pip install 'ann-tsmc-offboard[fast]' makes it fast",
+                  file=sys.stderr)
+    return backend
+
+
+# -------------------------------------------------------------------- sinks
+
+class _TraceSink:
+    """Keeps everything; builds sim.py's trace dicts and metrics (small batches, tests)."""
+
+    def __init__(self, bs: BatchSim):
+        self.bs = bs
+        B = bs.B
+        self.states = np.empty((_CHUNK, 12, B))
+        self._st, self._pk, self._pr, self._ak, self._ar, self._wk, self._wr = [], [], [], [], [], [], []
+
+    def begin_chunk(self, k0, k1):
+        pass
+
+    def blocks(self, PK, PR, AK, AR, WK, WR):
+        self._pk.extend(PK.tolist())
+        self._pr.extend(PR)
+        self._ak.extend(AK.tolist())
+        self._ar.extend(AR)
+        self._wk.extend(WK.tolist())
+        self._wr.extend(WR)
+
+    def end_chunk(self, k0, k1, k_end):
+        self._st.append(self.states[:k1 - k0].copy())
+
+    def finish(self, XF, k_end, diverged, wall):
+        from .sim import _metrics
+        bs = self.bs
+        dt = bs.dt
+        st_all = np.concatenate(self._st)                      # (n, 12, B)
+        pk, ak, wk = np.array(self._pk), np.array(self._ak), np.array(self._wk)
+        pr, arr, wr = np.array(self._pr), np.array(self._ar), np.array(self._wr)
+        out = []
+        for b, cfg in enumerate(bs.cfgs):
+            ke = int(k_end[b])
+            states = np.concatenate([st_all[:ke, :, b], XF[None, :, b]])[:, _TO_SIM]
+            t = np.arange(len(states)) * dt
+            traj = bs.traj
+            ref = sample_table(traj, t)[:, 0:3]
+            tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": ref}
+            pm = pk < ke
+            if pm.any():
+                p = pr[pm, :, b]
+                tr["pos_t"] = pk[pm] * dt
+                tr["pos_cmd"] = p[:, 0:4].copy()
+                tr["pos_s"] = p[:, 4:7].copy()
+                tr["pos_nn"] = p[:, 7:10].copy()
+                tr["pos_sat"] = p[:, 10] != 0.0
+            am = ak < ke
+            if am.any():
+                a = arr[am, :, b]
+                tr["att_t"] = ak[am] * dt
+                tr["att_ref"] = a[:, 0:3].copy()
+                tr["thrust_cmd"] = a[:, 3].copy()
+                tr["torque_cmd"] = a[:, 4:7].copy()
+                tr["rotor_sat"] = a[:, 7] != 0.0
+                tr["att_s"] = a[:, 8:11].copy()
+                tr["att_nn"] = a[:, 11:14].copy()
+                tr["att_state_idx"] = ak[am]
+            wm = wk < ke
+            if wm.any():
+                tr["w_t"] = wk[wm] * dt
+                tr["pos_w_norm"] = wr[wm, 0, b].copy()
+                tr["att_w_norm"] = wr[wm, 1, b].copy()
+            div = bool(diverged[b])
+            if states.size and not np.all(np.isfinite(states)):
+                div = True
+            m = _metrics(tr, cfg, div, wall / bs.B, ke * dt)
+            out.append(BatchResult(bs.controller, m, tr))
+        return out
+
+
+class _MetricsSink:
+    """Streaming metrics (tracking_metrics' definitions) without keeping the traces."""
+
+    def __init__(self, bs: BatchSim):
+        self.bs = bs
+        B = bs.B
+        n = bs.n
+        self.ref = np.ascontiguousarray(sample_table(bs.traj, np.arange(n + 1) * bs.dt)[:, 0:3])
+        self.start = bs.window_start_s
+
+    def begin_chunk(self, k0, k1):
+        pass
+
+    def finish(self, XF, k_end, diverged, wall):
+        bs = self.bs
+        dt = bs.dt
+        B = bs.B
+        # the final state x_{k_end} of every member
+        ref_end = self.ref[k_end]                            # (B, 3)
+        err = XF[0:3] - ref_end.T
+        e2 = (err * err).sum(axis=0)
+        err3 = np.sqrt(e2)
+        t_end = k_end * dt
+        win = t_end >= self.start
+        self.sq += np.where(win, err * err, 0.0)
+        self.cnt += win
+        self.emax = np.where(win, np.maximum(self.emax, err3), self.emax)
+        for band, attr in ((0.05, "last5"), (0.10, "last10")):
+            cur = getattr(self, attr)
+            setattr(self, attr, np.where(~(err3 <= band), k_end, cur))
+        c = np.cos(XF[3]) * np.cos(XF[4])
+        self.tilt = np.maximum(self.tilt, np.arccos(np.clip(c, -1.0, 1.0)))
+        self.finite &= np.isfinite(XF).all(axis=0)
+        out = []
+        for b, cfg in enumerate(bs.cfgs):
+            N = int(k_end[b]) + 1
+            m: dict[str, Any] = {}
+            if self.cnt[b] > 0:
+                m["pos_rms_3d_m"] = _f(math.sqrt(self.sq[:, b].sum() / self.cnt[b]))
+                m["pos_max_3d_m"] = _f(self.emax[b])
+                m["pos_rms_xyz_m"] = _list(np.sqrt(self.sq[:, b] / self.cnt[b]))
+            else:
+                m["pos_rms_3d_m"] = m["pos_max_3d_m"] = m["pos_rms_xyz_m"] = None
+            for key, attr in (("settle_5cm_s", "last5"), ("settle_10cm_s", "last10")):
+                last = int(getattr(self, attr)[b])
+                m[key] = 0.0 if last < 0 else (None if last >= N - 1 else float((last + 1) * dt))
+            m["att_rms_rad"] = (_list(np.sqrt(self.att_sq[:, b] / self.att_cnt[b]))
+                                if self.att_cnt[b] > 0 else None)
+            m["tilt_max_rad"] = _f(self.tilt[b])
+            if self.n_ctrl[b] > 1:
+                span = float(self.t_last[b] - self.t_first[b])
+                m["torque_tv_nm_s"] = _list(self.tv[:, b] / span)
+                m["thrust_tv_n_s"] = _f(self.thr_tv[b] / span)
+            else:
+                m["torque_tv_nm_s"] = m["thrust_tv_n_s"] = None
+            m["saturation_frac"] = _f(self.sat_cnt[b] / self.n_ctrl[b]) if self.n_ctrl[b] > 0 else None
+            m["nn_out_max"] = {"position": _f(self.nn_pos[b]) if np.isfinite(self.nn_pos[b]) else None,
+                               "attitude": _f(self.nn_att[b]) if np.isfinite(self.nn_att[b]) else None}
+            m["diverged"] = bool(diverged[b] or not self.finite[b])
+            m["sim_s"] = _f(k_end[b] * dt)
+            m["wall_s"] = _f(wall / B)
+            m["window_start_s"] = bs.window_start_s
+            m["unavailable"] = sorted(k for k in METRIC_KEYS if m.get(k) is None
+                                      and k not in ("settle_5cm_s", "settle_10cm_s"))
+            out.append(BatchResult(bs.controller, m, None))
+        return out
+
+
+# -------------------------------------------------------------------- entry points
+
+def run_batch(cfgs: Sequence, controller: str = "ann-tsmc", record: str = "metrics",
+              backend: str = "auto") -> list[BatchResult]:
+    """Simulate the structurally identical ``cfgs`` as one batch (one process)."""
+    return BatchSim(cfgs, controller).run(record, backend)
+
+
+def _run_part(args):
+    cfgs, controller = args
+    res = BatchSim(cfgs, controller, checked=True).run("metrics")
+    return [r.metrics for r in res]
+
+
+def split(items: Sequence, parts: int) -> list[list]:
+    parts = max(1, min(parts, len(items)))
+    q, r = divmod(len(items), parts)
+    out, i = [], 0
+    for p in range(parts):
+        j = i + q + (1 if p < r else 0)
+        out.append(list(items[i:j]))
+        i = j
+    return out
+
+
+def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None = None,
+             client=None, max_batch: int = 256) -> list[dict]:
+    """Metrics of every configuration, batched by structure and spread over processes.
+
+    ``workers``: local processes (default: all cores, 1 = in this process); ``client``: a
+    ``dask.distributed.Client`` to run the parts on instead.
+    """
+    import os
+    cfgs = list(cfgs)
+    groups: dict[tuple, list[int]] = {}
+    for i, c in enumerate(cfgs):
+        groups.setdefault(structure_key(c), []).append(i)
+    if client is None:
+        workers = workers or os.cpu_count() or 1
+    nparts = workers if client is None else max(1, len(client.scheduler_info().get("workers", {})) or 1)
+    tasks: list[tuple[list[int], list]] = []
+    for idx in groups.values():
+        nchunks = max(nparts, -(-len(idx) // max_batch))
+        for part in split(idx, nchunks):
+            if part:
+                tasks.append((part, [cfgs[i] for i in part]))
+    results: list[dict | None] = [None] * len(cfgs)
+    payload = [(c, controller) for _, c in tasks]
+    if client is not None:
+        futs = client.map(_run_part, payload, pure=False)
+        outs = client.gather(futs)
+    elif workers == 1 or len(tasks) == 1:
+        outs = [_run_part(p) for p in payload]
+    else:
+        import multiprocessing as mp
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+        with ctx.Pool(min(workers, len(tasks))) as pool:
+            outs = pool.map(_run_part, payload)
+    for (idx, _), ms in zip(tasks, outs):
+        for i, m in zip(idx, ms):
+            results[i] = m
+    return results  # type: ignore[return-value]

@@ -1,0 +1,211 @@
+"""The batched simulator's inner loop: one chunk of one member, a plain function that calls
+the laws of offboard.control and plant_sitl.dynamics (STYLE 16).
+
+:func:`member_chunk` is sim.py's closed loop in the kernel's array layout: the position law
+(``position_tsmc``) on the delayed state, the link delay ring, the attitude law
+(``attitude_tsmc``), the mixer (``mix_rotors``), the disturbance and the RK4 step
+(``rk4_step``), the divergence check, and the records or streaming metric sums. :func:`chunk`
+returns it compiled by numba when numba is installed (``offboard.control.compile.kernel``);
+without numba (or with NUMBA_DISABLE_JIT=1) CPython runs the same function, exact but slow.
+Setup, disturbance tables, the trajectory table and the sinks stay in :mod:`offline_sim.batch`.
+
+Array layout (per member): state X (12,) [pos, euler, vel, euler_rate]; weights W (3, nodes),
+one row per output axis; command ring CB (R, 5); state history H (L, 12).
+"""
+
+from __future__ import annotations
+
+import math
+
+from offboard.control.attitude import attitude_tsmc
+from offboard.control.compile import kernel, law
+from offboard.control.position import position_tsmc
+from offboard.control.rbf import rbf_norm
+from plant_sitl.dynamics import mix_rotors, rk4_step
+
+# rows of the streaming-metric accumulator MA (27,)
+MA_ROWS = ("sq_x", "sq_y", "sq_z", "cnt", "emax", "last5", "last10", "tilt", "nonfinite",
+           "att_sq_r", "att_sq_p", "att_cnt", "tv_r", "tv_p", "tv_y", "thr_tv", "prev_r", "prev_p",
+           "prev_y", "prev_thr", "has_prev", "t_first", "t_last", "n_ctrl", "sat_cnt", "nn_pos", "nn_att")
+
+
+@law
+def finite12(x) -> bool:
+    """Every one of the 12 state components is finite."""
+    for i in range(12):
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
+                 pg, ag, fm, pc, geo, n_link, n_tel, hover_thrust, hover_yaw, dm,
+                 sin_p, sin_a, gust, X, X0, Wp, Wa, F, U, CB, H, flags, XF, REFP, REFC,
+                 SC, PR, AR, WR, kp0, ka0, kc0, stream, MA, REFALL, start_s, zp, phip, za, phia):
+    """Steps k0..k1-1 of one member. ``flags`` = [alive, k_end]; dm = disturbance (active,
+    scale, wind x3, pos amplitude x3, att amplitude x3); ``stream``: accumulate the metric sums
+    in MA instead of filling the record buffers SC, PR, AR, WR."""
+    R = CB.shape[0]
+    L = H.shape[0]
+    d_active = dm[0] != 0.0
+    has_gust = gust.shape[0] > 0
+    px = X[0]; py = X[1]; pz = X[2]; ph = X[3]; th = X[4]; ps = X[5]
+    vx = X[6]; vy = X[7]; vz = X[8]; p = X[9]; q = X[10]; r = X[11]
+    u = (U[0], U[1], U[2], U[3], U[4])
+    is_alive = flags[0] != 0
+    for k in range(k0, k1):
+        i = k - k0
+        if not stream:
+            SC[i, 0] = px; SC[i, 1] = py; SC[i, 2] = pz; SC[i, 3] = ph; SC[i, 4] = th; SC[i, 5] = ps
+            SC[i, 6] = vx; SC[i, 7] = vy; SC[i, 8] = vz; SC[i, 9] = p; SC[i, 10] = q; SC[i, 11] = r
+        elif is_alive:
+            ex = px - REFALL[k, 0]; ey = py - REFALL[k, 1]; ez = pz - REFALL[k, 2]
+            e3 = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if k * dt >= start_s:
+                MA[0] += ex * ex; MA[1] += ey * ey; MA[2] += ez * ez
+                MA[3] += 1.0
+                if e3 > MA[4]:
+                    MA[4] = e3
+            if not (e3 <= 0.05):
+                MA[5] = k
+            if not (e3 <= 0.10):
+                MA[6] = k
+            if not finite12((px, py, pz, vx, vy, vz, ph, th, ps, p, q, r)):
+                MA[8] = 1.0
+        if L > 1:
+            hl = k % L
+            H[hl, 0] = px; H[hl, 1] = py; H[hl, 2] = pz; H[hl, 3] = ph; H[hl, 4] = th; H[hl, 5] = ps
+            H[hl, 6] = vx; H[hl, 7] = vy; H[hl, 8] = vz; H[hl, 9] = p; H[hl, 10] = q; H[hl, 11] = r
+        # ---------------- position law, on the state of n_tel steps ago
+        if k % pos_every == 0:
+            ip = k // pos_every
+            if L > 1:
+                kk = k - n_tel
+                hl = (kk if kk > 0 else 0) % L
+                mx = H[hl, 0]; my = H[hl, 1]; mz = H[hl, 2]; mvx = H[hl, 6]; mvy = H[hl, 7]; mvz = H[hl, 8]
+            else:
+                mx = px; my = py; mz = pz; mvx = vx; mvy = vy; mvz = vz
+            yaw = REFP[ip, 9]
+            yaw_rate = REFP[ip, 10]
+            (roll, pitch, ut, s0, s1, s2, y0, y1, y2, sat, _) = position_tsmc(
+                pg, Wp[0], Wp[1], Wp[2], zp, phip, mx, my, mz, mvx, mvy, mvz,
+                REFP[ip, 0], REFP[ip, 1], REFP[ip, 2], REFP[ip, 3], REFP[ip, 4], REFP[ip, 5],
+                REFP[ip, 6], REFP[ip, 7], REFP[ip, 8], yaw, dt_pos, True)
+            ring = ip % R
+            CB[ring, 0] = roll; CB[ring, 1] = pitch; CB[ring, 2] = yaw; CB[ring, 3] = ut
+            CB[ring, 4] = yaw_rate
+            if stream:
+                if is_alive:
+                    v = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+                    if v > MA[25]:
+                        MA[25] = v
+            else:
+                j = (k - kp0) // pos_every
+                PR[j, 0] = roll; PR[j, 1] = pitch; PR[j, 2] = yaw; PR[j, 3] = ut
+                PR[j, 4] = s0; PR[j, 5] = s1; PR[j, 6] = s2
+                PR[j, 7] = y0; PR[j, 8] = y1; PR[j, 9] = y2
+                PR[j, 10] = 1.0 if sat else 0.0
+        # ---------------- attitude law and mixer, on the command of n_link steps ago
+        if k % att_every == 0:
+            jl = k - n_link
+            if jl >= 0:
+                ring = (jl // pos_every) % R
+                rd = CB[ring, 0]; pd = CB[ring, 1]; yd = CB[ring, 2]; thr = CB[ring, 3]; yrate = CB[ring, 4]
+            else:
+                rd = 0.0; pd = 0.0; yd = hover_yaw; thr = hover_thrust; yrate = 0.0
+            if k == 0:
+                F[0] = rd; F[1] = 0.0; F[2] = pd; F[3] = 0.0; F[4] = yd; F[5] = 0.0
+            (t0, t1, t2, s0, s1, s2, y0, y1, y2, _, _, F[0], F[1], F[2], F[3], F[4], F[5]) = attitude_tsmc(
+                ag, Wa[0], Wa[1], Wa[2], za, phia, fm, ph, th, ps, p, q, r, rd, pd, yd, yrate,
+                F[0], F[1], F[2], F[3], F[4], F[5], dt_att, True)
+            u0, u1, u2, u3, u4, rsat = mix_rotors(geo, thr, t0, t1, t2)
+            u = (u0, u1, u2, u3, u4)
+            if stream:
+                if is_alive:
+                    v = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+                    if v > MA[26]:
+                        MA[26] = v
+                    tk = k * dt
+                    if tk >= start_s:
+                        MA[9] += (ph - rd) * (ph - rd)
+                        MA[10] += (th - pd) * (th - pd)
+                        MA[11] += 1.0
+                        MA[23] += 1.0
+                        if rsat:
+                            MA[24] += 1.0
+                        if MA[20] != 0.0:
+                            MA[12] += abs(t0 - MA[16])
+                            MA[13] += abs(t1 - MA[17])
+                            MA[14] += abs(t2 - MA[18])
+                            MA[15] += abs(thr - MA[19])
+                        else:
+                            MA[21] = tk
+                        MA[16] = t0; MA[17] = t1; MA[18] = t2; MA[19] = thr
+                        MA[20] = 1.0
+                        MA[22] = tk
+            else:
+                j = (k - ka0) // att_every
+                AR[j, 0] = rd; AR[j, 1] = pd; AR[j, 2] = yd; AR[j, 3] = thr
+                AR[j, 4] = t0; AR[j, 5] = t1; AR[j, 6] = t2
+                AR[j, 7] = 1.0 if rsat else 0.0
+                AR[j, 8] = s0; AR[j, 9] = s1; AR[j, 10] = s2
+                AR[j, 11] = y0; AR[j, 12] = y1; AR[j, 13] = y2
+        # ---------------- plant: Disturbance.table ((wind + sin amp) + gust) scale, held
+        if d_active:
+            sa = sin_p[k]
+            sb = sin_a[k]
+            dx = dm[2] + sa * dm[5]
+            dy = dm[3] + sa * dm[6]
+            dz = dm[4] + sa * dm[7]
+            if has_gust:
+                dx += gust[i, 0]
+                dy += gust[i, 1]
+                dz += gust[i, 2]
+            sc = dm[1]
+            d = (dx * sc, dy * sc, dz * sc, sb * dm[8] * sc, sb * dm[9] * sc, sb * dm[10] * sc)
+        else:
+            d = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if stream and is_alive:      # the true tilt of state k
+            c_ = math.cos(ph) * math.cos(th)
+            tl = math.acos(1.0 if c_ > 1.0 else (-1.0 if c_ < -1.0 else c_))
+            if tl > MA[7]:
+                MA[7] = tl
+        px, py, pz, vx, vy, vz, ph, th, ps, p, q, r = rk4_step(
+            pc, dt, (px, py, pz, vx, vy, vz, ph, th, ps, p, q, r), u, d)
+        # ---------------- weights record and divergence check (every 10 ms, as sim.py)
+        if k % chk_every == 0:
+            if not stream:
+                j = (k - kc0) // chk_every
+                WR[j, 0] = rbf_norm(Wp[0], Wp[1], Wp[2], Wp.shape[1])
+                WR[j, 1] = rbf_norm(Wa[0], Wa[1], Wa[2], Wa.shape[1])
+            ic = k // chk_every
+            ex = px - REFC[ic, 0]
+            ey = py - REFC[ic, 1]
+            ez = pz - REFC[ic, 2]
+            e2 = ex * ex + ey * ey + ez * ez
+            fin = finite12((px, py, pz, vx, vy, vz, ph, th, ps, p, q, r))
+            if is_alive and (not (e2 <= 100.0) or not (math.cos(ph) * math.cos(th) >= 0.0) or not fin):
+                flags[1] = k + 1
+                XF[0] = px; XF[1] = py; XF[2] = pz; XF[3] = ph; XF[4] = th; XF[5] = ps
+                XF[6] = vx; XF[7] = vy; XF[8] = vz; XF[9] = p; XF[10] = q; XF[11] = r
+                is_alive = False
+                flags[0] = 0
+                # park the member (its trace has ended): a benign state, zero weights
+                px = X0[0]; py = X0[1]; pz = X0[2]; ph = X0[3]; th = X0[4]; ps = X0[5]
+                vx = X0[6]; vy = X0[7]; vz = X0[8]; p = X0[9]; q = X0[10]; r = X0[11]
+                Wp[:, :] = 0.0
+                Wa[:, :] = 0.0
+    X[0] = px; X[1] = py; X[2] = pz; X[3] = ph; X[4] = th; X[5] = ps
+    X[6] = vx; X[7] = vy; X[8] = vz; X[9] = p; X[10] = q; X[11] = r
+    U[0] = u[0]; U[1] = u[1]; U[2] = u[2]; U[3] = u[3]; U[4] = u[4]
+
+
+_compiled = {}
+
+
+def chunk():
+    """:func:`member_chunk`, compiled when numba is there (the first call compiles or loads
+    it from numba's cache)."""
+    if "f" not in _compiled:
+        _compiled["f"] = kernel(member_chunk)
+    return _compiled["f"]
