@@ -23,7 +23,7 @@ from offboard.config import Px4CascadeConfig
 from offboard.control import AttitudeThrustCmd, Px4PositionControl, RefSample, build_attitude_law
 
 from .disturbance import Disturbance
-from .dynamics import Rk4Plant, ground_contact, mix, plant_params, tilt_rad
+from .dynamics import Rk4Plant, ground_contact, mix_rotors, mixer_geometry, plant_params, tilt_rad
 
 POSITION_RATE_HZ = 100.0
 OFF, ATTITUDE, POSITION = "off", "attitude", "position"
@@ -68,8 +68,10 @@ class VehicleSim:
         self.dt = 1.0 / hz
         self._inv_dt = 1.0 / self.dt
         self.P = plant_params(cfg.plant)
-        self._mix = mix
-        self._plant_step = Rk4Plant(self.P, self.dt).step
+        self._geo = mixer_geometry(self.P)
+        plant = Rk4Plant(self.P, self.dt)
+        self._plant_c = plant._c
+        self._plant_step = plant.step
         self.controller = controller
         self.att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
         self.att_every = max(1, int(round(hz / cfg.attitude_controller.rate_hz)))
@@ -156,7 +158,8 @@ class VehicleSim:
                 tau, self.astate, _ = self.att_law.step(self.astate, (x[6:9], x[9:12]), cmd,
                                                         self.dt_att)
                 tau0, tau1, tau2 = tau
-                self.u, sat = self._mix(self.P, cmd[3], tau0, tau1, tau2)
+                *u, sat = mix_rotors(self._geo, cmd[3], tau0, tau1, tau2)
+                self.u = tuple(u)
                 self.rotor_sat = sat
                 t0, t1, t2 = self.torque
                 st.torque_tv_nm += abs(tau0 - t0) + abs(tau1 - t1) + abs(tau2 - t2)
