@@ -1,13 +1,13 @@
-"""The closed loop of :mod:`offline_sim.sim`, vectorised over a batch of B vehicles (numpy).
+"""The closed loop of :mod:`offline_sim.sim` for a batch of B vehicles.
 
-``run_batch(cfgs)`` simulates every configuration of ``cfgs`` at once (ann-tsmc in both loops)
-and returns, per member, what ``offline_sim.sim.run(cfg)`` returns for it: the same metrics and,
+``run_batch(cfgs)`` simulates every configuration of ``cfgs`` (ann-tsmc in both loops) and
+returns, per member, what ``offline_sim.sim.run(cfg)`` returns for it: the same metrics and,
 with ``record="trace"``, the same trace arrays, bit for bit on the configurations tested
-(flight.yaml and paper.yaml, 20 s). Bit-exactness matters: with beta < 1 the terminal surface
-|e|^beta amplifies a last-bit difference to 1e-6 within seconds. So the operation order of
-sim.py and the laws is kept expression by expression, every transcendental function gives the
-C library's value (what ``math`` calls; numpy's SIMD exp/power/arcsin/arctan2 differ by an ulp,
-see ``LIBM_PATH``), and the RBF input norm is CPython's ``math.hypot`` algorithm, vectorised.
+(flight.yaml and paper.yaml). Bit-exactness matters: with beta < 1 the terminal surface
+|e|^beta amplifies a last-bit difference to 1e-6 within seconds. It holds because every
+member is stepped by :func:`offline_sim.kernel.member_chunk`, which calls the same law
+functions as sim.py (offboard.control, plant_sitl.dynamics), compiled by numba without
+fast-math (backend 'jit', extra ``fast``) or run by CPython (backend 'python': exact, slow).
 
 Every numerically relevant value may differ between members: plant truth (mass, inertia,
 drag, scales, rotor limits), what the controller believes (vehicle), both laws' gains,
@@ -17,11 +17,6 @@ freeze_when_saturated), torque/thrust/tilt limits, command filter, initial state
 fixes the loop's structure must be shared (loop and plant rates, duration, metric window,
 trajectory, switching-function kind, RBF node count and input kind); :func:`check_batchable`
 names the first key that differs, and :func:`run_many` groups members by structure.
-
-Two backends give the same bits: the numpy loop here (arrays are (rows, B); the internal plant
-state is laid out [pos, euler, vel, euler_rate] so that the RK4 stage increments are two
-contiguous blocks) and, when numba is installed (extra ``fast``), the compiled per-member loop
-of :mod:`offline_sim.kernel`. Traces are returned in sim.py's layout.
 
 Divergence is checked as in sim.py (every 10 ms: position error > 10 m, tilt > 90 deg or a
 non-finite state); a diverged member's trace ends there, and it is parked (reset) so that

@@ -26,7 +26,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..config import load_config
-    from offline_sim.batch import BatchSim, LIBM_PATH, run_many
+    from offline_sim.batch import BatchSim, run_many
     from offline_sim.sim import run as simulate
     base = list(args.overrides) + [f"scenario.duration_s={args.duration}",
                                    f"scenario.metrics_start_s={min(2.0, args.duration / 2)}"]
@@ -59,5 +59,5 @@ def run(args) -> int:
           f"(min {min(one):.1f}, max {max(one):.1f})")
     print(f"  batch B={B}, {workers} processes (end to end): median {med(split):8.1f} vehicle-s/s  "
           f"(min {min(split):.1f}, max {max(split):.1f})")
-    print(f"  speed-up over single vehicle: {med(split) / med(single):.1f}x; libm paths: {LIBM_PATH}")
+    print(f"  speed-up over single vehicle: {med(split) / med(single):.1f}x; batch backend: {bs.backend}")
     return 0

@@ -51,7 +51,7 @@ def bench_config(path, controller: str, repeat: int, backends=("python", "jit"))
     from ..config import load_config
     from ..control import AttitudeThrustCmd, build_attitude_law, build_position_law
     from ..trajectory import make_trajectory
-    from plant_sitl.dynamics import Rk4Plant, mix, plant_params
+    from plant_sitl.dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
     from offline_sim.sim import run as simulate
     cfg = load_config(path)
     walls = []
@@ -73,9 +73,11 @@ def bench_config(path, controller: str, repeat: int, backends=("python", "jit"))
     states = [tuple(x) for x in st[:len(st) - 1][:n].tolist()]
     torques = [tuple(t) for t in tr["torque_cmd"][:n].tolist()]
     d0 = (0.0,) * 6
+    geo = mixer_geometry(P)
+
     def plant_call(x, th, tq):
-        u, _ = mix(P, th, tq[0], tq[1], tq[2])
-        return plant.step(x, u, d0)
+        *u, _ = mix_rotors(geo, th, tq[0], tq[1], tq[2])
+        return plant.step(x, tuple(u), d0)
     plant_us = _per_call(plant_call, [(s, c.thrust_n, q) for s, c, q in zip(states, att_cmds, torques)])
     att = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
     a_state = [att.initial_state()]

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from offboard.config import default_config_path, load_config
-from plant_sitl import batch_jit
+from offboard.control.compile import numba_available
 from offline_sim.batch import BatchSim, check_batchable, run_batch
 from offline_sim.sim import run
 
-# the numpy path always; the compiled path too where numba is installed (extra 'fast')
-BACKENDS = ["numpy"] + (["jit"] if batch_jit.AVAILABLE else [])
+# the kernel run by CPython always; compiled too where numba is installed (extra 'fast')
+BACKENDS = ["python"] + (["jit"] if numba_available() else [])
 
 FLIGHT = default_config_path("flight.yaml")
 PAPER = default_config_path("paper.yaml")
@@ -133,7 +133,7 @@ def test_structural_differences_are_refused_with_the_key():
 
 def test_backends_agree_bit_for_bit():
     cfgs = [load_config(FLIGHT, SHORT + m) for m in MEMBERS[:3]]
-    ref = run_batch(cfgs, record="metrics", backend="numpy")
+    ref = run_batch(cfgs, record="metrics", backend="python")
     for be in BACKENDS[1:]:
         for a, b in zip(ref, run_batch(cfgs, record="metrics", backend=be)):
             assert {k: v for k, v in a.metrics.items() if k != "wall_s"} == \

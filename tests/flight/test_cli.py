@@ -67,9 +67,9 @@ def test_bench_sim_prints_figures(capsys):
     assert rc == 0
     assert "real-time factor" in out and "per call: plant RK4" in out and "position law" in out
     assert re.search(r"host reference: 2M-iteration Python loop \d+\.\d+ s", out)
-    from plant_sitl import batch_jit
-    assert ("jit    wall_s over 1 runs" in out) == batch_jit.AVAILABLE
-    assert ("jit: not run: numba is not installed" in out) == (not batch_jit.AVAILABLE)
+    from offboard.control.compile import numba_available
+    assert ("jit    wall_s over 1 runs" in out) == numba_available()
+    assert ("jit: not run: numba is not installed" in out) == (not numba_available())
 
 
 SHORT = ["scenario.duration_s=3", "scenario.metrics_start_s=1.0"]
@@ -77,7 +77,7 @@ SHORT = ["scenario.duration_s=3", "scenario.metrics_start_s=1.0"]
 
 def test_sim_backend_choice_and_refusals(capsys):
     from offboard.config import load_config
-    from plant_sitl import batch_jit
+    from offboard.control.compile import numba_available
     from offline_sim.sim import simulate
     cfg = load_config(CONFIGS / "flight.yaml", SHORT)
     # the other controllers exist in the python loop only: auto falls back, jit refuses
@@ -90,13 +90,13 @@ def test_sim_backend_choice_and_refusals(capsys):
     py, backend, _ = simulate(cfg, "ann-tsmc", "python")
     assert backend == "python"
     _, backend, _ = simulate(cfg, "ann-tsmc", "auto")
-    assert backend == ("jit" if batch_jit.AVAILABLE else "python")
+    assert backend == ("jit" if numba_available() else "python")
     rc = main(["sim", "--config", str(CONFIGS / "flight.yaml"), "--set", "scenario.duration_s=3",
                "--backend", "python"])
     assert rc == 0 and "backend python)" in capsys.readouterr().out
 
 
-@pytest.mark.skipif(not __import__("offline_sim.kernel").batch_jit.AVAILABLE,
+@pytest.mark.skipif(not __import__("offboard.control.compile").control.compile.numba_available(),
                     reason="the compiled loop needs the extra 'fast' (numba)")
 def test_compiled_sim_is_the_python_loop(capsys):
     from offboard.config import load_config
