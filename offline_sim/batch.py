@@ -49,6 +49,7 @@ from offboard.trajectory import make_trajectory, sample_table
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
+from .results import _metrics
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -431,7 +432,6 @@ class _TraceSink:
         self._st.append(self.states[:k1 - k0].copy())
 
     def finish(self, XF, k_end, diverged, wall):
-        from .sim import _metrics
         bs = self.bs
         dt = bs.dt
         st_all = np.concatenate(self._st)                      # (n, 12, B)

@@ -1,0 +1,207 @@
+"""One law, one source (STYLE 16): every user of a law reaches the same function object, no
+second definition of a law exists in the packages, compiled code computes CPython's floats,
+and the laws' tests also pass with NUMBA_DISABLE_JIT=1 (the pure path, although CI installs
+numba)."""
+
+from __future__ import annotations
+
+import ast
+import math
+import os
+import random
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from offboard.config import default_config_path, load_config
+from offboard.control import attitude, compile as cmp, position, rbf, tsm
+from plant_sitl import dynamics, vehicle, vehicle_jit
+from offline_sim import batch, kernel, sim
+from tests.conftest import REPO
+
+PACKAGES = ("offboard", "plant_sitl", "offline_sim")
+# each law and the modules whose code calls it (they must hold the very same object)
+USERS = {
+    position.position_tsmc: (kernel,),
+    attitude.attitude_tsmc: (kernel, vehicle_jit),
+    rbf.rbf_basis: (position, attitude),
+    rbf.rbf_update: (position, attitude),
+    rbf.rbf_output: (position, attitude),
+    rbf.rbf_norm: (kernel,),
+    tsm.surface: (position, attitude),
+    tsm.switch: (position, attitude),
+    tsm.surface_rate_term: (position, attitude),
+    dynamics.mix_rotors: (sim, vehicle, vehicle_jit, kernel),
+    dynamics.rk4_step: (vehicle_jit, kernel),
+}
+
+
+def test_every_law_is_registered_once_as_its_modules_function():
+    for name, fn in cmp.LAWS.items():
+        mod, _, attr = name.rpartition(".")
+        assert getattr(sys.modules[mod], attr) is fn, name
+    for fn in USERS:
+        assert cmp.LAWS[f"{fn.__module__}.{fn.__qualname__}"] is fn
+
+
+@pytest.mark.parametrize("fn", list(USERS), ids=lambda f: f.__name__)
+def test_every_user_calls_the_same_function_object(fn):
+    for mod in USERS[fn]:
+        assert getattr(mod, fn.__name__) is fn, f"{mod.__name__}.{fn.__name__}"
+
+
+def _calls(monkeypatch, module, name):
+    """Count calls of module.name (the name the callers look up at run time)."""
+    seen = []
+    real = getattr(module, name)
+
+    def spy(*a, **k):
+        seen.append(1)
+        return real(*a, **k)
+    monkeypatch.setattr(module, name, spy)
+    return seen
+
+
+def test_the_daemons_laws_and_the_python_sims_run_the_law_functions(monkeypatch):
+    cfg = load_config(default_config_path("flight.yaml"), ["scenario.duration_s=0.05", "scenario.metrics_start_s=0.01"])
+    pos = _calls(monkeypatch, position, "position_tsmc")
+    att = _calls(monkeypatch, attitude, "attitude_tsmc")
+    mix = _calls(monkeypatch, sim, "mix_rotors")
+    step = _calls(monkeypatch, dynamics, "rk4_step")
+    sim.run(cfg)
+    assert pos and att and mix and step
+
+
+def test_the_batch_kernel_uncompiled_is_member_chunk_and_compiled_wraps_it():
+    f = kernel.chunk()
+    assert f is kernel.member_chunk or f.py_func is kernel.member_chunk
+    g = vehicle_jit._kernel()
+    assert g is vehicle_jit.vehicle_kernel or g.py_func is vehicle_jit.vehicle_kernel
+
+
+def _defs(path):
+    tree = ast.parse(path.read_text(), str(path))
+    return [n.name for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+
+
+def test_no_second_definition_of_a_law():
+    """Each law's name is defined once in the packages, and the expressions that identify the
+    mixer, the RK4 combination, the terminal surface and the RBF exponent appear only in
+    their law's module."""
+    names = {fn.__name__ for fn in cmp.LAWS.values()}
+    where: dict[str, list[str]] = {}
+    text = {}
+    for pkg in PACKAGES:
+        for p in sorted((REPO / pkg).rglob("*.py")):
+            rel = str(p.relative_to(REPO))
+            text[rel] = p.read_text()
+            for d in _defs(p):
+                if d in names:
+                    where.setdefault(d, []).append(rel)
+    dup = {k: v for k, v in where.items() if len(v) > 1}
+    assert not dup, dup
+    signatures = {      # regular expressions that only a copy of the law would contain
+        "plant_sitl/dynamics.py": (r"h6 \* \(", r"\w \* abs\(\w+\)\) \* ij", r"/ \(?kt_l|/ \(kt \* ",
+                                   r"w13 = "),
+        "offboard/control/tsm.py": (r"\(-e\w*\) \*\* ",),
+        "offboard/control/rbf.py": (r"exp\(base", r"\* decay"),
+        "offboard/control/compile.py": (r"_two_square\(z", r"134217729"),
+        "offboard/control/position.py": (r"\* sy - \w+ \* cy\) /",),
+        "offboard/control/attitude.py": (r"m00 \* a",),
+    }
+    for home, pats in signatures.items():
+        for pat in pats:
+            hits = [rel for rel, src in text.items() if re.search(pat, src) and rel != home]
+            assert not hits, f"{pat!r} (the law in {home}) also appears in {hits}"
+
+
+def test_a_planted_second_mixer_is_found(tmp_path):
+    """The search is not vacuous: a copy of the mixer's name is seen."""
+    probe = REPO / "plant_sitl" / "_probe_second_mixer.py"
+    try:
+        probe.write_text("def mix_rotors(geo, t, a, b, c):\n    return t\n")
+        assert "mix_rotors" in _defs(probe)
+        with pytest.raises(AssertionError, match="mix_rotors"):
+            test_no_second_definition_of_a_law()
+    finally:
+        probe.unlink()
+
+
+def test_vector_norm_is_cpythons_hypot_in_python_and_compiled():
+    rng = random.Random(5)
+    vecs = [[rng.uniform(-1, 1) * 10.0 ** rng.uniform(-8, 3) for _ in range(rng.choice((2, 6, 15)))]
+            for _ in range(2000)]
+    vecs += [[0.0] * 6, [1e-310, -3e-309, 2e-311], [math.inf, 1.0], [3.0, 4.0]]
+    for v in vecs:
+        assert cmp._hypot(v, len(v)) == math.hypot(*v) or (math.isnan(math.hypot(*v)))
+    if not cmp.numba_available() or cmp.jit_disabled():
+        return
+
+    def norms(Z, out):
+        for i in range(Z.shape[0]):
+            out[i] = cmp.vector_norm(Z[i])
+    f = cmp.kernel(norms)
+    Z = np.array([v for v in vecs if len(v) == 6])
+    out = np.empty(len(Z))
+    f(Z, out)
+    assert out.tolist() == [math.hypot(*z) for z in Z.tolist()]
+
+
+def test_position_law_compiled_equals_cpython_bit_for_bit():
+    """The compiled position law (numba, through a kernel) gives CPython's floats."""
+    cfg = load_config(default_config_path("paper.yaml"))
+    law = position.PositionTsmc(cfg.position_controller, cfg.vehicle, "ann")
+    g_py, g_k = law.gains, cmp.for_kernel(law.gains)
+    n, ni = law.rbf.nodes, law.rbf.n_inputs
+
+    def steps(g, W, z, phi, X, out):
+        for i in range(X.shape[0]):
+            (out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5], out[i, 6],
+             out[i, 7], out[i, 8], _, _) = position.position_tsmc(
+                g, W[0], W[1], W[2], z, phi, X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5],
+                0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, X[i, 6], 0.001, True)
+    rng = np.random.default_rng(2)
+    X = rng.normal(0.0, 0.5, (300, 7))
+    W = np.zeros((3, n))
+    out = np.empty((300, 9))
+    cmp.kernel(steps)(g_k, W, np.empty(ni), np.empty(n), X, out)
+    cols = [[0.0] * n for _ in range(3)]
+    ref = []
+    for x in X.tolist():
+        r = position.position_tsmc(g_py, cols[0], cols[1], cols[2], [0.0] * ni, [0.0] * n,
+                                   *x[:6], 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, x[6],
+                                   0.001, True)
+        ref.append(list(r[:9]))
+    assert out.tolist() == ref
+    assert W.tolist() == cols
+
+
+def test_the_batch_without_numba_runs_the_same_kernel_in_cpython():
+    cfg = load_config(default_config_path("flight.yaml"), ["scenario.duration_s=0.3",
+                                                         "scenario.metrics_start_s=0.1"])
+    a = batch.run_batch([cfg], record="trace", backend="python")[0]
+    s = sim.run(cfg)
+    for k, v in s.trace.items():
+        assert np.array_equal(v, a.trace[k]), k
+
+
+def test_the_old_numpy_batch_backend_is_refused_naming_the_new_one(monkeypatch):
+    monkeypatch.setenv("PLANT_SITL_BATCH_BACKEND", "numpy")
+    with pytest.raises(ValueError, match="PLANT_SITL_BATCH_BACKEND=python"):
+        batch.resolve_backend("auto")
+    monkeypatch.setenv("PLANT_SITL_BATCH_BACKEND", "python")
+    assert batch.resolve_backend("auto") == "python"
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1", reason="this is the inner run")
+def test_the_laws_tests_pass_with_numba_disabled():
+    files = ["tests/flight/test_one_source.py", "tests/flight/test_tsm_rbf.py",
+             "tests/flight/test_laws.py", "tests/flight/test_plant.py"]
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    r = subprocess.run([sys.executable, "-m", "pytest", "-o", "addopts=", "-q", "-x", "-p", "no:cacheprovider", *files],
+                       cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    assert " passed" in r.stdout
