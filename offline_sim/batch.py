@@ -49,7 +49,7 @@ from offboard.trajectory import make_trajectory, sample_table
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
-from .results import _metrics
+from .results import _metrics, trace_dict
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -441,34 +441,9 @@ class _TraceSink:
         for b, cfg in enumerate(bs.cfgs):
             ke = int(k_end[b])
             states = np.concatenate([st_all[:ke, :, b], XF[None, :, b]])[:, _TO_SIM]
-            t = np.arange(len(states)) * dt
-            traj = bs.traj
-            ref = sample_table(traj, t)[:, 0:3]
-            tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": ref}
-            pm = pk < ke
-            if pm.any():
-                p = pr[pm, :, b]
-                tr["pos_t"] = pk[pm] * dt
-                tr["pos_cmd"] = p[:, 0:4].copy()
-                tr["pos_s"] = p[:, 4:7].copy()
-                tr["pos_nn"] = p[:, 7:10].copy()
-                tr["pos_sat"] = p[:, 10] != 0.0
-            am = ak < ke
-            if am.any():
-                a = arr[am, :, b]
-                tr["att_t"] = ak[am] * dt
-                tr["att_ref"] = a[:, 0:3].copy()
-                tr["thrust_cmd"] = a[:, 3].copy()
-                tr["torque_cmd"] = a[:, 4:7].copy()
-                tr["rotor_sat"] = a[:, 7] != 0.0
-                tr["att_s"] = a[:, 8:11].copy()
-                tr["att_nn"] = a[:, 11:14].copy()
-                tr["att_state_idx"] = ak[am]
-            wm = wk < ke
-            if wm.any():
-                tr["w_t"] = wk[wm] * dt
-                tr["pos_w_norm"] = wr[wm, 0, b].copy()
-                tr["att_w_norm"] = wr[wm, 1, b].copy()
+            pm, am, wm = pk < ke, ak < ke, wk < ke
+            tr = trace_dict(states, dt, bs.traj, pk[pm], pr[pm, :, b], ak[am], arr[am, :, b],
+                            wk[wm], wr[wm, :, b])
             div = bool(diverged[b])
             if states.size and not np.all(np.isfinite(states)):
                 div = True

@@ -22,32 +22,43 @@ class SimResult:
     final_attitude_state: Any = field(repr=False, default=None)
 
 
-def _assemble(states, pos_rec, att_rec, w_rec, dt, traj) -> dict[str, np.ndarray]:
+def trace_dict(states, dt, traj, pk, P, ak, A, wk, Wn) -> dict[str, np.ndarray]:
+    """sim.py's trace arrays from the records: position-law rows P at steps pk (roll, pitch,
+    yaw, thrust, s x3, nn x3, saturated), attitude-law rows A at steps ak (roll, pitch, yaw
+    reference, thrust, torque x3, rotor saturated, s x3, nn x3), weight norms Wn (position,
+    attitude) at steps wk."""
     t = np.arange(len(states)) * dt
-    ref = sample_table(traj, t)[:, 0:3]
-    tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": ref}
-    if pos_rec:
-        k = np.array([r[0] for r in pos_rec])
-        tr["pos_t"] = k * dt
-        tr["pos_cmd"] = np.array([tuple(r[1][:4]) for r in pos_rec], dtype=float)
-        tr["pos_s"] = np.array([r[2].s for r in pos_rec], dtype=float)
-        tr["pos_nn"] = np.array([r[2].nn_out for r in pos_rec], dtype=float)
-        tr["pos_sat"] = np.array([r[2].saturated for r in pos_rec], dtype=bool)
-    if att_rec:
-        k = np.array([r[0] for r in att_rec])
-        tr["att_t"] = k * dt
-        tr["att_ref"] = np.array([tuple(r[1][:3]) for r in att_rec], dtype=float)
-        tr["thrust_cmd"] = np.array([r[1].thrust_n for r in att_rec], dtype=float)
-        tr["torque_cmd"] = np.array([r[2] for r in att_rec], dtype=float)
-        tr["rotor_sat"] = np.array([r[3] for r in att_rec], dtype=bool)
-        tr["att_s"] = np.array([r[4].s for r in att_rec], dtype=float)
-        tr["att_nn"] = np.array([r[4].nn_out for r in att_rec], dtype=float)
-        tr["att_state_idx"] = k
-    if w_rec:
-        tr["w_t"] = np.array([r[0] for r in w_rec]) * dt
-        tr["pos_w_norm"] = _weight_norms([r[1] for r in w_rec])
-        tr["att_w_norm"] = _weight_norms([r[2] for r in w_rec])
+    tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": sample_table(traj, t)[:, 0:3]}
+    if len(pk):
+        tr["pos_t"] = pk * dt
+        tr["pos_cmd"] = P[:, 0:4].copy()
+        tr["pos_s"] = P[:, 4:7].copy()
+        tr["pos_nn"] = P[:, 7:10].copy()
+        tr["pos_sat"] = P[:, 10] != 0.0
+    if len(ak):
+        tr["att_t"] = ak * dt
+        tr["att_ref"] = A[:, 0:3].copy()
+        tr["thrust_cmd"] = A[:, 3].copy()
+        tr["torque_cmd"] = A[:, 4:7].copy()
+        tr["rotor_sat"] = A[:, 7] != 0.0
+        tr["att_s"] = A[:, 8:11].copy()
+        tr["att_nn"] = A[:, 11:14].copy()
+        tr["att_state_idx"] = ak
+    if len(wk):
+        tr["w_t"] = wk * dt
+        tr["pos_w_norm"] = Wn[:, 0].copy()
+        tr["att_w_norm"] = Wn[:, 1].copy()
     return tr
+
+
+def _assemble(states, pos_rec, att_rec, w_rec, dt, traj) -> dict[str, np.ndarray]:
+    """trace_dict from sim.py's records (tuples of the laws' outputs)."""
+    P = np.array([(*r[1][:4], *r[2].s, *r[2].nn_out, r[2].saturated) for r in pos_rec], dtype=float)
+    A = np.array([(*r[1][:4], *r[2], r[3], *r[4].s, *r[4].nn_out) for r in att_rec], dtype=float)
+    Wn = np.column_stack([_weight_norms([r[1] for r in w_rec]), _weight_norms([r[2] for r in w_rec])])
+    return trace_dict(states, dt, traj, np.array([r[0] for r in pos_rec], dtype=int), P,
+                      np.array([r[0] for r in att_rec], dtype=int), A,
+                      np.array([r[0] for r in w_rec], dtype=int), Wn)
 
 
 def _weight_norms(ws) -> np.ndarray:
