@@ -50,12 +50,12 @@ from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
 from .results import _metrics, trace_dict
+from .sim import initial_state
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _CHUNK = 4096          # = Disturbance._CHUNK: gust draws happen in the same pieces
 # sim.py layout [pos, vel, euler, rate] <- internal [pos, euler, vel, rate]
-_TO_SIM = np.array([0, 1, 2, 6, 7, 8, 3, 4, 5, 9, 10, 11])
 
 # keys that may differ between the members of one batch (prefix match on dotted keys)
 PER_MEMBER_PREFIXES = (
@@ -168,10 +168,7 @@ class BatchSim:
         self.hover_thrust = np.array([c.vehicle.mass_kg * c.vehicle.gravity_m_s2 for c in cfgs])
 
         # initial state, internal layout
-        ini = np.array([tuple(c.scenario.initial.pos_m) + tuple(c.scenario.initial.euler_rad)
-                        + tuple(c.scenario.initial.vel_m_s) + tuple(c.scenario.initial.euler_rate_rad_s)
-                        for c in cfgs], dtype=float)
-        self.X0 = ini.T.copy()
+        self.X0 = np.array([initial_state(c) for c in cfgs], dtype=float)     # (B, 12), sim.py's
         self._dist_setup(cfgs)
 
     # ---------------------------------------------------------------- disturbances
@@ -276,7 +273,7 @@ class BatchSim:
         B, n, dt = self.B, self.n, self.dt
         traj = self.traj
         sink = _TraceSink(self) if record == "trace" else _MetricsSink(self)
-        X = self.X0.T.copy()                              # (B, 12): each member contiguous
+        X = self.X0.copy()
         XF = np.empty((B, 12))
         flags = np.zeros((B, 2), dtype=np.int64)
         flags[:, 0] = 1
@@ -335,7 +332,7 @@ class BatchSim:
                 f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
                   self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], int(self.n_link[b]),
                   int(self.n_tel[b]), float(self.hover_thrust[b]), hover_yaw, DM[b],
-                  SINT[self.d_pidx[b]], SINT[self.d_aidx[b]], gust, X[b], self.X0[:, b].copy(),
+                  SINT[self.d_pidx[b]], SINT[self.d_aidx[b]], gust, X[b], self.X0[b],
                   Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b], XF[b], REFP, REFC, SCm[b],
                   PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream, MA[b], REFALL, start_s,
                   zp, phip, za, phia)
@@ -440,7 +437,7 @@ class _TraceSink:
         out = []
         for b, cfg in enumerate(bs.cfgs):
             ke = int(k_end[b])
-            states = np.concatenate([st_all[:ke, :, b], XF[None, :, b]])[:, _TO_SIM]
+            states = np.concatenate([st_all[:ke, :, b], XF[None, :, b]])
             pm, am, wm = pk < ke, ak < ke, wk < ke
             tr = trace_dict(states, dt, bs.traj, pk[pm], pr[pm, :, b], ak[am], arr[am, :, b],
                             wk[wm], wr[wm, :, b])
@@ -482,7 +479,7 @@ class _MetricsSink:
         for band, attr in ((0.05, "last5"), (0.10, "last10")):
             cur = getattr(self, attr)
             setattr(self, attr, np.where(~(err3 <= band), k_end, cur))
-        c = np.cos(XF[3]) * np.cos(XF[4])
+        c = np.cos(XF[6]) * np.cos(XF[7])
         self.tilt = np.maximum(self.tilt, np.arccos(np.clip(c, -1.0, 1.0)))
         self.finite &= np.isfinite(XF).all(axis=0)
         out = []

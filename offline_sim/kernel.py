@@ -9,7 +9,7 @@ returns it compiled by numba when numba is installed (``offboard.control.compile
 without numba (or with NUMBA_DISABLE_JIT=1) CPython runs the same function, exact but slow.
 Setup, disturbance tables, the trajectory table and the sinks stay in :mod:`offline_sim.batch`.
 
-Array layout (per member): state X (12,) [pos, euler, vel, euler_rate]; weights W (3, nodes),
+Array layout (per member): state X (12,) as sim.py's; weights W (3, nodes),
 one row per output axis; command ring CB (R, 5); state history H (L, 12).
 """
 
@@ -49,17 +49,16 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
     L = H.shape[0]
     d_active = dm[0] != 0.0
     has_gust = gust.shape[0] > 0
-    px = X[0]; py = X[1]; pz = X[2]; ph = X[3]; th = X[4]; ps = X[5]
-    vx = X[6]; vy = X[7]; vz = X[8]; p = X[9]; q = X[10]; r = X[11]
+    x = (X[0], X[1], X[2], X[3], X[4], X[5], X[6], X[7], X[8], X[9], X[10], X[11])
     u = (U[0], U[1], U[2], U[3], U[4])
     is_alive = flags[0] != 0
     for k in range(k0, k1):
         i = k - k0
         if not stream:
-            SC[i, 0] = px; SC[i, 1] = py; SC[i, 2] = pz; SC[i, 3] = ph; SC[i, 4] = th; SC[i, 5] = ps
-            SC[i, 6] = vx; SC[i, 7] = vy; SC[i, 8] = vz; SC[i, 9] = p; SC[i, 10] = q; SC[i, 11] = r
+            for j in range(12):
+                SC[i, j] = x[j]
         elif is_alive:
-            ex = px - REFALL[k, 0]; ey = py - REFALL[k, 1]; ez = pz - REFALL[k, 2]
+            ex = x[0] - REFALL[k, 0]; ey = x[1] - REFALL[k, 1]; ez = x[2] - REFALL[k, 2]
             e3 = math.sqrt(ex * ex + ey * ey + ez * ez)
             if k * dt >= start_s:
                 MA[0] += ex * ex; MA[1] += ey * ey; MA[2] += ez * ez
@@ -70,21 +69,21 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
                 MA[5] = k
             if not (e3 <= 0.10):
                 MA[6] = k
-            if not finite12((px, py, pz, vx, vy, vz, ph, th, ps, p, q, r)):
+            if not finite12(x):
                 MA[8] = 1.0
         if L > 1:
-            hl = k % L
-            H[hl, 0] = px; H[hl, 1] = py; H[hl, 2] = pz; H[hl, 3] = ph; H[hl, 4] = th; H[hl, 5] = ps
-            H[hl, 6] = vx; H[hl, 7] = vy; H[hl, 8] = vz; H[hl, 9] = p; H[hl, 10] = q; H[hl, 11] = r
+            for j in range(12):
+                H[k % L, j] = x[j]
+        ph, th, ps, p, q, r = x[6], x[7], x[8], x[9], x[10], x[11]
         # ---------------- position law, on the state of n_tel steps ago
         if k % pos_every == 0:
             ip = k // pos_every
             if L > 1:
                 kk = k - n_tel
-                hl = (kk if kk > 0 else 0) % L
-                mx = H[hl, 0]; my = H[hl, 1]; mz = H[hl, 2]; mvx = H[hl, 6]; mvy = H[hl, 7]; mvz = H[hl, 8]
+                m = H[(kk if kk > 0 else 0) % L]
+                mx, my, mz, mvx, mvy, mvz = m[0], m[1], m[2], m[3], m[4], m[5]
             else:
-                mx = px; my = py; mz = pz; mvx = vx; mvy = vy; mvz = vz
+                mx, my, mz, mvx, mvy, mvz = x[0], x[1], x[2], x[3], x[4], x[5]
             yaw = REFP[ip, 9]
             yaw_rate = REFP[ip, 10]
             (roll, pitch, ut, s0, s1, s2, y0, y1, y2, sat, _) = position_tsmc(
@@ -100,11 +99,10 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
                     if v > MA[25]:
                         MA[25] = v
             else:
-                j = (k - kp0) // pos_every
-                PR[j, 0] = roll; PR[j, 1] = pitch; PR[j, 2] = yaw; PR[j, 3] = ut
-                PR[j, 4] = s0; PR[j, 5] = s1; PR[j, 6] = s2
-                PR[j, 7] = y0; PR[j, 8] = y1; PR[j, 9] = y2
-                PR[j, 10] = 1.0 if sat else 0.0
+                row = (roll, pitch, yaw, ut, s0, s1, s2, y0, y1, y2, 1.0 if sat else 0.0)
+                j0 = (k - kp0) // pos_every
+                for j in range(11):
+                    PR[j0, j] = row[j]
         # ---------------- attitude law and mixer, on the command of n_link steps ago
         if k % att_every == 0:
             jl = k - n_link
@@ -144,12 +142,10 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
                         MA[20] = 1.0
                         MA[22] = tk
             else:
-                j = (k - ka0) // att_every
-                AR[j, 0] = rd; AR[j, 1] = pd; AR[j, 2] = yd; AR[j, 3] = thr
-                AR[j, 4] = t0; AR[j, 5] = t1; AR[j, 6] = t2
-                AR[j, 7] = 1.0 if rsat else 0.0
-                AR[j, 8] = s0; AR[j, 9] = s1; AR[j, 10] = s2
-                AR[j, 11] = y0; AR[j, 12] = y1; AR[j, 13] = y2
+                row = (rd, pd, yd, thr, t0, t1, t2, 1.0 if rsat else 0.0, s0, s1, s2, y0, y1, y2)
+                j0 = (k - ka0) // att_every
+                for j in range(14):
+                    AR[j0, j] = row[j]
         # ---------------- plant: Disturbance.table ((wind + sin amp) + gust) scale, held
         if d_active:
             sa = sin_p[k]
@@ -170,34 +166,33 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
             tl = math.acos(1.0 if c_ > 1.0 else (-1.0 if c_ < -1.0 else c_))
             if tl > MA[7]:
                 MA[7] = tl
-        px, py, pz, vx, vy, vz, ph, th, ps, p, q, r = rk4_step(
-            pc, dt, (px, py, pz, vx, vy, vz, ph, th, ps, p, q, r), u, d)
+        x = rk4_step(pc, dt, x, u, d)
         # ---------------- weights record and divergence check (every 10 ms, as sim.py)
         if k % chk_every == 0:
             if not stream:
-                j = (k - kc0) // chk_every
-                WR[j, 0] = rbf_norm(Wp[0], Wp[1], Wp[2], Wp.shape[1])
-                WR[j, 1] = rbf_norm(Wa[0], Wa[1], Wa[2], Wa.shape[1])
+                j0 = (k - kc0) // chk_every
+                WR[j0, 0] = rbf_norm(Wp[0], Wp[1], Wp[2], Wp.shape[1])
+                WR[j0, 1] = rbf_norm(Wa[0], Wa[1], Wa[2], Wa.shape[1])
             ic = k // chk_every
-            ex = px - REFC[ic, 0]
-            ey = py - REFC[ic, 1]
-            ez = pz - REFC[ic, 2]
+            ex = x[0] - REFC[ic, 0]
+            ey = x[1] - REFC[ic, 1]
+            ez = x[2] - REFC[ic, 2]
             e2 = ex * ex + ey * ey + ez * ez
-            fin = finite12((px, py, pz, vx, vy, vz, ph, th, ps, p, q, r))
-            if is_alive and (not (e2 <= 100.0) or not (math.cos(ph) * math.cos(th) >= 0.0) or not fin):
+            if is_alive and (not (e2 <= 100.0) or not (math.cos(x[6]) * math.cos(x[7]) >= 0.0)
+                             or not finite12(x)):
                 flags[1] = k + 1
-                XF[0] = px; XF[1] = py; XF[2] = pz; XF[3] = ph; XF[4] = th; XF[5] = ps
-                XF[6] = vx; XF[7] = vy; XF[8] = vz; XF[9] = p; XF[10] = q; XF[11] = r
+                for j in range(12):
+                    XF[j] = x[j]
                 is_alive = False
                 flags[0] = 0
                 # park the member (its trace has ended): a benign state, zero weights
-                px = X0[0]; py = X0[1]; pz = X0[2]; ph = X0[3]; th = X0[4]; ps = X0[5]
-                vx = X0[6]; vy = X0[7]; vz = X0[8]; p = X0[9]; q = X0[10]; r = X0[11]
+                x = (X0[0], X0[1], X0[2], X0[3], X0[4], X0[5], X0[6], X0[7], X0[8], X0[9], X0[10], X0[11])
                 Wp[:, :] = 0.0
                 Wa[:, :] = 0.0
-    X[0] = px; X[1] = py; X[2] = pz; X[3] = ph; X[4] = th; X[5] = ps
-    X[6] = vx; X[7] = vy; X[8] = vz; X[9] = p; X[10] = q; X[11] = r
-    U[0] = u[0]; U[1] = u[1]; U[2] = u[2]; U[3] = u[3]; U[4] = u[4]
+    for j in range(12):
+        X[j] = x[j]
+    for j in range(5):
+        U[j] = u[j]
 
 
 _compiled = {}
