@@ -22,6 +22,9 @@ import os
 
 LAWS: dict[str, object] = {}          # qualified name -> the one function object
 _state = {"registered": False}
+# how compiled code runs the laws: IEEE results as CPython computes them (no fast-math), and a
+# division by zero gives inf/nan (numpy's model) instead of raising inside a batch kernel
+_LAW_OPTIONS = {"fastmath": False, "error_model": "numpy"}
 
 
 def law(fn):
@@ -48,16 +51,50 @@ def jit_disabled() -> bool:
     return os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
 
 
+_KERNELS: set = set()       # entry points compiled by kernel(): their cache follows the laws
+
+
+def _laws_stamp() -> tuple:
+    """(file, mtime, size) of every module holding a law: part of a kernel's cache key, so that
+    an edited law recompiles the kernels that call it (numba keys a cache on the entry
+    point's own file only)."""
+    import sys
+    files = {sys.modules[fn.__module__].__file__ for fn in LAWS.values()}
+    return tuple(sorted((f, os.stat(f).st_mtime_ns, os.stat(f).st_size) for f in files))
+
+
+def _install_cache_locators(caching) -> None:
+    """Put, before numba's own file-backed cache locators, the same locators with the laws'
+    stamp in the source stamp, for the functions compiled by kernel()."""
+    def with_laws(base):
+        class Locator(base):
+            @classmethod
+            def from_function(cls, py_func, py_file):
+                if py_func not in _KERNELS:
+                    return None
+                return super().from_function(py_func, py_file)
+
+            def get_source_stamp(self):
+                return (super().get_source_stamp(), _laws_stamp())
+        Locator.__name__ = f"Laws{base.__name__}"
+        return Locator
+    classes = caching.CacheImpl._locator_classes
+    bases = [c for c in classes if issubclass(c, caching._SourceFileBackedLocatorMixin)]
+    classes[:0] = [with_laws(b) for b in bases]
+
+
 def _register() -> None:
     if _state["registered"]:
         return
     from numba import extending
+    from numba.core import caching
+    _install_cache_locators(caching)
     _overload_vector_norm(extending)
     for fn in LAWS.values():
         if fn is not vector_norm:
-            extending.register_jitable(fn)
+            extending.register_jitable(**_LAW_OPTIONS)(fn)
     for fn in (_two_square, _hypot, _hypot_scaled):
-        extending.register_jitable(fn)
+        extending.register_jitable(**_LAW_OPTIONS)(fn)
     _state["registered"] = True
 
 
@@ -68,11 +105,12 @@ def kernel(fn, **options):
         return fn
     import numba
     _register()
-    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True, **options)(fn)
+    _KERNELS.add(fn)
+    return numba.njit(cache=True, nogil=True, **_LAW_OPTIONS, **options)(fn)
 
 
 def _overload_vector_norm(extending) -> None:
-    @extending.overload(vector_norm, jit_options={"fastmath": False})
+    @extending.overload(vector_norm, jit_options=_LAW_OPTIONS)
     def _ov(z):
         def impl(z):
             return _hypot(z, len(z))

@@ -205,3 +205,16 @@ def test_the_laws_tests_pass_with_numba_disabled():
                        cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     assert " passed" in r.stdout
+
+
+def test_a_kernels_cache_key_includes_every_law_module():
+    """numba keys a cached kernel on its own file; kernel() adds the laws' files, so an edited
+    law recompiles the kernels that call it instead of loading stale machine code."""
+    files = {f for f, _, _ in cmp._laws_stamp()}
+    assert {position.__file__, attitude.__file__, rbf.__file__, tsm.__file__, dynamics.__file__,
+            cmp.__file__} <= files
+    if cmp.numba_available() and not cmp.jit_disabled():
+        from numba.core import caching
+        kernel.chunk()
+        names = [c.__name__ for c in caching.CacheImpl._locator_classes]
+        assert "LawsInTreeCacheLocator" in names and kernel.member_chunk in cmp._KERNELS
