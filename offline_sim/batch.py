@@ -46,15 +46,14 @@ from offboard.metrics import METRIC_KEYS, _f, _list
 from offboard.schema import to_dict
 from offboard.trajectory import make_trajectory, sample_table
 
+from plant_sitl.disturbance import Disturbance
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
 from .results import _metrics, trace_dict
 from .sim import initial_state
 
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
-_CHUNK = 4096          # = Disturbance._CHUNK: gust draws happen in the same pieces
+_CHUNK = Disturbance._CHUNK      # one chunk of gust samples per kernel call
 # sim.py layout [pos, vel, euler, rate] <- internal [pos, euler, vel, rate]
 
 # keys that may differ between the members of one batch (prefix match on dotted keys)
@@ -139,7 +138,7 @@ class BatchSim:
         self.cfgs = cfgs
         self.controller = controller
         c0 = cfgs[0]
-        B = self.B = len(cfgs)
+        self.B = len(cfgs)
         plant_hz = c0.sim.plant_rate_hz
         self.dt = dt = 1.0 / plant_hz
         self.n = int(round(c0.scenario.duration_s * plant_hz))
@@ -201,59 +200,8 @@ class BatchSim:
         self.d_aidx = np.array([keys.index(f) for f in aidx])
         self.d_pamp = _col(pamp).reshape(3, B)
         self.d_aamp = _col(aamp).reshape(3, B)
-        self.d_active = np.array([c.scenario.disturbance.scale != 0.0 and (
-            c.scenario.disturbance.sinusoid is not None or any(c.scenario.disturbance.wind_m_s2)
-            or c.scenario.disturbance.gusts is not None) for c in cfgs])
-        gm = [i for i, c in enumerate(cfgs) if c.scenario.disturbance.gusts is not None]
-        self.g_members = np.array(gm, dtype=int)
-        self.g_rngs = []
-        if gm:
-            a, b, std, st = [], [], [], []
-            for i in gm:
-                gc = cfgs[i].scenario.disturbance.gusts
-                rng = np.random.default_rng(gc.seed)
-                aa = math.exp(-dt / gc.tau_s)
-                a.append(aa)
-                b.append(math.sqrt(1.0 - aa * aa))
-                sd = np.asarray(gc.std_m_s2, dtype=float)
-                std.append(sd)
-                st.append(sd * rng.standard_normal(3))
-                self.g_rngs.append(rng)
-            self.g_a = np.array(a)
-            self.g_b = b
-            self.g_std = std
-            self.g_state = np.array(st).T.copy()               # (3, G)
-
-    def _gust_chunk(self) -> np.ndarray:
-        """The next _CHUNK gust samples (CHUNK, 3, G) of the gust members (Disturbance._fill)."""
-        G = len(self.g_members)
-        W = np.empty((_CHUNK, 3, G))
-        for j, rng in enumerate(self.g_rngs):
-            W[:, :, j] = rng.standard_normal((_CHUNK, 3)) * self.g_std[j] * self.g_b[j]
-        out = np.empty((_CHUNK, 3, G))
-        g = self.g_state
-        a = self.g_a
-        for i in range(_CHUNK):
-            g = a * g + W[i]
-            out[i] = g
-        self.g_state = g
-        return out
-
-    def _dist_chunk(self, k0: int, k1: int) -> np.ndarray:
-        """(C, 6, B) disturbance for steps k0..k1-1, as Disturbance.table computes it."""
-        C = k1 - k0
-        D = np.empty((C, 6, self.B))
-        A = self.sin_tab[self.d_pidx, k0:k1].T              # (C, B)
-        Bs = self.sin_tab[self.d_aidx, k0:k1].T
-        D[:, 0:3, :] = self.d_wind[None, :, :]
-        D[:, 0:3, :] += A[:, None, :] * self.d_pamp[None, :, :]
-        D[:, 3:6, :] = Bs[:, None, :] * self.d_aamp[None, :, :]
-        if len(self.g_members):
-            D[:, 0:3, self.g_members] += self._gust_chunk()[:C]
-        D *= self.d_scale
-        if not self.d_active.all():
-            D[:, :, ~self.d_active] = 0.0
-        return D
+        self.dists = [Disturbance(c.scenario.disturbance, dt) for c in cfgs]    # the gusts
+        self.d_active = np.array([d.active for d in self.dists])
 
     # ---------------------------------------------------------------- loop
     def run(self, record: str = "metrics", backend: str = "auto") -> list[BatchResult]:
@@ -301,7 +249,6 @@ class BatchSim:
         DM[:, 2:5] = self.d_wind.T
         DM[:, 5:8] = self.d_pamp.T
         DM[:, 8:11] = self.d_aamp.T
-        gidx = {int(m): j for j, m in enumerate(self.g_members)}
         SINT = np.ascontiguousarray(self.sin_tab)
         stream = record == "metrics"
         MA = np.zeros((B, 27))
@@ -312,7 +259,6 @@ class BatchSim:
         start_s = float(self.window_start_s)
         for k0 in range(0, n, _CHUNK):
             k1 = min(n, k0 + _CHUNK)
-            GST = self._gust_chunk()[:k1 - k0] if len(self.g_members) else None
             sink.begin_chunk(k0, k1)
             kp0 = -(-k0 // pe) * pe
             ka0 = -(-k0 // ae) * ae
@@ -327,8 +273,8 @@ class BatchSim:
             ARm = np.empty((B, shape[-2] if not stream else 1, 14))
             WRm = np.empty((B, shape[-1] if not stream else 1, 2))
             for b in range(B):
-                g = gidx.get(b)
-                gust = no_gust if g is None else np.ascontiguousarray(GST[:, :, g])
+                dist = self.dists[b]
+                gust = no_gust if dist.gusts is None else dist.gust_rows(k0, k1 - k0)
                 f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
                   self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], int(self.n_link[b]),
                   int(self.n_tel[b]), float(self.hover_thrust[b]), hover_yaw, DM[b],
@@ -454,9 +400,7 @@ class _MetricsSink:
 
     def __init__(self, bs: BatchSim):
         self.bs = bs
-        B = bs.B
-        n = bs.n
-        self.ref = np.ascontiguousarray(sample_table(bs.traj, np.arange(n + 1) * bs.dt)[:, 0:3])
+        self.ref = np.ascontiguousarray(sample_table(bs.traj, np.arange(bs.n + 1) * bs.dt)[:, 0:3])
         self.start = bs.window_start_s
 
     def begin_chunk(self, k0, k1):

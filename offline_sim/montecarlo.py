@@ -18,7 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 import yaml
 
-from offboard.config import config_from_dict, load_config
+from offboard.config import config_from_dict
 
 from .batch import run_many
 

@@ -75,6 +75,12 @@ class Disturbance:
         d *= self.scale
         return list(map(tuple, d.tolist()))
 
+    def gust_rows(self, k0: int, n: int) -> np.ndarray:
+        """Gust samples of steps k0 .. k0 + n - 1 as an (n, 3) array (within one chunk)."""
+        self.at_gust(k0)
+        i = k0 - self._k0
+        return np.array(self._buf[i:i + n])
+
     def at_gust(self, k: int) -> tuple:
         while k >= self._k0 + self._CHUNK:
             self._fill(self._k0 + self._CHUNK)

@@ -19,9 +19,10 @@ import math
 from typing import NamedTuple
 
 from .compile import law
-from .position import ANN, LINEAR, MB, VARIANTS
-from .rbf import RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
-from .tsm import SWITCH_KINDS, linear_surface, surface, surface_rate_term, switch
+from .position import (ANN, VARIANTS, network_output, reaching_terms, sliding_surfaces,
+                       surface_rate_terms)
+from .rbf import RbfNetwork, RbfParams, Weights, rbf_update
+from .tsm import SWITCH_KINDS
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
 _PI = math.pi
@@ -32,6 +33,16 @@ _new = tuple.__new__   # NamedTuple construction without the Python-level __new_
 def wrap_pi(a: float) -> float:
     """Angle wrapped into [-pi, pi)."""
     return (a + math.pi) % _TWO_PI - math.pi
+
+
+@law
+def clip_symmetric(x: float, limit: float):
+    """(x limited to [-limit, limit], whether it was)."""
+    if x > limit:
+        return limit, True
+    if x < -limit:
+        return -limit, True
+    return x, False
 
 
 @law
@@ -129,66 +140,33 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
     e1 = th - pd
     e2 = (ps - yd + _PI) % _TWO_PI - _PI                                    # wrap_pi
     d0, d1, d2 = p - fr_d, q - fp_d, r - fy_d
-    variant = gn.variant
-    alpha, beta = gn.alpha, gn.beta
-    if variant == LINEAR:
-        lam = gn.lam
-        s0 = linear_surface(e0, d0, lam[0])
-        s1 = linear_surface(e1, d1, lam[1])
-        s2 = linear_surface(e2, d2, lam[2])
-    else:                                                                   # eq. 16
-        s0 = surface(e0, d0, alpha[0], beta[0])
-        s1 = surface(e1, d1, alpha[1], beta[1])
-        s2 = surface(e2, d2, alpha[2], beta[2])
+    s0, s1, s2 = sliding_surfaces(gn, e0, e1, e2, d0, d1, d2)               # eq. 16
     anyp = False
-    if variant == ANN:                                                      # eqs. 18, 19
+    if gn.variant == ANN:                                                   # eqs. 18, 19
         if gn.errors_input:
             z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
         else:
             z[0] = ph; z[1] = th; z[2] = ps; z[3] = p; z[4] = q; z[5] = r
             z[6] = rd; z[7] = pd; z[8] = yd; z[9] = fr_d; z[10] = fp_d; z[11] = fy_d
             z[12] = fr_dd; z[13] = fp_dd; z[14] = fy_dd
-        anyp = rbf_basis(gn.rbf, z, phi)
-        if anyp:
-            y0, y1, y2 = rbf_output(w0, w1, w2, phi, gn.rbf.nodes)
-        else:
-            y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
+        anyp, y0, y1, y2 = network_output(gn.rbf, w0, w1, w2, z, phi)
         n0, n1, n2 = y0, y1, y2
     else:                                                                   # eq. 17, d_hat = 0
         J, k = gn.J, gn.k_ang
         a0 = (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0]
         a1 = (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1]
         a2 = (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2]
-        if variant == MB:
-            em = gn.e_min
-            r0 = surface_rate_term(e0, d0, alpha[0], beta[0], em)
-            r1 = surface_rate_term(e1, d1, alpha[1], beta[1], em)
-            r2 = surface_rate_term(e2, d2, alpha[2], beta[2], em)
-        else:
-            lam = gn.lam
-            r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
+        r0, r1, r2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)
         y0, y1, y2 = a0 - fr_dd + r0, a1 - fp_dd + r1, a2 - fy_dd + r2
         n0 = n1 = n2 = 0.0
-    c1, c2, J, kind, inv = gn.c1, gn.c2, gn.J, gn.switch_kind, gn.inv_eps
-    t0 = -J[0] * (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv))
-    t1 = -J[1] * (y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv))
-    t2 = -J[2] * (y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv))
-    sat = False
-    tm = gn.torque_max
-    if t0 > tm[0]:
-        t0, sat = tm[0], True
-    elif t0 < -tm[0]:
-        t0, sat = -tm[0], True
-    if t1 > tm[1]:
-        t1, sat = tm[1], True
-    elif t1 < -tm[1]:
-        t1, sat = -tm[1], True
-    if t2 > tm[2]:
-        t2, sat = tm[2], True
-    elif t2 < -tm[2]:
-        t2, sat = -tm[2], True
+    q0, q1, q2 = reaching_terms(gn, y0, y1, y2, s0, s1, s2)
+    J, tm = gn.J, gn.torque_max
+    t0, sat0 = clip_symmetric(-J[0] * q0, tm[0])
+    t1, sat1 = clip_symmetric(-J[1] * q1, tm[1])
+    t2, sat2 = clip_symmetric(-J[2] * q2, tm[2])
+    sat = sat0 or sat1 or sat2
     changed = False
-    if variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 20
+    if gn.variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 20
         changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
     return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 

@@ -118,6 +118,46 @@ def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thru
 
 
 @law
+def sliding_surfaces(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
+    """Eqs. 8, 16 (the linear baseline: s = e_dot + lambda e): (s0, s1, s2)."""
+    if gn.variant == LINEAR:
+        lam = gn.lam
+        return linear_surface(e0, d0, lam[0]), linear_surface(e1, d1, lam[1]), linear_surface(e2, d2, lam[2])
+    a, b = gn.alpha, gn.beta
+    return surface(e0, d0, a[0], b[0]), surface(e1, d1, a[1], b[1]), surface(e2, d2, a[2], b[2])
+
+
+@law
+def network_output(rn, w0, w1, w2, z, phi):
+    """Eqs. 10, 18: (any phi_j != 0, y0, y1, y2); y = 0 where every Gaussian underflowed."""
+    anyp = rbf_basis(rn, z, phi)
+    if not anyp:
+        return False, 0.0, 0.0, 0.0
+    y0, y1, y2 = rbf_output(w0, w1, w2, phi, rn.nodes)
+    return True, y0, y1, y2
+
+
+@law
+def surface_rate_terms(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
+    """The model-based laws' d/dt of the surface's error term: alpha beta |e|^(beta-1) e_dot
+    (mb, eqs. 9, 17) or lambda e_dot (linear)."""
+    if gn.variant == MB:
+        a, b, em = gn.alpha, gn.beta, gn.e_min
+        return (surface_rate_term(e0, d0, a[0], b[0], em), surface_rate_term(e1, d1, a[1], b[1], em),
+                surface_rate_term(e2, d2, a[2], b[2], em))
+    lam = gn.lam
+    return lam[0] * d0, lam[1] * d1, lam[2] * d2
+
+
+@law
+def reaching_terms(gn, y0: float, y1: float, y2: float, s0: float, s1: float, s2: float):
+    """y + c1 s + c2 sw(s) per axis (eqs. 9, 11, 17, 19 before the -m or -J factor)."""
+    c1, c2, kind, inv = gn.c1, gn.c2, gn.switch_kind, gn.inv_eps
+    return (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv), y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv),
+            y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv))
+
+
+@law
 def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: float, v1: float,
                   v2: float, rp0: float, rp1: float, rp2: float, rv0: float, rv1: float, rv2: float,
                   ra0: float, ra1: float, ra2: float, yaw: float, dt: float, adapt: bool):
@@ -126,56 +166,34 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
     Returns (roll, pitch, u_T, s0, s1, s2, nn0, nn1, nn2, saturated, weights_changed)."""
     e0, e1, e2 = p0 - rp0, p1 - rp1, p2 - rp2                               # eq. 7
     d0, d1, d2 = v0 - rv0, v1 - rv1, v2 - rv2
-    variant = gn.variant
-    alpha, beta = gn.alpha, gn.beta
-    if variant == LINEAR:
-        lam = gn.lam
-        s0 = linear_surface(e0, d0, lam[0])
-        s1 = linear_surface(e1, d1, lam[1])
-        s2 = linear_surface(e2, d2, lam[2])
-    else:                                                                   # eq. 8
-        s0 = surface(e0, d0, alpha[0], beta[0])
-        s1 = surface(e1, d1, alpha[1], beta[1])
-        s2 = surface(e2, d2, alpha[2], beta[2])
+    s0, s1, s2 = sliding_surfaces(gn, e0, e1, e2, d0, d1, d2)               # eq. 8
     anyp = False
-    if variant == ANN:                                                      # eqs. 10, 11
+    if gn.variant == ANN:                                                   # eqs. 10, 11
         if gn.errors_input:
             z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
         else:
             z[0] = p0; z[1] = p1; z[2] = p2; z[3] = v0; z[4] = v1; z[5] = v2
             z[6] = rp0; z[7] = rp1; z[8] = rp2; z[9] = rv0; z[10] = rv1; z[11] = rv2
             z[12] = ra0; z[13] = ra1; z[14] = ra2
-        anyp = rbf_basis(gn.rbf, z, phi)
-        if anyp:
-            y0, y1, y2 = rbf_output(w0, w1, w2, phi, gn.rbf.nodes)
-        else:
-            y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
+        anyp, y0, y1, y2 = network_output(gn.rbf, w0, w1, w2, z, phi)
         n0, n1, n2 = y0, y1, y2
     else:                                                                   # eq. 9, d_hat = 0
         km = gn.k_over_m
-        if variant == MB:
-            em = gn.e_min
-            r0 = surface_rate_term(e0, d0, alpha[0], beta[0], em)
-            r1 = surface_rate_term(e1, d1, alpha[1], beta[1], em)
-            r2 = surface_rate_term(e2, d2, alpha[2], beta[2], em)
-        else:
-            lam = gn.lam
-            r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
+        r0, r1, r2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)
         y0 = -km[0] * v0 - ra0 + r0
         y1 = -km[1] * v1 - ra1 + r1
         y2 = -km[2] * v2 - ra2 + r2
         n0 = n1 = n2 = 0.0
-    c1, c2, m, kind, inv = gn.c1, gn.c2, gn.mass, gn.switch_kind, gn.inv_eps
-    ux = -m * (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv))
-    uy = -m * (y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv))
-    uz = -m * (y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv) - gn.g)
+    q0, q1, q2 = reaching_terms(gn, y0, y1, y2, s0, s1, s2)
+    m = gn.mass
+    ux, uy, uz = -m * q0, -m * q1, -m * (q2 - gn.g)
     sat = False
     if gn.limited or uz < gn.thrust_min:
         ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
                                               gn.tilt_max, gn.xy_margin)
     roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)           # eq. 6
     changed = False
-    if variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 12
+    if gn.variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 12
         changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
     return roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed
 

@@ -69,18 +69,18 @@ def rbf_basis(net, z, phi) -> bool:
 
 
 @law
+def dot(a, b, n: int) -> float:
+    """sum_j a_j b_j over the first n elements, in order."""
+    acc = 0.0
+    for j in range(n):
+        acc += a[j] * b[j]
+    return acc
+
+
+@law
 def rbf_output(w0, w1, w2, phi, nodes: int):
     """y = W^T phi (one column per output axis)."""
-    y0 = 0.0
-    y1 = 0.0
-    y2 = 0.0
-    for j in range(nodes):
-        y0 += w0[j] * phi[j]
-    for j in range(nodes):
-        y1 += w1[j] * phi[j]
-    for j in range(nodes):
-        y2 += w2[j] * phi[j]
-    return y0, y1, y2
+    return dot(w0, phi, nodes), dot(w1, phi, nodes), dot(w2, phi, nodes)
 
 
 @law
@@ -116,16 +116,7 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
         w1[j] = a1 + phi[j] * g1
         w2[j] = a2 + phi[j] * g2
     if net.bound < math.inf:
-        n0 = 0.0
-        n1 = 0.0
-        n2 = 0.0
-        for j in range(nodes):
-            n0 += w0[j] * w0[j]
-        for j in range(nodes):
-            n1 += w1[j] * w1[j]
-        for j in range(nodes):
-            n2 += w2[j] * w2[j]
-        n2 = n0 + n1 + n2
+        n2 = dot(w0, w0, nodes) + dot(w1, w1, nodes) + dot(w2, w2, nodes)
         if n2 > net.bound * net.bound:
             f = net.bound / math.sqrt(n2)
             for j in range(nodes):
@@ -138,16 +129,7 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
 @law
 def rbf_norm(w0, w1, w2, nodes: int) -> float:
     """|W|_F (Figs. 2-3 plot it)."""
-    n0 = 0.0
-    n1 = 0.0
-    n2 = 0.0
-    for j in range(nodes):
-        n0 += w0[j] * w0[j]
-    for j in range(nodes):
-        n1 += w1[j] * w1[j]
-    for j in range(nodes):
-        n2 += w2[j] * w2[j]
-    return math.sqrt(0.0 + n0 + n1 + n2)
+    return math.sqrt(0.0 + dot(w0, w0, nodes) + dot(w1, w1, nodes) + dot(w2, w2, nodes))
 
 
 class RbfNetwork:

@@ -27,13 +27,17 @@ PACKAGES = ("offboard", "plant_sitl", "offline_sim")
 USERS = {
     position.position_tsmc: (kernel,),
     attitude.attitude_tsmc: (kernel, vehicle_jit),
-    rbf.rbf_basis: (position, attitude),
+    position.sliding_surfaces: (attitude,),
+    position.network_output: (attitude,),
+    position.surface_rate_terms: (attitude,),
+    position.reaching_terms: (attitude,),
+    rbf.rbf_basis: (position,),
     rbf.rbf_update: (position, attitude),
-    rbf.rbf_output: (position, attitude),
+    rbf.rbf_output: (position,),
     rbf.rbf_norm: (kernel,),
-    tsm.surface: (position, attitude),
-    tsm.switch: (position, attitude),
-    tsm.surface_rate_term: (position, attitude),
+    tsm.surface: (position,),
+    tsm.switch: (position,),
+    tsm.surface_rate_term: (position,),
     dynamics.mix_rotors: (sim, vehicle, vehicle_jit, kernel),
     dynamics.rk4_step: (vehicle_jit, kernel),
 }
@@ -130,6 +134,19 @@ def test_a_planted_second_mixer_is_found(tmp_path):
         probe.unlink()
 
 
+def _norms(Z, out):
+    for i in range(Z.shape[0]):
+        out[i] = cmp.vector_norm(Z[i])
+
+
+def _steps(g, W, z, phi, X, out):
+    for i in range(X.shape[0]):
+        (out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5], out[i, 6],
+         out[i, 7], out[i, 8], _, _) = position.position_tsmc(
+            g, W[0], W[1], W[2], z, phi, X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5],
+            0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, X[i, 6], 0.001, True)
+
+
 def test_vector_norm_is_cpythons_hypot_in_python_and_compiled():
     rng = random.Random(5)
     vecs = [[rng.uniform(-1, 1) * 10.0 ** rng.uniform(-8, 3) for _ in range(rng.choice((2, 6, 15)))]
@@ -140,10 +157,7 @@ def test_vector_norm_is_cpythons_hypot_in_python_and_compiled():
     if not cmp.numba_available() or cmp.jit_disabled():
         return
 
-    def norms(Z, out):
-        for i in range(Z.shape[0]):
-            out[i] = cmp.vector_norm(Z[i])
-    f = cmp.kernel(norms)
+    f = cmp.kernel(_norms)
     Z = np.array([v for v in vecs if len(v) == 6])
     out = np.empty(len(Z))
     f(Z, out)
@@ -157,17 +171,11 @@ def test_position_law_compiled_equals_cpython_bit_for_bit():
     g_py, g_k = law.gains, cmp.for_kernel(law.gains)
     n, ni = law.rbf.nodes, law.rbf.n_inputs
 
-    def steps(g, W, z, phi, X, out):
-        for i in range(X.shape[0]):
-            (out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5], out[i, 6],
-             out[i, 7], out[i, 8], _, _) = position.position_tsmc(
-                g, W[0], W[1], W[2], z, phi, X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5],
-                0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, X[i, 6], 0.001, True)
     rng = np.random.default_rng(2)
     X = rng.normal(0.0, 0.5, (300, 7))
     W = np.zeros((3, n))
     out = np.empty((300, 9))
-    cmp.kernel(steps)(g_k, W, np.empty(ni), np.empty(n), X, out)
+    cmp.kernel(_steps)(g_k, W, np.empty(ni), np.empty(n), X, out)
     cols = [[0.0] * n for _ in range(3)]
     ref = []
     for x in X.tolist():
