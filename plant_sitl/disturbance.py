@@ -60,20 +60,22 @@ class Disturbance:
         promised: numpy's sin may differ from math.sin by an ulp)."""
         if not self._active:
             return [self._zero] * n
-        t = np.arange(n) * self.dt
+        return list(map(tuple, self.rows(0, n).tolist()))
+
+    def rows(self, k0: int, n: int, gusts: bool = True) -> np.ndarray:
+        """Steps k0 .. k0 + n - 1 of the disturbance as an (n, 6) array, vectorised (``gusts``:
+        with the gusts, which are produced forward only)."""
+        t = (k0 + np.arange(n)) * self.dt
         d = np.zeros((n, 6))
         d[:, 0:3] = self.wind
         s = self.sin
         if s is not None:
-            a = np.sin(s.pos_freq_rad_s * t)
-            b = np.sin(s.att_freq_rad_s * t)
-            d[:, 0:3] += np.outer(a, s.pos_amp_m_s2)
-            d[:, 3:6] = np.outer(b, s.att_amp_rad_s2)
-        if self.gusts is not None:
-            g = np.array([self.at_gust(k) for k in range(n)]) if n else np.zeros((0, 3))
-            d[:, 0:3] += g
+            d[:, 0:3] += np.outer(np.sin(s.pos_freq_rad_s * t), s.pos_amp_m_s2)
+            d[:, 3:6] = np.outer(np.sin(s.att_freq_rad_s * t), s.att_amp_rad_s2)
+        if gusts and self.gusts is not None:
+            d[:, 0:3] += np.array([self.at_gust(k) for k in range(k0, k0 + n)]).reshape(n, 3)
         d *= self.scale
-        return list(map(tuple, d.tolist()))
+        return d
 
     def gust_rows(self, k0: int, n: int) -> np.ndarray:
         """Gust samples of steps k0 .. k0 + n - 1 as an (n, 3) array (within one chunk)."""

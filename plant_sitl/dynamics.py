@@ -249,12 +249,14 @@ def hover_input(P: PlantParams) -> tuple:
     return (P.mass_kg * P.gravity_m_s2, 0.0, 0.0, 0.0, 0.0)
 
 
+@law
 def tilt_rad(phi: float, theta: float) -> float:
     """Angle between body up and world up: acos(cos(phi) cos(theta))."""
     c = math.cos(phi) * math.cos(theta)
     return math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
 
 
+@law
 def ground_contact(x: State, ground_z_m: float = 0.0) -> tuple[tuple, bool]:
     """Keep the vehicle on or above the ground plane; returns (state, on_ground).
 

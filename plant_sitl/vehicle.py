@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from offboard.config import Px4CascadeConfig
+from offboard.control.compile import law
 from offboard.control import AttitudeThrustCmd, Px4PositionControl, RefSample, build_attitude_law
 
 from .disturbance import Disturbance
@@ -32,6 +33,16 @@ _ZERO3 = (0.0, 0.0, 0.0)
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _cos = math.cos
+
+
+@law
+def attitude_error_sq(roll: float, pitch: float, yaw: float, roll_d: float, pitch_d: float,
+                      yaw_d: float) -> float:
+    """Squared attitude error (roll, pitch and wrapped yaw) of the flight statistics."""
+    e0 = roll - roll_d
+    e1 = pitch - pitch_d
+    e2 = (yaw - yaw_d + _PI) % _TWO_PI - _PI
+    return e0 * e0 + e1 * e1 + e2 * e2
 
 
 @dataclass
@@ -168,10 +179,7 @@ class VehicleSim:
                 if sat:
                     st.rotor_sat_steps += 1
                 if not self.on_ground:
-                    e0 = x[6] - cmd[0]
-                    e1 = x[7] - cmd[1]
-                    e2 = (x[8] - cmd[2] + _PI) % _TWO_PI - _PI
-                    e2s = e0 * e0 + e1 * e1 + e2 * e2
+                    e2s = attitude_error_sq(x[6], x[7], x[8], cmd[0], cmd[1], cmd[2])
                     st.att_err_sq_sum += e2s
                     if e2s > st.att_err_max_rad ** 2:
                         st.att_err_max_rad = math.sqrt(e2s)
@@ -232,16 +240,7 @@ class VehicleSim:
 
     def _disturbance_table(self, k: int) -> np.ndarray:
         """Rows k .. k + _CHUNK - 1 of the (non-gust) disturbance, (_CHUNK, 6)."""
-        dist = self.dist
-        t = (k + np.arange(self._CHUNK)) * self.dt
-        d = np.zeros((self._CHUNK, 6))
-        d[:, 0:3] = dist.wind
-        sn = dist.sin
-        if sn is not None:
-            d[:, 0:3] += np.outer(np.sin(sn.pos_freq_rad_s * t), sn.pos_amp_m_s2)
-            d[:, 3:6] = np.outer(np.sin(sn.att_freq_rad_s * t), sn.att_amp_rad_s2)
-        d *= dist.scale
-        return d
+        return self.dist.rows(k, self._CHUNK, gusts=False)
 
     def finite(self) -> bool:
         return all(map(math.isfinite, self.x))

@@ -25,8 +25,8 @@ import numpy as np
 from offboard.control.attitude import AttitudeLawState, attitude_tsmc
 from offboard.control.compile import for_kernel, kernel, numba_available
 
-from .dynamics import mix_rotors, mixer_geometry, rk4_step
-from .vehicle import ATTITUDE, OFF, POSITION, FlightStats, VehicleSim
+from .dynamics import ground_contact, mix_rotors, mixer_geometry, rk4_step, tilt_rad
+from .vehicle import ATTITUDE, OFF, POSITION, FlightStats, VehicleSim, attitude_error_sq
 
 AVAILABLE = numba_available()
 _SOURCE = {OFF: 0, ATTITUDE: 1, POSITION: 2}
@@ -258,15 +258,11 @@ def _kernel():
 def vehicle_kernel(n, S, I, K, Wa, F, ag, fm, pc, geo, za, phia, D):
     """Up to n steps of VehicleSim.step; returns the steps done (fewer when the disturbance
     table D, rows k - dk0, ends: the caller extends it and calls again)."""
-    PI = math.pi
-    TWO_PI = 2.0 * math.pi
     dt = K[0]; dt_att = K[1]; inv_dt = K[2]; tw = K[3]
     dk0 = I[9]; att_every = I[10]; d_active = I[11] != 0
     nd = D.shape[0]
-    # state (ENU order as VehicleSim.x)
-    px = S[0]; py = S[1]; pz = S[2]; vx = S[3]; vy = S[4]; vz = S[5]
-    ph = S[6]; th = S[7]; ps = S[8]; p = S[9]; q = S[10]; r = S[11]
-    ut = S[12]; uph = S[13]; uth = S[14]; ups = S[15]; ob = S[16]
+    x = (S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11])
+    u = (S[12], S[13], S[14], S[15], S[16])
     tq0 = S[17]; tq1 = S[18]; tq2 = S[19]
     ax = S[20]; ay = S[21]; az = S[22]
     rd = S[23]; pd = S[24]; yd = S[25]; thr = S[26]; yrate = S[27]
@@ -276,15 +272,15 @@ def vehicle_kernel(n, S, I, K, Wa, F, ag, fm, pc, geo, za, phia, D):
     att_steps = I[5]; sat_steps = I[6]; primed = I[7] != 0
     done = 0
     i = 0
+    zero6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     while done < n:
-        rest = (source == 0 and on_ground and pz == 0.0 and vx == 0.0 and vy == 0.0
-                and vz == 0.0)
+        rest = source == 0 and on_ground and x[2] == 0.0 and x[3] == 0.0 and x[4] == 0.0 and x[5] == 0.0
         if not rest and d_active:
             i = k - dk0
             if i < 0 or i >= nd:
                 break                          # the disturbance table ends: back to Python
         if source == 0:
-            ut = 0.0; uph = 0.0; uth = 0.0; ups = 0.0; ob = 0.0
+            u = (0.0, 0.0, 0.0, 0.0, 0.0)
             att_cnt = 0
             if rest:
                 ax = 0.0; ay = 0.0; az = 0.0
@@ -299,10 +295,11 @@ def vehicle_kernel(n, S, I, K, Wa, F, ag, fm, pc, geo, za, phia, D):
                 else:
                     f0 = rd; f1 = 0.0; f2 = pd; f3 = 0.0; f4 = yd; f5 = 0.0
                 (t0, t1, t2, _, _, _, _, _, _, _, _, F[0], F[1], F[2], F[3], F[4], F[5]) = attitude_tsmc(
-                    ag, Wa[0], Wa[1], Wa[2], za, phia, fm, ph, th, ps, p, q, r, rd, pd, yd, yrate,
-                    f0, f1, f2, f3, f4, f5, dt_att, True)
+                    ag, Wa[0], Wa[1], Wa[2], za, phia, fm, x[6], x[7], x[8], x[9], x[10], x[11],
+                    rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5, dt_att, True)
                 primed = True
-                ut, uph, uth, ups, ob, sat = mix_rotors(geo, thr, t0, t1, t2)
+                u0, u1, u2, u3, u4, sat = mix_rotors(geo, thr, t0, t1, t2)
+                u = (u0, u1, u2, u3, u4)
                 rsat_last = sat
                 tv += abs(t0 - tq0) + abs(t1 - tq1) + abs(t2 - tq2)
                 tq0 = t0; tq1 = t1; tq2 = t2
@@ -310,48 +307,35 @@ def vehicle_kernel(n, S, I, K, Wa, F, ag, fm, pc, geo, za, phia, D):
                 if sat:
                     sat_steps += 1
                 if not on_ground:
-                    e0 = ph - rd
-                    e1 = th - pd
-                    e2 = (ps - yd + PI) % TWO_PI - PI
-                    e2s = e0 * e0 + e1 * e1 + e2 * e2
+                    e2s = attitude_error_sq(x[6], x[7], x[8], rd, pd, yd)
                     esq += e2s
                     if e2s > emax ** tw:          # CPython's float ** 2 is libm pow
                         emax = math.sqrt(e2s)
             att_cnt -= 1
-        if d_active:
-            dx = D[i, 0]; dy = D[i, 1]; dz = D[i, 2]; dph = D[i, 3]; dth = D[i, 4]; dps = D[i, 5]
-        else:
-            dx = 0.0; dy = 0.0; dz = 0.0; dph = 0.0; dth = 0.0; dps = 0.0
-        (npx, npy, npz, nvx, nvy, nvz, nph, nth, nps, np_, nq, nr) = rk4_step(
-            pc, dt, (px, py, pz, vx, vy, vz, ph, th, ps, p, q, r), (ut, uph, uth, ups, ob),
-            (dx, dy, dz, dph, dth, dps))
-        if npz > 0.0 or (npz == 0.0 and nvz > 0.0):      # dynamics.ground_contact
+        d = (D[i, 0], D[i, 1], D[i, 2], D[i, 3], D[i, 4], D[i, 5]) if d_active else zero6
+        xn = rk4_step(pc, dt, x, u, d)
+        if xn[2] > 0.0 or (xn[2] == 0.0 and xn[5] > 0.0):
             on_ground = False
         else:
-            on_ground = True
-            npz = 0.0
-            nvx = 0.0; nvy = 0.0
-            nvz = nvz if nvz > 0.0 else 0.0
-            nph = 0.0; nth = 0.0
-            np_ = 0.0; nq = 0.0; nr = 0.0
-        ax = (nvx - vx) * inv_dt
-        ay = (nvy - vy) * inv_dt
-        az = (nvz - vz) * inv_dt
-        px = npx; py = npy; pz = npz; vx = nvx; vy = nvy; vz = nvz
-        ph = nph; th = nth; ps = nps; p = np_; q = nq; r = nr
+            xn, on_ground = ground_contact(xn)
+        ax = (xn[3] - x[3]) * inv_dt
+        ay = (xn[4] - x[4]) * inv_dt
+        az = (xn[5] - x[5]) * inv_dt
+        x = xn
         k += 1
         done += 1
         if not on_ground:
             air += dt
-            if pz > zmax:
-                zmax = pz
-            c = math.cos(ph) * math.cos(th)
+            if x[2] > zmax:
+                zmax = x[2]
+            c = math.cos(x[6]) * math.cos(x[7])
             if c < cmin:
                 cmin = c
-                tilt_max = math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
-    S[0] = px; S[1] = py; S[2] = pz; S[3] = vx; S[4] = vy; S[5] = vz
-    S[6] = ph; S[7] = th; S[8] = ps; S[9] = p; S[10] = q; S[11] = r
-    S[12] = ut; S[13] = uph; S[14] = uth; S[15] = ups; S[16] = ob
+                tilt_max = tilt_rad(x[6], x[7])
+    for j in range(12):
+        S[j] = x[j]
+    for j in range(5):
+        S[12 + j] = u[j]
     S[17] = tq0; S[18] = tq1; S[19] = tq2
     S[20] = ax; S[21] = ay; S[22] = az
     S[28] = tilt_max; S[29] = tv; S[30] = esq; S[31] = emax; S[32] = zmax; S[33] = air
