@@ -170,12 +170,6 @@ def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: fl
 
 
 @law
-def rk4_combine(x: float, h6: float, k1: float, k2: float, k3: float, k4: float) -> float:
-    """RK4's combination of the four stage slopes (h6 = h / 6)."""
-    return x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
-
-
-@law
 def rk4_step(c, h: float, x, u, d):
     """x(t + h) by classic RK4 for input u and disturbance d held over the step (state, input
     and disturbance layouts: module doc; c = plant_constants(P))."""
@@ -204,12 +198,13 @@ def rk4_step(c, h: float, x, u, d):
     ph4, th4, ps4 = ph + h * p3, th + h * q3, ps + h * r3
     vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
     pd4, qd4, rd4, ax4, ay4, az4 = plant_deriv(c, ph4, th4, ps4, vx4, vy4, vz4, p4, q4, r4, ct, bp, bq, br, jro, dx, dy, dz)
-    return (rk4_combine(px, h6, vx, vx2, vx3, vx4), rk4_combine(py, h6, vy, vy2, vy3, vy4),
-            rk4_combine(pz, h6, vz, vz2, vz3, vz4), rk4_combine(vx, h6, ax1, ax2, ax3, ax4),
-            rk4_combine(vy, h6, ay1, ay2, ay3, ay4), rk4_combine(vz, h6, az1, az2, az3, az4),
-            rk4_combine(ph, h6, p1, p2, p3, p4), rk4_combine(th, h6, q1, q2, q3, q4),
-            rk4_combine(ps, h6, r1, r2, r3, r4), rk4_combine(p, h6, pd1, pd2, pd3, pd4),
-            rk4_combine(q, h6, qd1, qd2, qd3, qd4), rk4_combine(r, h6, rd1, rd2, rd3, rd4))
+    # the four slopes combined: x + h/6 (k1 + 2 (k2 + k3) + k4)
+    return (px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4), py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
+            pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4), vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4),
+            vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4), vz + h6 * (az1 + 2.0 * (az2 + az3) + az4),
+            ph + h6 * (p1 + 2.0 * (p2 + p3) + p4), th + h6 * (q1 + 2.0 * (q2 + q3) + q4),
+            ps + h6 * (r1 + 2.0 * (r2 + r3) + r4), p + h6 * (pd1 + 2.0 * (pd2 + pd3) + pd4),
+            q + h6 * (qd1 + 2.0 * (qd2 + qd3) + qd4), r + h6 * (rd1 + 2.0 * (rd2 + rd3) + rd4))
 
 
 def deriv(x: State, u, d, P: PlantParams) -> tuple:
