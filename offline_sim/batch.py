@@ -296,26 +296,7 @@ class BatchSim:
         k_end = flags[:, 1].copy()
         sink.k_end = k_end
         self.wall_s = wall
-        if stream:
-            MA = MA.T
-            sink.sq = MA[0:3].copy()
-            sink.cnt = MA[3].copy()
-            sink.emax = MA[4].copy()
-            sink.last5 = MA[5].astype(int)
-            sink.last10 = MA[6].astype(int)
-            sink.tilt = MA[7].copy()
-            sink.finite = MA[8] == 0.0
-            sink.att_sq = MA[9:11].copy()
-            sink.att_cnt = MA[11].copy()
-            sink.tv = MA[12:15].copy()
-            sink.thr_tv = MA[15].copy()
-            has = MA[20] != 0.0
-            sink.t_first = np.where(has, MA[21], np.nan)
-            sink.t_last = np.where(has, MA[22], np.nan)
-            sink.n_ctrl = MA[23].copy()
-            sink.sat_cnt = MA[24].copy()
-            sink.nn_pos = MA[25].copy()
-            sink.nn_att = MA[26].copy()
+        sink.ma = MA.T.copy()
         return sink.finish(XF, k_end, ~alive, wall)
 
 
@@ -410,22 +391,26 @@ class _MetricsSink:
         bs = self.bs
         dt = bs.dt
         B = bs.B
+        ma = self.ma                                         # the kernel's sums, rows MA_ROWS
+        self.sq, self.cnt, self.emax = ma[0:3], ma[3], ma[4]
+        self.last5, self.last10, self.tilt = ma[5].astype(int), ma[6].astype(int), ma[7]
+        self.att_sq, self.att_cnt, self.tv, self.thr_tv = ma[9:11], ma[11], ma[12:15], ma[15]
+        has = ma[20] != 0.0
+        self.t_first, self.t_last = np.where(has, ma[21], np.nan), np.where(has, ma[22], np.nan)
+        self.n_ctrl, self.sat_cnt, self.nn_pos, self.nn_att = ma[23], ma[24], ma[25], ma[26]
         # the final state x_{k_end} of every member
         ref_end = self.ref[k_end]                            # (B, 3)
         err = XF[0:3] - ref_end.T
-        e2 = (err * err).sum(axis=0)
-        err3 = np.sqrt(e2)
-        t_end = k_end * dt
-        win = t_end >= self.start
+        err3 = np.sqrt((err * err).sum(axis=0))
+        win = k_end * dt >= self.start
         self.sq += np.where(win, err * err, 0.0)
         self.cnt += win
         self.emax = np.where(win, np.maximum(self.emax, err3), self.emax)
-        for band, attr in ((0.05, "last5"), (0.10, "last10")):
-            cur = getattr(self, attr)
-            setattr(self, attr, np.where(~(err3 <= band), k_end, cur))
+        self.last5 = np.where(~(err3 <= 0.05), k_end, self.last5)
+        self.last10 = np.where(~(err3 <= 0.10), k_end, self.last10)
         c = np.cos(XF[6]) * np.cos(XF[7])
         self.tilt = np.maximum(self.tilt, np.arccos(np.clip(c, -1.0, 1.0)))
-        self.finite &= np.isfinite(XF).all(axis=0)
+        self.finite = (ma[8] == 0.0) & np.isfinite(XF).all(axis=0)
         out = []
         for b, cfg in enumerate(bs.cfgs):
             N = int(k_end[b]) + 1
