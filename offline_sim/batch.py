@@ -50,8 +50,7 @@ from plant_sitl.disturbance import Disturbance
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
-from .results import _metrics, trace_dict
-from .sim import initial_state
+from .results import _metrics, initial_state, trace_dict
 
 _CHUNK = Disturbance._CHUNK      # one chunk of gust samples per kernel call
 # sim.py layout [pos, vel, euler, rate] <- internal [pos, euler, vel, rate]

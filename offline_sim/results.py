@@ -1,5 +1,6 @@
-"""What a simulated flight gives: the trace arrays assembled from the loop's records, and
-their metrics (offline_sim.sim and offline_sim.batch both build them here)."""
+"""What a simulated flight starts from and gives: the scenario's initial state, the trace
+arrays assembled from the loop's records, and their metrics (offline_sim.sim and
+offline_sim.batch both take them from here)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,11 @@ import numpy as np
 from offboard.control import RbfNetwork
 from offboard.metrics import tracking_metrics
 from offboard.trajectory import sample_table
+
+
+def initial_state(cfg) -> tuple:
+    ini = cfg.scenario.initial
+    return tuple(ini.pos_m) + tuple(ini.vel_m_s) + tuple(ini.euler_rad) + tuple(ini.euler_rate_rad_s)
 
 
 @dataclass

@@ -29,14 +29,9 @@ from offboard.trajectory import make_trajectory
 from plant_sitl.disturbance import Disturbance
 from plant_sitl.dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
 
-from .results import SimResult, _assemble, _metrics
+from .results import SimResult, _assemble, _metrics, initial_state
 
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__
-
-
-def initial_state(cfg) -> tuple:
-    ini = cfg.scenario.initial
-    return tuple(ini.pos_m) + tuple(ini.vel_m_s) + tuple(ini.euler_rad) + tuple(ini.euler_rate_rad_s)
 
 
 def _steps(rate_hz: float, plant_hz: float) -> int:

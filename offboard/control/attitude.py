@@ -184,17 +184,14 @@ class AttitudeTsmc:
         self.J = tuple(airframe.inertia_kg_m2)
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
-        self.errors_input = r.input == "errors"
-        self.freeze_when_saturated = r.freeze_when_saturated
         self.filter = CommandFilter(cfg.command_filter_rad_s)
         w = self.filter.omega
-        self.torque_max = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else None
+        tm = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else (math.inf,) * 3
         self.gains = AttitudeGains(
             VARIANTS.index(variant), self.J, tuple(airframe.drag_ang_n_s_rad), tuple(cfg.alpha),
             tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
             SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
-            self.errors_input, self.freeze_when_saturated, w * w, 2.0 * w,
-            self.torque_max if self.torque_max is not None else (math.inf,) * 3, self.rbf.params)
+            r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm, self.rbf.params)
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)

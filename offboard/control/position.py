@@ -209,21 +209,17 @@ class PositionTsmc:
         self.g = vehicle.gravity_m_s2
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
-        self.errors_input = r.input == "errors"
-        self.freeze_when_saturated = r.freeze_when_saturated
-        self.tilt_max = cfg.tilt_max_rad
-        self.thrust_min = cfg.thrust_min_n
-        self.thrust_max = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
-        self.xy_margin = cfg.thrust_xy_margin_n
-        limited = self.tilt_max is not None or self.thrust_max != math.inf or self.thrust_min > 0.0
+        tilt, tmin = cfg.tilt_max_rad, cfg.thrust_min_n
+        tmax = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
         self.gains = PositionGains(
             VARIANTS.index(variant), self.mass, self.g,
             tuple(k / vehicle.mass_kg for k in vehicle.drag_lin_n_s_m), tuple(cfg.alpha),
             tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
             SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
-            self.errors_input, self.freeze_when_saturated, limited,
-            math.nan if self.tilt_max is None else float(self.tilt_max), float(self.thrust_min),
-            float(self.thrust_max), float(self.xy_margin), self.rbf.params)
+            r.input == "errors", r.freeze_when_saturated,
+            tilt is not None or tmax != math.inf or tmin > 0.0,
+            math.nan if tilt is None else float(tilt), float(tmin), float(tmax),
+            float(cfg.thrust_xy_margin_n), self.rbf.params)
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
