@@ -196,12 +196,3 @@ def simulate(cfg, controller: str = "ann-tsmc", backend: str = "auto") -> tuple[
         return run(cfg, controller), "python", 0.0
     result, load_s = run_compiled(cfg, controller)
     return result, "jit", load_s
-
-
-def run_config(cfg, controllers=None):
-    """Run several controllers on the same scenario; returns {name: SimResult}."""
-    from offboard.control import CONTROLLERS
-    out = {}
-    for c in controllers or CONTROLLERS:
-        out[c] = run(cfg, c)
-    return out

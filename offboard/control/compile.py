@@ -12,7 +12,8 @@ Without numba, or with ``NUMBA_DISABLE_JIT=1``, :func:`kernel` returns the funct
 
 ``vector_norm(z)`` is CPython's ``math.hypot(*z)``; numba has only the two-argument hypot, so
 compiled code gets CPython's algorithm (``Modules/mathmodule.c`` ``vector_norm``) through an
-overload registered here, bit-exact for normal inputs (tests/flight/test_laws_one_source.py).
+overload registered here, bit-exact whenever the norm is a normal number (a subnormal norm
+may differ in its last bit; tests/flight/test_one_source.py).
 """
 
 from __future__ import annotations
@@ -93,7 +94,7 @@ def _register() -> None:
     for fn in LAWS.values():
         if fn is not vector_norm:
             extending.register_jitable(**_LAW_OPTIONS)(fn)
-    for fn in (_two_square, _hypot, _hypot_scaled):
+    for fn in (_two_square, _hypot):
         extending.register_jitable(**_LAW_OPTIONS)(fn)
     _state["registered"] = True
 
@@ -143,31 +144,17 @@ def _hypot(z, n):
         return math.nan
     if mx == 0.0 or n <= 1:
         return mx
-    m, e = math.frexp(mx)
-    if e < -1021:
-        # subnormal range: CPython scales by 1/DBL_MIN first
-        dmin = 2.2250738585072014e-308
-        zz = [z[i] / dmin for i in range(n)]
-        return dmin * _hypot_scaled(zz, n, 0.0)
-    return _hypot_scaled(z, n, math.ldexp(1.0, -e))
-
-
-def _hypot_scaled(z, n, scale):
-    if scale == 0.0:          # the rescaled subnormal-range vector: its own scale
-        mx = 0.0
-        for i in range(n):
-            a = abs(z[i])
-            if a > mx:
-                mx = a
-        if mx == 0.0:
-            return 0.0
-        m, e = math.frexp(mx)
-        scale = math.ldexp(1.0, -e)
+    e = math.frexp(mx)[1]
+    pre = 1.0
+    if e < -1023:                # ldexp(1, -e) would overflow: CPython divides by DBL_MIN first
+        pre = 2.2250738585072014e-308
+        e = math.frexp(mx / pre)[1]
+    scale = math.ldexp(1.0, -e)
     csum = 1.0
     f1 = 0.0
     f2 = 0.0
     for i in range(n):
-        hi, lo = _two_square(z[i] * scale)
+        hi, lo = _two_square((z[i] / pre if pre != 1.0 else z[i]) * scale)
         s = csum + hi
         f2 += (csum - s) + hi
         csum = s
@@ -179,7 +166,7 @@ def _hypot_scaled(z, n, scale):
     f1 -= lo
     x = s - 1.0 + (f1 + f2)
     h += x / (2.0 * h)
-    return h / scale
+    return pre * (h / scale) if pre != 1.0 else h / scale
 
 
 def for_kernel(params):

@@ -228,9 +228,6 @@ class PositionTsmc:
         """Like PX4's resetIntegral(): forget what was learnt (zero weights)."""
         return self.initial_state()
 
-    def hover_cmd(self, yaw: float) -> AttitudeThrustCmd:
-        return AttitudeThrustCmd(0.0, 0.0, yaw, self.mass * self.g, 0.0)
-
     def step(self, state: PositionLawState, meas: PositionMeas, ref: RefSample, dt: float,
              adapt: bool = True):
         """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
