@@ -50,7 +50,7 @@ from plant_sitl.disturbance import Disturbance
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
-from .results import _metrics, initial_state, trace_dict
+from .results import _metrics, _steps, initial_state, trace_dict
 
 _CHUNK = Disturbance._CHUNK      # one chunk of gust samples per kernel call
 # sim.py layout [pos, vel, euler, rate] <- internal [pos, euler, vel, rate]
@@ -104,16 +104,6 @@ def check_batchable(cfgs: Sequence) -> None:
 def structure_key(cfg) -> tuple:
     """Members with equal keys can share one batch."""
     return tuple(sorted((k, repr(v)) for k, v in _flatten(to_dict(cfg)).items() if not _per_member(k)))
-
-
-def _col(values) -> np.ndarray:
-    """list over members of scalars or tuples -> (rows, B) float array (rows=1 squeezed)."""
-    a = np.array(values, dtype=float)
-    return a.T.copy() if a.ndim > 1 else a
-
-
-def _steps(rate_hz: float, plant_hz: float) -> int:
-    return max(1, int(round(plant_hz / rate_hz)))
 
 
 @dataclass
@@ -171,36 +161,24 @@ class BatchSim:
 
     # ---------------------------------------------------------------- disturbances
     def _dist_setup(self, cfgs) -> None:
-        n, dt, B = self.n, self.dt, self.B
-        t = np.arange(n) * dt
-        self.d_scale = np.array([c.scenario.disturbance.scale for c in cfgs])
-        self.d_wind = _col([tuple(c.scenario.disturbance.wind_m_s2) for c in cfgs]).reshape(3, B)
-        pamp, aamp = [], []
-        sin_tabs: dict[float, np.ndarray] = {}
-        pidx, aidx = [], []
-        for c in cfgs:
-            s = c.scenario.disturbance.sinusoid
-            if s is None:
-                pamp.append((0.0,) * 3)
-                aamp.append((0.0,) * 3)
-                pf = af = 0.0
-            else:
-                pamp.append(tuple(s.pos_amp_m_s2))
-                aamp.append(tuple(s.att_amp_rad_s2))
-                pf, af = s.pos_freq_rad_s, s.att_freq_rad_s
-            for f in (pf, af):
-                if f not in sin_tabs:
-                    sin_tabs[f] = np.sin(f * t)          # as Disturbance.table
-            pidx.append(pf)
-            aidx.append(af)
-        keys = list(sin_tabs)
-        self.sin_tab = np.stack([sin_tabs[k] for k in keys]) if keys else np.zeros((1, n))
-        self.d_pidx = np.array([keys.index(f) for f in pidx])
-        self.d_aidx = np.array([keys.index(f) for f in aidx])
-        self.d_pamp = _col(pamp).reshape(3, B)
-        self.d_aamp = _col(aamp).reshape(3, B)
-        self.dists = [Disturbance(c.scenario.disturbance, dt) for c in cfgs]    # the gusts
-        self.d_active = np.array([d.active for d in self.dists])
+        """Per member: the disturbance's constants DM (active, scale, wind x3, position and
+        attitude amplitudes x3) and its two rows of the sine tables (as Disturbance.table)."""
+        t = np.arange(self.n) * self.dt
+        self.dists = [Disturbance(c.scenario.disturbance, self.dt) for c in cfgs]   # + gusts
+        self.DM = np.zeros((self.B, 11))
+        self.sin_rows = np.zeros((self.B, 2), dtype=int)
+        rows: dict[float, int] = {}
+        tabs = []
+        for b, d in enumerate(self.dists):
+            s = d.sin
+            for j, f in enumerate((s.pos_freq_rad_s, s.att_freq_rad_s) if s else (0.0, 0.0)):
+                if f not in rows:
+                    rows[f] = len(tabs)
+                    tabs.append(np.sin(f * t))
+                self.sin_rows[b, j] = rows[f]
+            amp = tuple(s.pos_amp_m_s2) + tuple(s.att_amp_rad_s2) if s else (0.0,) * 6
+            self.DM[b] = (float(d.active), d.scale) + d.wind + amp
+        self.sin_tab = np.stack(tabs)
 
     # ---------------------------------------------------------------- loop
     def run(self, record: str = "metrics", backend: str = "auto") -> list[BatchResult]:
@@ -242,13 +220,7 @@ class BatchSim:
         # trajectory tables: position-loop samples traj(k dt), check samples traj(k dt + dt)
         REFP = np.ascontiguousarray(sample_table(traj, np.arange(n // pe + 2) * pe * dt))
         REFC = np.ascontiguousarray(sample_table(traj, np.arange(n // ce + 2) * ce * dt + dt)[:, 0:3])
-        DM = np.zeros((B, 11))
-        DM[:, 0] = self.d_active
-        DM[:, 1] = self.d_scale
-        DM[:, 2:5] = self.d_wind.T
-        DM[:, 5:8] = self.d_pamp.T
-        DM[:, 8:11] = self.d_aamp.T
-        SINT = np.ascontiguousarray(self.sin_tab)
+        DM, SINT, srow = self.DM, self.sin_tab, self.sin_rows
         stream = record == "metrics"
         MA = np.zeros((B, 27))
         MA[:, 4] = MA[:, 7] = MA[:, 25] = MA[:, 26] = -np.inf
@@ -266,27 +238,23 @@ class BatchSim:
             AK = np.arange(ka0, k1, ae)
             WK = np.arange(kc0, k1, ce)
             C = k1 - k0
-            shape = (1, 1) if stream else (C, len(PK), len(AK), len(WK))
-            SCm = np.empty((B, shape[0], 12))
-            PRm = np.empty((B, shape[-3] if not stream else 1, 11))
-            ARm = np.empty((B, shape[-2] if not stream else 1, 14))
-            WRm = np.empty((B, shape[-1] if not stream else 1, 2))
+            rows = (1, 1, 1, 1) if stream else (C, len(PK), len(AK), len(WK))
+            SCm, PRm, ARm, WRm = (np.empty((B, r, w)) for r, w in zip(rows, (12, 11, 14, 2)))
             for b in range(B):
                 dist = self.dists[b]
                 gust = no_gust if dist.gusts is None else dist.gust_rows(k0, k1 - k0)
                 f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
                   self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], int(self.n_link[b]),
                   int(self.n_tel[b]), float(self.hover_thrust[b]), hover_yaw, DM[b],
-                  SINT[self.d_pidx[b]], SINT[self.d_aidx[b]], gust, X[b], self.X0[b],
+                  SINT[srow[b, 0]], SINT[srow[b, 1]], gust, X[b], self.X0[b],
                   Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b], XF[b], REFP, REFC, SCm[b],
                   PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream, MA[b], REFALL, start_s,
                   zp, phip, za, phia)
             if stream:
                 continue
             sink.states[:C] = SCm.transpose(1, 2, 0)
-            sink.blocks(PK, np.ascontiguousarray(PRm.transpose(1, 2, 0)), AK,
-                        np.ascontiguousarray(ARm.transpose(1, 2, 0)), WK,
-                        np.ascontiguousarray(WRm.transpose(1, 2, 0)))
+            sink.blocks(PK, PRm.transpose(1, 2, 0), AK, ARm.transpose(1, 2, 0), WK,
+                        WRm.transpose(1, 2, 0))
             sink.end_chunk(k0, k1, flags[:, 1])
         wall = time.perf_counter() - t0
         alive = flags[:, 0] != 0

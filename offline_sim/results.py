@@ -14,6 +14,10 @@ from offboard.metrics import tracking_metrics
 from offboard.trajectory import sample_table
 
 
+def _steps(rate_hz: float, plant_hz: float) -> int:
+    return max(1, int(round(plant_hz / rate_hz)))
+
+
 def initial_state(cfg) -> tuple:
     ini = cfg.scenario.initial
     return tuple(ini.pos_m) + tuple(ini.vel_m_s) + tuple(ini.euler_rad) + tuple(ini.euler_rate_rad_s)

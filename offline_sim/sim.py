@@ -29,13 +29,9 @@ from offboard.trajectory import make_trajectory
 from plant_sitl.disturbance import Disturbance
 from plant_sitl.dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
 
-from .results import SimResult, _assemble, _metrics, initial_state
+from .results import SimResult, _assemble, _metrics, _steps, initial_state
 
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__
-
-
-def _steps(rate_hz: float, plant_hz: float) -> int:
-    return max(1, int(round(plant_hz / rate_hz)))
 
 
 def run(cfg, controller: str = "ann-tsmc") -> SimResult:
