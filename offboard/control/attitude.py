@@ -19,9 +19,8 @@ import math
 from typing import NamedTuple
 
 from .compile import law
-from .position import (ANN, VARIANTS, network_output, reaching_terms, sliding_surfaces,
-                       surface_rate_terms)
-from .rbf import RbfNetwork, RbfParams, Weights, rbf_update
+from .position import VARIANTS, adapt_weights, tsmc_core
+from .rbf import RbfNetwork, RbfParams, Weights
 from .tsm import SWITCH_KINDS
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
@@ -140,34 +139,19 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
     e1 = th - pd
     e2 = (ps - yd + _PI) % _TWO_PI - _PI                                    # wrap_pi
     d0, d1, d2 = p - fr_d, q - fp_d, r - fy_d
-    s0, s1, s2 = sliding_surfaces(gn, e0, e1, e2, d0, d1, d2)               # eq. 16
-    anyp = False
-    if gn.variant == ANN:                                                   # eqs. 18, 19
-        if gn.errors_input:
-            z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
-        else:
-            z[0] = ph; z[1] = th; z[2] = ps; z[3] = p; z[4] = q; z[5] = r
-            z[6] = rd; z[7] = pd; z[8] = yd; z[9] = fr_d; z[10] = fp_d; z[11] = fy_d
-            z[12] = fr_dd; z[13] = fp_dd; z[14] = fy_dd
-        anyp, y0, y1, y2 = network_output(gn.rbf, w0, w1, w2, z, phi)
-        n0, n1, n2 = y0, y1, y2
-    else:                                                                   # eq. 17, d_hat = 0
-        J, k = gn.J, gn.k_ang
-        a0 = (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0]
-        a1 = (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1]
-        a2 = (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2]
-        r0, r1, r2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)
-        y0, y1, y2 = a0 - fr_dd + r0, a1 - fp_dd + r1, a2 - fy_dd + r2
-        n0 = n1 = n2 = 0.0
-    q0, q1, q2 = reaching_terms(gn, y0, y1, y2, s0, s1, s2)
-    J, tm = gn.J, gn.torque_max
+    J, k = gn.J, gn.k_ang                # model term of eq. 17: f_xi(xi, xi_dot) - xi_d_ddot
+    s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp = tsmc_core(
+        gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, ph, th, ps, p, q, r, rd, pd, yd, fr_d,
+        fp_d, fy_d, fr_dd, fp_dd, fy_dd,
+        (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0] - fr_dd,
+        (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1] - fp_dd,
+        (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2] - fy_dd)
+    tm = gn.torque_max
     t0, sat0 = clip_symmetric(-J[0] * q0, tm[0])
     t1, sat1 = clip_symmetric(-J[1] * q1, tm[1])
     t2, sat2 = clip_symmetric(-J[2] * q2, tm[2])
     sat = sat0 or sat1 or sat2
-    changed = False
-    if gn.variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 20
-        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
+    changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 20
     return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 
 

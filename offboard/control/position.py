@@ -128,8 +128,17 @@ def sliding_surfaces(gn, e0: float, e1: float, e2: float, d0: float, d1: float, 
 
 
 @law
-def network_output(rn, w0, w1, w2, z, phi):
-    """Eqs. 10, 18: (any phi_j != 0, y0, y1, y2); y = 0 where every Gaussian underflowed."""
+def network_output(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4, x5,
+                   r0, r1, r2, r3, r4, r5, r6, r7, r8):
+    """Eqs. 10, 18 on the input z (``errors``: (e, e_dot); ``full``: the state x0..x5 and the
+    reference r0..r8): (any phi_j != 0, y0, y1, y2); y = 0 where every Gaussian underflowed."""
+    if gn.errors_input:
+        z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
+    else:
+        z[0] = x0; z[1] = x1; z[2] = x2; z[3] = x3; z[4] = x4; z[5] = x5
+        z[6] = r0; z[7] = r1; z[8] = r2; z[9] = r3; z[10] = r4; z[11] = r5
+        z[12] = r6; z[13] = r7; z[14] = r8
+    rn = gn.rbf
     anyp = rbf_basis(rn, z, phi)
     if not anyp:
         return False, 0.0, 0.0, 0.0
@@ -158,6 +167,37 @@ def reaching_terms(gn, y0: float, y1: float, y2: float, s0: float, s1: float, s2
 
 
 @law
+def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4, x5,
+              r0, r1, r2, r3, r4, r5, r6, r7, r8, m0, m1, m2):
+    """What both sliding-mode laws share, per axis: the surface s (eqs. 8, 16), then y = the
+    network's W^T phi(z) (ann, eqs. 10, 18; network input as network_output) or the model term
+    m plus the surface rate term (mb, linear), then q = y + c1 s + c2 sw(s) (eqs. 9, 11, 17,
+    19 before the -m or -J factor). Returns (s0, s1, s2, q0, q1, q2, nn0, nn1, nn2, any phi)."""
+    s0, s1, s2 = sliding_surfaces(gn, e0, e1, e2, d0, d1, d2)
+    if gn.variant == ANN:
+        anyp, y0, y1, y2 = network_output(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1,
+                                          x2, x3, x4, x5, r0, r1, r2, r3, r4, r5, r6, r7, r8)
+        n0, n1, n2 = y0, y1, y2
+    else:                                                                   # d_hat = 0
+        anyp = False
+        k0, k1, k2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)
+        y0, y1, y2 = m0 + k0, m1 + k1, m2 + k2
+        n0 = n1 = n2 = 0.0
+    q0, q1, q2 = reaching_terms(gn, y0, y1, y2, s0, s1, s2)
+    return s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp
+
+
+@law
+def adapt_weights(gn, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float, dt: float,
+                  adapt: bool, saturated: bool) -> bool:
+    """The adaptive law (eqs. 12, 20) where it applies: the ann variant, ``adapt``, and not
+    frozen by a saturated output (freeze_when_saturated). True when W changed."""
+    if gn.variant != ANN or not adapt or (saturated and gn.freeze_when_saturated):
+        return False
+    return rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
+
+
+@law
 def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: float, v1: float,
                   v2: float, rp0: float, rp1: float, rp2: float, rv0: float, rv1: float, rv2: float,
                   ra0: float, ra1: float, ra2: float, yaw: float, dt: float, adapt: bool):
@@ -166,25 +206,10 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
     Returns (roll, pitch, u_T, s0, s1, s2, nn0, nn1, nn2, saturated, weights_changed)."""
     e0, e1, e2 = p0 - rp0, p1 - rp1, p2 - rp2                               # eq. 7
     d0, d1, d2 = v0 - rv0, v1 - rv1, v2 - rv2
-    s0, s1, s2 = sliding_surfaces(gn, e0, e1, e2, d0, d1, d2)               # eq. 8
-    anyp = False
-    if gn.variant == ANN:                                                   # eqs. 10, 11
-        if gn.errors_input:
-            z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
-        else:
-            z[0] = p0; z[1] = p1; z[2] = p2; z[3] = v0; z[4] = v1; z[5] = v2
-            z[6] = rp0; z[7] = rp1; z[8] = rp2; z[9] = rv0; z[10] = rv1; z[11] = rv2
-            z[12] = ra0; z[13] = ra1; z[14] = ra2
-        anyp, y0, y1, y2 = network_output(gn.rbf, w0, w1, w2, z, phi)
-        n0, n1, n2 = y0, y1, y2
-    else:                                                                   # eq. 9, d_hat = 0
-        km = gn.k_over_m
-        r0, r1, r2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)
-        y0 = -km[0] * v0 - ra0 + r0
-        y1 = -km[1] * v1 - ra1 + r1
-        y2 = -km[2] * v2 - ra2 + r2
-        n0 = n1 = n2 = 0.0
-    q0, q1, q2 = reaching_terms(gn, y0, y1, y2, s0, s1, s2)
+    km = gn.k_over_m                     # model term of eq. 9: -k/m eta_dot - eta_d_ddot
+    s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp = tsmc_core(
+        gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
+        rv0, rv1, rv2, ra0, ra1, ra2, -km[0] * v0 - ra0, -km[1] * v1 - ra1, -km[2] * v2 - ra2)
     m = gn.mass
     ux, uy, uz = -m * q0, -m * q1, -m * (q2 - gn.g)
     sat = False
@@ -192,9 +217,7 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
         ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
                                               gn.tilt_max, gn.xy_margin)
     roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)           # eq. 6
-    changed = False
-    if gn.variant == ANN and adapt and not (sat and gn.freeze_when_saturated):  # eq. 12
-        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
+    changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 12
     return roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed
 
 

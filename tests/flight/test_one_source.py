@@ -27,10 +27,8 @@ PACKAGES = ("offboard", "plant_sitl", "offline_sim")
 USERS = {
     position.position_tsmc: (kernel,),
     attitude.attitude_tsmc: (kernel, vehicle_jit),
-    position.sliding_surfaces: (attitude,),
-    position.network_output: (attitude,),
-    position.surface_rate_terms: (attitude,),
-    position.reaching_terms: (attitude,),
+    position.tsmc_core: (attitude,),
+    position.adapt_weights: (attitude,),
     rbf.rbf_basis: (position,),
     rbf.rbf_update: (position, attitude),
     rbf.rbf_output: (position,),
