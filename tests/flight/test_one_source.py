@@ -30,7 +30,7 @@ USERS = {
     position.tsmc_core: (attitude,),
     position.adapt_weights: (attitude,),
     rbf.rbf_basis: (position,),
-    rbf.rbf_update: (position, attitude),
+    rbf.rbf_update: (position,),
     rbf.rbf_output: (position,),
     rbf.rbf_norm: (kernel,),
     tsm.surface: (position,),
@@ -224,3 +224,15 @@ def test_a_kernels_cache_key_includes_every_law_module():
         kernel.chunk()
         names = [c.__name__ for c in caching.CacheImpl._locator_classes]
         assert "LawsInTreeCacheLocator" in names and kernel.member_chunk in cmp._KERNELS
+
+
+def test_without_numba_the_batch_says_once_that_the_fast_extra_makes_it_fast(monkeypatch, capsys):
+    monkeypatch.delenv("PLANT_SITL_BATCH_BACKEND", raising=False)
+    monkeypatch.setattr(batch, "numba_available", lambda: False)
+    monkeypatch.setitem(batch._SAID, "python", False)
+    assert batch.resolve_backend("auto") == "python"
+    assert batch.resolve_backend("auto") == "python"
+    err = capsys.readouterr().err
+    assert err.count("[fast]") == 1 and "per member" in err
+    with pytest.raises(ValueError, match="needs numba"):
+        batch.resolve_backend("jit")
