@@ -5,7 +5,7 @@ modes, and ground contact. Paper frame (ENU / FLU); no wire meaning here.
 One :meth:`VehicleSim.step` is one plant step (``sim.plant_rate_hz``); the attitude law runs
 every ``plant_rate / attitude_controller.rate_hz`` steps, the position law (when the
 autopilot flies a position reference) every ``plant_rate / 100 Hz`` steps, as in
-``plant_sitl.sim``. What drives the attitude law is chosen by the autopilot:
+``offline_sim.sim``. What drives the attitude law is chosen by the autopilot:
 
 * ``motors_off()``            - disarmed or idle on the ground: no thrust, no torque;
 * ``set_attitude(cmd)``       - an AttitudeThrustCmd (angles in the paper frame, thrust in N);
@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from offboard.config import Px4CascadeConfig
+from offboard.control.compile import law
 from offboard.control import AttitudeThrustCmd, Px4PositionControl, RefSample, build_attitude_law
 
 from .disturbance import Disturbance
-from .dynamics import Rk4Plant, ground_contact, mix, plant_params, tilt_rad
+from .dynamics import Rk4Plant, ground_contact, mix_rotors, mixer_geometry, plant_params, tilt_rad
 
 POSITION_RATE_HZ = 100.0
 OFF, ATTITUDE, POSITION = "off", "attitude", "position"
@@ -32,6 +33,16 @@ _ZERO3 = (0.0, 0.0, 0.0)
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _cos = math.cos
+
+
+@law(inline=True)
+def attitude_error_sq(roll: float, pitch: float, yaw: float, roll_d: float, pitch_d: float,
+                      yaw_d: float) -> float:
+    """Squared attitude error (roll, pitch and wrapped yaw) of the flight statistics."""
+    e0 = roll - roll_d
+    e1 = pitch - pitch_d
+    e2 = (yaw - yaw_d + _PI) % _TWO_PI - _PI
+    return e0 * e0 + e1 * e1 + e2 * e2
 
 
 @dataclass
@@ -68,8 +79,10 @@ class VehicleSim:
         self.dt = 1.0 / hz
         self._inv_dt = 1.0 / self.dt
         self.P = plant_params(cfg.plant)
-        self._mix = mix
-        self._plant_step = Rk4Plant(self.P, self.dt).step
+        self._geo = mixer_geometry(self.P)
+        plant = Rk4Plant(self.P, self.dt)
+        self._plant_c = plant._c
+        self._plant_step = plant.step
         self.controller = controller
         self.att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
         self.att_every = max(1, int(round(hz / cfg.attitude_controller.rate_hz)))
@@ -156,7 +169,8 @@ class VehicleSim:
                 tau, self.astate, _ = self.att_law.step(self.astate, (x[6:9], x[9:12]), cmd,
                                                         self.dt_att)
                 tau0, tau1, tau2 = tau
-                self.u, sat = self._mix(self.P, cmd[3], tau0, tau1, tau2)
+                *u, sat = mix_rotors(self._geo, cmd[3], tau0, tau1, tau2)
+                self.u = tuple(u)
                 self.rotor_sat = sat
                 t0, t1, t2 = self.torque
                 st.torque_tv_nm += abs(tau0 - t0) + abs(tau1 - t1) + abs(tau2 - t2)
@@ -165,10 +179,7 @@ class VehicleSim:
                 if sat:
                     st.rotor_sat_steps += 1
                 if not self.on_ground:
-                    e0 = x[6] - cmd[0]
-                    e1 = x[7] - cmd[1]
-                    e2 = (x[8] - cmd[2] + _PI) % _TWO_PI - _PI
-                    e2s = e0 * e0 + e1 * e1 + e2 * e2
+                    e2s = attitude_error_sq(x[6], x[7], x[8], cmd[0], cmd[1], cmd[2])
                     st.att_err_sq_sum += e2s
                     if e2s > st.att_err_max_rad ** 2:
                         st.att_err_max_rad = math.sqrt(e2s)
@@ -229,16 +240,7 @@ class VehicleSim:
 
     def _disturbance_table(self, k: int) -> np.ndarray:
         """Rows k .. k + _CHUNK - 1 of the (non-gust) disturbance, (_CHUNK, 6)."""
-        dist = self.dist
-        t = (k + np.arange(self._CHUNK)) * self.dt
-        d = np.zeros((self._CHUNK, 6))
-        d[:, 0:3] = dist.wind
-        sn = dist.sin
-        if sn is not None:
-            d[:, 0:3] += np.outer(np.sin(sn.pos_freq_rad_s * t), sn.pos_amp_m_s2)
-            d[:, 3:6] = np.outer(np.sin(sn.att_freq_rad_s * t), sn.att_amp_rad_s2)
-        d *= dist.scale
-        return d
+        return self.dist.rows(k, self._CHUNK, gusts=False)
 
     def finite(self) -> bool:
         return all(map(math.isfinite, self.x))

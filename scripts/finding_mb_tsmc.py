@@ -16,7 +16,7 @@ import numpy as np
 
 import offboard.control as oc
 from offboard.config import default_config_path, load_config
-from plant_sitl.sim import run
+from offline_sim.sim import run
 
 SRC = Path(oc.__file__).parent
 ATT = (SRC / "attitude.py").read_text()

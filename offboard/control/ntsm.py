@@ -13,13 +13,17 @@ as with the terminal surface s = e_dot + alpha |e|^beta sign(e) (tsm.py). Every 
 applied to e_dot is positive (p/q and 2 - p/q), so nothing is singular at e = 0 or at
 e_dot = 0; the terminal surface's rate term alpha beta |e|^(beta-1) e_dot is not (ERRATA 3).
 
-Plain functions of floats (the math of one axis); the loops' variant 'ntsm' in position.py
-and attitude.py call them with the model terms of the 'mb' variant.
+Laws on plain floats (the math of one axis; compile.py): the loops' variant 'ntsm'
+(position.py's sliding_surfaces and surface_rate_terms, shared by both loops) calls them with
+the model terms of the 'mb' variant.
 """
 
 from __future__ import annotations
 
+from .compile import law
 
+
+@law(inline=True)
 def sig_pow(x: float, a: float) -> float:
     """sign(x) |x|^a (0 at 0)."""
     if x > 0.0:
@@ -29,13 +33,14 @@ def sig_pow(x: float, a: float) -> float:
     return 0.0
 
 
+@law(inline=True)
 def ntsm_surface(e: float, e_dot: float, beta: float, p_over_q: float) -> float:
     """s = e + (1/beta) sig(e_dot)^(p/q)."""
     return e + sig_pow(e_dot, p_over_q) / beta
 
 
+@law(inline=True)
 def ntsm_rate_term(e_dot: float, beta: float, p_over_q: float) -> float:
     """(beta q/p) sig(e_dot)^(2 - p/q): the equivalent control's part that cancels the
     surface's e_dot in s_dot (the counterpart of the TSM's alpha beta |e|^(beta-1) e_dot)."""
     return beta / p_over_q * sig_pow(e_dot, 2.0 - p_over_q)
-

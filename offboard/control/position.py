@@ -22,12 +22,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from .compile import law
 from .ntsm import ntsm_rate_term, ntsm_surface
-from .rbf import RbfNetwork, Weights
-from .tsm import make_switch
+from .rbf import RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
+from .tsm import SWITCH_KINDS, linear_surface, surface, surface_rate_term, switch
 from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
 VARIANTS = ("ann", "mb", "linear", "ntsm")
+ANN, MB, LINEAR, NTSM = 0, 1, 2, 3
 _ZERO3 = (0.0, 0.0, 0.0)
 # NamedTuple construction without the Python-level __new__ (the laws run at 1 kHz)
 _new = tuple.__new__
@@ -37,6 +39,33 @@ class PositionLawState(NamedTuple):
     weights: Weights
 
 
+class PositionGains(NamedTuple):
+    """Everything :func:`position_tsmc` reads (from the configuration, in PositionTsmc)."""
+    variant: int                 # ANN, MB, LINEAR or NTSM
+    mass: float
+    g: float
+    k_over_m: tuple              # k_x/m, k_y/m, k_z/m the controller believes
+    alpha: tuple
+    beta: tuple
+    c1: tuple
+    c2: tuple
+    e_min: float
+    lam: tuple                   # the linear surface's lambda
+    ntsm_beta: tuple             # the ntsm surface's beta (ntsm.py)
+    ntsm_pq: float               # and its p/q
+    switch_kind: int             # SWITCH_KINDS
+    inv_eps: float
+    errors_input: bool
+    freeze_when_saturated: bool
+    limited: bool                # some output limit is configured
+    tilt_max: float              # nan: no tilt limit
+    thrust_min: float
+    thrust_max: float
+    xy_margin: float
+    rbf: RbfParams
+
+
+@law(inline=True)
 def thrust_vector_to_attitude(ux: float, uy: float, uz: float, yaw: float) -> tuple[float, float, float]:
     """Eq. 6: (roll, pitch, u_T) that realise the thrust vector u for the yaw ``yaw``."""
     ut = math.sqrt(ux * ux + uy * uy + uz * uz)
@@ -58,23 +87,27 @@ def attitude_to_thrust_vector(roll: float, pitch: float, yaw: float, ut: float) 
     return ((cr * cy * sp + sr * sy) * ut, (cr * sy * sp - sr * cy) * ut, cr * cp * ut)
 
 
+@law(inline=True)
 def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thrust_max: float,
-                        tilt_max: float | None, xy_margin: float = 0.0) -> tuple[float, float, float, bool]:
+                        tilt_max, xy_margin: float = 0.0) -> tuple[float, float, float, bool]:
     """Vertical thrust into [thrust_min, thrust_max] (keeping ``xy_margin`` of horizontal
     thrust available, like PX4's MPC_THR_XY_MARG), then the horizontal part limited by the
-    tilt limit and by the thrust left."""
+    tilt limit (None or nan: none) and by the thrust left."""
     sat = False
     h2 = ux * ux + uy * uy
     vmax = thrust_max
     if xy_margin > 0.0 and thrust_max != math.inf:
-        m = min(math.sqrt(h2), xy_margin)
-        vmax = math.sqrt(max(thrust_max * thrust_max - m * m, 0.0))
+        m = math.sqrt(h2)
+        if xy_margin < m:
+            m = xy_margin
+        t = thrust_max * thrust_max - m * m
+        vmax = math.sqrt(t if not (0.0 > t) else 0.0)     # max(t, 0.0)
     if uz < thrust_min:
         uz, sat = thrust_min, True
     elif uz > vmax:
         uz, sat = vmax, True
     hmax2 = math.inf
-    if tilt_max is not None:
+    if tilt_max is not None and tilt_max == tilt_max:
         t = uz * math.tan(tilt_max)
         hmax2 = t * t
     if thrust_max != math.inf:
@@ -89,6 +122,117 @@ def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thru
     return ux, uy, uz, sat
 
 
+@law(inline=True)
+def sliding_surfaces(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
+    """Eqs. 8, 16 (the linear baseline: s = e_dot + lambda e; ntsm: s = e + (1/beta)
+    sig(e_dot)^(p/q)): (s0, s1, s2)."""
+    if gn.variant == LINEAR:
+        lam = gn.lam
+        return linear_surface(e0, d0, lam[0]), linear_surface(e1, d1, lam[1]), linear_surface(e2, d2, lam[2])
+    if gn.variant == NTSM:
+        nb, pq = gn.ntsm_beta, gn.ntsm_pq
+        return ntsm_surface(e0, d0, nb[0], pq), ntsm_surface(e1, d1, nb[1], pq), ntsm_surface(e2, d2, nb[2], pq)
+    a, b = gn.alpha, gn.beta
+    return surface(e0, d0, a[0], b[0]), surface(e1, d1, a[1], b[1]), surface(e2, d2, a[2], b[2])
+
+
+@law
+def network_output(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4, x5,
+                   r0, r1, r2, r3, r4, r5, r6, r7, r8):
+    """Eqs. 10, 18 on the input z (``errors``: (e, e_dot); ``full``: the state x0..x5 and the
+    reference r0..r8): (any phi_j != 0, y0, y1, y2); y = 0 where every Gaussian underflowed."""
+    if gn.errors_input:
+        z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
+    else:
+        z[0] = x0; z[1] = x1; z[2] = x2; z[3] = x3; z[4] = x4; z[5] = x5
+        z[6] = r0; z[7] = r1; z[8] = r2; z[9] = r3; z[10] = r4; z[11] = r5
+        z[12] = r6; z[13] = r7; z[14] = r8
+    rn = gn.rbf
+    anyp = rbf_basis(rn, z, phi)
+    if not anyp:
+        return False, 0.0, 0.0, 0.0
+    y0, y1, y2 = rbf_output(w0, w1, w2, phi, rn.nodes)
+    return True, y0, y1, y2
+
+
+@law(inline=True)
+def surface_rate_terms(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
+    """The model-based laws' d/dt of the surface's error term: alpha beta |e|^(beta-1) e_dot
+    (mb, eqs. 9, 17), lambda e_dot (linear) or (beta q/p) sig(e_dot)^(2-p/q) (ntsm)."""
+    if gn.variant == MB:
+        a, b, em = gn.alpha, gn.beta, gn.e_min
+        return (surface_rate_term(e0, d0, a[0], b[0], em), surface_rate_term(e1, d1, a[1], b[1], em),
+                surface_rate_term(e2, d2, a[2], b[2], em))
+    if gn.variant == NTSM:
+        nb, pq = gn.ntsm_beta, gn.ntsm_pq
+        return ntsm_rate_term(d0, nb[0], pq), ntsm_rate_term(d1, nb[1], pq), ntsm_rate_term(d2, nb[2], pq)
+    lam = gn.lam
+    return lam[0] * d0, lam[1] * d1, lam[2] * d2
+
+
+@law(inline=True)
+def reaching_terms(gn, y0: float, y1: float, y2: float, s0: float, s1: float, s2: float):
+    """y + c1 s + c2 sw(s) per axis (eqs. 9, 11, 17, 19 before the -m or -J factor)."""
+    c1, c2, kind, inv = gn.c1, gn.c2, gn.switch_kind, gn.inv_eps
+    return (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv), y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv),
+            y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv))
+
+
+@law
+def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4, x5,
+              r0, r1, r2, r3, r4, r5, r6, r7, r8, m0, m1, m2):
+    """What both sliding-mode laws share, per axis: the surface s (eqs. 8, 16), then y = the
+    network's W^T phi(z) (ann, eqs. 10, 18; network input as network_output) or the model term
+    m plus the surface rate term (mb, linear), then q = y + c1 s + c2 sw(s) (eqs. 9, 11, 17,
+    19 before the -m or -J factor). Returns (s0, s1, s2, q0, q1, q2, nn0, nn1, nn2, any phi)."""
+    s0, s1, s2 = sliding_surfaces(gn, e0, e1, e2, d0, d1, d2)
+    if gn.variant == ANN:
+        anyp, y0, y1, y2 = network_output(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1,
+                                          x2, x3, x4, x5, r0, r1, r2, r3, r4, r5, r6, r7, r8)
+        n0, n1, n2 = y0, y1, y2
+    else:                                                                   # d_hat = 0
+        anyp = False
+        k0, k1, k2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)
+        y0, y1, y2 = m0 + k0, m1 + k1, m2 + k2
+        n0 = n1 = n2 = 0.0
+    q0, q1, q2 = reaching_terms(gn, y0, y1, y2, s0, s1, s2)
+    return s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp
+
+
+@law
+def adapt_weights(gn, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float, dt: float,
+                  adapt: bool, saturated: bool) -> bool:
+    """The adaptive law (eqs. 12, 20) where it applies: the ann variant, ``adapt``, and not
+    frozen by a saturated output (freeze_when_saturated). True when W changed."""
+    if gn.variant != ANN or not adapt or (saturated and gn.freeze_when_saturated):
+        return False
+    return rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
+
+
+@law
+def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: float, v1: float,
+                  v2: float, rp0: float, rp1: float, rp2: float, rv0: float, rv1: float, rv2: float,
+                  ra0: float, ra1: float, ra2: float, yaw: float, dt: float, adapt: bool):
+    """One period of the position law (module doc; gains ``gn``: PositionGains). The weight
+    columns w0..w2 are adapted in place; ``z`` (n_inputs) and ``phi`` (nodes) are work buffers.
+    Returns (roll, pitch, u_T, s0, s1, s2, nn0, nn1, nn2, saturated, weights_changed)."""
+    e0, e1, e2 = p0 - rp0, p1 - rp1, p2 - rp2                               # eq. 7
+    d0, d1, d2 = v0 - rv0, v1 - rv1, v2 - rv2
+    km = gn.k_over_m                     # model term of eq. 9: -k/m eta_dot - eta_d_ddot
+    s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp = tsmc_core(
+        gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
+        rv0, rv1, rv2, ra0, ra1, ra2, -km[0] * v0 - ra0, -km[1] * v1 - ra1, -km[2] * v2 - ra2)
+    m = gn.mass
+    ux, uy, uz = -m * q0, -m * q1, -m * (q2 - gn.g)
+    sat = False
+    if gn.limited or uz < gn.thrust_min:
+        ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
+                                              gn.tilt_max, gn.xy_margin)
+    roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)           # eq. 6
+    changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 12
+    return roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed
+
+
 class PositionTsmc:
     """The position sliding-mode law; ``variant`` is 'ann' (the paper), 'mb', 'linear' or
     'ntsm' (``ntsm`` = (beta per axis, p/q))."""
@@ -100,28 +244,20 @@ class PositionTsmc:
         self.variant = variant
         self.mass = vehicle.mass_kg
         self.g = vehicle.gravity_m_s2
-        self.k_over_m = tuple(k / vehicle.mass_kg for k in vehicle.drag_lin_n_s_m)
-        self.alpha = tuple(cfg.alpha)
-        self.beta = tuple(cfg.beta)
-        self.c1 = tuple(cfg.c1)
-        self.c2 = tuple(cfg.c2)
-        self.e_min = cfg.e_min
-        self.lam = tuple(linear_lambda)
-        self.ntsm_beta, self.ntsm_pq = tuple(ntsm[0]), float(ntsm[1])
-        self.switch = make_switch(cfg.switching, cfg.eps)
-        self._sign = cfg.switching == "sign"
         r = cfg.rbf
-        self.rbf = RbfNetwork(r.nodes, r.input_dim, r.centres(), r.width, r.expanded_scale(),
-                              r.gamma, r.leakage, r.weight_bound, literal_sign=cfg.literal_signs,
-                              e_modification=r.e_modification)
-        self.errors_input = r.input == "errors"
-        self.freeze_when_saturated = r.freeze_when_saturated
-        self.tilt_max = cfg.tilt_max_rad
-        self.thrust_min = cfg.thrust_min_n
-        self.thrust_max = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
-        self.xy_margin = cfg.thrust_xy_margin_n
-        self._limited = (self.tilt_max is not None or self.thrust_max != math.inf
-                         or self.thrust_min > 0.0)
+        self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
+        tilt, tmin = cfg.tilt_max_rad, cfg.thrust_min_n
+        tmax = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
+        self.gains = PositionGains(
+            VARIANTS.index(variant), self.mass, self.g,
+            tuple(k / vehicle.mass_kg for k in vehicle.drag_lin_n_s_m), tuple(cfg.alpha),
+            tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
+            tuple(float(b) for b in ntsm[0]), float(ntsm[1]),
+            SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
+            r.input == "errors", r.freeze_when_saturated,
+            tilt is not None or tmax != math.inf or tmin > 0.0,
+            math.nan if tilt is None else float(tilt), float(tmin), float(tmax),
+            float(cfg.thrust_xy_margin_n), self.rbf.params)
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
@@ -130,74 +266,19 @@ class PositionTsmc:
         """Like PX4's resetIntegral(): forget what was learnt (zero weights)."""
         return self.initial_state()
 
-    def hover_cmd(self, yaw: float) -> AttitudeThrustCmd:
-        return AttitudeThrustCmd(0.0, 0.0, yaw, self.mass * self.g, 0.0)
-
     def step(self, state: PositionLawState, meas: PositionMeas, ref: RefSample, dt: float,
              adapt: bool = True):
         """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
         p, v, _ = meas
         pd, vd, ad, yaw, yaw_rate = ref
-        e0, e1, e2 = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]
-        d0, d1, d2 = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]
-        alpha, beta = self.alpha, self.beta
-        variant = self.variant
-        if variant == "linear":
-            lam = self.lam
-            s0, s1, s2 = d0 + lam[0] * e0, d1 + lam[1] * e1, d2 + lam[2] * e2
-        elif variant == "ntsm":
-            nb, pq = self.ntsm_beta, self.ntsm_pq
-            s0, s1, s2 = ntsm_surface(e0, d0, nb[0], pq), ntsm_surface(e1, d1, nb[1], pq), ntsm_surface(e2, d2, nb[2], pq)
-        else:
-            s0 = d0 + (alpha[0] * e0 ** beta[0] if e0 > 0.0 else (-alpha[0] * (-e0) ** beta[0] if e0 < 0.0 else 0.0))
-            s1 = d1 + (alpha[1] * e1 ** beta[1] if e1 > 0.0 else (-alpha[1] * (-e1) ** beta[1] if e1 < 0.0 else 0.0))
-            s2 = d2 + (alpha[2] * e2 ** beta[2] if e2 > 0.0 else (-alpha[2] * (-e2) ** beta[2] if e2 < 0.0 else 0.0))
         w = state[0]
-        phi = None
-        if variant == "ann":
-            z = (e0, e1, e2, d0, d1, d2) if self.errors_input else p + v + pd + vd + ad
-            phi = self.rbf.basis(z)
-            if phi is not self.rbf._zeros and any(phi):
-                y0, y1, y2 = RbfNetwork.output(w, phi)
-                nn = (y0, y1, y2)
-            else:
-                y0 = y1 = y2 = 0.0       # every Gaussian underflowed (exactly zero)
-                nn = _ZERO3
-        else:
-            km = self.k_over_m
-            if variant == "mb":
-                em = self.e_min
-                r0 = alpha[0] * beta[0] * max(abs(e0), em) ** (beta[0] - 1.0) * d0
-                r1 = alpha[1] * beta[1] * max(abs(e1), em) ** (beta[1] - 1.0) * d1
-                r2 = alpha[2] * beta[2] * max(abs(e2), em) ** (beta[2] - 1.0) * d2
-            elif variant == "ntsm":
-                r0, r1, r2 = ntsm_rate_term(d0, nb[0], pq), ntsm_rate_term(d1, nb[1], pq), ntsm_rate_term(d2, nb[2], pq)
-            else:
-                lam = self.lam
-                r0, r1, r2 = lam[0] * d0, lam[1] * d1, lam[2] * d2
-            y0 = -km[0] * v[0] - ad[0] + r0
-            y1 = -km[1] * v[1] - ad[1] + r1
-            y2 = -km[2] * v[2] - ad[2] + r2
-            nn = _ZERO3
-        sw, c1, c2, m = self.switch, self.c1, self.c2, self.mass
-        if self._sign:       # sign(s) inlined: the paper's switching function
-            w0 = 1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)
-            w1 = 1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)
-            w2 = 1.0 if s2 > 0.0 else (-1.0 if s2 < 0.0 else 0.0)
-        else:
-            w0, w1, w2 = sw(s0), sw(s1), sw(s2)
-        ux = -m * (y0 + c1[0] * s0 + c2[0] * w0)
-        uy = -m * (y1 + c1[1] * s1 + c2[1] * w1)
-        uz = -m * (y2 + c1[2] * s2 + c2[2] * w2 - self.g)
-        sat = False
-        if self._limited or uz < self.thrust_min:
-            ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, self.thrust_min, self.thrust_max,
-                                                  self.tilt_max, self.xy_margin)
-        roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)
+        cols = [list(w[0]), list(w[1]), list(w[2])]
+        rn = self.rbf.params
+        roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
+            self.gains, cols[0], cols[1], cols[2], [0.0] * rn.n_inputs, [0.0] * rn.nodes,
+            p[0], p[1], p[2], v[0], v[1], v[2], pd[0], pd[1], pd[2], vd[0], vd[1], vd[2],
+            ad[0], ad[1], ad[2], yaw, dt, adapt)
+        if changed:
+            state = _new(PositionLawState, ((tuple(cols[0]), tuple(cols[1]), tuple(cols[2])),))
         cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))
-        s = (s0, s1, s2)
-        if phi is not None and adapt and not (sat and self.freeze_when_saturated):
-            w2 = self.rbf.update(w, phi, s, dt)
-            if w2 is not w:
-                state = _new(PositionLawState, (w2,))
-        return cmd, state, _new(LawDiag, (s, nn, sat))
+        return cmd, state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

@@ -1,4 +1,4 @@
-"""The batched simulator reproduces plant_sitl.sim.run per member (flight.yaml: 1e-9 on
+"""The batched simulator reproduces offline_sim.sim.run per member (flight.yaml: 1e-9 on
 traces and metrics; paper.yaml: metrics within 1 %)."""
 
 from __future__ import annotations
@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 
 from offboard.config import default_config_path, load_config
-from plant_sitl import batch_jit
-from plant_sitl.batch import BatchSim, check_batchable, run_batch
-from plant_sitl.sim import run
+from offboard.control.compile import numba_available
+from offline_sim.batch import BatchSim, check_batchable, run_batch
+from offline_sim.sim import run
 
-# the numpy path always; the compiled path too. Without numba (extra 'fast') the jit cases
-# are reported as skipped, with the reason, not dropped from the parametrization
-_NO_JIT = pytest.mark.skipif(not batch_jit.AVAILABLE,
+# the kernel run by CPython always; compiled too where numba is installed (extra 'fast').
+# Without numba the jit cases are reported as skipped, with the reason, not dropped
+_NO_JIT = pytest.mark.skipif(not numba_available(),
                              reason="numba is not installed (pip install '.[fast]'): "
-                                    "the compiled backend (plant_sitl.batch_jit) is not tested")
-BACKENDS = ["numpy", pytest.param("jit", marks=_NO_JIT)]
+                                    "the compiled backend is not tested")
+BACKENDS = ["python", pytest.param("jit", marks=_NO_JIT)]
 
 FLIGHT = default_config_path("flight.yaml")
 PAPER = default_config_path("paper.yaml")
@@ -138,7 +138,7 @@ def test_structural_differences_are_refused_with_the_key():
 @_NO_JIT
 def test_backends_agree_bit_for_bit():
     cfgs = [load_config(FLIGHT, SHORT + m) for m in MEMBERS[:3]]
-    ref = run_batch(cfgs, record="metrics", backend="numpy")
+    ref = run_batch(cfgs, record="metrics", backend="python")
     for be in ("jit",):
         for a, b in zip(ref, run_batch(cfgs, record="metrics", backend=be)):
             assert {k: v for k, v in a.metrics.items() if k != "wall_s"} == \

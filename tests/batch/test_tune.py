@@ -11,9 +11,9 @@ import pytest
 
 from offboard.cli import main
 from offboard.config import config_from_dict, default_config_path, load_config
-from plant_sitl import batch_jit
-from plant_sitl.montecarlo import draw_overrides, read_raw
-from plant_sitl.tune import baseline_vector, candidate_overrides, evaluate, search, search_space
+from offboard.control.compile import numba_available
+from offline_sim.montecarlo import draw_overrides, read_raw
+from offline_sim.tune import baseline_vector, candidate_overrides, evaluate, search, search_space
 
 
 def test_tune_tiny_budget_writes_loadable_config(tmp_path):
@@ -121,7 +121,7 @@ def test_shipped_tuned_config_beats_the_default_on_the_monte_carlo_set():
                        tuned.read_text())
     assert header, "flight-tuned.yaml's header names its held-out batch"
     n, seed = int(header[1]), int(header[2])
-    full = batch_jit.AVAILABLE
+    full = numba_available()
     default = default_config_path("flight.yaml")
     members = draw_overrides(load_config(default), n if full else 12, seed)
     scores = {}

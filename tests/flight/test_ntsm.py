@@ -18,7 +18,7 @@ from offboard.control import (AttitudeThrustCmd, RefSample, attitude_to_thrust_v
                               build_attitude_law, build_position_law)
 from offboard.control.ntsm import ntsm_rate_term, ntsm_surface, sig_pow
 from offboard.control.tsm import surface, surface_rate_term
-from plant_sitl.sim import run
+from offline_sim.sim import run
 
 PAPER = default_config_path("paper.yaml")
 NO_FF = "baselines.attitude_reference_accel_feedforward=false"

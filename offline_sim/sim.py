@@ -18,40 +18,20 @@ from __future__ import annotations
 import gc
 import math
 import time
-from array import array
 from collections import deque
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from offboard.control import (AttitudeMeas, AttitudeThrustCmd, PositionMeas, RbfNetwork,
-                              build_attitude_law, build_position_law)
-from offboard.metrics import tracking_metrics
-from offboard.trajectory import make_trajectory, sample_table
+from offboard.control import AttitudeThrustCmd, build_attitude_law, build_position_law
+from offboard.trajectory import make_trajectory
 
-from .disturbance import Disturbance
-from .dynamics import Rk4Plant, mix, plant_params
+from plant_sitl.disturbance import Disturbance
+from plant_sitl.dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
+
+from .results import SimResult, _assemble, _metrics, _steps, initial_state
 
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__
-
-
-@dataclass
-class SimResult:
-    controller: str
-    metrics: dict[str, Any]
-    trace: dict[str, np.ndarray] = field(repr=False)
-    final_position_state: Any = field(repr=False, default=None)
-    final_attitude_state: Any = field(repr=False, default=None)
-
-
-def initial_state(cfg) -> tuple:
-    ini = cfg.scenario.initial
-    return tuple(ini.pos_m) + tuple(ini.vel_m_s) + tuple(ini.euler_rad) + tuple(ini.euler_rate_rad_s)
-
-
-def _steps(rate_hz: float, plant_hz: float) -> int:
-    return max(1, int(round(plant_hz / rate_hz)))
 
 
 def run(cfg, controller: str = "ann-tsmc") -> SimResult:
@@ -73,6 +53,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
     P = plant_params(cfg.plant)
     plant_step = Rk4Plant(P, dt).step
+    geo = mixer_geometry(P)
     traj = make_trajectory(cfg.scenario.trajectory)
     dist = Disturbance(cfg.scenario.disturbance, dt)
 
@@ -127,7 +108,8 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
             if att_cnt == 0:
                 att_cnt = att_every
                 tau, astate, adiag = att_step(astate, (x[6:9], x[9:12]), cur_cmd, dt_att)
-                u, rsat = mix(P, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
+                *u, rsat = mix_rotors(geo, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
+                u = tuple(u)
                 att_app((k, cur_cmd, tau, rsat, adiag))
             att_cnt -= 1
             x = plant_step(x, u, dtab[k])
@@ -158,72 +140,13 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     return SimResult(controller, metrics, trace, pstate, astate)
 
 
-def _assemble(states, pos_rec, att_rec, w_rec, dt, traj) -> dict[str, np.ndarray]:
-    t = np.arange(len(states)) * dt
-    ref = sample_table(traj, t)[:, 0:3]
-    tr: dict[str, np.ndarray] = {"t": t, "state": states, "pos_ref": ref}
-    if pos_rec:
-        k = np.array([r[0] for r in pos_rec])
-        tr["pos_t"] = k * dt
-        tr["pos_cmd"] = np.array([tuple(r[1][:4]) for r in pos_rec], dtype=float)
-        tr["pos_s"] = np.array([r[2].s for r in pos_rec], dtype=float)
-        tr["pos_nn"] = np.array([r[2].nn_out for r in pos_rec], dtype=float)
-        tr["pos_sat"] = np.array([r[2].saturated for r in pos_rec], dtype=bool)
-    if att_rec:
-        k = np.array([r[0] for r in att_rec])
-        tr["att_t"] = k * dt
-        tr["att_ref"] = np.array([tuple(r[1][:3]) for r in att_rec], dtype=float)
-        tr["thrust_cmd"] = np.array([r[1].thrust_n for r in att_rec], dtype=float)
-        tr["torque_cmd"] = np.array([r[2] for r in att_rec], dtype=float)
-        tr["rotor_sat"] = np.array([r[3] for r in att_rec], dtype=bool)
-        tr["att_s"] = np.array([r[4].s for r in att_rec], dtype=float)
-        tr["att_nn"] = np.array([r[4].nn_out for r in att_rec], dtype=float)
-        tr["att_state_idx"] = k
-    if w_rec:
-        tr["w_t"] = np.array([r[0] for r in w_rec]) * dt
-        tr["pos_w_norm"] = _weight_norms([r[1] for r in w_rec])
-        tr["att_w_norm"] = _weight_norms([r[2] for r in w_rec])
-    return tr
-
-
-def _weight_norms(ws) -> np.ndarray:
-    if not ws or not isinstance(ws[0], tuple) or not ws[0] or not isinstance(ws[0][0], tuple):
-        return np.zeros(len(ws))
-    # identical objects repeat while the weights are frozen: compute each once
-    cache: dict[int, float] = {}
-    out = np.empty(len(ws))
-    for i, w in enumerate(ws):
-        key = id(w)
-        v = cache.get(key)
-        if v is None:
-            v = cache[key] = RbfNetwork.norm(w)
-        out[i] = v
-    return out
-
-
-def _metrics(tr, cfg, diverged: bool, wall: float, sim_s: float) -> dict[str, Any]:
-    st = tr["state"]
-    t = tr["t"]
-    tilt = np.arccos(np.clip(np.cos(st[:, 6]) * np.cos(st[:, 7]), -1.0, 1.0)) if len(st) else None
-    att_kw = {}
-    if "att_t" in tr:
-        idx = tr["att_state_idx"]
-        att_kw = dict(att=st[idx, 6:9], att_ref=tr["att_ref"], att_t=tr["att_t"], ctrl_t=tr["att_t"],
-                      torque=tr["torque_cmd"], thrust=tr["thrust_cmd"], rotor_sat=tr["rotor_sat"],
-                      nn_att=np.linalg.norm(tr["att_nn"], axis=1))
-    m = tracking_metrics(t, st[:, 0:3], tr["pos_ref"], window_start_s=cfg.scenario.metrics_start_s,
-                         tilt=tilt, nn_pos=np.linalg.norm(tr["pos_nn"], axis=1) if "pos_nn" in tr else None,
-                         diverged=diverged, sim_s=sim_s, wall_s=wall, **att_kw)
-    return m
-
-
 BACKENDS = ("auto", "python", "jit")
 
 
 def compiled_unavailable(cfg, controller: str = "ann-tsmc") -> str | None:
     """Why :func:`run_compiled` cannot run this, or None when it can."""
-    from . import batch_jit
-    if not batch_jit.AVAILABLE:
+    from offboard.control.compile import numba_available
+    if not numba_available():
         return "numba is not installed (pip install '.[fast]')"
     if controller != "ann-tsmc":
         return f"the compiled loop implements ann-tsmc only (got {controller!r})"
@@ -232,7 +155,7 @@ def compiled_unavailable(cfg, controller: str = "ann-tsmc") -> str | None:
 
 def run_compiled(cfg, controller: str = "ann-tsmc") -> tuple[Any, float]:
     """The same closed loop as :func:`run`, stepped by the compiled kernel of
-    :mod:`plant_sitl.batch_jit` as a batch of one (numba, extra ``fast``).
+    :mod:`offline_sim.kernel` as a batch of one (numba, extra ``fast``).
 
     It implements the same expressions in the same order (tests/batch/test_equivalence.py
     pins it to :func:`run`: flight.yaml within 1e-9 on every trace and metric; paper.yaml's
@@ -269,12 +192,3 @@ def simulate(cfg, controller: str = "ann-tsmc", backend: str = "auto") -> tuple[
         return run(cfg, controller), "python", 0.0
     result, load_s = run_compiled(cfg, controller)
     return result, "jit", load_s
-
-
-def run_config(cfg, controllers=None):
-    """Run several controllers on the same scenario; returns {name: SimResult}."""
-    from offboard.control import CONTROLLERS
-    out = {}
-    for c in controllers or CONTROLLERS:
-        out[c] = run(cfg, c)
-    return out

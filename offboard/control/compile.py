@@ -1,0 +1,211 @@
+"""One source, compiled or not (STYLE 16): the marker for the laws and the one place that
+compiles them.
+
+A law is a plain function on floats, tuples and arrays. ``@law`` records it in ``LAWS`` and
+returns it unchanged: importing a law imports no compiler, so the daemon (which never
+compiles) runs the functions as CPython runs them. A simulator that wants them fast calls
+:func:`kernel` on its own entry point (a plain function calling the laws): that imports
+numba, registers every law with ``numba.extending.register_jitable`` (the same function
+object, now also resolvable inside compiled code) and compiles the entry point with
+``numba.njit(cache=True)``, without fast-math, so the compiled code computes the same floats.
+Without numba, or with ``NUMBA_DISABLE_JIT=1``, :func:`kernel` returns the function itself.
+
+``vector_norm(z)`` is CPython's ``math.hypot(*z)``; numba has only the two-argument hypot, so
+compiled code gets CPython's algorithm (``Modules/mathmodule.c`` ``vector_norm``) through an
+overload registered here, bit-exact whenever the norm is a normal number (a subnormal norm
+may differ in its last bit; tests/flight/test_one_source.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+LAWS: dict[str, object] = {}          # qualified name -> the one function object
+_state = {"registered": False}
+# how compiled code runs the laws: IEEE results as CPython computes them (no fast-math), and a
+# division by zero gives inf/nan (numpy's model) instead of raising inside a batch kernel
+_LAW_OPTIONS = {"fastmath": False, "error_model": "numpy"}
+_INLINE: set = set()          # small loop-free laws that compiled code inlines (numba IR)
+
+
+def law(fn=None, *, inline: bool = False):
+    """Mark ``fn`` as a law: recorded in :data:`LAWS`, returned unchanged. ``@law(inline=True)``
+    for a small law without loops: compiled callers inline it (a call costs more than its
+    body there); CPython sees no difference."""
+    if fn is None:
+        return lambda f: law(f, inline=inline)
+    LAWS[f"{fn.__module__}.{fn.__qualname__}"] = fn
+    if inline:
+        _INLINE.add(fn)
+    return fn
+
+
+@law
+def vector_norm(z):
+    """sqrt(sum z_i^2), correctly rounded like CPython's ``math.hypot(*z)``."""
+    return math.hypot(*z)
+
+
+def numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def jit_disabled() -> bool:
+    return os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
+
+
+_KERNELS: set = set()       # entry points compiled by kernel(): their cache follows the laws
+
+
+def _laws_stamp() -> tuple:
+    """(file, mtime, size) of every module holding a law: part of a kernel's cache key, so that
+    an edited law recompiles the kernels that call it (numba keys a cache on the entry
+    point's own file only)."""
+    import sys
+    files = {sys.modules[fn.__module__].__file__ for fn in LAWS.values()}
+    return tuple(sorted((f, os.stat(f).st_mtime_ns, os.stat(f).st_size) for f in files))
+
+
+def _install_cache_locators(caching) -> None:
+    """Put, before numba's own file-backed cache locators, the same locators with the laws'
+    stamp in the source stamp, for the functions compiled by kernel()."""
+    def with_laws(base):
+        class Locator(base):
+            @classmethod
+            def from_function(cls, py_func, py_file):
+                if py_func not in _KERNELS:
+                    return None
+                return super().from_function(py_func, py_file)
+
+            def get_source_stamp(self):
+                return (super().get_source_stamp(), _laws_stamp())
+        Locator.__name__ = f"Laws{base.__name__}"
+        return Locator
+    classes = caching.CacheImpl._locator_classes
+    bases = [c for c in classes if issubclass(c, caching._SourceFileBackedLocatorMixin)]
+    classes[:0] = [with_laws(b) for b in bases]
+
+
+def _register() -> None:
+    if _state["registered"]:
+        return
+    from numba import extending
+    from numba.core import caching
+    _install_cache_locators(caching)
+    _overload_vector_norm(extending)
+    for fn in LAWS.values():
+        if fn is not vector_norm:
+            extending.register_jitable(inline="always" if fn in _INLINE else "never",
+                                       **_LAW_OPTIONS)(fn)
+    for fn in (_two_square, _hypot):
+        extending.register_jitable(**_LAW_OPTIONS)(fn)
+    _state["registered"] = True
+
+
+def kernel(fn, **options):
+    """``fn`` compiled with numba (cache on, no fast-math), every law callable inside it; ``fn``
+    itself when numba is missing or disabled. The laws must be imported (so registered) first."""
+    if not numba_available() or jit_disabled():
+        return fn
+    import numba
+    _register()
+    _KERNELS.add(fn)
+    return numba.njit(cache=True, nogil=True, **_LAW_OPTIONS, **options)(fn)
+
+
+def _overload_vector_norm(extending) -> None:
+    @extending.overload(vector_norm, jit_options=_LAW_OPTIONS)
+    def _ov(z):
+        def impl(z):
+            return _hypot(z, len(z))
+        return impl
+
+
+def _two_square(x):
+    """(hi, lo) with hi = fl(x x) and hi + lo = x x exactly (Veltkamp-Dekker)."""
+    hi = x * x
+    c = x * 134217729.0
+    xh = c - (c - x)
+    xl = x - xh
+    lo = xl * xl - (((hi - xh * xh) - xl * xh) - xh * xl)
+    return hi, lo
+
+
+def _hypot(z, n):
+    """CPython 3.11+ vector_norm(z[:n]) (compiled code's math.hypot(*z))."""
+    mx = 0.0
+    found_nan = False
+    for i in range(n):
+        a = abs(z[i])
+        if a != a:
+            found_nan = True
+        elif a > mx:
+            mx = a
+    if math.isinf(mx):
+        return mx
+    if found_nan:
+        return math.nan
+    if mx == 0.0 or n <= 1:
+        return mx
+    e = math.frexp(mx)[1]
+    pre = 1.0
+    if e < -1023:                # ldexp(1, -e) would overflow: CPython divides by DBL_MIN first
+        pre = 2.2250738585072014e-308
+        e = math.frexp(mx / pre)[1]
+    scale = math.ldexp(1.0, -e)
+    csum = 1.0
+    f1 = 0.0
+    f2 = 0.0
+    for i in range(n):
+        hi, lo = _two_square((z[i] / pre if pre != 1.0 else z[i]) * scale)
+        s = csum + hi
+        f2 += (csum - s) + hi
+        csum = s
+        f1 += lo
+    h = math.sqrt(csum - 1.0 + (f1 + f2))
+    hi, lo = _two_square(h)
+    s = csum - hi
+    f2 += (csum - s) - hi
+    f1 -= lo
+    x = s - 1.0 + (f1 + f2)
+    h += x / (2.0 * h)
+    return pre * (h / scale) if pre != 1.0 else h / scale
+
+
+def for_kernel(params):
+    """A law's parameter NamedTuple (PositionGains, AttitudeGains, RbfParams, MixerGeometry,
+    ...) with the types the compiled code is specialised on, derived from its annotations:
+    ``float``/``int``/``bool`` fields coerced, ``tuple`` fields as (nested) tuples of floats,
+    ``Sequence[float]`` fields (per-node, per-input) as float64 arrays, NamedTuple fields
+    converted the same way. One conversion for every law, so a new field needs no packing code."""
+    import numpy as np
+    hints = type(params).__annotations__
+    out = []
+    for name in params._fields:
+        v = getattr(params, name)
+        h = hints[name]
+        kind = h if isinstance(h, str) else getattr(h, "__forward_arg__", getattr(h, "__name__", str(h)))
+        if hasattr(v, "_fields"):
+            out.append(for_kernel(v))
+        elif kind == "float":
+            out.append(float(v))
+        elif kind == "int":
+            out.append(int(v))
+        elif kind == "bool":
+            out.append(bool(v))
+        elif kind.startswith("Sequence"):
+            out.append(np.ascontiguousarray(v, dtype=np.float64))
+        elif kind == "tuple":
+            out.append(_float_tuple(v))
+        else:
+            raise TypeError(f"{type(params).__name__}.{name}: no kernel type for {kind!r}")
+    return type(params)(*out)
+
+
+def _float_tuple(v):
+    return tuple(_float_tuple(x) for x in v) if isinstance(v, (tuple, list)) else float(v)
