@@ -29,7 +29,7 @@ MA_ROWS = ("sq_x", "sq_y", "sq_z", "cnt", "emax", "last5", "last10", "tilt", "no
            "prev_y", "prev_thr", "has_prev", "t_first", "t_last", "n_ctrl", "sat_cnt", "nn_pos", "nn_att")
 
 
-@law(inline=True)
+@law
 def finite12(x) -> bool:
     """Every one of the 12 state components is finite."""
     for i in range(12):

@@ -95,7 +95,7 @@ def mixer_geometry(P: PlantParams) -> MixerGeometry:
                          P.rotor_thrust_max_n / kt, PLUS_INVERSE, PLUS_FORWARD, PLUS_OMEGA_BAR)
 
 
-@law(inline=True)
+@law
 def rotor_command(m, a: float, b: float, c: float, d: float, lo: float, hi: float):
     """One rotor's Omega for the normalised demand (a, b, c, d) and its row m of the inverse
     allocation, clipped to [lo, hi]: (Omega, clipped)."""
@@ -149,7 +149,7 @@ def plant_constants(P: PlantParams) -> tuple:
         + tuple(P.drag_ang)
 
 
-@law(inline=True)
+@law
 def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: float, p: float,
                 q: float, r: float, ct: float, bp: float, bq: float, br: float, jro: float,
                 dx: float, dy: float, dz: float):
@@ -244,14 +244,14 @@ def hover_input(P: PlantParams) -> tuple:
     return (P.mass_kg * P.gravity_m_s2, 0.0, 0.0, 0.0, 0.0)
 
 
-@law(inline=True)
+@law
 def tilt_rad(phi: float, theta: float) -> float:
     """Angle between body up and world up: acos(cos(phi) cos(theta))."""
     c = math.cos(phi) * math.cos(theta)
     return math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
 
 
-@law(inline=True)
+@law
 def ground_contact(x: State, ground_z_m: float = 0.0) -> tuple[tuple, bool]:
     """Keep the vehicle on or above the ground plane; returns (state, on_ground).
 

@@ -35,7 +35,7 @@ _TWO_PI = 2.0 * math.pi
 _cos = math.cos
 
 
-@law(inline=True)
+@law
 def attitude_error_sq(roll: float, pitch: float, yaw: float, roll_d: float, pitch_d: float,
                       yaw_d: float) -> float:
     """Squared attitude error (roll, pitch and wrapped yaw) of the flight statistics."""

@@ -34,7 +34,7 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % _TWO_PI - math.pi
 
 
-@law(inline=True)
+@law
 def clip_symmetric(x: float, limit: float):
     """(x limited to [-limit, limit], whether it was)."""
     if x > limit:
@@ -44,7 +44,7 @@ def clip_symmetric(x: float, limit: float):
     return x, False
 
 
-@law(inline=True)
+@law
 def filter_matrix(omega: float, dt: float):
     """The command filter's exact (ZOH) transition matrix over dt: (m00, m01, m10, m11)."""
     ex = math.exp(-omega * dt)
@@ -82,7 +82,7 @@ class CommandFilter:
         return filter_axis(m, w * w, 2.0 * w, x, xd, u, rate, dt)
 
 
-@law(inline=True)
+@law
 def filter_axis(m, w2: float, w_2: float, x: float, xd: float, u: float, rate: float, dt: float):
     """One axis of the command filter over dt (m = filter_matrix(omega, dt), w2 = omega^2,
     w_2 = 2 omega): (x, x_dot, x_ddot) at the end of the period."""

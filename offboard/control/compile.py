@@ -26,18 +26,11 @@ _state = {"registered": False}
 # how compiled code runs the laws: IEEE results as CPython computes them (no fast-math), and a
 # division by zero gives inf/nan (numpy's model) instead of raising inside a batch kernel
 _LAW_OPTIONS = {"fastmath": False, "error_model": "numpy"}
-_INLINE: set = set()          # small loop-free laws that compiled code inlines (numba IR)
 
 
-def law(fn=None, *, inline: bool = False):
-    """Mark ``fn`` as a law: recorded in :data:`LAWS`, returned unchanged. ``@law(inline=True)``
-    for a small law without loops: compiled callers inline it (a call costs more than its
-    body there); CPython sees no difference."""
-    if fn is None:
-        return lambda f: law(f, inline=inline)
+def law(fn):
+    """Mark ``fn`` as a law: recorded in :data:`LAWS`, returned unchanged."""
     LAWS[f"{fn.__module__}.{fn.__qualname__}"] = fn
-    if inline:
-        _INLINE.add(fn)
     return fn
 
 
@@ -100,8 +93,7 @@ def _register() -> None:
     _overload_vector_norm(extending)
     for fn in LAWS.values():
         if fn is not vector_norm:
-            extending.register_jitable(inline="always" if fn in _INLINE else "never",
-                                       **_LAW_OPTIONS)(fn)
+            extending.register_jitable(**_LAW_OPTIONS)(fn)
     for fn in (_two_square, _hypot):
         extending.register_jitable(**_LAW_OPTIONS)(fn)
     _state["registered"] = True

@@ -60,7 +60,7 @@ class PositionGains(NamedTuple):
     rbf: RbfParams
 
 
-@law(inline=True)
+@law
 def thrust_vector_to_attitude(ux: float, uy: float, uz: float, yaw: float) -> tuple[float, float, float]:
     """Eq. 6: (roll, pitch, u_T) that realise the thrust vector u for the yaw ``yaw``."""
     ut = math.sqrt(ux * ux + uy * uy + uz * uz)
@@ -82,7 +82,7 @@ def attitude_to_thrust_vector(roll: float, pitch: float, yaw: float, ut: float) 
     return ((cr * cy * sp + sr * sy) * ut, (cr * sy * sp - sr * cy) * ut, cr * cp * ut)
 
 
-@law(inline=True)
+@law
 def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thrust_max: float,
                         tilt_max, xy_margin: float = 0.0) -> tuple[float, float, float, bool]:
     """Vertical thrust into [thrust_min, thrust_max] (keeping ``xy_margin`` of horizontal
@@ -117,7 +117,7 @@ def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thru
     return ux, uy, uz, sat
 
 
-@law(inline=True)
+@law
 def sliding_surfaces(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
     """Eqs. 8, 16 (the linear baseline: s = e_dot + lambda e): (s0, s1, s2)."""
     if gn.variant == LINEAR:
@@ -146,7 +146,7 @@ def network_output(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x
     return True, y0, y1, y2
 
 
-@law(inline=True)
+@law
 def surface_rate_terms(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
     """The model-based laws' d/dt of the surface's error term: alpha beta |e|^(beta-1) e_dot
     (mb, eqs. 9, 17) or lambda e_dot (linear)."""
@@ -158,7 +158,7 @@ def surface_rate_terms(gn, e0: float, e1: float, e2: float, d0: float, d1: float
     return lam[0] * d0, lam[1] * d1, lam[2] * d2
 
 
-@law(inline=True)
+@law
 def reaching_terms(gn, y0: float, y1: float, y2: float, s0: float, s1: float, s2: float):
     """y + c1 s + c2 sw(s) per axis (eqs. 9, 11, 17, 19 before the -m or -J factor)."""
     c1, c2, kind, inv = gn.c1, gn.c2, gn.switch_kind, gn.inv_eps

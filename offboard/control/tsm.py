@@ -14,18 +14,18 @@ from .compile import law
 SWITCH_KINDS = {"sign": 0, "sat": 1, "tanh": 2}     # the compiled laws take the kind's number
 
 
-@law(inline=True)
+@law
 def sign(x: float) -> float:
     """sign(x) with sign(0) = 0."""
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@law(inline=True)
+@law
 def sat(x: float) -> float:
     return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
 
 
-@law(inline=True)
+@law
 def switch(kind: int, s: float, inv_eps: float) -> float:
     """sw(s) for the kind's number (SWITCH_KINDS): sign(s), sat(s/eps) or tanh(s/eps)."""
     if kind == 0:
@@ -44,7 +44,7 @@ def make_switch(kind: str, eps: float):
     return lambda s: switch(k, s, inv)
 
 
-@law(inline=True)
+@law
 def surface(e: float, e_dot: float, alpha: float, beta: float) -> float:
     """Terminal sliding variable s = e_dot + alpha |e|^beta sign(e)."""
     if e > 0.0:
@@ -54,7 +54,7 @@ def surface(e: float, e_dot: float, alpha: float, beta: float) -> float:
     return e_dot + 0.0
 
 
-@law(inline=True)
+@law
 def linear_surface(e: float, e_dot: float, lam: float) -> float:
     """The linear-surface baseline's s = e_dot + lambda e."""
     return e_dot + lam * e
