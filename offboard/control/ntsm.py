@@ -23,7 +23,7 @@ from __future__ import annotations
 from .compile import law
 
 
-@law(inline=True)
+@law
 def sig_pow(x: float, a: float) -> float:
     """sign(x) |x|^a (0 at 0)."""
     if x > 0.0:
@@ -33,13 +33,13 @@ def sig_pow(x: float, a: float) -> float:
     return 0.0
 
 
-@law(inline=True)
+@law
 def ntsm_surface(e: float, e_dot: float, beta: float, p_over_q: float) -> float:
     """s = e + (1/beta) sig(e_dot)^(p/q)."""
     return e + sig_pow(e_dot, p_over_q) / beta
 
 
-@law(inline=True)
+@law
 def ntsm_rate_term(e_dot: float, beta: float, p_over_q: float) -> float:
     """(beta q/p) sig(e_dot)^(2 - p/q): the equivalent control's part that cancels the
     surface's e_dot in s_dot (the counterpart of the TSM's alpha beta |e|^(beta-1) e_dot)."""
