@@ -64,10 +64,12 @@ def read_params_file(path) -> dict[str, float]:
         if not line.strip() or line.startswith("#"):
             continue
         parts = line.split("\t") if "\t" in line else line.split()
-        if len(parts) >= 4:
-            out[parts[2]] = float(parts[3])
-        elif len(parts) == 2:
-            out[parts[0]] = float(parts[1])
+        name, value = ((parts[2], parts[3]) if len(parts) >= 4 else
+                       (parts[0], parts[1]) if len(parts) == 2 else (None, None))
+        try:
+            out[name] = float(value)
+        except (TypeError, ValueError):
+            continue
     if not out:
         raise ValueError(f"{path}: no parameters found (expected name,value CSV or QGC .params)")
     return out
