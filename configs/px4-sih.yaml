@@ -23,6 +23,7 @@ vehicle: &airframe
 
 plant:
   <<: *airframe
+  rotor_inertia_kg_m2: 0.0                  # SIH has no rotor gyroscopic term
   mass_scale: 1.0
   inertia_scale: 1.0
   drag_scale: 1.0
@@ -72,9 +73,31 @@ position_controller:
   thrust_xy_margin_n: 3.0
 
 attitude_controller:
-  # departure: 500 Hz and gains several times faster than the position loop (ERRATA: with
-  # the position gains the attitude settles into a limit cycle of a few tenths of a radian)
-  rate_hz: 500
+  # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on
+  # the quaternion error, rate PID, gyro filters, allocation and SIH's 50 ms motors, at SIH's
+  # 250 Hz, every gain at the SIH airframe's defaults (px4: below; served and settable as PX4
+  # parameters). Its fit to the genuine recording: offboard bench px4-fit (docs/px4-sih-model.md).
+  # The sliding-mode gains below are used with law: tsmc only.
+  law: px4
+  px4:
+    MC_ROLL_P: 4.0
+    MC_PITCH_P: 4.0
+    MC_YAW_P: 2.8
+    MC_YAW_WEIGHT: 0.4
+    MC_ROLLRATE_P: 0.15
+    MC_ROLLRATE_I: 0.2
+    MC_ROLLRATE_D: 0.003
+    MC_PITCHRATE_P: 0.15
+    MC_PITCHRATE_I: 0.2
+    MC_PITCHRATE_D: 0.003
+    MC_YAWRATE_P: 0.2
+    MC_YAWRATE_I: 0.1
+    MC_YAWRATE_D: 0.0
+    MC_YAW_TQ_CUTOFF: 2.0
+    IMU_GYRO_CUTOFF: 40.0
+    IMU_DGYRO_CUTOFF: 20.0
+    SIH_T_TAU: 0.05
+  rate_hz: 250
   alpha: 12.0
   beta: 0.5
   c1: 40.0

@@ -201,9 +201,58 @@ class PositionControllerConfig(TsmcGainsConfig):
                                           "(PX4's MPC_THR_XY_MARG, in Newtons)")
 
 
+def _sih(name):
+    from .control.px4_inner import SIH_QUADX_DEFAULTS
+    return SIH_QUADX_DEFAULTS[name]
+
+
+@dataclass(frozen=True)
+class Px4InnerConfig:
+    """PX4's multicopter inner loop (``attitude_controller.law: px4``; offboard/control/
+    px4_inner.py, facts in docs/px4-sih-model.md) under PX4's names, at the SIH quadrotor's
+    defaults (airframe 10040_sihsim_quadx). The SITL serves and accepts them as PX4
+    parameters. The vehicle's thrust and torque maxima and arm come from ``plant``."""
+    MC_ROLL_P: float = param(_sih("MC_ROLL_P"), ge=0.0, le=12.0)
+    MC_PITCH_P: float = param(_sih("MC_PITCH_P"), ge=0.0, le=12.0)
+    MC_YAW_P: float = param(_sih("MC_YAW_P"), ge=0.0, le=5.0)
+    MC_YAW_WEIGHT: float = param(_sih("MC_YAW_WEIGHT"), ge=0.0, le=1.0)
+    MC_ROLLRATE_MAX: float = param(_sih("MC_ROLLRATE_MAX"), unit="deg/s", gt=0.0, le=1800.0)
+    MC_PITCHRATE_MAX: float = param(_sih("MC_PITCHRATE_MAX"), unit="deg/s", gt=0.0, le=1800.0)
+    MC_YAWRATE_MAX: float = param(_sih("MC_YAWRATE_MAX"), unit="deg/s", gt=0.0, le=1800.0)
+    MC_ROLLRATE_P: float = param(_sih("MC_ROLLRATE_P"), ge=0.0, le=0.6)
+    MC_ROLLRATE_I: float = param(_sih("MC_ROLLRATE_I"), ge=0.0)
+    MC_ROLLRATE_D: float = param(_sih("MC_ROLLRATE_D"), ge=0.0, le=0.01)
+    MC_ROLLRATE_FF: float = param(_sih("MC_ROLLRATE_FF"), ge=0.0)
+    MC_ROLLRATE_K: float = param(_sih("MC_ROLLRATE_K"), ge=0.01, le=5.0)
+    MC_PITCHRATE_P: float = param(_sih("MC_PITCHRATE_P"), ge=0.0, le=0.6)
+    MC_PITCHRATE_I: float = param(_sih("MC_PITCHRATE_I"), ge=0.0)
+    MC_PITCHRATE_D: float = param(_sih("MC_PITCHRATE_D"), ge=0.0)
+    MC_PITCHRATE_FF: float = param(_sih("MC_PITCHRATE_FF"), ge=0.0)
+    MC_PITCHRATE_K: float = param(_sih("MC_PITCHRATE_K"), ge=0.01, le=5.0)
+    MC_YAWRATE_P: float = param(_sih("MC_YAWRATE_P"), ge=0.0, le=0.6)
+    MC_YAWRATE_I: float = param(_sih("MC_YAWRATE_I"), ge=0.0)
+    MC_YAWRATE_D: float = param(_sih("MC_YAWRATE_D"), ge=0.0)
+    MC_YAWRATE_FF: float = param(_sih("MC_YAWRATE_FF"), ge=0.0)
+    MC_YAWRATE_K: float = param(_sih("MC_YAWRATE_K"), ge=0.01, le=5.0)
+    MC_RR_INT_LIM: float = param(_sih("MC_RR_INT_LIM"), ge=0.0)
+    MC_PR_INT_LIM: float = param(_sih("MC_PR_INT_LIM"), ge=0.0)
+    MC_YR_INT_LIM: float = param(_sih("MC_YR_INT_LIM"), ge=0.0)
+    MC_YAW_TQ_CUTOFF: float = param(_sih("MC_YAW_TQ_CUTOFF"), unit="Hz", ge=0.0, le=10.0)
+    IMU_GYRO_CUTOFF: float = param(_sih("IMU_GYRO_CUTOFF"), unit="Hz", ge=0.0, le=1000.0)
+    IMU_DGYRO_CUTOFF: float = param(_sih("IMU_DGYRO_CUTOFF"), unit="Hz", ge=0.0, le=1000.0)
+    SIH_T_TAU: float = param(_sih("SIH_T_TAU"), unit="s", ge=0.0, le=1.0,
+                             doc="SIH's first-order motor time constant (the vehicle's motors)")
+
+
 @dataclass(frozen=True)
 class AttitudeControllerConfig(TsmcGainsConfig):
-    """Attitude ANN-TSMC (eqs. 15-20) with a command filter for the reference derivatives."""
+    """Attitude ANN-TSMC (eqs. 15-20) with a command filter for the reference derivatives;
+    or, with ``law: px4``, PX4's own inner loop (``px4``) as the SITL's autopilot."""
+    law: str = param("tsmc", choices=("tsmc", "px4"),
+                     doc="tsmc: the controller's sliding-mode attitude law (default, the "
+                         "paper's); px4: PX4's attitude P + rate PID + allocation + SIH motors, "
+                         "run at rate_hz (PX4 SIH: 250)")
+    px4: Px4InnerConfig = param(default_factory=Px4InnerConfig)
     rate_hz: float = param(1000.0, unit="Hz", gt=0.0, le=10000.0)
     rbf: RbfConfig = param(default_factory=lambda: RbfConfig(nodes=7, centre_range=(-3.0, 3.0)))
     command_filter_rad_s: float = param(200.0, unit="rad/s", gt=0.0, le=1e4,

@@ -165,6 +165,14 @@ class ParamTable:
                           else (0.0, None, 1e5, None))
         self._add("ATC_EPS", float(ac.eps), self.REAL32, (None, 0.0, 100.0, None))
         self._add("ATC_RBF_GAMMA", float(ac.rbf.gamma), self.REAL32, (0.0, None, 1e6, None))
+        self.px4_inner = ()
+        if ac.law == "px4":
+            # PX4's inner loop flies the vehicle: its gains are served under PX4's names
+            for f in dataclasses.fields(ac.px4):
+                m = f.metadata
+                self._add(f.name, float(getattr(ac.px4, f.name)), self.REAL32,
+                          (m.get("ge"), m.get("gt"), m.get("le"), m.get("lt")))
+            self.px4_inner = tuple(f.name for f in dataclasses.fields(ac.px4))
         self.names = list(self.values)
 
     def _add(self, name, value, ptype, bounds) -> None:
@@ -196,7 +204,7 @@ class ParamTable:
                 or (le is not None and value > le) or (lt is not None and value >= lt):
             return False
         self.values[name] = value
-        if name.startswith("ATC_"):
+        if name.startswith("ATC_") or name in self.px4_inner:
             self.server._apply_attitude_gains()
         return True
 
@@ -864,6 +872,9 @@ class SitlServer:
             ac, alpha=tuple(v[f"ATC_ALPHA_{a}"] for a in "RPY"), beta=tuple(v[f"ATC_BETA_{a}"] for a in "RPY"),
             c1=tuple(v[f"ATC_C1_{a}"] for a in "RPY"), c2=tuple(v[f"ATC_C2_{a}"] for a in "RPY"),
             eps=v["ATC_EPS"], rbf=dataclasses.replace(ac.rbf, gamma=v["ATC_RBF_GAMMA"]))
+        if self.params.px4_inner:
+            new = dataclasses.replace(new, px4=dataclasses.replace(
+                ac.px4, **{k: v[k] for k in self.params.px4_inner}))
         self.vehicle.set_attitude_gains(new)
 
     # ------------------------------------------------------------------ lockstep + report

@@ -74,6 +74,8 @@ class VehicleSim:
         self._plant_step = plant.step
         self.controller = controller
         self.att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
+        # attitude_controller.law: px4: PX4's inner loop with SIH's motors gives the wrench
+        self._wrench_law = getattr(self.att_law, "gives_wrench", False)
         self.att_every = max(1, int(round(hz / cfg.attitude_controller.rate_hz)))
         self.pos_every = max(1, int(round(hz / POSITION_RATE_HZ)))
         self.dt_att = self.att_every * self.dt
@@ -125,6 +127,7 @@ class VehicleSim:
         """New attitude-law parameters (PARAM_SET); the law's state is kept."""
         self.att_law = build_attitude_law(self.controller, attitude_cfg, self.cfg.plant,
                                           self.cfg.baselines)
+        self._wrench_law = getattr(self.att_law, "gives_wrench", False)
 
     # ------------------------------------------------------------------ one plant step
     @property
@@ -155,11 +158,17 @@ class VehicleSim:
             if self._att_cnt == 0:
                 self._att_cnt = self.att_every
                 cmd = self.att_cmd
-                tau, self.astate, _ = self.att_law.step(self.astate, (x[6:9], x[9:12]), cmd,
-                                                        self.dt_att)
-                tau0, tau1, tau2 = tau
-                *u, sat = mix_rotors(self._geo, cmd[3], tau0, tau1, tau2)
-                self.u = tuple(u)
+                tau, self.astate, diag = self.att_law.step(self.astate, (x[6:9], x[9:12]), cmd,
+                                                           self.dt_att)
+                if self._wrench_law:
+                    ut, tau0, tau1, tau2 = tau
+                    tau = (tau0, tau1, tau2)
+                    sat = diag[2]
+                    self.u = (ut, tau0, tau1, tau2, 0.0)
+                else:
+                    tau0, tau1, tau2 = tau
+                    *u, sat = mix_rotors(self._geo, cmd[3], tau0, tau1, tau2)
+                    self.u = tuple(u)
                 self.rotor_sat = sat
                 t0, t1, t2 = self.torque
                 st.torque_tv_nm += abs(tau0 - t0) + abs(tau1 - t1) + abs(tau2 - t2)

@@ -55,9 +55,11 @@ def make_vehicle(cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-t
     to Python for what the kernel does not implement (a controller other than ann-tsmc)."""
     choice = cfg.sitl.physics_backend if backend is None else backend
     be = backend_for(choice)
-    if be == "jit" and controller != "ann-tsmc":
+    px4 = cfg.attitude_controller.law == "px4"
+    if be == "jit" and (controller != "ann-tsmc" or px4):
         if choice == "jit":
-            raise ValueError(f"the compiled vehicle implements ann-tsmc only (got {controller!r})")
+            what = "attitude_controller.law px4" if px4 else repr(controller)
+            raise ValueError(f"the compiled vehicle implements ann-tsmc only (got {what})")
         be = "python"
     if be == "jit":
         return JitVehicleSim(cfg, initial_yaw_enu_rad, controller)

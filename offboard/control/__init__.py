@@ -14,6 +14,7 @@ from __future__ import annotations
 from .attitude import AttitudeTsmc, CommandFilter
 from .position import PositionTsmc, thrust_vector_to_attitude, attitude_to_thrust_vector
 from .px4_cascade import Px4AttitudeRateControl, Px4PositionControl
+from .px4_inner import Px4InnerLoop
 from .rbf import RbfNetwork
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
@@ -37,12 +38,16 @@ def build_position_law(controller: str, position_cfg, vehicle_cfg, baselines_cfg
 def build_attitude_law(controller: str, attitude_cfg, airframe_cfg, baselines_cfg):
     """The onboard attitude law; ``airframe_cfg`` is the nominal airframe it believes."""
     _check(controller)
+    if getattr(attitude_cfg, "law", "tsmc") == "px4":
+        # PX4's own inner loop with SIH's motors (attitude_controller.law: px4): the law gives
+        # the rotors' wrench (Px4InnerLoop.gives_wrench), whatever the position controller
+        return Px4InnerLoop(attitude_cfg.px4, airframe_cfg, attitude_cfg.rate_hz)
     if controller == "px4-cascade":
         return Px4AttitudeRateControl(baselines_cfg.px4_cascade, airframe_cfg)
     return AttitudeTsmc(attitude_cfg, airframe_cfg, _VARIANT[controller], baselines_cfg.linear_smc_lambda_attitude)
 
 
 __all__ = ["CONTROLLERS", "build_position_law", "build_attitude_law", "AttitudeTsmc",
-           "CommandFilter", "PositionTsmc", "Px4AttitudeRateControl", "Px4PositionControl",
+           "CommandFilter", "PositionTsmc", "Px4AttitudeRateControl", "Px4InnerLoop", "Px4PositionControl",
            "RbfNetwork", "AttitudeMeas", "AttitudeThrustCmd", "LawDiag", "PositionMeas",
            "RefSample", "thrust_vector_to_attitude", "attitude_to_thrust_vector"]

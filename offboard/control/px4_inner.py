@@ -230,11 +230,11 @@ def sih_wrench(params):
     return (frd[0], tuple(-v for v in frd[1]), tuple(-v for v in frd[2]))
 
 
-def px4_inner_gains(params=None) -> Px4InnerGains:
+def px4_inner_gains(params=None, loop_hz: float | None = None) -> Px4InnerGains:
     """The law's gains from PX4 parameters (a mapping name -> value; missing names take the
-    SIH quadrotor's defaults)."""
+    SIH quadrotor's defaults), at ``loop_hz`` (default: SIH's lockstep rate)."""
     p = {**SIH_QUADX_DEFAULTS, **(params or {})}
-    fs = loop_rate_hz(p)
+    fs = loop_rate_hz(p) if loop_hz is None else float(loop_hz)
     yw = min(max(p["MC_YAW_WEIGHT"], 0.0), 1.0)
     yaw_p = p["MC_YAW_P"] / yw if yw > 1e-4 else p["MC_YAW_P"]
     k = (p["MC_ROLLRATE_K"], p["MC_PITCHRATE_K"], p["MC_YAWRATE_K"])
@@ -465,3 +465,46 @@ def px4_inner_initial(g: Px4InnerGains, rate_raw=(0.0, 0.0, 0.0), thrust: float 
     d = tuple((lpf2p_reset(c, r), lpf2p_reset(c, r)) for r in rate_raw)
     return Px4InnerState(tuple(rate_sp), (0.0, 0.0, 0.0), d, tuple(rate_raw), (0.0, 0.0, 0.0),
                          0.0, (False,) * 6, (thrust,) * 4)
+
+
+class Px4InnerLoop:
+    """PX4's inner loop with SIH's motors as an attitude law of the SITL
+    (``attitude_controller.law: px4``). Unlike the sliding-mode laws it gives the wrench the
+    rotors deliver, ``(u_T N, tau_x, tau_y, tau_z N m)``, not a torque demand for a mixer:
+    the allocation and the motors are part of it (``gives_wrench``).
+
+    ``px4``: a mapping or dataclass of PX4 parameters (Px4InnerConfig); ``plant``: the vehicle
+    (rotor_thrust_max_n or its thrust model's full scale / 4 is SIH_T_MAX, torque_coeff /
+    thrust_coeff x SIH_T_MAX is SIH_Q_MAX, arm_length_m is SIH_L_ROLL and SIH_L_PITCH)."""
+
+    gives_wrench = True
+
+    def __init__(self, px4, plant, rate_hz: float):
+        from .px4_cascade import full_scale_thrust_n
+        params = dict(px4) if isinstance(px4, dict) else {
+            k: getattr(px4, k) for k in px4.__dataclass_fields__}
+        self.full_n = full_scale_thrust_n(plant)
+        t_max = self.full_n / 4.0
+        params.update(SIH_T_MAX=t_max, SIH_L_ROLL=plant.arm_length_m,
+                      SIH_L_PITCH=plant.arm_length_m,
+                      SIH_Q_MAX=plant.torque_coeff / plant.thrust_coeff * t_max)
+        self.params = params
+        self.gains = px4_inner_gains(params, rate_hz)
+
+    def initial_state(self) -> Px4InnerState:
+        return px4_inner_initial(self.gains)
+
+    def reset(self, state=None) -> Px4InnerState:
+        return self.initial_state()
+
+    def step(self, state, meas, cmd, dt: float, adapt: bool = True):
+        """(wrench, state, LawDiag(normalised torque, 0, saturated)); ``adapt`` False holds the
+        rate integrators (PX4: landed)."""
+        from .types import LawDiag
+        (r, p, y), rates = meas
+        thrust = cmd[3] / self.full_n
+        thrust = 0.0 if thrust < 0.0 else (1.0 if thrust > 1.0 else thrust)
+        s, wrench, tn, sat = px4_inner_step(self.gains, state, quat_from_euler(r, p, y), rates,
+                                            quat_from_euler(cmd[0], cmd[1], cmd[2]), thrust,
+                                            cmd[4], dt, not adapt)
+        return wrench, s, LawDiag(tn, (0.0, 0.0, 0.0), sat)

@@ -255,13 +255,20 @@ def test_replay_of_recorded_inputs_reproduces_setpoints_bit_for_bit():
 
 
 def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
+    import dataclasses
     from offboard.config import default_config_path
     from offboard.schema import to_dict
     from offboard.thrust import newton_to_norm
     sih = load_config(default_config_path("px4-sih.yaml"))
     flight = load_config()
     a, b = to_dict(sih), to_dict(flight)
-    assert sorted(k for k in a if a[k] != b[k]) == ["plant", "vehicle"]
+    # the daemon's sections are flight.yaml's; the SITL's fly SIH's vehicle with PX4's own
+    # inner loop at SIH's 250 Hz (attitude_controller.law px4), nothing else changed there
+    assert sorted(k for k in a if a[k] != b[k]) == ["attitude_controller", "plant", "vehicle"]
+    ac = sih.attitude_controller
+    assert ac.law == "px4" and ac.rate_hz == 250.0
+    assert dataclasses.replace(ac, law="tsmc", rate_hz=flight.attitude_controller.rate_hz) \
+        == flight.attitude_controller
     assert newton_to_norm(sih.vehicle.weight_n, sih.vehicle) == pytest.approx(0.49, abs=0.001)
     cfg = load_config(default_config_path("px4-sih.yaml"), SHORT)
     core = DaemonCore(cfg)
