@@ -134,6 +134,9 @@ class BatchSim:
             raise ValueError(f"the batched simulator implements ann-tsmc only (got {controller!r}); "
                              f"use offline_sim.sim.run for the other controllers")
         cfgs = list(cfgs)
+        if any(c.attitude_controller.law != "tsmc" for c in cfgs):
+            raise ValueError("the batched simulator implements the sliding-mode attitude law "
+                             "only (attitude_controller.law px4): use offline_sim.sim.run")
         if not checked:          # run_many has grouped them by structure_key already
             check_batchable(cfgs)
         self.cfgs = cfgs

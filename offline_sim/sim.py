@@ -71,6 +71,9 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     astate = att_law.initial_state()
     pos_step = pos_law.step
     att_step = att_law.step
+    # attitude_controller.law px4: PX4's inner loop gives the rotors' wrench (its own allocation
+    # and SIH's motors), not a torque for the plus mixer
+    wrench = getattr(att_law, "gives_wrench", False)
     cur_cmd = AttitudeThrustCmd(0.0, 0.0, traj(0.0).yaw_rad, cfg.vehicle.mass_kg * cfg.vehicle.gravity_m_s2)
     queue: deque = deque()
     u = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -117,8 +120,13 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
             if att_cnt == 0:
                 att_cnt = att_every
                 tau, astate, adiag = att_step(astate, (x[6:9], x[9:12]), cur_cmd, dt_att)
-                *u, rsat = mix_rotors(geo, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
-                u = tuple(u)
+                if wrench:
+                    u = (tau[0], tau[1], tau[2], tau[3], 0.0)
+                    rsat = adiag[2]
+                    tau = tau[1:]
+                else:
+                    *u, rsat = mix_rotors(geo, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
+                    u = tuple(u)
                 att_app((k, cur_cmd, tau, rsat, adiag))
             att_cnt -= 1
             x = plant_step(x, u, dtab[k])
@@ -159,6 +167,9 @@ def compiled_unavailable(cfg, controller: str = "ann-tsmc") -> str | None:
         return "numba is not installed (pip install '.[fast]')"
     if controller != "ann-tsmc":
         return f"the compiled loop implements ann-tsmc only (got {controller!r})"
+    if cfg.attitude_controller.law != "tsmc":
+        return "the compiled loop implements the sliding-mode attitude law only " \
+               f"(attitude_controller.law {cfg.attitude_controller.law!r})"
     return None
 
 
