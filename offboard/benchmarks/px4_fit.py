@@ -13,7 +13,7 @@ controller acts on) with the issue's figures: RMS difference over the phase; per
 step the 10-90 % rise time (from the target's step to 10 % / 90 % of the step) and the
 overshoot; per 5 s window of the chirps the amplitude ratio against the target.
 
-The figures' definitions (find_steps, step_figures, chirp_windows, best_delay) are those of
+The figures' definitions (find_steps, step_figures, chirp_windows, best_delay, spectrum_peak) are those of
 scripts/px4_sysid_figures.py (h6), copied here so the package does not import a script.
 """
 
@@ -232,6 +232,20 @@ def chirp_windows(tu, u, ty, y, spans, fs=200.0):
         fc = float(np.sum(f[band] * p[band]) / np.sum(p[band]))
         rows.append((fc, float(abs(H)), math.degrees(math.atan2(H.imag, H.real))))
     return rows
+
+
+def spectrum_peak(t, x, f_min=0.5, fs=50.0):
+    """(peak frequency above f_min, fraction of the power above f_min) of x's periodogram
+    (mean removed, Hann window): the limit-cycle figure of a position error."""
+    tg = np.arange(t[0], t[-1], 1.0 / fs)
+    xg = np.interp(tg, t, x)
+    xg = xg - xg.mean()
+    X = np.fft.rfft(xg * np.hanning(len(xg)))
+    f = np.fft.rfftfreq(len(xg), 1.0 / fs)
+    p = np.abs(X) ** 2
+    hi = f >= f_min
+    k = np.argmax(np.where(hi, p, -1.0))
+    return float(f[k]), float(p[hi].sum() / p[f > 0].sum())
 
 
 def chirp_spans(t0, t1, n=5):
