@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 from .position import thrust_vector_to_attitude
+from .px4_inner import quat_from_euler as _quat_from_euler
 
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -149,14 +150,6 @@ class Px4PositionControl:
         cmd = AttitudeThrustCmd(roll, pitch, yaw_sp, ut, yaw_rate_sp)
         new = Px4PosState(vint, tuple(v), vdot, True)
         return cmd, new, LawDiag(tuple(verr), _ZERO3, sat)
-
-
-def _quat_from_euler(r: float, p: float, y: float):
-    cr, sr = math.cos(r / 2), math.sin(r / 2)
-    cp, sp = math.cos(p / 2), math.sin(p / 2)
-    cy, sy = math.cos(y / 2), math.sin(y / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 class Px4AttState(NamedTuple):
