@@ -446,9 +446,18 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    import sys
     path = args.tlog or (DEFAULT_TLOG if DEFAULT_TLOG.is_file() else BUNDLED)
-    d = load(path)
-    params = read_params_file(args.params) if args.params else {}
+    try:
+        d = load(path)
+        params = read_params_file(args.params) if args.params else {}
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"px4 inner-loop fit: {exc}", file=sys.stderr)
+        return 2
+    if not any(name in phase_windows(d["marks"]) for name, *_ in FIT_PHASES):
+        print(f"px4 inner-loop fit: {path}: no roll/pitch step or chirp phase marked "
+              f"(NAMED_VALUE_INT 'phase' ids 3, 5, 11, 13)", file=sys.stderr)
+        return 2
     res = fit(d, params, args.angular_drag)
     print(f"# {Path(path).name}: PX4 inner loop (offboard/control/px4_inner.py) + plant, "
           f"against PX4's ATTITUDE")

@@ -65,3 +65,27 @@ def test_parameter_files_are_read(tmp_path):
     (tmp_path / "c.txt").write_text("nothing here\n")
     with pytest.raises(ValueError, match="no parameters"):
         read_params_file(tmp_path / "c.txt")
+
+
+def test_the_command_prints_the_figures_and_a_figure(tmp_path, capsys):
+    # GIVEN the bundled extract and SIH's parameter set WHEN `offboard fit-inner-loop` runs
+    from offboard.cli import main
+    params = tmp_path / "p.csv"
+    params.write_text("name,value,mav_param_type\nMC_ROLL_P,4,9\nMC_PITCH_P,4,9\n")
+    png = tmp_path / "fit.png"
+    rc = main(["fit-inner-loop", "--tlog", str(BUNDLED), "--params", str(params), "--plot", str(png)])
+    out = capsys.readouterr().out
+    # THEN it exits 0 (every bar met), prints each phase's RMS and writes the figure
+    assert rc == 0 and "all bars met" in out
+    assert out.count("RMS(sim - PX4 ATTITUDE)") == 4 and png.stat().st_size > 10000
+
+
+def test_a_tlog_without_an_identification_flight_is_refused_clearly(capsys):
+    # GIVEN a real PX4 tlog with no SET_ATTITUDE_TARGET stream nor phase marks
+    from offboard.cli import main
+    from tests.conftest import REPO
+    rc = main(["fit-inner-loop", "--tlog",
+               str(REPO / "tests/data/px4_quad_real_manual_offboard-rejected_2020-06-12.tlog")])
+    # THEN exit 2 with what is missing, no traceback
+    assert rc == 2
+    assert "needs ATTITUDE, SET_ATTITUDE_TARGET and NAMED_VALUE_INT 'phase'" in capsys.readouterr().err

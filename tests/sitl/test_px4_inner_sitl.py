@@ -92,3 +92,11 @@ def test_the_papers_sitl_serves_no_px4_inner_loop_gains():
     h.send(h.mav.param_request_list_encode(1, 1))
     names = {r.msg.param_id for r in h.of("PARAM_VALUE")}
     assert "ATC_C1_R" in names and "MC_ROLL_P" not in names
+
+
+def test_a_bad_law_or_gain_names_the_key():
+    from offboard.schema import ConfigError
+    with pytest.raises(ConfigError, match="attitude_controller.law"):
+        load_config(SIH, ["attitude_controller.law=pid"])
+    with pytest.raises(ConfigError, match=r"attitude_controller.px4.MC_ROLL_P: must be >= 0"):
+        load_config(SIH, ["attitude_controller.px4.MC_ROLL_P=-1"])
