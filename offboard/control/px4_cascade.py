@@ -21,17 +21,9 @@ from typing import NamedTuple
 
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 from .position import thrust_vector_to_attitude
-from .px4_inner import quat_from_euler as _quat_from_euler
+from .px4_inner import full_scale_thrust_n, quat_from_euler as _quat_from_euler
 
 _ZERO3 = (0.0, 0.0, 0.0)
-
-
-def full_scale_thrust_n(vehicle) -> float:
-    """Total thrust at normalised thrust 1 according to the vehicle's thrust model."""
-    tm = vehicle.thrust_model
-    if tm.kind == "rotor_max":
-        return 4.0 * vehicle.rotor_thrust_max_n
-    return vehicle.mass_kg * vehicle.gravity_m_s2 / tm.hover_thrust_norm
 
 
 class Px4PosState(NamedTuple):

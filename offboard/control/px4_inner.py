@@ -467,6 +467,14 @@ def px4_inner_initial(g: Px4InnerGains, rate_raw=(0.0, 0.0, 0.0), thrust: float 
                          0.0, (False,) * 6, (thrust,) * 4)
 
 
+def full_scale_thrust_n(vehicle) -> float:
+    """Total thrust at normalised thrust 1 according to the vehicle's thrust model."""
+    tm = vehicle.thrust_model
+    if tm.kind == "rotor_max":
+        return 4.0 * vehicle.rotor_thrust_max_n
+    return vehicle.mass_kg * vehicle.gravity_m_s2 / tm.hover_thrust_norm
+
+
 class Px4InnerLoop:
     """PX4's inner loop with SIH's motors as an attitude law of the SITL
     (``attitude_controller.law: px4``). Unlike the sliding-mode laws it gives the wrench the
@@ -480,7 +488,6 @@ class Px4InnerLoop:
     gives_wrench = True
 
     def __init__(self, px4, plant, rate_hz: float):
-        from .px4_cascade import full_scale_thrust_n
         params = dict(px4) if isinstance(px4, dict) else {
             k: getattr(px4, k) for k in px4.__dataclass_fields__}
         self.full_n = full_scale_thrust_n(plant)
