@@ -184,9 +184,9 @@ def alpha_from_cutoff(sample_hz: float, cutoff_hz: float) -> float:
 def px4_allocation(params):
     """(mix, effect) in FLU from the CA_ROTORn_* geometry, as PX4's
     ControlAllocationPseudoInverse computes them: the pseudo-inverse of the effectiveness
-    matrix, roll and pitch columns scaled so that no actuator's share exceeds... (PX4's
-    sqrt(|col|^2 / (n/2)) rule, the larger of the two), yaw by its largest entry, thrust by
-    the mean |entry|; effect = the effectiveness with the same scales (effect x mix = 1)."""
+    matrix, roll and pitch columns divided by sqrt(|col|^2 / (n_nonzero / 2)) (the larger of
+    the two), yaw by its largest entry, thrust by the mean |entry|, entries below 1e-3 zeroed;
+    effect = the effectiveness rows times the same scales (effect x mix = identity)."""
     import numpy as np
     p = {**SIH_QUADX_DEFAULTS, **params}
     n = int(p["CA_ROTOR_COUNT"])
