@@ -49,6 +49,11 @@ def run(args) -> int:
     if n < 1:
         print("offboard montecarlo: --n must be >= 1", file=sys.stderr)
         return 2
+    if cfg.attitude_controller.law != "tsmc":
+        print("offboard montecarlo: the batched simulator flies the sliding-mode attitude law "
+              f"only (attitude_controller.law is {cfg.attitude_controller.law!r}; "
+              "--set attitude_controller.law=tsmc, or offboard sim for one run)", file=sys.stderr)
+        return 2
     from offline_sim.montecarlo import run_montecarlo, write_outputs
     client = connect_scheduler(args.scheduler)
     try:

@@ -35,7 +35,12 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..config import load_config
-    load_config(args.config, args.overrides)          # validate first
+    cfg = load_config(args.config, args.overrides)    # validate first
+    if cfg.attitude_controller.law != "tsmc":
+        print("offboard tune: the batched simulator flies the sliding-mode attitude law only "
+              f"(attitude_controller.law is {cfg.attitude_controller.law!r}; "
+              "--set attitude_controller.law=tsmc)", file=sys.stderr)
+        return 2
     if args.budget < args.mc_n or args.mc_n < 1 or args.heldout_n < 1:
         print("offboard tune: need --budget >= --mc-n >= 1 and --heldout-n >= 1", file=sys.stderr)
         return 2

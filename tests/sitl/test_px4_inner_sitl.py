@@ -100,3 +100,12 @@ def test_a_bad_law_or_gain_names_the_key():
         load_config(SIH, ["attitude_controller.law=pid"])
     with pytest.raises(ConfigError, match=r"attitude_controller.px4.MC_ROLL_P: must be >= 0"):
         load_config(SIH, ["attitude_controller.px4.MC_ROLL_P=-1"])
+
+
+@pytest.mark.parametrize("command", ["montecarlo", "tune"])
+def test_batched_commands_refuse_the_px4_law_by_name(command, capsys):
+    # GIVEN px4-sih.yaml (law px4), which the batched simulator does not fly
+    from offboard.cli import main
+    # WHEN Monte Carlo or tuning is asked for THEN exit 2 naming the key, no traceback
+    assert main([command, "--config", str(SIH)]) == 2
+    assert "attitude_controller.law is 'px4'" in capsys.readouterr().err
