@@ -118,6 +118,15 @@ class ParamTable:
                           else (0.0, None, 1e5, None), "wired")
         self._add("ATC_EPS", float(ac.eps), REAL32, (None, 0.0, 100.0, None), "wired")
         self._add("ATC_RBF_GAMMA", float(ac.rbf.gamma), REAL32, (0.0, None, 1e6, None), "wired")
+        self.px4_inner = ()
+        if ac.law == "px4":
+            # PX4's inner loop flies the vehicle: its gains are served under PX4's names, wired
+            for f in dataclasses.fields(ac.px4):
+                m = f.metadata
+                ptype = defaults.get(f.name, (REAL32,))[0]
+                self._add(f.name, float(getattr(ac.px4, f.name)), ptype,
+                          (m.get("ge"), m.get("gt"), m.get("le"), m.get("lt")), "wired")
+            self.px4_inner = tuple(f.name for f in dataclasses.fields(ac.px4))
         self.names = sorted(self.values)
         self.index = {n: i for i, n in enumerate(self.names)}
 
@@ -158,7 +167,7 @@ class ParamTable:
             return False
         self.values[name] = _f32(value) if self.types[name] == REAL32 and self.kind[name] != "wired" \
             else value
-        if name.startswith("ATC_"):
+        if name.startswith("ATC_") or name in self.px4_inner:
             self.server._apply_attitude_gains()
         return True
 

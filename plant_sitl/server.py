@@ -807,6 +807,9 @@ class SitlServer:
             ac, alpha=tuple(v[f"ATC_ALPHA_{a}"] for a in "RPY"), beta=tuple(v[f"ATC_BETA_{a}"] for a in "RPY"),
             c1=tuple(v[f"ATC_C1_{a}"] for a in "RPY"), c2=tuple(v[f"ATC_C2_{a}"] for a in "RPY"),
             eps=v["ATC_EPS"], rbf=dataclasses.replace(ac.rbf, gamma=v["ATC_RBF_GAMMA"]))
+        if self.params.px4_inner:
+            new = dataclasses.replace(new, px4=dataclasses.replace(
+                ac.px4, **{k: v[k] for k in self.params.px4_inner}))
         self.vehicle.set_attitude_gains(new)
 
     # ------------------------------------------------------------------ lockstep + report

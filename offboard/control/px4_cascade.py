@@ -21,16 +21,9 @@ from typing import NamedTuple
 
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 from .position import thrust_vector_to_attitude
+from .px4_inner import full_scale_thrust_n, quat_from_euler as _quat_from_euler
 
 _ZERO3 = (0.0, 0.0, 0.0)
-
-
-def full_scale_thrust_n(vehicle) -> float:
-    """Total thrust at normalised thrust 1 according to the vehicle's thrust model."""
-    tm = vehicle.thrust_model
-    if tm.kind == "rotor_max":
-        return 4.0 * vehicle.rotor_thrust_max_n
-    return vehicle.mass_kg * vehicle.gravity_m_s2 / tm.hover_thrust_norm
 
 
 class Px4PosState(NamedTuple):
@@ -149,14 +142,6 @@ class Px4PositionControl:
         cmd = AttitudeThrustCmd(roll, pitch, yaw_sp, ut, yaw_rate_sp)
         new = Px4PosState(vint, tuple(v), vdot, True)
         return cmd, new, LawDiag(tuple(verr), _ZERO3, sat)
-
-
-def _quat_from_euler(r: float, p: float, y: float):
-    cr, sr = math.cos(r / 2), math.sin(r / 2)
-    cp, sp = math.cos(p / 2), math.sin(p / 2)
-    cy, sy = math.cos(y / 2), math.sin(y / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 class Px4AttState(NamedTuple):
