@@ -86,12 +86,22 @@ def test_px4_gains_are_served_and_settable_as_px4_parameters():
     assert h.srv.vehicle.att_law.gains.att_p[0] == pytest.approx(6.5)
 
 
-def test_the_papers_sitl_serves_no_px4_inner_loop_gains():
-    h = Harness()
+def test_the_papers_sitl_wires_no_px4_inner_loop_gains():
+    # GIVEN the paper's SITL (attitude ANN-TSMC): it serves PX4's whole parameter set, so
+    # MC_ROLL_P is there at PX4's default, but only served: the ATC_* gains fly the vehicle
+    h = Harness(keep={"PARAM_VALUE"})
     h.run(0.2)
     h.send(h.mav.param_request_list_encode(1, 1))
+    h.run(h.t + 0.3)
     names = {r.msg.param_id for r in h.of("PARAM_VALUE")}
-    assert "ATC_C1_R" in names and "MC_ROLL_P" not in names
+    assert "ATC_C1_R" in names and "MC_ROLL_P" in names
+    kind = h.srv.params.kind
+    assert kind["ATC_C1_R"] == "wired" and kind["MC_ROLL_P"] == "served"
+    # WHEN MC_ROLL_P is set THEN it is stored and echoed, and the attitude law is untouched
+    gains = h.srv.vehicle.att_law.gains
+    h.send(h.mav.param_set_encode(1, 1, b"MC_ROLL_P", 6.5, 9))
+    assert h.of("PARAM_VALUE")[-1].msg.param_value == pytest.approx(6.5)
+    assert h.srv.vehicle.att_law.gains is gains
 
 
 def test_a_bad_law_or_gain_names_the_key():
