@@ -146,3 +146,27 @@ sim:
   plant_rate_hz: 1000
   link_delay_s: 0.0
   telemetry_delay_s: 0.0
+
+sitl:
+  # What PX4 SIH's estimator (EKF2) reports to an offboard link, against SIH's truth in the
+  # genuine identification flight (scripts/px4_estimator_fit.py; docs/px4-sih-model.md,
+  # "Telemetry"): LOCAL_POSITION_NED drifts slowly from the truth (std 0.10-0.21 m, 4-6 s),
+  # its velocity is wrong with it (0.8-1.3 m/s per metre of drift, correlation 0.77-0.90)
+  # plus 0.06-0.13 m/s of its own; what is above 0.5 Hz is millimetres; ATTITUDE is not late
+  # (0 +- 2 ms) and its fast noise is 0.002 rad. Streams: PX4's onboard rates and what the
+  # daemon requests (LOCAL_POSITION_NED 100 Hz, ATTITUDE_QUATERNION 50 Hz, as recorded).
+  noise:
+    enabled: true
+    seed: 1
+    pos_std_m: [0.010, 0.010, 0.008]
+    vel_std_m_s: [0.026, 0.026, 0.030]
+    att_std_rad: 0.0023
+    rate_std_rad_s: 0.0
+    acc_std_m_s2: 0.0
+    delay_s: 0.0
+    pos_drift_std_m: [0.178, 0.178, 0.099]
+    pos_drift_tau_s: [3.85, 3.85, 6.15]
+    pos_drift_smooth_s: [1.0, 1.0, 0.05]
+    vel_drift_pos_gain_per_s: [1.21, 1.21, 0.82]
+    vel_drift_std_m_s: [0.108, 0.108, 0.061]
+    vel_drift_tau_s: [1.85, 1.85, 1.0]

@@ -474,6 +474,24 @@ class SitlNoiseConfig:
     rate_std_rad_s: float = param(0.01, unit="rad/s", ge=0.0, le=10.0, doc="gyro, per axis")
     acc_std_m_s2: float = param(0.05, unit="m/s^2", ge=0.0, le=10.0, doc="accelerometer, per axis")
     delay_s: float = param(0.0, unit="s", ge=0.0, le=0.5, doc="reporting delay of every sample")
+    # An estimator's slowly varying errors (EKF2 against SIH's truth, docs/px4-sih-model.md):
+    # each a first-order Gauss-Markov process per axis, stationary std and correlation time,
+    # advanced exactly over the steps between two reported samples; 0 std = off.
+    pos_drift_std_m: Vec3 = param((0.0, 0.0, 0.0), unit="m", ge=0.0, le=10.0,
+                                  doc="NED position drift, stationary std")
+    pos_drift_tau_s: Vec3 = param((5.0, 5.0, 5.0), unit="s", gt=0.0, le=3600.0,
+                                  doc="NED position drift, correlation time")
+    pos_drift_smooth_s: Vec3 = param((0.0, 0.0, 0.0), unit="s", ge=0.0, le=600.0,
+                                     doc="NED position drift, first-order smoothing time "
+                                         "constant (0 = a first-order process)")
+    vel_drift_pos_gain_per_s: Vec3 = param((0.0, 0.0, 0.0), unit="1/s", ge=-10.0, le=10.0,
+                                           doc="NED velocity error per metre of position drift "
+                                               "(EKF2 reports both wrong together)")
+    vel_drift_std_m_s: Vec3 = param((0.0, 0.0, 0.0), unit="m/s", ge=0.0, le=10.0,
+                                    doc="NED velocity drift beside that (independent of the "
+                                        "position's), stationary std")
+    vel_drift_tau_s: Vec3 = param((5.0, 5.0, 5.0), unit="s", gt=0.0, le=3600.0,
+                                  doc="NED velocity drift, correlation time")
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,16 @@ class TelemetryModel:
         self._hist: deque = deque(maxlen=self.delay_steps + 1)
         self._vehicle = None
         self._rng = random.Random(cfg.seed)
+        self._dt_s = dt_s
+        # the estimator's slow drifts (Gauss-Markov per axis), from their own seeded stream so
+        # that switching them on leaves the white noise of a given seed as it was
+        self._drifts = []
+        if self.enabled:
+            for std, tau, smooth in ((cfg.pos_drift_std_m, cfg.pos_drift_tau_s, cfg.pos_drift_smooth_s),
+                                     (cfg.vel_drift_std_m_s, cfg.vel_drift_tau_s, None)):
+                self._drifts.append(GaussMarkov(std, tau, dt_s, cfg.seed, smooth) if any(std) else None)
+        else:
+            self._drifts = [None, None]
 
     def attach(self, vehicle) -> None:
         """The vehicle whose truth is reported (``record`` is only needed with a delay)."""
@@ -70,9 +80,70 @@ class TelemetryModel:
         g = self._rng.gauss
         pos = tuple(p + g(0.0, sd) for p, sd in zip(s.pos_ned, c.pos_std_m))
         vel = tuple(v + g(0.0, sd) for v, sd in zip(s.vel_ned, c.vel_std_m_s))
+        dp, dv = self._drifts
+        if dp is not None or dv is not None:
+            # the drifts grow in flight only (what was measured is airborne; on the ground
+            # PX4's estimator is held by its land detector): they start from zero at the
+            # first take-off and are held while on the ground
+            if getattr(self._vehicle, "on_ground", False):
+                for p in (dp, dv):
+                    if p is not None:
+                        p.hold(k)
+        if dp is not None:
+            d = dp.at(k)
+            pos = tuple(p + x for p, x in zip(pos, d))
+            vel = tuple(v + gk * x for v, gk, x in zip(vel, c.vel_drift_pos_gain_per_s, d))
+        if dv is not None:
+            vel = tuple(v + d for v, d in zip(vel, dv.at(k)))
         sa = c.att_std_rad
         dq = (1.0, 0.5 * g(0.0, sa), 0.5 * g(0.0, sa), 0.5 * g(0.0, sa))
         q = wire.qcanon(wire.qmul(s.q_ned_frd, dq))
         rates = tuple(r + g(0.0, c.rate_std_rad_s) for r in s.rates_frd)
         acc = tuple(a + g(0.0, c.acc_std_m_s2) for a in s.acc_frd)
         return Sample(pos, vel, q, wire.ned_euler_from_q_ned_frd(q), rates, acc)
+
+
+class GaussMarkov:
+    """Per-axis Gauss-Markov drift sampled at plant steps: a first-order process (stationary
+    std ``std``, correlation time ``tau_s``), optionally smoothed by a first-order lag of time
+    constant ``smooth_s`` (a second-order process: an estimator's drift is smooth, with
+    millimetres above 0.5 Hz), the input scaled so the output's stationary std is ``std``.
+    ``at(k)`` advances it step by step from the last step asked for to step k, so the value
+    depends only on the seed and the steps asked for. It starts from zero."""
+
+    def __init__(self, std, tau_s, dt_s: float, seed: int, smooth_s=None):
+        self.std = tuple(float(x) for x in std)
+        tau = tuple(float(t) for t in tau_s)
+        sm = tuple(float(t) for t in smooth_s) if smooth_s is not None else (0.0,) * len(tau)
+        self.a = tuple(math.exp(-dt_s / t) for t in tau)
+        self.b = tuple(math.exp(-dt_s / t) if t > 0.0 else 0.0 for t in sm)
+        # OU(tau) -> lag(ts): output variance = input variance x tau / (tau + ts)
+        self.s_in = tuple(sd * math.sqrt((t + ts) / t) for sd, t, ts in zip(self.std, tau, sm))
+        self.w = tuple(si * math.sqrt(1.0 - a * a) for si, a in zip(self.s_in, self.a))
+        # a stream of its own: seeded from the model's seed and the process's parameters
+        self._rng = random.Random(f"gauss-markov/{seed}/{self.std}/{tau}/{sm}")
+        self.u = [0.0] * len(self.std)
+        self.x = (0.0,) * len(self.std)
+        self.k = None
+
+    def hold(self, k: int) -> None:
+        """Keep the value as it is up to step k (the steps until k do not advance it)."""
+        self.k = k
+
+    def at(self, k: int) -> tuple:
+        if self.k is None:
+            self.k = k
+        n = k - self.k
+        if n > 0:
+            g = self._rng.gauss
+            u, x = self.u, list(self.x)
+            for i in range(len(u)):
+                a, b, w = self.a[i], self.b[i], self.w[i]
+                ui, xi = u[i], x[i]
+                for _ in range(n):
+                    ui = a * ui + w * g(0.0, 1.0)
+                    xi = b * xi + (1.0 - b) * ui
+                u[i], x[i] = ui, xi
+            self.x = tuple(x)
+            self.k = k
+        return self.x
