@@ -85,7 +85,7 @@ class TelemetryModel:
             # the drifts grow in flight only (what was measured is airborne; on the ground
             # PX4's estimator is held by its land detector): they start from zero at the
             # first take-off and are held while on the ground
-            if getattr(self._vehicle, "on_ground", False):
+            if self._vehicle.on_ground:
                 for p in (dp, dv):
                     if p is not None:
                         p.hold(k)

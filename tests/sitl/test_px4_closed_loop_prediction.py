@@ -1,9 +1,15 @@
 """The closed loop (issue 14, item 3): the SITL with configs/px4-sih.yaml (PX4's inner loop,
-SIH's vehicle) flying each recorded genuine-PX4 flight's config and arguments predicts that
-flight's position RMS within +-30 % and its limit-cycle frequency (the peak of the horizontal
-position-error spectrum above 0.5 Hz, per axis) within +-20 %. The recorded figures:
-tests/data/px4_sih_daemon_flights.json. The daemon and the SITL fly in one process, in
-simulation time (tests/inprocess_flight.py)."""
+SIH's vehicle, EKF2's telemetry errors) flying each recorded genuine-PX4 flight's config and
+arguments predicts that flight's position RMS within +-30 % and its limit-cycle frequency (the
+peak of the horizontal position-error spectrum above 0.5 Hz, per axis) within +-20 %. The
+recorded figures: tests/data/px4_sih_daemon_flights.json. The daemon and the SITL fly in one
+process, in simulation time (tests/inprocess_flight.py).
+
+The telemetry model's estimator drift is random (sitl.noise, seeded): one seed is one
+realisation, as one recorded flight is one of PX4's, and single seeds spread by about +-30 %
+on the gentle-gain helix. The prediction is the median over three seeds. A recorded flight
+without a limit cycle (under 50 % of the error power above 0.5 Hz on both axes: the gentle
+helix) has no limit-cycle frequency to predict; there the SITL must not limit-cycle either."""
 
 import json
 
@@ -17,32 +23,57 @@ from tests.conftest import REPO
 from tests.inprocess_flight import InProcessFlight
 
 RECORDED = json.loads((REPO / "tests" / "data" / "px4_sih_daemon_flights.json").read_text())
-# the gentle-gain helix is lag-dominated (no limit cycle); its error on PX4 (0.253 m, north
-# 0.22 m, up 0.08 m) is larger than the SITL predicts (0.16 m in this in-process flight, 0.18 m
-# over UDP): not predicted within 30 % until the SITL models PX4's estimator (LOCAL_POSITION_NED
-# against SIH's truth: drift, corrections in jumps), which it does not yet
-NOT_YET = {"daemon_helix_soft": "estimator lag and noise not modelled in the SITL yet"}
-FOLDERS = [pytest.param(k, marks=pytest.mark.xfail(reason=NOT_YET[k], strict=True))
-           if k in NOT_YET else k for k in RECORDED if not k.startswith("_")]
+FOLDERS = [k for k in RECORDED if not k.startswith("_")]
+SEEDS = (1, 2, 3)
+LIMIT_CYCLE_FRAC = 0.5
+
+
+def fly(sets):
+    """(position RMS 3-D, [east, north] peak above 0.5 Hz, [east, north] share of the power
+    above 0.5 Hz) of one in-process flight over the tracking window."""
+    cfg = load_config(default_config_path("px4-sih.yaml"), sets)
+    fl = InProcessFlight(cfg)
+    assert fl.run(max_sim_s=90.0) == 0
+    tr = trace_array(fl.core)
+    m = telemetry_metrics(fl.core, tr)
+    trk = tr[col(tr, "phase") == TRACK_CODE]
+    t = (col(trk, "time_boot_ms") - fl.core.track_t0_tb) / 1000.0
+    w = (t >= cfg.daemon.metrics_start_s) & (t < cfg.daemon.track_vehicle_s)
+    peaks, fracs = [], []
+    for ax in "en":
+        e = col(trk, f"pos_{ax}_m")[w] - col(trk, f"ref_{ax}_m")[w]
+        f, frac = spectrum_peak(t[w], e)
+        peaks.append(f)
+        fracs.append(frac)
+    return m["pos_rms_3d_m"], peaks, fracs
 
 
 @pytest.mark.parametrize("folder", FOLDERS)
 def test_the_sitl_predicts_the_genuine_px4_flight(folder):
     rec = RECORDED[folder]
     # GIVEN the recorded flight's config (px4-sih.yaml of that day, which the current file's
-    # daemon sections equal) and arguments, flown on the SITL's PX4 inner loop
-    cfg = load_config(default_config_path("px4-sih.yaml"), rec["sets"])
-    fl = InProcessFlight(cfg)
-    assert fl.run(max_sim_s=90.0) == 0
-    tr = trace_array(fl.core)
-    m = telemetry_metrics(fl.core, tr)
-    # THEN the position RMS is within 30 % of the genuine PX4's
-    assert abs(m["pos_rms_3d_m"] / rec["pos_rms_3d_m"] - 1.0) <= 0.30, (m["pos_rms_3d_m"], rec)
-    # AND the error spectrum's peak above 0.5 Hz within 20 %, east and north
-    trk = tr[col(tr, "phase") == TRACK_CODE]
-    t = (col(trk, "time_boot_ms") - fl.core.track_t0_tb) / 1000.0
-    w = (t >= cfg.daemon.metrics_start_s) & (t < cfg.daemon.track_vehicle_s)
+    # daemon sections equal) and arguments, flown on the SITL's PX4 inner loop and estimator
+    # model with three noise seeds
+    runs = [fly(list(rec["sets"]) + [f"sitl.noise.seed={s}"]) for s in SEEDS]
+    rms = float(np.median([r[0] for r in runs]))
+    # THEN the median position RMS is within 30 % of the genuine PX4's
+    assert abs(rms / rec["pos_rms_3d_m"] - 1.0) <= 0.30, (rms, [r[0] for r in runs], rec)
+    limit_cycle = max(rec["frac_above_0p5hz"]) >= LIMIT_CYCLE_FRAC
     for k, ax in enumerate("en"):
-        e = col(trk, f"pos_{ax}_m")[w] - col(trk, f"ref_{ax}_m")[w]
-        f, _ = spectrum_peak(t[w], e)
-        assert abs(f / rec["peak_hz"][k] - 1.0) <= 0.20, (ax, f, rec["peak_hz"][k])
+        if limit_cycle:
+            # AND, where PX4 limit-cycled, the error spectrum's peak above 0.5 Hz (median
+            # over the seeds) within 20 %, east and north
+            f = float(np.median([r[1][k] for r in runs]))
+            assert abs(f / rec["peak_hz"][k] - 1.0) <= 0.20, (ax, f, rec["peak_hz"][k])
+        else:
+            # AND, where it did not, no seed limit-cycles either
+            fr = [r[2][k] for r in runs]
+            assert max(fr) < LIMIT_CYCLE_FRAC, (ax, fr)
+
+
+def test_without_the_estimator_model_the_gentle_helix_is_not_predicted():
+    """The reason for the model, kept measurable: with sitl.noise off (truth reported) the
+    gentle-gain helix's error is lag only, 0.16 m against PX4's 0.253 m (-37 %)."""
+    rec = RECORDED["daemon_helix_soft"]
+    rms, _, _ = fly(list(rec["sets"]) + ["sitl.noise.enabled=false"])
+    assert rms / rec["pos_rms_3d_m"] - 1.0 < -0.30, rms
