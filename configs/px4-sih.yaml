@@ -6,7 +6,7 @@
 # kg m^2, SIH_T_MAX 5.0 N per rotor, SIH_Q_MAX 0.1 N m per rotor, SIH_L_ROLL 0.2 m, SIH_KDV
 # 1.0 N/(m/s), SIH_KDW 0.025. Hover in attitude offboard: 1 kg x g / (4 x 5 N) = 0.49, what
 # PX4's hover-thrust estimator reads there (0.491-0.494), hence the rotor_max thrust model.
-# (plant, attitude_controller, sim: only bundled-SITL sections; a real PX4 ignores them.)
+# (plant, attitude_controller, sim, sitl: only bundled-SITL sections; a real PX4 ignores them.)
 vehicle: &airframe
   mass_kg: 1.0
   inertia_kg_m2: [0.025, 0.025, 0.030]

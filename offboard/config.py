@@ -465,7 +465,9 @@ class SitlPx4ParamsConfig:
 @dataclass(frozen=True)
 class SitlNoiseConfig:
     """Seeded sensor-noise and latency model on what the SITL reports (never on the truth it
-    flies). Standard deviations of white noise; ``delay_s`` delays every reported sample."""
+    flies). Standard deviations of white noise; ``delay_s`` delays every reported sample; the
+    ``*_drift_*`` keys add an estimator's slow drifts (plant_sitl/noise.py GaussMarkov; EKF2's
+    in configs/px4-sih.yaml, fitted by scripts/px4_estimator_fit.py), in flight only."""
     enabled: bool = param(False)
     seed: int = param(0, ge=0)
     pos_std_m: Vec3 = param((0.02, 0.02, 0.03), unit="m", ge=0.0, le=10.0, doc="NED")

@@ -1,6 +1,8 @@
 """What the SITL reports, from the truth: the wire-frame telemetry sample, optionally with a
 seeded sensor-noise and latency model (``sitl.noise``; off by default, on in
-configs/sitl-noisy.yaml). The physics never sees the noise: it only changes what is reported.
+configs/sitl-noisy.yaml), and an estimator's slow drifts (EKF2's, in configs/px4-sih.yaml:
+a smooth position drift, the velocity error tied to it; :class:`GaussMarkov`). The physics
+never sees the noise: it only changes what is reported.
 
 A sample holds NED/FRD quantities: position, velocity, attitude quaternion and its ZYX Euler
 angles, body rates, and specific force (what an accelerometer reads).
@@ -49,7 +51,6 @@ class TelemetryModel:
         self._hist: deque = deque(maxlen=self.delay_steps + 1)
         self._vehicle = None
         self._rng = random.Random(cfg.seed)
-        self._dt_s = dt_s
         # the estimator's slow drifts (Gauss-Markov per axis), from their own seeded stream so
         # that switching them on leaves the white noise of a given seed as it was
         self._drifts = []

@@ -263,8 +263,10 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
     flight = load_config()
     a, b = to_dict(sih), to_dict(flight)
     # the daemon's sections are flight.yaml's; the SITL's fly SIH's vehicle with PX4's own
-    # inner loop at SIH's 250 Hz (attitude_controller.law px4), nothing else changed there
-    assert sorted(k for k in a if a[k] != b[k]) == ["attitude_controller", "plant", "vehicle"]
+    # inner loop at SIH's 250 Hz (attitude_controller.law px4) and report EKF2's errors
+    # (sitl.noise only), nothing else changed there
+    assert sorted(k for k in a if a[k] != b[k]) == ["attitude_controller", "plant", "sitl", "vehicle"]
+    assert [k for k in a["sitl"] if a["sitl"][k] != b["sitl"][k]] == ["noise"]
     ac = sih.attitude_controller
     assert ac.law == "px4" and ac.rate_hz == 250.0
     assert dataclasses.replace(ac, law="tsmc", rate_hz=flight.attitude_controller.rate_hz) \
