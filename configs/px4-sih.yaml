@@ -170,3 +170,8 @@ sitl:
     vel_drift_pos_gain_per_s: [1.21, 1.21, 0.82]
     vel_drift_std_m_s: [0.108, 0.108, 0.061]
     vel_drift_tau_s: [1.85, 1.85, 1.0]
+    # ATTITUDE's slow bias against the truth was measured too (std 0.020 / 0.020 / 0.073 rad,
+    # 4.4 / 12.4 / 4.8 s): off here, as `att_bias_std_rad: [0.02, 0.02, 0.073]`,
+    # `att_bias_tau_s: [4.4, 12.4, 4.8]` it moves every prediction further above PX4's
+    # (medians +21 to +24 % instead of +14 %; docs/px4-sih-model.md).
+    att_bias_std_rad: [0.0, 0.0, 0.0]

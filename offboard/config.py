@@ -486,6 +486,12 @@ class SitlNoiseConfig:
     pos_drift_smooth_s: Vec3 = param((0.0, 0.0, 0.0), unit="s", ge=0.0, le=600.0,
                                      doc="NED position drift, first-order smoothing time "
                                          "constant (0 = a first-order process)")
+    att_bias_std_rad: Vec3 = param((0.0, 0.0, 0.0), unit="rad", ge=0.0, le=1.0,
+                                   doc="attitude estimate's slow bias, body roll/pitch/yaw, "
+                                       "stationary std; PX4's inner loop holds the biased "
+                                       "estimate on the target, so the true attitude is off")
+    att_bias_tau_s: Vec3 = param((5.0, 5.0, 5.0), unit="s", gt=0.0, le=3600.0,
+                                 doc="attitude bias, correlation time")
     vel_drift_pos_gain_per_s: Vec3 = param((0.0, 0.0, 0.0), unit="1/s", ge=-10.0, le=10.0,
                                            doc="NED velocity error per metre of position drift "
                                                "(EKF2 reports both wrong together)")

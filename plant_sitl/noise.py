@@ -60,6 +60,21 @@ class TelemetryModel:
                 self._drifts.append(GaussMarkov(std, tau, dt_s, cfg.seed, smooth) if any(std) else None)
         else:
             self._drifts = [None, None]
+        self._att_bias = (GaussMarkov(cfg.att_bias_std_rad, cfg.att_bias_tau_s, dt_s, cfg.seed)
+                          if self.enabled and any(cfg.att_bias_std_rad) else None)
+
+    def att_bias_q(self, k: int):
+        """The attitude estimate's bias at step k as a body (FRD) quaternion b: reported
+        q = q_true b; None without one."""
+        ab = self._att_bias
+        if ab is None:
+            return None
+        if self._vehicle.on_ground:
+            ab.hold(k)
+        r, p, y = ab.at(k)
+        q = (1.0, 0.5 * r, 0.5 * p, 0.5 * y)
+        n = wire.qnorm(q)
+        return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
     def attach(self, vehicle) -> None:
         """The vehicle whose truth is reported (``record`` is only needed with a delay)."""
@@ -99,6 +114,9 @@ class TelemetryModel:
         sa = c.att_std_rad
         dq = (1.0, 0.5 * g(0.0, sa), 0.5 * g(0.0, sa), 0.5 * g(0.0, sa))
         q = wire.qcanon(wire.qmul(s.q_ned_frd, dq))
+        bq = self.att_bias_q(k)
+        if bq is not None:
+            q = wire.qcanon(wire.qmul(q, bq))
         rates = tuple(r + g(0.0, c.rate_std_rad_s) for r in s.rates_frd)
         acc = tuple(a + g(0.0, c.acc_std_m_s2) for a in s.acc_frd)
         return Sample(pos, vel, q, wire.ned_euler_from_q_ned_frd(q), rates, acc)

@@ -803,6 +803,10 @@ class SitlServer:
             n = wire.qnorm(q)
             if abs(n - 1.0) > 1e-3:
                 return self._refuse("q_norm")
+            bq = self.telemetry.att_bias_q(self.clock.k)
+            if bq is not None:
+                # PX4 holds its (biased) estimate q_true b on the target: the truth goes to q b^-1
+                q = wire.qmul(q, wire.qconj(bq))
             phi, theta, psi = wire.euler_enu_from_q_ned_frd(q)
             yaw_rate = 0.0
             if not mask & 4:

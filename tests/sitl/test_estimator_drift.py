@@ -104,3 +104,39 @@ def test_drifts_off_by_default_and_white_noise_of_a_seed_unchanged():
     for tm in (tm1, tm2):
         tm.attach(v)
     assert tm1.sample(0) == tm2.sample(0)
+
+
+def test_an_attitude_bias_is_reported_and_px4s_loop_holds_the_biased_estimate_on_the_target():
+    # GIVEN the PX4 SIH SITL with a large slow attitude bias (0.1 rad, 1000 s), airborne
+    from plant_sitl import wire
+    from plant_sitl.server import SitlServer
+    from offboard.transport.codec import MavCodec
+    cfg = load_config(default_config_path("px4-sih.yaml"),
+                      ["sitl.noise.att_bias_std_rad=[0.1, 0.1, 0.1]",
+                       "sitl.noise.att_bias_tau_s=[1000.0, 1000.0, 1000.0]",
+                       "sitl.noise.att_std_rad=0.0"])
+    srv = SitlServer(cfg)
+    v = srv.vehicle
+    v.x = v.x[:2] + (100.0,) + v.x[3:]                    # 100 m up, falling for the 2 s below
+    v.on_ground = False
+    srv.telemetry.att_bias_q(srv.clock.k)                   # the bias process starts here
+    for _ in range(2000):
+        srv.step()
+    assert not v.on_ground
+    k = srv.clock.k
+    b = srv.telemetry.att_bias_q(k)
+    assert b is not None and abs(b[0]) < 0.99999          # a bias has grown in flight
+    # THEN the reported attitude is the truth times the bias (body frame)
+    truth = wire.q_ned_frd_from_euler_enu(*srv.vehicle.x[6:9])
+    rep = srv.snapshot().q_ned_frd
+    assert np.allclose(rep, wire.qcanon(wire.qmul(truth, b)), atol=1e-9)
+    # AND a level attitude target reaches the inner loop as the truth that makes the estimate level
+    cli = MavCodec(245, 191)
+    target = (1.0, 0.0, 0.0, 0.0)
+    srv.receive("offboard", cli.encode(cli.mav.set_attitude_target_encode(
+        srv.time_boot_ms, cfg.sitl.sysid, cfg.sitl.compid, 0b111, target, 0.0, 0.0, 0.0, 0.5)))
+    att = srv.ap.sp.att
+    q_true = wire.q_ned_frd_from_euler_enu(att.roll_rad, att.pitch_rad, att.yaw_rad)
+    assert np.allclose(wire.qcanon(wire.qmul(q_true, b)), target, atol=1e-9)
+    with pytest.raises(ConfigError, match=r"sitl\.noise\.att_bias_tau_s.*> 0"):
+        load_config(default_config_path("px4-sih.yaml"), ["sitl.noise.att_bias_tau_s=[0, 1, 1]"])
