@@ -164,3 +164,82 @@ def test_compare_offers_ntsm(capsys):
     rows = {line.split("|")[1].strip(): line for line in out.splitlines() if line.startswith("| ")}
     assert "ntsm" in rows and "mb-tsmc" in rows
     assert rows["ntsm"].split("|")[-3].strip() == "no"         # diverged column
+
+
+# ------------------------------------------------------------------ scripts/finding_mb_tsmc.py
+
+def _finding_script():
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[2] / "scripts" / "finding_mb_tsmc.py"
+    spec = importlib.util.spec_from_file_location("finding_mb_tsmc", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_finding_script_cases_change_the_term_they_name_on_one_step():
+    """The finding's table (docs/findings.md, finding 1) is made by wrapping the laws' module
+    globals (surface_rate_terms, tsmc_core) per case. On one step of each mb-tsmc loop, off
+    the hover, each case changes the command by exactly its term, in its loop only, and the
+    globals are restored afterwards: if the laws stop calling through these globals, this fails
+    instead of the script printing unpatched figures."""
+    import offboard.control.attitude as att_mod
+    import offboard.control.position as pos_mod
+    fs = _finding_script()
+    originals = (pos_mod.surface_rate_terms, pos_mod.tsmc_core, att_mod.tsmc_core)
+    ref = RefSample((0.3, -0.2, 1.0), (0.5, 0.4, -0.3), (1.5, -2.0, 0.7), 0.1, 0.0)
+    pmeas = ((0.1, 0.05, 0.8), (0.2, -0.1, 0.1), 0.1)
+    p_rate = 0.7                        # roll rate only: f_xi = -k_ang p |p| / J on roll alone
+    ameas = ((0.05, -0.04, 0.1), (p_rate, 0.0, 0.0))    # yaw at its command, at rest
+    cmd = AttitudeThrustCmd(0.02, -0.03, 0.1, 7.26, 0.0)
+
+    def step(case, record=None):
+        rate_off, model, overrides = fs.CASES[case]
+        cfg = load_config(PAPER, list(overrides))
+        pl = build_position_law("mb-tsmc", cfg.position_controller, cfg.vehicle, cfg.baselines)
+        al = build_attitude_law("mb-tsmc", cfg.attitude_controller, cfg.plant, cfg.baselines)
+        # a primed command filter away from the roll and pitch commands: xi_d_ddot != 0 there
+        ast = al.initial_state()._replace(filt=(0.0, 0.1, 0.0, -0.2, 0.1, 0.0), primed=True)
+        with fs.patched(rate_off, model, record) as calls:
+            c, _, _ = pl.step(pl.initial_state(), pmeas, ref, 1e-3)
+            tau, _, _ = al.step(ast, ameas, cmd, 1e-3)
+        assert calls == {"position": 1, "attitude": 1}
+        u = attitude_to_thrust_vector(c.roll_rad, c.pitch_rad, c.yaw_rad, c.thrust_n)
+        return u, tau, pl, al
+
+    rec = []
+    u0, t0, pl, al = step("everything (as the paper has it)", rec)
+    assert (pos_mod.surface_rate_terms, pos_mod.tsmc_core, att_mod.tsmc_core) == originals
+    plain = load_config(PAPER)                  # unwrapped: the same command, bit for bit
+    plain_pl = build_position_law("mb-tsmc", plain.position_controller, plain.vehicle, plain.baselines)
+    c, _, _ = plain_pl.step(plain_pl.initial_state(), pmeas, ref, 1e-3)
+    assert attitude_to_thrust_vector(c.roll_rad, c.pitch_rad, c.yaw_rad, c.thrust_n) == u0
+    (_, _, ka0, ka1, xdd0, xdd1), = rec
+    assert min(abs(ka0), abs(ka1)) > 0.01 and min(abs(xdd0), abs(xdd1)) > 1.0, rec
+    J, mass, pg = al.J, pl.mass, pl.gains
+    k_pos = [surface_rate_term(pmeas[0][i] - ref[0][i], pmeas[1][i] - ref[1][i], pg.alpha[i], pg.beta[i],
+                               pg.e_min) for i in range(3)]
+    drag0 = al.gains.k_ang[0] * p_rate * abs(p_rate)
+    assert min(map(abs, k_pos)) > 0.01 and abs(drag0) > 1e-6, (k_pos, drag0)
+
+    def check(case, du=(0.0,) * 3, dt=(0.0,) * 3):
+        u, t, _, _ = step(case)
+        for i in range(3):
+            assert u[i] - u0[i] == pytest.approx(du[i], rel=1e-6, abs=1e-9), (case, "u", i)
+            assert t[i] - t0[i] == pytest.approx(dt[i], rel=1e-6, abs=1e-12), (case, "tau", i)
+
+    # u = -m (m_term + rate term + ...), tau = -J (m_term + rate term + ...)
+    check("the attitude loop's rate term removed", dt=(J[0] * ka0, J[1] * ka1, 0.0))
+    check("the position loop's rate term removed", du=tuple(mass * k for k in k_pos))
+    check("the attitude loop's f_xi removed", dt=(-drag0, 0.0, 0.0))
+    check("the position loop's eta_d_ddot removed", du=tuple(-mass * a for a in ref[2]))
+    check("the attitude loop's xi_d_ddot removed", dt=(-J[0] * xdd0, -J[1] * xdd1, 0.0))
+    check("xi_d_ddot removed, attitude rate term kept, f_xi removed as well",
+          dt=(-J[0] * xdd0 - drag0, -J[1] * xdd1, 0.0))
+    check("both loops' rate terms removed", du=tuple(mass * k for k in k_pos), dt=(J[0] * ka0, J[1] * ka1, 0.0))
+    assert set(fs.CASES) == {"everything (as the paper has it)", "the attitude loop's rate term removed",
+                             "the position loop's rate term removed", "both loops' rate terms removed",
+                             "the attitude loop's f_xi removed", "the position loop's eta_d_ddot removed",
+                             "the attitude loop's xi_d_ddot removed",
+                             "xi_d_ddot removed, attitude rate term kept, f_xi removed as well"}
