@@ -199,6 +199,10 @@ class PositionControllerConfig(TsmcGainsConfig):
     thrust_xy_margin_n: float = param(0.0, unit="N", ge=0.0,
                                       doc="horizontal thrust kept when the vertical saturates "
                                           "(PX4's MPC_THR_XY_MARG, in Newtons)")
+    feedforward: bool = param(False, doc="ann: add the reference's model force m a_d + k v_d "
+                                         "(k: vehicle.drag_lin_n_s_m) to the thrust vector, "
+                                         "so the network learns only what the model lacks; "
+                                         "false: the paper's law (mb and linear have it)")
 
 
 def _sih(name):
@@ -627,6 +631,12 @@ class DaemonConfig:
                                     doc="TIMESYNC requests that measure the loop delay")
     delay_max_s: float = param(0.2, unit="s", gt=0.0, le=1.0,
                                doc="a measured loop delay above this is discarded")
+    inner_loop_delay_s: float = param(0.0, unit="s", ge=0.0, le=1.0,
+                                      doc="the autopilot's attitude response delay (its "
+                                          "inner loop's best-fit pure delay; PX4 SIH at its "
+                                          "defaults: about 0.2 s), added to the measured "
+                                          "loop delay as the predictor's horizon; 0: the "
+                                          "attitude taken to follow at once")
 
     def _check(self) -> None:
         if self.dt_min_s > self.dt_max_s:

@@ -176,10 +176,12 @@ class DaemonCore:
         # the loop delay (TIMESYNC) and the commands in flight, for the predictor
         self._k_over_m = tuple(k / cfg.vehicle.mass_kg for k in cfg.vehicle.drag_lin_n_s_m)
         self._mass_g = (cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2)
-        self._accels: deque = deque(maxlen=int(math.ceil(d.delay_max_s / d.dt_min_s)) + 2)
+        self._accels: deque = deque(maxlen=int(math.ceil((d.delay_max_s + d.inner_loop_delay_s)
+                                                         / d.dt_min_s)) + 2)
         self._ts_pending: deque = deque(maxlen=8)
         self._delays_ms: deque = deque(maxlen=5)
         self.delay_ms = 0.0              # the median of the last replies, vehicle time
+        self._inner_ms = d.inner_loop_delay_s * 1000.0   # the autopilot's attitude lag
         self._next_timesync_tb: Optional[float] = None
         self.timesync_sent = 0
         self.timesync_replies = 0
@@ -758,7 +760,7 @@ class DaemonCore:
         ref = ref_fn((tb - t0_tb) / 1000.0)
         if not self.airborne:            # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
-        h = self.delay_ms
+        h = self.delay_ms + self._inner_ms
         if h > 0.0 and self.d.delay_compensation and self.origin_enu is not None:
             p, v = predict(pos, vel, tb, h, self._accels, self._k_over_m)
             z0 = self.origin_enu[2]

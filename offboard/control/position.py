@@ -58,6 +58,7 @@ class PositionGains(NamedTuple):
     thrust_max: float
     xy_margin: float
     rbf: RbfParams
+    feedforward: bool = False    # ANN: add m a_d + k v_d (the reference's model force)
 
 
 @law
@@ -169,6 +170,11 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
     ux = -m * (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv))
     uy = -m * (y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv))
     uz = -m * (y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv) - gn.g)
+    if variant == ANN and gn.feedforward:
+        km = gn.k_over_m
+        ux += m * (ra0 + km[0] * rv0)
+        uy += m * (ra1 + km[1] * rv1)
+        uz += m * (ra2 + km[2] * rv2)
     sat = False
     if gn.limited or uz < gn.thrust_min:
         ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
@@ -205,7 +211,8 @@ class PositionTsmc:
             SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
             self.errors_input, self.freeze_when_saturated, limited,
             math.nan if self.tilt_max is None else float(self.tilt_max), float(self.thrust_min),
-            float(self.thrust_max), float(self.xy_margin), self.rbf.params)
+            float(self.thrust_max), float(self.xy_margin), self.rbf.params,
+            bool(cfg.feedforward))
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
