@@ -37,10 +37,18 @@ position_controller:
   # beta = 0.75 keeps the terminal (finite-time) shape with a finite small-signal stiffness,
   # and c1 = 5 (plus c2/eps = 10 inside the boundary layer) keeps the s-loop about 5x slower
   # than the attitude loop.
-  alpha: 2.5
+  # issue 14: PX4's inner loop follows an attitude target about 0.2 s late (docs/
+  # px4-sih-model.md); horizontally the surface is gentler (c1 2, alpha 1.2: with 5 / 2.5 the
+  # attitude target moves faster than PX4 follows, attitude-target RMS 0.097 / 0.100 rad on
+  # the in-process helix), vertically (thrust only, no attitude lag) it stays stiff, which
+  # holds a 0.8 x or 1.25 x mass to 1 cm (c1 2 / alpha 1.2 there: 0.52 / 0.77 m)
+  alpha: [1.2, 1.2, 2.5]
   beta: 0.75
-  c1: 5.0
+  c1: [2.0, 2.0, 5.0]
   c2: 0.5
+  # the reference's model force m a_d + k v_d added to the network's output (the helix's
+  # drag alone is 2 m/s^2); the network then learns only what the model lacks
+  feedforward: true
   # departure: a boundary layer instead of sign(): sign() at 100 Hz makes the attitude
   # reference chatter; sat(s/eps) is sign() for |s| > eps and linear inside.
   switching: sat
@@ -69,8 +77,21 @@ position_controller:
   # rotors can give), keeping 3 N for horizontal control when the vertical saturates (PX4's
   # MPC_THR_XY_MARG does the same)
   thrust_min_n: 0.5
-  thrust_max_n: 12.0
+  # 16 N of the 20 N the rotors give (12 N cannot lift a 1.25 x heavier vehicle: 12.3 N)
+  thrust_max_n: 16.0
   thrust_xy_margin_n: 3.0
+
+daemon:
+  # the predictor (offboard/control/predict.py) looks ahead over the measured loop delay
+  # plus PX4's attitude lag (best-fit pure delay 216 ms on the identification steps; without
+  # it the helix limit-cycles at 0.67 Hz, 0.276 m; with it 0.015 m)
+  inner_loop_delay_s: 0.2
+  # its model's mismatch (mass, drag) estimated by a velocity observer and added to the
+  # prediction (without: a 0.8 x mass leaves 0.12 m vertical error, the prediction's bias)
+  predictor_bias_rad_s: 2.0
+  # level on the ground: a 1.25 x heavier vehicle sat 5 s on the ground with a tilt demand
+  # (PX4 took thrust away for the torque) and ended 0.85 m RMS
+  level_on_ground: true
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

@@ -637,6 +637,18 @@ class DaemonConfig:
                                           "defaults: about 0.2 s), added to the measured "
                                           "loop delay as the predictor's horizon; 0: the "
                                           "attitude taken to follow at once")
+    level_on_ground: bool = param(False, doc="below ground_height_m send a level attitude "
+                                             "with the law's vertical thrust: a tilt demand "
+                                             "the ground resists makes the autopilot's rate "
+                                             "loop take thrust away (PX4 desaturates "
+                                             "downwards), which can hold a heavier vehicle "
+                                             "down; false: the law's attitude as it is")
+    predictor_bias_rad_s: float = param(0.0, unit="rad/s", ge=0.0, le=50.0,
+                                        doc="bandwidth of the velocity observer that estimates "
+                                            "the model's mismatch (mass, drag, wind) as an "
+                                            "acceleration the predictor adds to the commands' "
+                                            "(predict.observe_bias); 0: off, the predictor "
+                                            "trusts the model")
 
     def _check(self) -> None:
         if self.dt_min_s > self.dt_max_s:

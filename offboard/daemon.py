@@ -42,7 +42,7 @@ from typing import Callable, Optional
 
 from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
-from .control.predict import predict, thrust_accel
+from .control.predict import active_accel, observe_bias, predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -182,6 +182,9 @@ class DaemonCore:
         self._delays_ms: deque = deque(maxlen=5)
         self.delay_ms = 0.0              # the median of the last replies, vehicle time
         self._inner_ms = d.inner_loop_delay_s * 1000.0   # the autopilot's attitude lag
+        self._bias_w = d.predictor_bias_rad_s
+        self._v_model = None             # the bias observer's velocity, and its bias estimate
+        self._bias = (0.0, 0.0, 0.0)
         self._next_timesync_tb: Optional[float] = None
         self.timesync_sent = 0
         self.timesync_replies = 0
@@ -762,7 +765,16 @@ class DaemonCore:
             self.law_state = self.law.initial_state()
         h = self.delay_ms + self._inner_ms
         if h > 0.0 and self.d.delay_compensation and self.origin_enu is not None:
-            p, v = predict(pos, vel, tb, h, self._accels, self._k_over_m)
+            bias = None
+            if self._bias_w > 0.0:
+                if self._v_model is None or not self.airborne:
+                    self._v_model, self._bias = vel, (0.0, 0.0, 0.0)
+                else:
+                    self._v_model, self._bias = observe_bias(
+                        self._v_model, self._bias, vel, active_accel(self._accels, tb, h),
+                        self._k_over_m, dt, self._bias_w)
+                bias = self._bias
+            p, v = predict(pos, vel, tb, h, self._accels, self._k_over_m, bias)
             z0 = self.origin_enu[2]
             if p[2] < z0:
                 p, v = (p[0], p[1], z0), (v[0], v[1], v[2] if v[2] > 0.0 else 0.0)
@@ -775,6 +787,9 @@ class DaemonCore:
             # until the rotors saturate, which caps the thrust at lift-off
             law_ref = law_ref._replace(yaw_rad=self.att_euler[2], yaw_rate_rad_s=0.0)
         cmd, self.law_state, diag = self.law.step(self.law_state, meas, law_ref, dt, adapt=adapt)
+        if not self.airborne and self.d.level_on_ground:
+            cmd = cmd._replace(roll_rad=0.0, pitch_rad=0.0,
+                               thrust_n=cmd.thrust_n * math.cos(cmd.roll_rad) * math.cos(cmd.pitch_rad))
         self.last_ref = ref
         if self.d.delay_compensation:
             self._accels.append((tb,) + thrust_accel(cmd[0], cmd[1], cmd[2], cmd[3], *self._mass_g))

@@ -36,18 +36,21 @@ def thrust_accel(roll: float, pitch: float, yaw: float, thrust_n: float, mass_kg
 
 
 def predict(pos: Sequence[float], vel: Sequence[float], t_ms: float, horizon_ms: float,
-            history: Sequence[Accel], k_over_m: Sequence[float]):
+            history: Sequence[Accel], k_over_m: Sequence[float],
+            bias: Sequence[float] | None = None):
     """(pos, vel) at ``t_ms + horizon_ms`` from the sample (pos, vel) at ``t_ms``.
 
     The command of history entry t_k acts on [t_k + H, next entry's t_k + H). Before the
     oldest entry's start the vehicle is taken as unforced (no thrust history yet: a = -k v).
-    Returns the inputs unchanged when ``horizon_ms`` <= 0.
+    ``bias`` (an acceleration, :func:`observe_bias`) is added to every command's. Returns the
+    inputs unchanged when ``horizon_ms`` <= 0.
     """
     if horizon_ms <= 0.0:
         return pos, vel
     px, py, pz = pos
     vx, vy, vz = vel
     kx, ky, kz = k_over_m
+    bx0, by0, bz0 = bias if bias is not None else (0.0, 0.0, 0.0)
     end = t_ms + horizon_ms
     # the entry active at t_ms: the last one with t_k + H <= t_ms
     i = len(history)
@@ -64,7 +67,10 @@ def predict(pos: Sequence[float], vel: Sequence[float], t_ms: float, horizon_ms:
             t_next = end
         h = (t_next - t) * 1e-3
         if h > 0.0:
-            bx, by, bz = ax - kx * vx, ay - ky * vy, az - kz * vz
+            if bias is None:
+                bx, by, bz = ax - kx * vx, ay - ky * vy, az - kz * vz
+            else:
+                bx, by, bz = ax + bx0 - kx * vx, ay + by0 - ky * vy, az + bz0 - kz * vz
             px += h * (vx + 0.5 * h * bx)
             py += h * (vy + 0.5 * h * by)
             pz += h * (vz + 0.5 * h * bz)
@@ -76,3 +82,31 @@ def predict(pos: Sequence[float], vel: Sequence[float], t_ms: float, horizon_ms:
             _, ax, ay, az = history[i]
             i += 1
     return (px, py, pz), (vx, vy, vz)
+
+
+def active_accel(history: Sequence[Accel], t_ms: float, horizon_ms: float) -> tuple[float, float, float]:
+    """The thrust acceleration acting at ``t_ms`` by the predictor's model: that of the last
+    entry with t_k + H <= t_ms (zero before the first)."""
+    i = len(history)
+    while i > 0 and history[i - 1][0] + horizon_ms > t_ms:
+        i -= 1
+    if i == 0:
+        return 0.0, 0.0, 0.0
+    _, ax, ay, az = history[i - 1]
+    return ax, ay, az
+
+
+def observe_bias(v_model: Sequence[float], bias: Sequence[float], vel: Sequence[float],
+                 accel: Sequence[float], k_over_m: Sequence[float], dt: float, w_rad_s: float):
+    """One step of a velocity observer with a constant-acceleration disturbance state, the
+    model's mismatch (mass, drag, wind): v_m' = a + b - (k/m) v + 2 w (v - v_m), b' = w^2
+    (v - v_m) (critically damped at ``w_rad_s``). ``accel`` is the thrust acceleration the
+    model says acts now (:func:`active_accel`); ``vel`` the measured velocity. Returns the new
+    (v_model, bias); :func:`predict` adds ``bias`` to every command's acceleration."""
+    l1, l2 = 2.0 * w_rad_s, w_rad_s * w_rad_s
+    vm, b = [], []
+    for i in range(3):
+        innov = vel[i] - v_model[i]
+        vm.append(v_model[i] + dt * (accel[i] + bias[i] - k_over_m[i] * vel[i] + l1 * innov))
+        b.append(bias[i] + dt * l2 * innov)
+    return tuple(vm), tuple(b)
