@@ -35,16 +35,18 @@ position_controller:
   # departure: a gentler position surface. With beta = 0.5 the surface is infinitely steep
   # at e = 0, and at 100 Hz against a real attitude loop the cascade limit-cycles (ERRATA);
   # beta = 0.75 keeps the terminal (finite-time) shape with a finite small-signal stiffness,
-  # and c1 = 5 (plus c2/eps = 10 inside the boundary layer) keeps the s-loop about 5x slower
-  # than the attitude loop.
+  # and c1 (plus c2/eps = 10 inside the boundary layer) keeps the s-loop slower than the
+  # attitude loop.
   # issue 14: PX4's inner loop follows an attitude target about 0.2 s late (docs/
-  # px4-sih-model.md); horizontally the surface is gentler (c1 2, alpha 1.2: with 5 / 2.5 the
-  # attitude target moves faster than PX4 follows, attitude-target RMS 0.097 / 0.100 rad on
-  # the in-process helix), vertically (thrust only, no attitude lag) it stays stiff, which
-  # holds a 0.8 x or 1.25 x mass to 1 cm (c1 2 / alpha 1.2 there: 0.52 / 0.77 m)
-  alpha: [1.2, 1.2, 2.5]
+  # px4-sih-model.md). Horizontally the surface is gentler: with c1 5 / alpha 2.5 the attitude
+  # target moves faster than PX4 follows (attitude-target RMS 0.097 / 0.100 rad on the
+  # in-process helix); c1 2 / alpha 1.2 lets the SITL's sensor noise excite the loop (22-38 %
+  # of the true error's power above 0.5 Hz); 2.5 / 1.0: 6-14 %. Vertically (thrust only, no
+  # attitude lag) it stays stiff, which holds a 0.8 x or 1.25 x mass to 1-2 cm (with 2 / 1.2
+  # there: 0.52 / 0.77 m).
+  alpha: [1.0, 1.0, 2.5]
   beta: 0.75
-  c1: [2.0, 2.0, 5.0]
+  c1: [2.5, 2.5, 5.0]
   c2: 0.5
   # the reference's model force m a_d + k v_d added to the network's output (the helix's
   # drag alone is 2 m/s^2); the network then learns only what the model lacks
@@ -73,11 +75,11 @@ position_controller:
     freeze_when_saturated: true
   # departure: a tilt limit (PX4's MPC_TILTMAX_AIR plays this role)
   tilt_max_rad: 0.5
-  # departure: thrust limits that leave the rotors torque headroom (12 N of the 14.5 N the
-  # rotors can give), keeping 3 N for horizontal control when the vertical saturates (PX4's
-  # MPC_THR_XY_MARG does the same)
+  # departure: thrust limits that leave the rotors torque headroom (16 N of the 20 N the
+  # rotors give; 12 N, the earlier limit, cannot lift a 1.25 x heavier vehicle: 12.3 N),
+  # keeping 3 N for horizontal control when the vertical saturates (PX4's MPC_THR_XY_MARG
+  # does the same)
   thrust_min_n: 0.5
-  # 16 N of the 20 N the rotors give (12 N cannot lift a 1.25 x heavier vehicle: 12.3 N)
   thrust_max_n: 16.0
   thrust_xy_margin_n: 3.0
 
@@ -87,11 +89,17 @@ daemon:
   # it the helix limit-cycles at 0.67 Hz, 0.276 m; with it 0.015 m)
   inner_loop_delay_s: 0.2
   # its model's mismatch (mass, drag) estimated by a velocity observer and added to the
-  # prediction (without: a 0.8 x mass leaves 0.12 m vertical error, the prediction's bias)
-  predictor_bias_rad_s: 2.0
+  # prediction (without: a 0.8 x mass leaves 0.12 m vertical error, the prediction's bias);
+  # 1.5 rad/s: twice the drag 0.054 m (1 rad/s: 0.074 m), and less of the sensor noise
+  # in the loop than 2 rad/s
+  predictor_bias_rad_s: 1.5
   # level on the ground: a 1.25 x heavier vehicle sat 5 s on the ground with a tilt demand
   # (PX4 took thrust away for the torque) and ended 0.85 m RMS
   level_on_ground: true
+  # a 2 Hz low-pass on the roll and pitch sent: the attitude-target RMS 0.035 / 0.016 ->
+  # 0.012 / 0.005 rad (helix), 0.056 -> 0.027 rad with the SITL's sensor noise on; position
+  # unchanged (0.0071 -> 0.0068 m)
+  attitude_filter_hz: 2.0
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

@@ -637,6 +637,10 @@ class DaemonConfig:
                                           "defaults: about 0.2 s), added to the measured "
                                           "loop delay as the predictor's horizon; 0: the "
                                           "attitude taken to follow at once")
+    attitude_filter_hz: float = param(0.0, unit="Hz", ge=0.0, le=100.0,
+                                      doc="first-order low-pass on the roll and pitch sent "
+                                          "(the predictor takes the filtered commands); "
+                                          "0: off, the law's attitude as it is")
     level_on_ground: bool = param(False, doc="below ground_height_m send a level attitude "
                                              "with the law's vertical thrust: a tilt demand "
                                              "the ground resists makes the autopilot's rate "

@@ -185,6 +185,7 @@ class DaemonCore:
         self._bias_w = d.predictor_bias_rad_s
         self._v_model = None             # the bias observer's velocity, and its bias estimate
         self._bias = (0.0, 0.0, 0.0)
+        self._att_f = None               # the low-passed (roll, pitch) sent
         self._next_timesync_tb: Optional[float] = None
         self.timesync_sent = 0
         self.timesync_replies = 0
@@ -787,6 +788,15 @@ class DaemonCore:
             # until the rotors saturate, which caps the thrust at lift-off
             law_ref = law_ref._replace(yaw_rad=self.att_euler[2], yaw_rate_rad_s=0.0)
         cmd, self.law_state, diag = self.law.step(self.law_state, meas, law_ref, dt, adapt=adapt)
+        fhz = self.d.attitude_filter_hz
+        if fhz > 0.0:
+            if self._att_f is None or not self.airborne:
+                self._att_f = (cmd.roll_rad, cmd.pitch_rad)
+            else:
+                a = dt / (dt + 1.0 / (2.0 * math.pi * fhz))
+                r, p = self._att_f
+                self._att_f = (r + a * (cmd.roll_rad - r), p + a * (cmd.pitch_rad - p))
+            cmd = cmd._replace(roll_rad=self._att_f[0], pitch_rad=self._att_f[1])
         if not self.airborne and self.d.level_on_ground:
             cmd = cmd._replace(roll_rad=0.0, pitch_rad=0.0,
                                thrust_n=cmd.thrust_n * math.cos(cmd.roll_rad) * math.cos(cmd.pitch_rad))

@@ -9,14 +9,33 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
 from offboard.benchmarks.px4_fit import spectrum_peak
-from offboard.config import default_config_path, load_config
+from offboard.config import config_from_dict, default_config_path
 from offboard.records import TRACK_CODE, col, telemetry_metrics, trace_array
 from tests.conftest import REPO
 from tests.inprocess_flight import InProcessFlight
 
 RECORDED = json.loads((REPO / "tests" / "data" / "px4_sih_daemon_flights.json").read_text())
+# the daemon's sections of the config those flights flew (the daemon of 22d38da)
+RECORDED_DAEMON = yaml.safe_load((REPO / "tests" / "data" / "px4_sih_daemon_config_22d38da.yaml").read_text())
+
+
+def recorded_config(sets):
+    """configs/px4-sih.yaml's SITL sections (PX4's inner loop, SIH's vehicle) with the
+    recorded flights' daemon sections: the daemon's later features off by their absence."""
+    raw = yaml.safe_load(default_config_path("px4-sih.yaml").read_text())
+    raw.update(RECORDED_DAEMON)
+    return config_from_dict(raw, sets)
+
+
+def test_the_recorded_daemon_config_has_the_new_features_off():
+    cfg = recorded_config([])
+    d, pc = cfg.daemon, cfg.position_controller
+    assert (d.inner_loop_delay_s, d.predictor_bias_rad_s, d.level_on_ground) == (0.0, 0.0, False)
+    assert pc.feedforward is False and pc.c1 == (5.0,) * 3 and pc.thrust_max_n == 12.0
+    assert cfg.attitude_controller.law == "px4"
 # the gentle-gain helix is lag-dominated (no limit cycle); its error on PX4 (0.253 m, north
 # 0.22 m, up 0.08 m) is larger than the SITL predicts (0.16 m in this in-process flight, 0.18 m
 # over UDP): not predicted within 30 % until the SITL models PX4's estimator (LOCAL_POSITION_NED
@@ -29,9 +48,9 @@ FOLDERS = [pytest.param(k, marks=pytest.mark.xfail(reason=NOT_YET[k], strict=Tru
 @pytest.mark.parametrize("folder", FOLDERS)
 def test_the_sitl_predicts_the_genuine_px4_flight(folder):
     rec = RECORDED[folder]
-    # GIVEN the recorded flight's config (px4-sih.yaml of that day, which the current file's
-    # daemon sections equal) and arguments, flown on the SITL's PX4 inner loop
-    cfg = load_config(default_config_path("px4-sih.yaml"), rec["sets"])
+    # GIVEN the recorded flight's daemon (px4-sih.yaml of that day) and arguments, flown on
+    # the SITL's PX4 inner loop
+    cfg = recorded_config(rec["sets"])
     fl = InProcessFlight(cfg)
     assert fl.run(max_sim_s=90.0) == 0
     tr = trace_array(fl.core)
