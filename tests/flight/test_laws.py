@@ -103,6 +103,24 @@ def test_position_ann_law_closed_form_off_equilibrium():
     assert (cmd.roll_rad, cmd.pitch_rad, cmd.thrust_n) == pytest.approx((roll, pitch, ut), rel=1e-12)
 
 
+def test_position_ann_feedforward_adds_the_reference_model_force():
+    """feedforward: u = -m (W^T phi + c1 s + c2 sw(s) - g z) + m a_d + k v_d; off, the
+    paper's law (the reference's motion enters only through e, e_dot)."""
+    cfg = load_config(CONFIGS / "px4-sih.yaml", ["position_controller.tilt_max_rad=null"])
+    assert cfg.position_controller.feedforward
+    m, g, k = cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2, cfg.vehicle.drag_lin_n_s_m
+    vd, ad = (1.0, -0.5, 0.2), (0.3, 0.4, -0.1)
+    ref = RefSample((0.0, 0.0, 2.0), vd, ad, 0.0, 0.0)
+    meas = ((0.0, 0.0, 2.0), vd, 0.0)                  # on the reference: s = 0
+    cmd, _, _ = _pos_law(cfg).step(_pos_law(cfg).initial_state(), meas, ref, 0.01)
+    u = [m * ad[i] + k[i] * vd[i] + (m * g if i == 2 else 0.0) for i in range(3)]
+    roll, pitch, ut = thrust_vector_to_attitude(*u, 0.0)
+    assert (cmd.roll_rad, cmd.pitch_rad, cmd.thrust_n) == pytest.approx((roll, pitch, ut), rel=1e-12)
+    off = load_config(CONFIGS / "px4-sih.yaml", ["position_controller.feedforward=false"])
+    cmd0, _, _ = _pos_law(off).step(_pos_law(off).initial_state(), meas, ref, 0.01)
+    assert (cmd0.roll_rad, cmd0.pitch_rad, cmd0.thrust_n) == pytest.approx((0.0, 0.0, m * g), abs=1e-12)
+
+
 @pytest.mark.parametrize("controller", ["ann-tsmc", "mb-tsmc", "linear-smc", "px4-cascade"])
 def test_attitude_law_zero_torque_at_equilibrium(controller):
     law = _att_law(FLIGHT, controller)

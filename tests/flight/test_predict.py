@@ -6,7 +6,7 @@ import random
 import pytest
 
 from offboard.control import attitude_to_thrust_vector
-from offboard.control.predict import predict, thrust_accel
+from offboard.control.predict import active_accel, observe_bias, predict, thrust_accel
 
 NO_DRAG = (0.0, 0.0, 0.0)
 
@@ -62,3 +62,36 @@ def test_finite_inputs_give_finite_predictions():
         p, v = predict(tuple(rnd.uniform(-1e3, 1e3) for _ in range(3)), tuple(rnd.uniform(-30, 30) for _ in range(3)),
                        1000.0, rnd.uniform(0, 200), hist, (7.5e-4,) * 3)
         assert all(map(math.isfinite, p + v))
+
+
+def test_a_bias_is_a_constant_acceleration_added_to_every_command():
+    a, b = (0.3, -0.2, 0.1), (0.5, 0.0, -1.0)
+    hist = [(t, *a) for t in (900.0, 950.0, 990.0)]
+    p, v = predict((1.0, 2.0, 3.0), (0.5, 0.0, -0.5), 1000.0, 40.0, hist, NO_DRAG, bias=b)
+    h = 0.04
+    for i, (p0, v0) in enumerate(((1.0, 0.5), (2.0, 0.0), (3.0, -0.5))):
+        assert p[i] == pytest.approx(p0 + v0 * h + 0.5 * (a[i] + b[i]) * h * h, abs=1e-15)
+        assert v[i] == pytest.approx(v0 + (a[i] + b[i]) * h, abs=1e-15)
+    # no bias given: the prediction is the one without (bit for bit)
+    assert predict((1.0, 2.0, 3.0), (0.5, 0.0, -0.5), 1000.0, 40.0, hist, NO_DRAG) == \
+        predict((1.0, 2.0, 3.0), (0.5, 0.0, -0.5), 1000.0, 40.0, hist, NO_DRAG, None)
+
+
+def test_active_accel_is_the_command_acting_after_the_delay():
+    hist = [(900.0, 1.0, 0.0, 0.0), (950.0, 2.0, 0.0, 0.0), (990.0, 3.0, 0.0, 0.0)]
+    assert active_accel(hist, 1000.0, 40.0) == (2.0, 0.0, 0.0)     # 950 + 40 <= 1000 < 990 + 40
+    assert active_accel(hist, 1000.0, 5.0) == (3.0, 0.0, 0.0)
+    assert active_accel(hist, 1000.0, 200.0) == (0.0, 0.0, 0.0)    # none acts yet
+
+
+def test_the_observer_finds_a_model_mismatch():
+    # GIVEN a vehicle whose commands give 1.5 m/s^2 less than the model says (a heavier one)
+    # and drag the model knows
+    k, dt, a_cmd, true_bias = (1.0, 1.0, 1.0), 0.01, (0.0, 0.0, 2.0), (0.0, 0.0, -1.5)
+    v, vm, b = [0.0, 0.0, 0.0], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    for _ in range(1000):                       # 10 s, observer at 1.5 rad/s
+        v = [v[i] + dt * (a_cmd[i] + true_bias[i] - k[i] * v[i]) for i in range(3)]
+        vm, b = observe_bias(vm, b, v, a_cmd, k, dt, 1.5)
+    # THEN its bias estimate is the mismatch, and the model velocity the vehicle's
+    assert b == pytest.approx(true_bias, abs=1e-3)
+    assert vm == pytest.approx(v, abs=1e-3)
