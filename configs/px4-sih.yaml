@@ -38,18 +38,20 @@ position_controller:
   # and c1 (plus c2/eps = 10 inside the boundary layer) keeps the s-loop slower than the
   # attitude loop.
   # issue 14: PX4's inner loop follows an attitude target about 0.2 s late (docs/
-  # px4-sih-model.md). Horizontally the surface is gentler: with c1 5 / alpha 2.5 the attitude
-  # target moves faster than PX4 follows (attitude-target RMS 0.097 / 0.100 rad on the
-  # in-process helix); c1 2 / alpha 1.2 lets the SITL's sensor noise excite the loop (22-38 %
-  # of the true error's power above 0.5 Hz); 2.5 / 1.0: 6-14 %. Vertically (thrust only, no
-  # attitude lag) it stays stiff, which holds a 0.8 x or 1.25 x mass to 1-2 cm (with 2 / 1.2
-  # there: 0.52 / 0.77 m).
+  # px4-sih-model.md). Horizontally the surface is gentler (figures: the daemon in process
+  # on the SITL's PX4 inner loop, helix): with c1 5 / alpha 2.5 the attitude target moves
+  # faster than PX4 follows (80 / 63 % of the east / north error's power above 0.5 Hz,
+  # attitude-target RMS 0.074 / 0.057 rad); c1 2 / alpha 1.2 lets the SITL's sensor noise
+  # excite the loop (12-31 % above 0.5 Hz of the true error, seeds 1-3); 2.5 / 1.0: 0 %, and
+  # 7-14 % with the noise. Vertically (thrust only, no attitude lag) it stays stiff, which holds
+  # a 0.8 x or 1.25 x mass to 1-2 cm (2 / 1.2 there: 0.52 / 0.77 m).
   alpha: [1.0, 1.0, 2.5]
   beta: 0.75
   c1: [2.5, 2.5, 5.0]
   c2: 0.5
   # the reference's model force m a_d + k v_d added to the network's output (the helix's
-  # drag alone is 2 m/s^2); the network then learns only what the model lacks
+  # drag alone is 2 m/s^2); the network then learns only what the model lacks (without:
+  # 0.0094 m, twice the drag 0.072 m; with: 0.0086 / 0.054 m)
   feedforward: true
   # departure: a boundary layer instead of sign(): sign() at 100 Hz makes the attitude
   # reference chatter; sat(s/eps) is sign() for |s| > eps and linear inside.
@@ -76,7 +78,8 @@ position_controller:
   # departure: a tilt limit (PX4's MPC_TILTMAX_AIR plays this role)
   tilt_max_rad: 0.5
   # departure: thrust limits that leave the rotors torque headroom (16 N of the 20 N the
-  # rotors give; 12 N, the earlier limit, cannot lift a 1.25 x heavier vehicle: 12.3 N),
+  # rotors give; 12 N, the earlier limit, cannot lift a 1.25 x heavier vehicle: 12.3 N, no
+  # take-off, and twice the drag gives 0.113 m against 0.054 m),
   # keeping 3 N for horizontal control when the vertical saturates (PX4's MPC_THR_XY_MARG
   # does the same)
   thrust_min_n: 0.5
@@ -85,20 +88,18 @@ position_controller:
 
 daemon:
   # the predictor (offboard/control/predict.py) looks ahead over the measured loop delay
-  # plus PX4's attitude lag (best-fit pure delay 216 ms on the identification steps; without
-  # it the helix limit-cycles at 0.67 Hz, 0.276 m; with it 0.015 m)
+  # plus PX4's attitude lag (best-fit pure delay 216 ms on the identification steps). Without
+  # it: 0.189 m, a 0.61 / 0.56 Hz limit cycle (72 / 68 % of the error's power above 0.5 Hz),
+  # attitude-target RMS 0.144 / 0.125 rad; with it 0.0086 m, 0 %, 0.012 / 0.004 rad
   inner_loop_delay_s: 0.2
-  # its model's mismatch (mass, drag) estimated by a velocity observer and added to the
-  # prediction (without: a 0.8 x mass leaves 0.12 m vertical error, the prediction's bias);
-  # 1.5 rad/s: twice the drag 0.054 m (1 rad/s: 0.074 m), and less of the sensor noise
-  # in the loop than 2 rad/s
+  # the model's mismatch (mass, drag) estimated by a velocity observer and added to the
+  # prediction; without: 0.8 x mass 0.114 m, 1.25 x 0.232 m, twice the drag 0.095 m (the
+  # prediction's bias holds the error); with: 0.008 / 0.014 / 0.054 m. 1.5 rad/s: 1 rad/s
+  # leaves 0.074 m with twice the drag, 2 rad/s lets more of the sensor noise in
   predictor_bias_rad_s: 1.5
-  # level on the ground: a 1.25 x heavier vehicle sat 5 s on the ground with a tilt demand
-  # (PX4 took thrust away for the torque) and ended 0.85 m RMS
-  level_on_ground: true
-  # a 2 Hz low-pass on the roll and pitch sent: the attitude-target RMS 0.035 / 0.016 ->
-  # 0.012 / 0.005 rad (helix), 0.056 -> 0.027 rad with the SITL's sensor noise on; position
-  # unchanged (0.0071 -> 0.0068 m)
+  # a 2 Hz low-pass on the roll and pitch sent: attitude-target RMS 0.029 / 0.010 -> 0.012 /
+  # 0.004 rad (0.8 x mass 0.042 -> 0.015 rad), 0.055 -> 0.022-0.026 rad with the SITL's
+  # sensor noise on; position unchanged (0.0086 m both)
   attitude_filter_hz: 2.0
 
 attitude_controller:

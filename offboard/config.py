@@ -641,12 +641,6 @@ class DaemonConfig:
                                       doc="first-order low-pass on the roll and pitch sent "
                                           "(the predictor takes the filtered commands); "
                                           "0: off, the law's attitude as it is")
-    level_on_ground: bool = param(False, doc="below ground_height_m send a level attitude "
-                                             "with the law's vertical thrust: a tilt demand "
-                                             "the ground resists makes the autopilot's rate "
-                                             "loop take thrust away (PX4 desaturates "
-                                             "downwards), which can hold a heavier vehicle "
-                                             "down; false: the law's attitude as it is")
     predictor_bias_rad_s: float = param(0.0, unit="rad/s", ge=0.0, le=50.0,
                                         doc="bandwidth of the velocity observer that estimates "
                                             "the model's mismatch (mass, drag, wind) as an "

@@ -797,9 +797,6 @@ class DaemonCore:
                 r, p = self._att_f
                 self._att_f = (r + a * (cmd.roll_rad - r), p + a * (cmd.pitch_rad - p))
             cmd = cmd._replace(roll_rad=self._att_f[0], pitch_rad=self._att_f[1])
-        if not self.airborne and self.d.level_on_ground:
-            cmd = cmd._replace(roll_rad=0.0, pitch_rad=0.0,
-                               thrust_n=cmd.thrust_n * math.cos(cmd.roll_rad) * math.cos(cmd.pitch_rad))
         self.last_ref = ref
         if self.d.delay_compensation:
             self._accels.append((tb,) + thrust_accel(cmd[0], cmd[1], cmd[2], cmd[3], *self._mass_g))

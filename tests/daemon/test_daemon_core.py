@@ -262,15 +262,24 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
     sih = load_config(default_config_path("px4-sih.yaml"))
     flight = load_config()
     a, b = to_dict(sih), to_dict(flight)
-    # the daemon's sections are flight.yaml's; the SITL's fly SIH's vehicle with PX4's own
-    # inner loop at SIH's 250 Hz (attitude_controller.law px4), nothing else changed there
-    assert sorted(k for k in a if a[k] != b[k]) == ["attitude_controller", "plant", "vehicle"]
+    # the SITL's sections fly SIH's vehicle with PX4's own inner loop at SIH's 250 Hz
+    # (attitude_controller.law px4); the daemon's differ from flight.yaml's only by what fits
+    # it to that slower inner loop (issue 14, item 4: tests/sitl/test_px4_daemon_bars.py)
+    assert sorted(k for k in a if a[k] != b[k]) == ["attitude_controller", "daemon", "plant",
+                                                    "position_controller", "vehicle"]
+    assert sorted(k for k in a["daemon"] if a["daemon"][k] != b["daemon"][k]) == \
+        ["attitude_filter_hz", "inner_loop_delay_s", "predictor_bias_rad_s"]
+    pa, pb = a["position_controller"], b["position_controller"]
+    assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "c1", "feedforward", "thrust_max_n"]
     ac = sih.attitude_controller
     assert ac.law == "px4" and ac.rate_hz == 250.0
     assert dataclasses.replace(ac, law="tsmc", rate_hz=flight.attitude_controller.rate_hz) \
         == flight.attitude_controller
     assert newton_to_norm(sih.vehicle.weight_n, sih.vehicle) == pytest.approx(0.49, abs=0.001)
-    cfg = load_config(default_config_path("px4-sih.yaml"), SHORT)
+    # the fake's attitude loop is perfect (no lag): the predictor's PX4 attitude lag and the
+    # attitude low-pass, fitted to PX4's 0.2 s (measured there: 0.059 m with them), are off
+    cfg = load_config(default_config_path("px4-sih.yaml"),
+                      SHORT + ["daemon.inner_loop_delay_s=0", "daemon.attitude_filter_hz=0"])
     core = DaemonCore(cfg)
     fake = FakePx4(mass_kg=1.0, hover_norm=0.4905, arm_refused_s=0.0)
     run(core, fake, max_s=40)

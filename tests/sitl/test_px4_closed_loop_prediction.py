@@ -33,7 +33,7 @@ def recorded_config(sets):
 def test_the_recorded_daemon_config_has_the_new_features_off():
     cfg = recorded_config([])
     d, pc = cfg.daemon, cfg.position_controller
-    assert (d.inner_loop_delay_s, d.predictor_bias_rad_s, d.level_on_ground) == (0.0, 0.0, False)
+    assert (d.inner_loop_delay_s, d.predictor_bias_rad_s, d.attitude_filter_hz) == (0.0, 0.0, 0.0)
     assert pc.feedforward is False and pc.c1 == (5.0,) * 3 and pc.thrust_max_n == 12.0
     assert cfg.attitude_controller.law == "px4"
 # the gentle-gain helix is lag-dominated (no limit cycle); its error on PX4 (0.253 m, north

@@ -85,7 +85,7 @@ def test_the_old_daemon_limit_cycles_on_px4s_inner_loop():
     """The test can fail: the daemon's sections of the genuine flights' day (every new
     feature off) on the same SITL reproduce PX4's 0.67 Hz limit cycle."""
     rc, fl, tr, m = fly("daemon.inner_loop_delay_s=0", "daemon.predictor_bias_rad_s=0",
-                        "daemon.level_on_ground=false", "position_controller.feedforward=false",
+                        "daemon.attitude_filter_hz=0", "position_controller.feedforward=false",
                         "position_controller.c1=5.0", "position_controller.alpha=2.5",
                         "position_controller.thrust_max_n=12.0")
     assert rc == 0
