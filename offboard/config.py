@@ -632,21 +632,17 @@ class DaemonConfig:
     delay_max_s: float = param(0.2, unit="s", gt=0.0, le=1.0,
                                doc="a measured loop delay above this is discarded")
     inner_loop_delay_s: float = param(0.0, unit="s", ge=0.0, le=1.0,
-                                      doc="the autopilot's attitude response delay (its "
-                                          "inner loop's best-fit pure delay; PX4 SIH at its "
-                                          "defaults: about 0.2 s), added to the measured "
-                                          "loop delay as the predictor's horizon; 0: the "
-                                          "attitude taken to follow at once")
+                                      doc="the autopilot's attitude lag (best-fit pure delay; "
+                                          "PX4 SIH at its defaults: about 0.2 s), added to the "
+                                          "measured loop delay as the predictor's horizon; 0: "
+                                          "the attitude taken to follow at once")
     attitude_filter_hz: float = param(0.0, unit="Hz", ge=0.0, le=100.0,
-                                      doc="first-order low-pass on the roll and pitch sent "
-                                          "(the predictor takes the filtered commands); "
-                                          "0: off, the law's attitude as it is")
-    predictor_bias_rad_s: float = param(0.0, unit="rad/s", ge=0.0, le=50.0,
-                                        doc="bandwidth of the velocity observer that estimates "
-                                            "the model's mismatch (mass, drag, wind) as an "
-                                            "acceleration the predictor adds to the commands' "
-                                            "(predict.observe_bias); 0: off, the predictor "
-                                            "trusts the model")
+                                      doc="first-order low-pass on the roll and pitch sent (the "
+                                          "predictor takes them as sent); 0: off")
+    predictor_bias_rad_s: float = param(
+        0.0, unit="rad/s", ge=0.0, le=50.0,
+        doc="bandwidth of a velocity observer of the model's mismatch (mass, drag, wind), an "
+            "acceleration the predictor adds to the commands' (predict.observe_bias); 0: off")
 
     def _check(self) -> None:
         if self.dt_min_s > self.dt_max_s:
