@@ -12,7 +12,11 @@ commands' thrust vectors (eq. 3) and the drag the law believes:
 
     p_dot = v,   v_dot = u_T R(phi_d, theta_d, psi_d) e_3 / m - g e_3 - (k / m) v
 
-The attitude loop's own lag is neglected (it is several times faster than the position loop).
+The attitude loop's own lag is neglected by default (the bundled SITL's is several times
+faster than the position loop); an autopilot whose attitude follows late (PX4 SIH at its
+defaults: about 0.2 s) is modelled as that pure delay added to H (``daemon.inner_loop_delay_s``).
+A mismatch between the model and the vehicle (mass, drag, wind) can be estimated as a constant
+acceleration by :func:`observe_bias` and added to every command's (``daemon.predictor_bias_rad_s``).
 Pure: the history is an immutable sequence of (t_ms, a_x, a_y, a_z) with the thrust
 acceleration of each command (:func:`thrust_accel`), oldest first.
 """
