@@ -63,6 +63,7 @@ class PositionGains(NamedTuple):
     thrust_max: float
     xy_margin: float
     rbf: RbfParams
+    feedforward: bool = False    # ANN: add m a_d + k v_d (the reference's model force)
 
 
 @law
@@ -224,6 +225,10 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
         rv0, rv1, rv2, ra0, ra1, ra2, -km[0] * v0 - ra0, -km[1] * v1 - ra1, -km[2] * v2 - ra2)
     m = gn.mass
     ux, uy, uz = -m * q0, -m * q1, -m * (q2 - gn.g)
+    if gn.variant == ANN and gn.feedforward:      # the reference's model force (not in the paper)
+        ux += m * (ra0 + km[0] * rv0)
+        uy += m * (ra1 + km[1] * rv1)
+        uz += m * (ra2 + km[2] * rv2)
     sat = False
     if gn.limited or uz < gn.thrust_min:
         ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
@@ -257,7 +262,7 @@ class PositionTsmc:
             r.input == "errors", r.freeze_when_saturated,
             tilt is not None or tmax != math.inf or tmin > 0.0,
             math.nan if tilt is None else float(tilt), float(tmin), float(tmax),
-            float(cfg.thrust_xy_margin_n), self.rbf.params)
+            float(cfg.thrust_xy_margin_n), self.rbf.params, bool(cfg.feedforward))
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())

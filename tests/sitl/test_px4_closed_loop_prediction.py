@@ -11,19 +11,11 @@ on the gentle-gain helix. The prediction is the median over three seeds. A recor
 without a limit cycle (under 50 % of the error power above 0.5 Hz on both axes: the gentle
 helix) has no limit-cycle frequency to predict; there the SITL must not limit-cycle either."""
 
-import json
-
 import numpy as np
 import pytest
 
-from offboard.benchmarks.px4_fit import spectrum_peak
-from offboard.config import default_config_path, load_config
-from offboard.records import TRACK_CODE, col, telemetry_metrics, trace_array
-from tests.conftest import REPO
-from tests.inprocess_flight import InProcessFlight
+from tests.px4_recorded import FOLDERS, RECORDED, fly_recorded, recorded_config
 
-RECORDED = json.loads((REPO / "tests" / "data" / "px4_sih_daemon_flights.json").read_text())
-FOLDERS = [k for k in RECORDED if not k.startswith("_")]
 SEEDS = (1, 2, 3)
 LIMIT_CYCLE_FRAC = 0.5
 
@@ -31,28 +23,23 @@ LIMIT_CYCLE_FRAC = 0.5
 def fly(sets):
     """(position RMS 3-D, [east, north] peak above 0.5 Hz, [east, north] share of the power
     above 0.5 Hz) of one in-process flight over the tracking window."""
-    cfg = load_config(default_config_path("px4-sih.yaml"), sets)
-    fl = InProcessFlight(cfg)
-    assert fl.run(max_sim_s=90.0) == 0
-    tr = trace_array(fl.core)
-    m = telemetry_metrics(fl.core, tr)
-    trk = tr[col(tr, "phase") == TRACK_CODE]
-    t = (col(trk, "time_boot_ms") - fl.core.track_t0_tb) / 1000.0
-    w = (t >= cfg.daemon.metrics_start_s) & (t < cfg.daemon.track_vehicle_s)
-    peaks, fracs = [], []
-    for ax in "en":
-        e = col(trk, f"pos_{ax}_m")[w] - col(trk, f"ref_{ax}_m")[w]
-        f, frac = spectrum_peak(t[w], e)
-        peaks.append(f)
-        fracs.append(frac)
-    return m["pos_rms_3d_m"], peaks, fracs
+    rc, m, spec = fly_recorded(sets)
+    assert rc == 0
+    return m["pos_rms_3d_m"], [f for f, _ in spec], [fr for _, fr in spec]
+
+
+def test_the_recorded_daemon_config_has_the_new_features_off():
+    cfg = recorded_config([])
+    d, pc = cfg.daemon, cfg.position_controller
+    assert (d.inner_loop_delay_s, d.predictor_bias_rad_s, d.attitude_filter_hz) == (0.0, 0.0, 0.0)
+    assert pc.feedforward is False and pc.c1 == (5.0,) * 3 and pc.thrust_max_n == 12.0
+    assert cfg.attitude_controller.law == "px4"
 
 
 @pytest.mark.parametrize("folder", FOLDERS)
 def test_the_sitl_predicts_the_genuine_px4_flight(folder):
     rec = RECORDED[folder]
-    # GIVEN the recorded flight's config (px4-sih.yaml of that day, which the current file's
-    # daemon sections equal) and arguments, flown on the SITL's PX4 inner loop and estimator
+    # GIVEN the recorded flight's config (the daemon sections of px4-sih.yaml of that day) and arguments, flown on the SITL's PX4 inner loop and estimator
     # model with three noise seeds
     runs = [fly(list(rec["sets"]) + [f"sitl.noise.seed={s}"]) for s in SEEDS]
     rms = float(np.median([r[0] for r in runs]))
