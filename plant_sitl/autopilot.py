@@ -30,7 +30,10 @@ from typing import NamedTuple
 
 from offboard.control import AttitudeThrustCmd, RefSample
 
+from . import mission as mp
+from . import navigator as nv
 from . import wire
+from .geo import MapProjection
 from .vehicle import VehicleSim
 
 # MAV_RESULT
@@ -43,6 +46,10 @@ UNINIT, STANDBY, ACTIVE, CRITICAL = 0, 3, 4, 5
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 
 _FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD}
+# GF_ACTION / NAV_RCL_ACT -> the failsafe's mode ("warning" = an event only; terminate/disarm)
+_GF_ACTION = {1: "warning", 2: wire.HOLD, 3: wire.RTL, 4: "terminate", 5: wire.LAND}
+_RCL_ACTION = {1: wire.HOLD, 2: wire.RTL, 3: wire.LAND, 5: "terminate", 6: "terminate"}
+FLOWN_MANUAL_MODES = frozenset({wire.POSCTL, wire.ALTCTL})
 
 
 class Event(NamedTuple):
@@ -67,6 +74,7 @@ class Setpoint:
     vel_enu_m_s: tuple | None = None
     yaw_enu_rad: float | None = None
     yaw_rate_rad_s: float | None = None
+    acc_enu_m_s2: tuple | None = None             # acceleration feed-forward (None: not used)
 
 
 class Autopilot:
@@ -102,7 +110,30 @@ class Autopilot:
         self._pending_tko_alt: float | None = None
         self._takeoff_alt = params["MIS_TAKEOFF_ALT"]
         self._rtl_alt = 0.0
+        # missions, go-to, orbit, manual control (plant_sitl/mission.py, navigator.py)
+        h = cfg.sitl.home
+        self.proj = MapProjection(h.lat_deg, h.lon_deg, h.alt_m)   # the local origin
+        self.home_enu = (0.0, 0.0, 0.0)
+        self.mp = mp.MissionProtocol(self.sc.sysid, self.sc.compid)
+        self.nav = nv.MissionRunner()
+        self._mission_ver = -1
+        self._fence_ver = -1
+        self._fence = []
+        self._fence_breach = False
+        self._cruise: float | None = None       # DO_CHANGE_SPEED
+        self._hold_target = None                # DO_REPOSITION: (pos ENU, yaw or None, speed)
+        self._orbit = None                      # DO_ORBIT: [centre ENU, radius, speed, angle]
+        self._manual: tuple[float, nv.Sticks] | None = None   # last MANUAL_CONTROL (t, sticks)
         self._enter(self.user_mode, 0.0)
+
+    def home_global(self) -> tuple[float, float, float]:
+        return self.proj.global_from_enu(self.home_enu)
+
+    def cruise_speed(self) -> float:
+        return self._cruise if self._cruise is not None else self.p["MPC_XY_CRUISE"]
+
+    def manual_fresh(self, t: float) -> bool:
+        return self._manual is not None and t - self._manual[0] <= nv.prm(self.p, "COM_RC_LOSS_T")
 
     # ------------------------------------------------------------------ state for the wire
     @property
@@ -121,10 +152,12 @@ class Autopilot:
         mode = self.nav_state
         if mode == wire.OFFBOARD and not self.signal_fresh(t):
             return "Arming denied: no offboard signal"
-        if mode in wire.MANUAL_MODES:
+        if mode in wire.MANUAL_MODES and not (mode in FLOWN_MANUAL_MODES and self.manual_fresh(t)):
             return "Arming denied: manual control lost"
-        if mode == wire.MISSION:
+        if mode == wire.MISSION and not self.mp.valid():
             return "Arming denied: no valid mission"
+        if mode == wire.ORBIT:
+            return "Arming denied: Orbit not armable"
         if mode in (wire.RTL, wire.LAND):
             return f"Arming denied: {wire.mode_name(mode)} not armable"
         return None
@@ -197,9 +230,9 @@ class Autopilot:
             why = None
             if mode == wire.OFFBOARD and not self.signal_fresh(t):
                 why = "Switching to Offboard is currently not available: no offboard signal"
-            elif mode in wire.MANUAL_MODES:
+            elif mode in wire.MANUAL_MODES and not (mode in FLOWN_MANUAL_MODES and self.manual_fresh(t)):
                 why = f"Switching to {wire.mode_name(mode)} is currently not available: no RC"
-            elif mode == wire.MISSION:
+            elif mode == wire.MISSION and not self.mp.valid():
                 why = "Switching to Mission is currently not available: no valid mission"
             if why is not None:
                 self.counters["mode_refused"] += 1
@@ -249,12 +282,17 @@ class Autopilot:
         self._ref_pos = (x[0], x[1], x[2])
         self._ref_yaw = x[8]
         self._hold_ground = self.v.on_ground
+        self._hold_target = None
+        if mode != wire.ORBIT:
+            self._orbit = None
+        if mode == wire.MISSION and self.nav.finished and self.landed:
+            self.nav.reset(0)                   # a finished mission starts again from the top
         if mode == wire.TAKEOFF:
             self._takeoff_alt = (self._pending_tko_alt if self._pending_tko_alt is not None
                                  else self.p["MIS_TAKEOFF_ALT"])
         if mode == wire.RTL:
             self._rtl_phase = "climb"
-            d = math.hypot(x[0], x[1])
+            d = math.hypot(x[0] - self.home_enu[0], x[1] - self.home_enu[1])
             cone = d * math.tan(math.radians(self.p["RTL_CONE_ANG"]))
             self._rtl_alt = max(x[2], min(self.p["RTL_RETURN_ALT"], cone))
         else:
@@ -300,12 +338,22 @@ class Autopilot:
             else:
                 self.failsafe = _FAILSAFE_MODE[act]
                 self._enter(self.failsafe, t)
+        if self.armed:
+            self._check_fence_and_rc(t)
         if not self.armed:
             v.motors_off()
             return
         mode = self.nav_state
         if mode == wire.OFFBOARD:
             self._fly_offboard(t, dt)
+        elif mode == wire.MISSION:
+            self._fly_mission(t, dt)
+        elif mode == wire.ORBIT:
+            self._fly_orbit(t, dt)
+        elif mode == wire.POSCTL:
+            self._fly_posctl(t, dt)
+        elif mode == wire.ALTCTL:
+            self._fly_altctl(t, dt)
         elif mode == wire.TAKEOFF:
             self._fly_takeoff(t, dt)
         elif mode == wire.LAND:
@@ -328,7 +376,26 @@ class Autopilot:
             self._idle()
             return
         self._hold_ground = False
+        if self._hold_target is not None:       # DO_REPOSITION: fly there, then hold
+            target, yaw, speed = self._hold_target
+            self._turn_towards(target, yaw, dt)
+            pos, vel, _ = self._move_ref(target, speed, dt)
+            self.v.set_position_ref(self._ref(pos, vel))
+            return
         self.v.set_position_ref(self._ref(self._ref_pos))
+
+    def _turn_towards(self, target, yaw, dt) -> None:
+        """PX4's auto yaw (MPC_YAW_MODE 0): face the next position, or the item's heading,
+        at MPC_YAWRAUTO_MAX at most."""
+        x = self.v.x
+        if yaw is None:
+            de, dn = target[0] - x[0], target[1] - x[1]
+            if math.hypot(de, dn) < 1.0:
+                return
+            yaw = math.atan2(dn, de)
+        err = wire.wrap_pi(yaw - self._ref_yaw)
+        step = math.radians(nv.prm(self.p, "MPC_YAWRAUTO_MAX")) * dt
+        self._ref_yaw = wire.wrap_pi(self._ref_yaw + max(-step, min(step, err)))
 
     def _move_ref(self, target, speed, dt):
         """Move the reference towards ``target`` at ``speed``; returns (pos, vel, arrived)."""
@@ -395,7 +462,8 @@ class Autopilot:
             if arrived:
                 self._rtl_phase = "return"
         elif self._rtl_phase == "return":
-            pos, vel, arrived = self._move_ref((0.0, 0.0, self._rtl_alt), self.p["MPC_XY_CRUISE"], dt)
+            home = self.home_enu
+            pos, vel, arrived = self._move_ref((home[0], home[1], self._rtl_alt), self.cruise_speed(), dt)
             if arrived:
                 self._rtl_phase = "land"
         else:
@@ -423,14 +491,261 @@ class Autopilot:
         else:
             pos = sp.pos_enu_m
             vel = sp.vel_enu_m_s
+            acc = sp.acc_enu_m_s2
+            if pos is not None and any(map(math.isnan, pos)):
+                # axes not given follow the vehicle (PX4: NaN = not controlled)
+                pos = tuple(x[i] if math.isnan(pos[i]) else pos[i] for i in range(3))
+            if vel is not None and any(map(math.isnan, vel)):
+                vel = tuple((x[3 + i] if pos is None else 0.0) if math.isnan(vel[i]) else vel[i]
+                            for i in range(3))
+            if acc is not None:
+                acc = tuple(0.0 if math.isnan(a) else a for a in acc)
             if pos is None:
-                # velocity control: the reference position follows the vehicle
+                # velocity (or acceleration) control: the reference position follows the vehicle
                 pos = (x[0], x[1], x[2])
             if vel is None:
-                vel = (0.0, 0.0, 0.0)
+                # acceleration alone: no velocity feedback (the vehicle's own velocity)
+                vel = (x[3], x[4], x[5]) if acc is not None else (0.0, 0.0, 0.0)
             if sp.yaw_enu_rad is not None:
                 self._ref_yaw = sp.yaw_enu_rad
             yr = sp.yaw_rate_rad_s or 0.0
             if sp.yaw_enu_rad is None and yr:
                 self._ref_yaw = wire.wrap_pi(self._ref_yaw + yr * dt)
+            if acc is not None:
+                self.v.set_position_ref(RefSample(tuple(pos), tuple(vel), acc, self._ref_yaw, yr))
+                return
             self.v.set_position_ref(self._ref(pos, vel, self._ref_yaw, yr))
+
+    # ------------------------------------------------------------------ navigator commands
+    def reposition(self, t: float, target_enu, yaw_enu_rad: float | None, speed: float | None) -> int:
+        """DO_REPOSITION with "change mode" (PX4 navigator): Hold, and in the air fly to the
+        target at ``speed`` (or the cruise speed) and hold there; on the ground or disarmed
+        only the mode changes (PX4 takes a reposition only while armed)."""
+        result = self.set_mode(t, wire.HOLD)
+        if result == ACCEPTED and self.armed and not self.landed:
+            sp = speed if speed is not None and speed > 0.0 else self.cruise_speed()
+            self._hold_target = (tuple(target_enu), yaw_enu_rad, sp)
+            self._hold_ground = False
+        return result
+
+    def change_speed(self, t: float, speed: float) -> int:
+        """DO_CHANGE_SPEED: the cruise speed of missions, go-to and RTL (-1 or 0: default)."""
+        self._cruise = speed if speed > 0.0 else None
+        if self._hold_target is not None:
+            target, yaw, _ = self._hold_target
+            self._hold_target = (target, yaw, self.cruise_speed())
+        return ACCEPTED
+
+    def set_home(self, home_enu) -> int:
+        self.home_enu = tuple(home_enu)
+        return ACCEPTED
+
+    def orbit(self, t: float, centre_enu, radius_m: float, speed_m_s: float) -> int:
+        """DO_ORBIT (multicopter): POSCTL.ORBIT about ``centre_enu``; positive speed is
+        clockwise seen from above. Accepted in the air only."""
+        if not self.armed or self.landed:
+            self._event(t, SEV_CRITICAL, "Orbit command rejected: not in air")
+            return TEMPORARILY_REJECTED
+        x = self.v.x
+        ang = math.atan2(x[1] - centre_enu[1], x[0] - centre_enu[0])
+        result = self.set_mode(t, wire.ORBIT)
+        if result == ACCEPTED:
+            self._orbit = [tuple(centre_enu), radius_m, speed_m_s, ang]
+        return result
+
+    def mission_start(self, t: float, first: float) -> int:
+        """MAV_CMD_MISSION_START (PX4 commander): AUTO.MISSION and arm; DENIED without a valid
+        mission or with a first item outside it."""
+        if not self.mp.valid():
+            self._event(t, SEV_CRITICAL, "Mission start denied! No valid mission")
+            return DENIED
+        if math.isfinite(first) and not (-1 <= first < len(self.mp.mission)):
+            return DENIED
+        if self.set_mode(t, wire.MISSION) != ACCEPTED:
+            return TEMPORARILY_REJECTED
+        if not self.armed and self.arm(t) != ACCEPTED:
+            return TEMPORARILY_REJECTED
+        return ACCEPTED
+
+    def pause_continue(self, t: float, cont: float) -> int:
+        """DO_PAUSE_CONTINUE: 0 pauses (Hold where it is), 1 continues the mission."""
+        if cont == 0.0:
+            return self.set_mode(t, wire.HOLD)
+        if cont == 1.0:
+            return self.set_mode(t, wire.MISSION) if self.mp.valid() else DENIED
+        return DENIED
+
+    def manual_control(self, t: float, sticks: nv.Sticks) -> None:
+        self._manual = (t, sticks)
+
+    def set_mission_current(self, seq: int) -> None:
+        self.nav.set_current(seq)
+
+    # ------------------------------------------------------------------ geofence, RC loss
+    def _failsafe_action(self, t: float, action, text: str) -> None:
+        self.counters["failsafes"] += 1
+        self._event(t, SEV_CRITICAL, text)
+        if action == "warning" or action is None:
+            return
+        if action == "terminate":
+            self._disarm(t, "failsafe")
+            return
+        self.failsafe = action
+        self._enter(action, t)
+
+    def _check_fence_and_rc(self, t: float) -> None:
+        if self._fence_ver != self.mp.changed[mp.FENCE]:
+            self._fence_ver = self.mp.changed[mp.FENCE]
+            self._fence = nv.fence_shapes(self.mp.fence, self.proj)
+            self._fence_breach = False
+        if self._fence:
+            x = self.v.x
+            out = nv.fence_breached(self._fence, x[1], x[0])
+            act = int(nv.prm(self.p, "GF_ACTION"))
+            if out and not self._fence_breach and act != 0:
+                self._failsafe_action(t, _GF_ACTION.get(act, wire.HOLD), "Geofence breached")
+            self._fence_breach = out
+        mode = self.nav_state
+        if mode in FLOWN_MANUAL_MODES and self.failsafe is None and not self.manual_fresh(t):
+            act = _RCL_ACTION.get(int(nv.prm(self.p, "NAV_RCL_ACT")), wire.RTL)
+            self._failsafe_action(t, act, "Failsafe activated: manual control lost")
+
+    # ------------------------------------------------------------------ AUTO.MISSION
+    def _fly_mission(self, t, dt) -> None:
+        items = self.mp.mission
+        nav = self.nav
+        if self._mission_ver != self.mp.changed[mp.MISSION]:
+            self._mission_ver = self.mp.changed[mp.MISSION]
+            nav.reset(min(self.mp.current_seq, max(len(items) - 1, 0)))
+        if not items or nav.finished:
+            self._fly_hold(t, dt)
+            return
+        x = self.v.x
+        here = (x[0], x[1], x[2])
+        nav.started = True
+        # items without a position are done at once (bounded: a DO_JUMP loop ends here)
+        for _ in range(len(items) + 1):
+            it = items[nav.seq]
+            if it.frame in mp.GLOBAL_FRAMES:
+                break
+            if it.command == mp.NAV_RTL:
+                nav.mark_reached(nav.seq)
+                nav.advance(len(items))
+                self.command_mode(t, wire.RTL)
+                return
+            if it.command == mp.DO_JUMP:
+                done = nav.jumps.get(nav.seq, 0)
+                if done < int(it.param2) and 0 <= int(it.param1) < len(items):
+                    nav.jumps[nav.seq] = done + 1
+                    nav.set_current(int(it.param1))
+                    continue
+            elif it.command == mp.DO_CHANGE_SPEED:
+                self.change_speed(t, it.param2)
+            elif it.command == mp.DO_SET_HOME:
+                if it.param1 == 1.0:
+                    self.set_home(here)
+                else:
+                    self.set_home(self.proj.enu_from_global(it.x * 1e-7, it.y * 1e-7, it.z))
+            nav.mark_reached(nav.seq)
+            nav.advance(len(items))
+            if nav.finished:
+                self._fly_hold(t, dt)
+                return
+        else:
+            self._fly_hold(t, dt)
+            return
+        p = self.p
+        tgt = nv.item_target(it, self.proj, self.proj.alt_m + self.home_enu[2], here)
+        alt_rad = nv.prm(p, "NAV_MC_ALT_RAD")
+        if nav.phase is None:
+            self._hold_ground = False
+            if self.landed or not self.taken_off and self.v.on_ground:
+                ground = x[2]
+                climb = max(tgt.pos_enu_m[2], ground + p["MIS_TAKEOFF_ALT"])
+                nav.phase = ("climb", climb)
+            else:
+                nav.phase = ("fly", None)
+            self._ref_pos = here if self.v.on_ground else self._ref_pos
+        kind = nav.phase[0]
+        if kind == "climb":
+            alt = nav.phase[1]
+            pos, vel, _ = self._move_ref((self._ref_pos[0], self._ref_pos[1], alt), p["MPC_TKO_SPEED"], dt)
+            self.v.set_position_ref(self._ref(pos, vel))
+            if abs(x[2] - alt) <= alt_rad:
+                if it.command == mp.NAV_TAKEOFF:
+                    nav.mark_reached(nav.seq)
+                    nav.advance(len(items))
+                else:
+                    nav.phase = ("fly", None)
+            return
+        if it.command == mp.NAV_TAKEOFF:            # in the air: a take-off is a climb
+            target = (self._ref_pos[0], self._ref_pos[1], max(tgt.pos_enu_m[2], self._ref_pos[2]))
+        elif it.command == mp.NAV_LAND:
+            target = (tgt.pos_enu_m[0], tgt.pos_enu_m[1], self._ref_pos[2])
+        else:
+            target = tgt.pos_enu_m
+        if kind == "descend":
+            self._fly_land(t, dt)
+            if self.landed:
+                nav.mark_reached(nav.seq)
+                nav.advance(len(items))
+                nav.finished = True
+            return
+        self._turn_towards(target, tgt.yaw_enu_rad, dt)
+        speed = self.cruise_speed() if it.command != mp.NAV_TAKEOFF else p["MPC_TKO_SPEED"]
+        pos, vel, _ = self._move_ref(target, speed, dt)
+        self.v.set_position_ref(self._ref(pos, vel))
+        d_xy = math.hypot(x[0] - target[0], x[1] - target[1])
+        d_z = abs(x[2] - target[2])
+        if kind == "fly" and d_xy <= nv.acceptance_radius(it, p) and d_z <= alt_rad:
+            if it.command == mp.NAV_LAND:
+                nav.phase = ("descend", None)
+            elif it.command == mp.NAV_LOITER_UNLIM:
+                nav.phase = ("loiter", None)        # stays until the mode or item changes
+            else:
+                hold = it.param1 if it.command in (mp.NAV_WAYPOINT, mp.NAV_LOITER_TIME) else 0.0
+                nav.phase = ("hold", t + (hold if math.isfinite(hold) and hold > 0.0 else 0.0))
+        if nav.phase[0] == "hold" and t >= nav.phase[1]:
+            nav.mark_reached(nav.seq)
+            nav.advance(len(items))
+
+    # ------------------------------------------------------------------ orbit, manual
+    def _fly_orbit(self, t, dt) -> None:
+        if self._orbit is None:
+            self._fly_hold(t, dt)
+            return
+        centre, r, speed, ang = self._orbit
+        ang -= speed / max(r, 1e-3) * dt            # positive speed: clockwise from above
+        self._orbit[3] = ang
+        pt = (centre[0] + r * math.cos(ang), centre[1] + r * math.sin(ang), centre[2])
+        tang = (speed * math.sin(ang), -speed * math.cos(ang), 0.0)
+        pos, vel, arrived = self._move_ref(pt, self.cruise_speed() + abs(speed), dt)
+        if arrived:
+            vel = tang
+        x = self.v.x
+        self._ref_yaw = math.atan2(centre[1] - x[1], centre[0] - x[0])   # front to the centre
+        self.v.set_position_ref(self._ref(pos, vel))
+
+    def _fly_posctl(self, t, dt) -> None:
+        st = self._manual[1] if self._manual is not None else nv.Sticks(0.0, 0.0, 0.0, 0.0)
+        vel, yaw_rate = nv.posctl_velocity(st, self._ref_yaw, self.p)
+        if self.v.on_ground and vel[2] <= 0.0:
+            self._ref_pos = (self.v.x[0], self.v.x[1], self.v.x[2])
+            self._idle()
+            return
+        r = self._ref_pos
+        self._ref_pos = tuple(r[i] + vel[i] * dt for i in range(3))
+        self._ref_yaw = wire.wrap_pi(self._ref_yaw + yaw_rate * dt)
+        self.v.set_position_ref(self._ref(self._ref_pos, vel, self._ref_yaw, yaw_rate))
+
+    def _fly_altctl(self, t, dt) -> None:
+        st = self._manual[1] if self._manual is not None else nv.Sticks(0.0, 0.0, 0.0, 0.0)
+        x = self.v.x
+        pl = self.cfg.plant
+        roll, pitch, thrust_n, yaw_rate = nv.altctl_attitude(st, self._ref_yaw, x[5],
+                                                             pl.mass_kg * pl.gravity_m_s2, self.p)
+        if self.v.on_ground and st.throttle <= nv.prm(self.p, "MAN_DEADZONE"):
+            self._idle()
+            return
+        self._ref_yaw = wire.wrap_pi(self._ref_yaw + yaw_rate * dt)
+        self.v.set_attitude(AttitudeThrustCmd(roll, pitch, self._ref_yaw, thrust_n, yaw_rate))

@@ -32,6 +32,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from offboard.control import AttitudeThrustCmd
 from offboard.transport.codec import SIGNING_EPOCH_US, MavCodec
 
+from . import mission as mission_proto
+from . import navigator as nv
 from . import wire
 from .autopilot import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, Autopilot,
                         Setpoint, SetpointKind)
@@ -76,7 +78,8 @@ CAPABILITIES = (2        # PARAM_FLOAT
                 | 64     # SET_ATTITUDE_TARGET
                 | 128    # SET_POSITION_TARGET_LOCAL_NED
                 | 2048   # FLIGHT_TERMINATION
-                | 8192)  # MAVLINK2
+                | 8192   # MAVLINK2
+                | 4 | 65536)  # MISSION_INT, MISSION_FENCE (plant_sitl/mission.py; no RALLY)
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0     # 0.1.0, type dev
 
 # SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude stab., yaw,
@@ -87,6 +90,10 @@ _PREARM = 0x10000000
 # MAV_CMD
 CMD_NAV_RTL, CMD_NAV_LAND, CMD_NAV_TAKEOFF = 20, 21, 22
 CMD_DO_SET_MODE, CMD_DO_FLIGHTTERMINATION, CMD_DO_REPOSITION = 176, 185, 192
+CMD_NAV_LOITER_UNLIM, CMD_DO_ORBIT, CMD_DO_CHANGE_SPEED, CMD_DO_SET_HOME = 17, 34, 178, 179
+CMD_DO_PAUSE_CONTINUE, CMD_PREFLIGHT_REBOOT_SHUTDOWN, CMD_MISSION_START = 193, 246, 300
+UNSUPPORTED_MAV_FRAME = 19                     # MAV_RESULT
+_INT32_MAX = 2147483647
 CMD_ARM_DISARM, CMD_GET_HOME_POSITION = 400, 410
 CMD_GET_MESSAGE_INTERVAL, CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE = 510, 511, 512
 CMD_REQUEST_PROTOCOL_VERSION, CMD_REQUEST_AUTOPILOT_CAPABILITIES = 519, 520
@@ -95,7 +102,6 @@ _BROADCAST_OK = {CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_PROTOCOL_VERSIO
 
 # PX4 accepts these unsigned even when signing is required
 _EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
-_EARTH_RADIUS_M = 6371000.0
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 STATUSTEXT_MAX_CHARS = 126      # PX4's mavlink_log.text is char[127], NUL-terminated
 _NAN21 = (float("nan"),) * 21
@@ -153,7 +159,7 @@ class ParamTable:
                       (f.metadata.get("ge"), f.metadata.get("gt"), f.metadata.get("le"),
                        f.metadata.get("lt")))
         for name, v in (("MAV_SYS_ID", server.sysid), ("MAV_COMP_ID", server.compid),
-                        ("MAV_TYPE", 2), ("COM_RC_IN_MODE", 4), ("NAV_DLL_ACT", 0)):
+                        ("MAV_TYPE", 2), ("COM_RC_IN_MODE", 1), ("NAV_DLL_ACT", 0)):
             self._add(name, v, self.INT32, (None,) * 4)
             self.readonly.add(name)
         ac = cfg.attitude_controller
@@ -253,6 +259,11 @@ class SitlServer:
         self._record = self.telemetry.record if self.telemetry.delay_steps else None
         self._ev_sent = 0
         self._att_target_mask = 0b111
+        self._mission_next_us = 0            # MISSION_CURRENT at 1 Hz (PX4's mission manager)
+        self.reboots = 0
+        self._mission_link = "gcs"           # the link of the last mission transfer
+        self._mission_seq_sent = -1
+        self._reached_repeats = 0
 
     def _setup_signing(self, m) -> None:
         """PX4: SETUP_SIGNING addressed to us installs the key for every link (PX4 keeps one
@@ -328,6 +339,9 @@ class SitlServer:
         ae = self.ap_every
         if k % ae == 0:
             self.ap.tick(k * clock.dt_s, self._ap_dt)        # k * dt_s is clock.t_s
+            if k * clock.dt_us >= self._mission_next_us or self.ap.nav.reached_events \
+                    or self.ap.mp.state != "idle":
+                self._mission_io(k * clock.dt_us)
         end = k + 1
         if max_steps > 1 and self._record is None:
             end = k - k % ae + ae
@@ -472,9 +486,10 @@ class SitlServer:
             return mav.battery_status_encode(0, 1, 3, 2500, [4050, 4050, 4050, 4050] + [65535] * 6,
                                              -1, -1, -1, 100)
         if mid == HOME_POSITION:
-            h = self.cfg.sitl.home
-            return mav.home_position_encode(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)),
-                                            int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
+            lat, lon, alt = self.ap.home_global()
+            he = self.ap.home_enu
+            return mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                            int(round(alt * 1000)), he[1], he[0], -he[2],
                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
         if mid == EXTENDED_SYS_STATE:
             return (M.MAVLink_extended_sys_state_message, (0, ap.landed_state()))
@@ -549,10 +564,8 @@ class SitlServer:
         raise KeyError(mid)
 
     def _global(self, pos_ned):
-        h = self.cfg.sitl.home
-        lat = h.lat_deg + math.degrees(pos_ned[0] / _EARTH_RADIUS_M)
-        lon = h.lon_deg + math.degrees(pos_ned[1] / (_EARTH_RADIUS_M * math.cos(math.radians(h.lat_deg))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7)), h.alt_m - pos_ned[2]
+        lat, lon, alt = self.ap.proj.global_from_ned(pos_ned)      # plant_sitl/geo.py
+        return int(round(lat * 1e7)), int(round(lon * 1e7)), alt
 
     # ------------------------------------------------------------------ receive
     def receive(self, link_name: str, datagram: bytes) -> None:
@@ -596,10 +609,11 @@ class SitlServer:
         elif mid == M.MAVLINK_MSG_ID_COMMAND_INT:
             z = float(m.z)
             if m.frame in (3, 6):           # GLOBAL_RELATIVE_ALT(_INT): z above home -> AMSL
-                z += self.cfg.sitl.home.alt_m
+                z += self.ap.home_global()[2]
             self._command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4,
-                                               m.x * 1e-7, m.y * 1e-7, z), m.target_system,
-                          m.target_component)
+                                               m.x * 1e-7 if m.x != _INT32_MAX else NAN,
+                                               m.y * 1e-7 if m.y != _INT32_MAX else NAN, z),
+                          m.target_system, m.target_component, frame=m.frame)
         elif mid == M.MAVLINK_MSG_ID_SET_MODE:
             if m.target_system != self.sysid:
                 self.counters["foreign_target"] += 1
@@ -656,10 +670,15 @@ class SitlServer:
             if m.tc1 == 0:
                 self.counters["timesync_answered"] += 1
                 self._send(link, link.codec.mav.timesync_encode(self.clock.t_us * 1000, m.ts1))
-        elif mid == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
-            if self._for_me(m.target_system, m.target_component):
-                self._send(link, link.codec.mav.mission_count_encode(
-                    m.get_srcSystem(), m.get_srcComponent(), 0, m.mission_type))
+        elif mid in mission_proto.MESSAGE_IDS:
+            self._mission_message(link, m)
+        elif mid == M.MAVLINK_MSG_ID_MANUAL_CONTROL:
+            if m.target == self.sysid:
+                self.ap.manual_control(self.t_s, nv.sticks_from_manual_control(m.x, m.y, m.z, m.r))
+            else:
+                self.counters["foreign_target"] += 1
+        elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
+            self._set_position_target(m, global_int=True)
         elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
             # MAVLink FTP is not implemented (and not advertised): every request gets a NAK
             # "UnknownCommand", so clients (MAVProxy's parameter fetch) fall back at once
@@ -670,10 +689,6 @@ class SitlServer:
                 self.counters["ftp_nak"] += 1
                 self._send(link, link.codec.mav.file_transfer_protocol_encode(
                     0, m.get_srcSystem(), m.get_srcComponent(), list(nak.ljust(251, b"\0"))))
-        elif mid == M.MAVLINK_MSG_ID_MISSION_COUNT:
-            if self._for_me(m.target_system, m.target_component):
-                self._send(link, link.codec.mav.mission_ack_encode(
-                    m.get_srcSystem(), m.get_srcComponent(), 3, m.mission_type))  # UNSUPPORTED
         else:
             self._ignore(mid)
 
@@ -687,7 +702,7 @@ class SitlServer:
                                                            m.get_srcComponent()))
 
     # ------------------------------------------------------------------ commands
-    def _command(self, link: Link, m, cmd: int, p, ts: int, tc: int) -> None:
+    def _command(self, link: Link, m, cmd: int, p, ts: int, tc: int, frame: int | None = None) -> None:
         ok = (ts == self.sysid or (ts == 0 and cmd in _BROADCAST_OK)) and tc in (self.compid, 0)
         if not ok:
             self.counters["foreign_target"] += 1     # PX4 main: no answer at all
@@ -716,8 +731,10 @@ class SitlServer:
             result = ap.takeoff(t, alt)
         elif cmd == CMD_NAV_RTL:
             result = ap.command_mode(t, wire.RTL)
-        elif cmd == CMD_DO_REPOSITION:
-            result = ap.set_mode(t, wire.HOLD) if _f(p[1]) and int(p[1]) & 1 else DENIED
+        elif cmd in _NAV_COMMANDS:
+            result = self._nav_command(link, m, cmd, p, frame)
+            if result is None:
+                return
         elif cmd == CMD_DO_FLIGHTTERMINATION:
             if _f(p[0]) and p[0] > 0.5 and ap.armed:
                 ap._disarm(t, "flight termination")
@@ -750,6 +767,153 @@ class SitlServer:
             self.counters["unsupported_commands"] += 1
             result = UNSUPPORTED
         self._ack(link, m, cmd, result)
+
+    def reboot(self) -> None:
+        """PREFLIGHT_REBOOT_SHUTDOWN(1) while disarmed: the autopilot restarts as PX4 SITL's
+        does. Boot time starts from zero again, the vehicle is back at its start (on the
+        ground at the origin), the stream schedules and sequence numbers start again, the
+        parameters (and the stored mission and fence, PX4's dataman) are kept, signing is
+        kept; clients see time_boot_ms go back and reconnect. (The runner re-anchors its
+        pacing on the reset clock; ``reboots`` counts them.)"""
+        cfg = self.cfg
+        mission_store = self.ap.mp
+        mission_store.state = mission_proto.IDLE
+        self.clock.k = 0
+        yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(cfg.sitl.initial_heading_ned_deg))
+        self.vehicle = make_vehicle(cfg, yaw0)
+        self._vadvance = getattr(self.vehicle, "advance", None)
+        self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self.ap.mp = mission_store
+        self._apply_attitude_gains()
+        self.telemetry = TelemetryModel(cfg.sitl.noise, self.clock.dt_s)
+        self.telemetry.attach(self.vehicle)
+        self._record = self.telemetry.record if self.telemetry.delay_steps else None
+        for link in self.links.values():
+            link.interval_us = dict(link.default_interval_us)
+            link.next_us = {mid: 0 for mid in link.interval_us}
+            link.next_min = 0
+            link.codec.mav.seq = 0
+        self._snap_k = -1
+        self._next_due = 0
+        self._due_k = 0
+        self._ev_sent = 0
+        self._mission_next_us = 0
+        self._mission_seq_sent = -1
+        self.reboots += 1
+        self.pos_sample_ms = None
+
+    # ------------------------------------------------------------------ missions, go-to
+    def _mission_message(self, link: Link, m) -> None:
+        """One mission-protocol message: plant_sitl/mission.py answers, on this link."""
+        self._mission_link = link.name
+        for name, args in self.ap.mp.handle(self.t_s, m):
+            if name == "set_current":
+                self.ap.set_mission_current(args[0])
+                self._mission_current(link)
+            else:
+                self._send(link, getattr(link.codec.mav, name)(*args))
+        self._mission_events()
+
+    def _mission_events(self) -> None:
+        for sev, text in self.ap.mp.events:
+            self.ap._event(self.t_s, sev, text)
+        self.ap.mp.events.clear()
+
+    def _mission_current(self, link: Link) -> None:
+        ap = self.ap
+        n = len(ap.mp.mission)
+        mode = ap.nav_state
+        state = ap.nav.state(n, mode == wire.MISSION, mode == wire.HOLD)
+        self._send(link, link.codec.mav.mission_current_encode(
+            ap.nav.seq if n else 0, n if n else 65535, state, 1 if mode == wire.MISSION else 2))
+
+    def _mission_io(self, now_us: int) -> None:
+        """After an autopilot tick: the transfer's retries and timeouts; MISSION_ITEM_REACHED
+        at once (then 10 more times at 1 Hz); MISSION_CURRENT at 1 Hz and on a change."""
+        ap = self.ap
+        link = self.links[self._mission_link]
+        for name, args in ap.mp.tick(now_us * 1e-6):
+            self._send(link, getattr(link.codec.mav, name)(*args))
+        self._mission_events()
+        links = [lk for lk in self.links.values() if not lk.quiet]
+        if ap.nav.reached_events:
+            for seq in ap.nav.reached_events:
+                for lk in links:
+                    self._send(lk, lk.codec.mav.mission_item_reached_encode(seq))
+            ap.nav.reached_events.clear()
+            self._reached_repeats = 0
+        periodic = now_us >= self._mission_next_us
+        if periodic or ap.nav.seq != self._mission_seq_sent:
+            self._mission_seq_sent = ap.nav.seq
+            for lk in links:
+                self._mission_current(lk)
+                if periodic and ap.nav.reached >= 0 and self._reached_repeats < 10:
+                    self._send(lk, lk.codec.mav.mission_item_reached_encode(ap.nav.reached))
+            if periodic:
+                self._reached_repeats += 1
+                self._mission_next_us = now_us + 1_000_000
+
+    def _enu_of(self, lat, lon, alt_amsl):
+        """ENU of a command's position (plant_sitl/geo.py); NaN parts are the vehicle's own."""
+        x = self.vehicle.x
+        e, n = x[0], x[1]
+        if _f(lat) and _f(lon) and abs(lat) <= 90.0 and abs(lon) <= 180.0:
+            e, n, _ = self.ap.proj.enu_from_global(lat, lon, 0.0)
+        up = alt_amsl - self.ap.proj.alt_m if _f(alt_amsl) else x[2]
+        return (e, n, up)
+
+    def _nav_command(self, link: Link, m, cmd: int, p, frame: int | None):
+        """Commands PX4's commander and navigator fly; returns the MAV_RESULT (None: the
+        answer has been sent)."""
+        ap = self.ap
+        t = self.t_s
+        if cmd == CMD_DO_REPOSITION:
+            # PX4 main takes it as COMMAND_INT in the INT global frames only: MAVSDK 4.1's
+            # goto_location sends MAV_FRAME_GLOBAL (0) and is refused as PX4 refuses it
+            if frame is not None and frame not in (3, 5, 6):
+                return UNSUPPORTED_MAV_FRAME
+            if not (_f(p[1]) and int(p[1]) == 1):
+                return UNSUPPORTED            # "change mode" not requested, or unknown bits
+            yaw = wire.yaw_enu_from_yaw_ned(math.radians(p[3])) if _f(p[3]) else None
+            speed = p[0] if _f(p[0]) and p[0] > 0.0 else None
+            return ap.reposition(t, self._enu_of(p[4], p[5], p[6]), yaw, speed)
+        if cmd == CMD_NAV_LOITER_UNLIM:
+            return ap.set_mode(t, wire.HOLD)
+        if cmd == CMD_DO_CHANGE_SPEED:
+            if not _f(p[1]):
+                return DENIED
+            if p[1] == -1.0:                  # "no change"
+                return ACCEPTED
+            return ap.change_speed(t, p[1])   # > 0 sets it, -2 (or 0) back to MPC_XY_CRUISE
+        if cmd == CMD_DO_SET_HOME:
+            if _f(p[0]) and p[0] == 1.0:
+                x = self.vehicle.x
+                return ap.set_home((x[0], x[1], x[2]))
+            if not (_f(p[4]) and _f(p[5]) and _f(p[6])):
+                return DENIED
+            return ap.set_home(self._enu_of(p[4], p[5], p[6]))
+        if cmd == CMD_DO_ORBIT:
+            centre = self._enu_of(p[4], p[5], p[6])
+            x = self.vehicle.x
+            radius = p[0] if _f(p[0]) else math.hypot(x[0] - centre[0], x[1] - centre[1])
+            radius = max(1.0, min(abs(radius), 1000.0))       # MC_ORBIT_RAD_MAX
+            speed = p[1] if _f(p[1]) else 1.0
+            return ap.orbit(t, centre, radius, speed)
+        if cmd == CMD_DO_PAUSE_CONTINUE:
+            return ap.pause_continue(t, p[0]) if _f(p[0]) else DENIED
+        if cmd == CMD_MISSION_START:
+            return ap.mission_start(t, p[0] if _f(p[0]) else NAN)
+        if cmd == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if not _f(p[0]) or p[0] == 0.0:
+                return ACCEPTED               # nothing asked of the autopilot
+            if p[0] != 1.0:
+                return UNSUPPORTED            # shutdown / bootloader: not in this SITL
+            if ap.armed:
+                return DENIED
+            self._ack(link, m, cmd, ACCEPTED)
+            self.reboot()
+            return None
+        return UNSUPPORTED
 
     def _set_interval(self, link: Link, p_id, p_iv) -> int:
         if not (_f(p_id) and _f(p_iv)):
@@ -813,27 +977,48 @@ class SitlServer:
             sp = Setpoint(SetpointKind.RATES, rates_flu=wire.flu_from_frd(rates), thrust_n=thrust_n)
         self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
 
-    def _set_position_target(self, m) -> None:
+    def _set_position_target(self, m, global_int: bool = False) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED 1, BODY_NED 8) and
+        SET_POSITION_TARGET_GLOBAL_INT (GLOBAL_INT 5: alt AMSL, GLOBAL_RELATIVE_ALT_INT 6:
+        above home, GLOBAL_TERRAIN_ALT_INT 11: above the SITL's flat ground at the origin) as
+        PX4's mavlink_receiver takes them: fields ignored by type_mask, position, velocity and
+        acceleration in any combination (acceleration alone too), FORCE_SET refused; the
+        global position goes through plant_sitl/geo.py."""
         if not self._for_me(m.target_system, m.target_component):
             self.counters["foreign_target"] += 1
             return
         mask = m.type_mask
         frame = m.coordinate_frame
-        if frame not in (1, 8):
+        if frame not in ((5, 6, 11) if global_int else (1, 8)):
             self._refuse("frame")
-            self.ap._event(self.t_s, 2, f"SET_POSITION_TARGET_LOCAL_NED: frame {frame} unsupported")
+            name = "GLOBAL_INT" if global_int else "LOCAL_NED"
+            self.ap._event(self.t_s, 2, f"SET_POSITION_TARGET_{name}: frame {frame} unsupported")
             return
         if mask & 512:
             return self._refuse("force")
         pos_used = [not mask & b for b in (1, 2, 4)]
         vel_used = [not mask & b for b in (8, 16, 32)]
+        acc_used = [not mask & b for b in (64, 128, 256)]
         if frame == 8:
             pos_used = [False] * 3
-        if not any(pos_used) and not any(vel_used):
-            return self._refuse("acceleration_only")
-        pos = [float(v) if u else NAN for v, u in zip((m.x, m.y, m.z), pos_used)]
+        if not any(pos_used) and not any(vel_used) and not any(acc_used):
+            return self._refuse("nothing_used")
+        if global_int:
+            if pos_used[0] != pos_used[1]:
+                return self._refuse("lat_lon_incomplete")
+            if pos_used[0] and not (abs(m.lat_int) <= 900_000_000 and abs(m.lon_int) <= 1_800_000_000):
+                return self._refuse("lat_lon_range")
+            proj = self.ap.proj
+            alt = float(m.alt) + (self.ap.home_global()[2] if frame == 6 else
+                                  proj.alt_m if frame == 11 else 0.0)
+            n, e = proj.project(m.lat_int * 1e-7, m.lon_int * 1e-7) if pos_used[0] else (NAN, NAN)
+            raw_pos = (n, e, proj.alt_m - alt)
+        else:
+            raw_pos = (m.x, m.y, m.z)
+        pos = [float(v) if u else NAN for v, u in zip(raw_pos, pos_used)]
         vel = [float(v) if u else NAN for v, u in zip((m.vx, m.vy, m.vz), vel_used)]
-        if any(u and not math.isfinite(v) for v, u in zip(pos + vel, pos_used + vel_used)):
+        acc = [float(v) if u else NAN for v, u in zip((m.afx, m.afy, m.afz), acc_used)]
+        if any(u and not math.isfinite(v) for v, u in zip(pos + vel + acc, pos_used + vel_used + acc_used)):
             return self._refuse("position_nonfinite")
         if frame == 8:                               # body NED: rotate by the heading
             yaw = wire.yaw_ned_from_yaw_enu(self.vehicle.x[8])
@@ -841,6 +1026,10 @@ class SitlServer:
             vx = vel[0] if vel_used[0] else 0.0
             vy = vel[1] if vel_used[1] else 0.0
             vel = [c * vx - s * vy, s * vx + c * vy, vel[2]]
+            if any(acc_used):
+                ax = acc[0] if acc_used[0] else 0.0
+                ay = acc[1] if acc_used[1] else 0.0
+                acc = [c * ax - s * ay, s * ax + c * ay, acc[2]]
         yaw = yaw_rate = None
         if not mask & 1024:
             if not math.isfinite(m.yaw):
@@ -853,7 +1042,8 @@ class SitlServer:
         sp = Setpoint(SetpointKind.POSITION,
                       pos_enu_m=wire.enu_from_ned(tuple(pos)) if any(pos_used) else None,
                       vel_enu_m_s=wire.enu_from_ned(tuple(vel)) if any(vel_used) else None,
-                      yaw_enu_rad=yaw, yaw_rate_rad_s=yaw_rate)
+                      yaw_enu_rad=yaw, yaw_rate_rad_s=yaw_rate,
+                      acc_enu_m_s2=wire.enu_from_ned(tuple(acc)) if any(acc_used) else None)
         self.ap.setpoint(self.t_s, sp, m.time_boot_ms)
 
     # ------------------------------------------------------------------ attitude gains
@@ -902,9 +1092,12 @@ _HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG,
                       M.MAVLINK_MSG_ID_SET_MODE, M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
                       M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                       M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_PING,
-                      M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
-                      M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL,
-                      M.MAVLINK_MSG_ID_SETUP_SIGNING})
+                      M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL,
+                      M.MAVLINK_MSG_ID_SETUP_SIGNING, M.MAVLINK_MSG_ID_MANUAL_CONTROL,
+                      M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT}) | mission_proto.MESSAGE_IDS
+_NAV_COMMANDS = frozenset({CMD_DO_REPOSITION, CMD_NAV_LOITER_UNLIM, CMD_DO_ORBIT, CMD_DO_CHANGE_SPEED,
+                           CMD_DO_SET_HOME, CMD_DO_PAUSE_CONTINUE, CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+                           CMD_MISSION_START})
 
 
 def _pid(raw) -> str:

@@ -81,7 +81,8 @@ def test_commands_to_other_systems_get_no_answer_and_unknown_get_unsupported():
     assert h.acks()[-1] == (512, 0, 245, 191)
     av = h.of("AUTOPILOT_VERSION")[-1].msg
     assert av.capabilities & 64 and av.capabilities & 128 and av.capabilities & 8192
-    assert not av.capabilities & (1 | 4 | 32 | 16384 | 32768)   # no missions/FTP/fence/rally
+    assert av.capabilities & 4 and av.capabilities & 65536        # MISSION_INT, MISSION_FENCE
+    assert not av.capabilities & (1 | 32 | 131072)           # no float missions, FTP, rally
     # MISSION_REQUEST_LIST -> MISSION_COUNT 0
     h.send(h.mav.mission_request_list_encode(1, 1, 0))
     mc = h.of("MISSION_COUNT")[-1].msg
