@@ -104,6 +104,7 @@ class Autopilot:
         self._ref_pos = None                 # moving reference position (ENU)
         self._ref_yaw = vehicle.x[8]
         self._hold_ground = True             # Hold entered on the ground: stay idle
+        self._brake = None                   # Hold entered while moving: braking velocity
         self._rtl_phase = None
         self._rate_att = None                # rates mode: integrated attitude reference
         self._mode_entered = self.user_mode
@@ -124,6 +125,7 @@ class Autopilot:
         self._hold_target = None                # DO_REPOSITION: (pos ENU, yaw or None, speed)
         self._orbit = None                      # DO_ORBIT: [centre ENU, radius, speed, angle]
         self._manual: tuple[float, nv.Sticks] | None = None   # last MANUAL_CONTROL (t, sticks)
+        self._man_vel = (0.0, 0.0, 0.0)         # POSCTL velocity setpoint (ENU)
         self._enter(self.user_mode, 0.0)
 
     def home_global(self) -> tuple[float, float, float]:
@@ -283,6 +285,9 @@ class Autopilot:
         self._ref_yaw = x[8]
         self._hold_ground = self.v.on_ground
         self._hold_target = None
+        # Hold entered while moving: brake horizontally at MPC_ACC_HOR and hold where it
+        # stops (PX4's auto flight task), not back at the point of entry
+        self._brake = (x[3], x[4], 0.0) if mode == wire.HOLD and not self.v.on_ground else None
         if mode != wire.ORBIT:
             self._orbit = None
         if mode == wire.MISSION and self.nav.finished and self.landed:
@@ -376,6 +381,20 @@ class Autopilot:
             self._idle()
             return
         self._hold_ground = False
+        if self._brake is not None:
+            b = self._brake
+            sp = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
+            acc = nv.prm(self.p, "MPC_ACC_HOR")
+            if sp <= acc * dt or self._hold_target is not None:
+                self._brake = None
+            else:
+                k = (sp - acc * dt) / sp
+                self._brake = (b[0] * k, b[1] * k, b[2] * k)
+                r = self._ref_pos
+                self._ref_pos = tuple(r[i] + self._brake[i] * dt for i in range(3))
+                dec = tuple(-acc * c / sp for c in b)
+                self.v.set_position_ref(RefSample(self._ref_pos, self._brake, dec, self._ref_yaw, 0.0))
+                return
         if self._hold_target is not None:       # DO_REPOSITION: fly there, then hold
             target, yaw, speed = self._hold_target
             self._turn_towards(target, yaw, dt)
@@ -425,6 +444,7 @@ class Autopilot:
                 self.user_mode = wire.HOLD
             self._enter(wire.HOLD, t)
             self._hold_ground = False
+            self._brake = None
 
     def _descent_speed(self, h: float) -> float:
         p = self.p
@@ -720,21 +740,38 @@ class Autopilot:
         pt = (centre[0] + r * math.cos(ang), centre[1] + r * math.sin(ang), centre[2])
         tang = (speed * math.sin(ang), -speed * math.cos(ang), 0.0)
         pos, vel, arrived = self._move_ref(pt, self.cruise_speed() + abs(speed), dt)
-        if arrived:
-            vel = tang
+        acc = (0.0, 0.0, 0.0)
+        if arrived:                                 # on the circle: tangential velocity and
+            vel = tang                              # the centripetal acceleration v^2 / r
+            a = speed * speed / max(r, 1e-3)
+            acc = (-a * math.cos(ang), -a * math.sin(ang), 0.0)
         x = self.v.x
         self._ref_yaw = math.atan2(centre[1] - x[1], centre[0] - x[0])   # front to the centre
-        self.v.set_position_ref(self._ref(pos, vel))
+        self.v.set_position_ref(RefSample(pos, vel, acc, self._ref_yaw, 0.0))
 
     def _fly_posctl(self, t, dt) -> None:
         st = self._manual[1] if self._manual is not None else nv.Sticks(0.0, 0.0, 0.0, 0.0)
-        vel, yaw_rate = nv.posctl_velocity(st, self._ref_yaw, self.p)
+        want, yaw_rate = nv.posctl_velocity(st, self._ref_yaw, self.p)
+        # the horizontal setpoint moves at MPC_ACC_HOR at most (PX4's StickAccelerationXY)
+        prev = self._man_vel
+        step = nv.prm(self.p, "MPC_ACC_HOR") * dt
+        dv = (want[0] - prev[0], want[1] - prev[1])
+        n = math.hypot(*dv)
+        if n > step:
+            dv = (dv[0] * step / n, dv[1] * step / n)
+        vel = (prev[0] + dv[0], prev[1] + dv[1], want[2])
+        if want[0] == 0.0 and want[1] == 0.0 and n <= step:
+            vel = (0.0, 0.0, want[2])
+        self._man_vel = vel
         if self.v.on_ground and vel[2] <= 0.0:
             self._ref_pos = (self.v.x[0], self.v.x[1], self.v.x[2])
             self._idle()
             return
+        # PX4's FlightTaskManualPosition: a deflected stick is a velocity setpoint (the
+        # position follows the vehicle on that axis), a centred one locks the position
+        x = self.v.x
         r = self._ref_pos
-        self._ref_pos = tuple(r[i] + vel[i] * dt for i in range(3))
+        self._ref_pos = tuple(x[i] + vel[i] * dt if vel[i] != 0.0 else r[i] for i in range(3))
         self._ref_yaw = wire.wrap_pi(self._ref_yaw + yaw_rate * dt)
         self.v.set_position_ref(self._ref(self._ref_pos, vel, self._ref_yaw, yaw_rate))
 

@@ -37,7 +37,7 @@ DEFAULTS = {"NAV_ACC_RAD": 2.0, "NAV_MC_ALT_RAD": 0.8, "GF_ACTION": 2, "MPC_VEL_
             "MPC_XY_MAN_EXPO": 0.6, "MPC_Z_MAN_EXPO": 0.6, "MPC_YAW_EXPO": 0.6,
             "COM_RC_LOSS_T": 0.5, "NAV_RCL_ACT": 2, "MPC_Z_VEL_P_ACC": 4.0,
             "MIS_TAKEOFF_ALT": 2.5, "MPC_XY_CRUISE": 5.0, "MPC_TKO_SPEED": 1.5,
-            "MPC_Z_V_AUTO_UP": 3.0, "MPC_Z_V_AUTO_DN": 1.5, "MPC_YAWRAUTO_MAX": 60.0}
+            "MPC_Z_V_AUTO_UP": 3.0, "MPC_Z_V_AUTO_DN": 1.5, "MPC_YAWRAUTO_MAX": 60.0, "MPC_ACC_HOR": 3.0}
 
 
 def prm(p: dict, name: str):
