@@ -50,6 +50,9 @@ _FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD}
 _GF_ACTION = {1: "warning", 2: wire.HOLD, 3: wire.RTL, 4: "terminate", 5: wire.LAND}
 _RCL_ACTION = {1: wire.HOLD, 2: wire.RTL, 3: wire.LAND, 5: "terminate", 6: "terminate"}
 FLOWN_MANUAL_MODES = frozenset({wire.POSCTL, wire.ALTCTL})
+_FLY = {wire.OFFBOARD: "_fly_offboard", wire.MISSION: "_fly_mission", wire.ORBIT: "_fly_orbit",
+        wire.POSCTL: "_fly_posctl", wire.ALTCTL: "_fly_altctl", wire.TAKEOFF: "_fly_takeoff",
+        wire.LAND: "_fly_land", wire.RTL: "_fly_rtl"}
 
 
 class Event(NamedTuple):
@@ -348,25 +351,8 @@ class Autopilot:
         if not self.armed:
             v.motors_off()
             return
-        mode = self.nav_state
-        if mode == wire.OFFBOARD:
-            self._fly_offboard(t, dt)
-        elif mode == wire.MISSION:
-            self._fly_mission(t, dt)
-        elif mode == wire.ORBIT:
-            self._fly_orbit(t, dt)
-        elif mode == wire.POSCTL:
-            self._fly_posctl(t, dt)
-        elif mode == wire.ALTCTL:
-            self._fly_altctl(t, dt)
-        elif mode == wire.TAKEOFF:
-            self._fly_takeoff(t, dt)
-        elif mode == wire.LAND:
-            self._fly_land(t, dt)
-        elif mode == wire.RTL:
-            self._fly_rtl(t, dt)
-        else:                                   # Hold (and anything else: hold position)
-            self._fly_hold(t, dt)
+        # the mode's flight task; Hold (and anything else) holds position
+        getattr(self, _FLY.get(self.nav_state, "_fly_hold"))(t, dt)
 
     # ------------------------------------------------------------------ flying the modes
     def _ref(self, pos, vel=(0.0, 0.0, 0.0), yaw=None, yaw_rate=0.0) -> RefSample:

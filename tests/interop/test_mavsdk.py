@@ -68,9 +68,11 @@ async def _mission_then_rtl(system):
     async def finished():
         return await mis.is_mission_finished()
     await until(finished, 45.0, "the mission to finish")
-    p = await tel.position_velocity_ned()
-    assert math.hypot(p.position.north_m - 0.0, p.position.east_m - 8.0) < 1.5
-    assert abs(-p.position.down_m - 4.0) < 1.0
+    prog = await mis.mission_progress()
+    p = (await tel.position_velocity_ned()).position
+    where = (p.north_m, p.east_m, p.down_m, prog.current, prog.total)
+    assert math.hypot(p.north_m - 0.0, p.east_m - 8.0) < 1.5, where
+    assert abs(-p.down_m - 4.0) < 1.0, where
     await act.return_to_launch()
 
     async def landed_disarmed():
