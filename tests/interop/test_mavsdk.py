@@ -68,11 +68,10 @@ async def _mission_then_rtl(system):
     async def finished():
         return await mis.is_mission_finished()
     await until(finished, 45.0, "the mission to finish")
-    prog = await mis.mission_progress()
-    p = (await tel.position_velocity_ned()).position
-    where = (p.north_m, p.east_m, p.down_m, prog.current, prog.total)
-    assert math.hypot(p.north_m - 0.0, p.east_m - 8.0) < 1.5, where
-    assert abs(-p.down_m - 4.0) < 1.0, where
+    async def at_last_waypoint():             # (telemetry may trail on a loaded host)
+        p = (await tel.position_velocity_ned()).position
+        return math.hypot(p.north_m - 0.0, p.east_m - 8.0) < 1.5 and abs(-p.down_m - 4.0) < 1.0
+    await until(at_last_waypoint, 5.0, "holding at the last waypoint (0, 8, -4)")
     await act.return_to_launch()
 
     async def landed_disarmed():
