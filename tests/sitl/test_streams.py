@@ -1,8 +1,7 @@
 """The streams genuine PX4 sends on each link (GPS_RAW_INT, ESTIMATOR_STATUS, SERVO_OUTPUT_RAW,
 SCALED_PRESSURE, VIBRATION, MISSION_CURRENT, POSITION_TARGET_GLOBAL_INT, GPS_GLOBAL_ORIGIN,
 CURRENT_MODE ...), their rates, and the consistency of the global messages with
-LOCAL_POSITION_NED through GPS_GLOBAL_ORIGIN; and the local <-> global conversion
-(plant_sitl/geo.py) against vectors computed independently of it."""
+LOCAL_POSITION_NED through GPS_GLOBAL_ORIGIN (the local <-> global conversion itself: test_geo.py)."""
 from __future__ import annotations
 
 import collections
@@ -12,60 +11,9 @@ import pytest
 from pymavlink.dialects.v20 import development as D
 
 from plant_sitl import streams
-from plant_sitl.geo import EARTH_RADIUS_M, GeoOrigin, LocalGeo
+from plant_sitl.geo import EARTH_RADIUS_M
 
 from .harness import NAN, Harness
-
-ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)            # PX4 SITL's default home
-
-
-# ------------------------------------------------------------------------------ geo
-
-def _haversine_m(lat1, lon1, lat2, lon2):
-    p1, p2 = math.radians(lat1), math.radians(lat2)
-    dp, dl = p2 - p1, math.radians(lon2 - lon1)
-    a = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
-    return 2 * EARTH_RADIUS_M * math.asin(math.sqrt(a))
-
-
-def _bearing_rad(lat1, lon1, lat2, lon2):
-    p1, p2 = math.radians(lat1), math.radians(lat2)
-    dl = math.radians(lon2 - lon1)
-    return math.atan2(math.sin(dl) * math.cos(p2),
-                      math.cos(p1) * math.sin(p2) - math.sin(p1) * math.cos(p2) * math.cos(dl))
-
-
-def test_north_along_the_meridian_is_exact():
-    g = LocalGeo(ORIGIN)
-    lat, lon, alt = g.global_from_ned((1000.0, 0.0, -12.5))
-    assert lat == pytest.approx(ORIGIN.lat_deg + math.degrees(1000.0 / EARTH_RADIUS_M), abs=1e-12)
-    assert lon == pytest.approx(ORIGIN.lon_deg, abs=1e-12)
-    assert alt == pytest.approx(500.5)                  # z down: 12.5 m above the origin
-    # 1 degree of latitude on PX4's sphere: 2 pi R / 360 = 111 194.93 m
-    n, e, d = g.ned_from_global(ORIGIN.lat_deg + 1.0, ORIGIN.lon_deg, ORIGIN.alt_m)
-    assert n == pytest.approx(111194.93, abs=0.01) and e == pytest.approx(0.0, abs=1e-6) and d == 0.0
-
-
-@pytest.mark.parametrize("ned", [(0.0, 100.0, 0.0), (-250.0, 730.0, 3.0), (5000.0, -5000.0, 0.0),
-                                 (0.01, -0.02, 0.0)])
-def test_distance_and_bearing_from_the_origin_are_kept(ned):
-    """The azimuthal equidistant projection keeps distance and bearing from the origin:
-    checked with the haversine formula, independently of geo.py."""
-    g = LocalGeo(ORIGIN)
-    lat, lon, _ = g.global_from_ned(ned)
-    dist = math.hypot(ned[0], ned[1])
-    assert _haversine_m(ORIGIN.lat_deg, ORIGIN.lon_deg, lat, lon) == pytest.approx(dist, abs=1e-6)
-    assert _bearing_rad(ORIGIN.lat_deg, ORIGIN.lon_deg, lat, lon) == pytest.approx(
-        math.atan2(ned[1], ned[0]), abs=1e-9 / min(1.0, dist))   # float resolution of degrees
-    back = g.ned_from_global(lat, lon, ORIGIN.alt_m - ned[2])
-    assert back == pytest.approx(ned, abs=1e-6)
-
-
-def test_a_bad_origin_is_refused():
-    with pytest.raises(ValueError, match="origin"):
-        LocalGeo(GeoOrigin(91.0, 0.0, 0.0))
-    with pytest.raises(ValueError, match="origin"):
-        LocalGeo(GeoOrigin(NAN, 0.0, 0.0))
 
 
 # ------------------------------------------------------------------------------ streams
