@@ -345,3 +345,17 @@ def test_acceleration_setpoints_are_taken_as_px4_does():
     h.send(h.mav.set_position_target_local_ned_encode(h.ms, 1, 1, 1, 0x0C38, 0, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0))
     h.send(h.mav.set_position_target_local_ned_encode(h.ms, 1, 1, 1, 0x0C3F | 512, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0))
     assert h.srv.refused_reasons == {"force": 1}
+
+
+def test_mission_current_once_a_second_on_each_link_carries_the_mission():
+    # GIVEN a two-item mission uploaded, not flown WHEN 10 s pass THEN each link gets
+    # MISSION_CURRENT at PX4's 1 Hz (one source, streams.py), with the mission's length
+    h = Harness()
+    h.send(h.cli["gcs"].mav.heartbeat_encode(6, 8, 0, 0, 0, 3), "gcs")
+    assert _upload(h, [_wp(h, 0, 0, 0, 8, mp.NAV_TAKEOFF), _wp(h, 1, 20, 0, 8)]) == mp.ACCEPTED
+    t0 = h.t + 0.5
+    h.run(t0 + 10.0)
+    for link in ("offboard", "gcs"):
+        cur = [r.msg for r in h.of("MISSION_CURRENT", link, since=t0)]
+        assert 9 <= len(cur) <= 11, (link, len(cur))
+        assert {(m.seq, m.total, m.mission_state) for m in cur} == {(0, 2, nv.MS_NOT_STARTED)}
