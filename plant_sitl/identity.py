@@ -2,8 +2,8 @@
 MAVLink protocol capabilities it really implements.
 
 ``IMPLEMENTED`` is the one table of capabilities: a bit is claimed only when the SITL
-implements it. Whoever implements missions (MISSION_INT), geofence (MISSION_FENCE), rally
-points or FTP adds the name here, with the tests that prove it.
+implements it. Whoever implements rally points (MISSION_RALLY), MISSION_ITEM (MISSION_FLOAT)
+or FTP adds the name here, with the tests that prove it.
 
 ``flight_sw_version`` is PX4's encoding of its git tag (``src/lib/version/version.c``,
 ``version_tag_to_number``): major << 24 | minor << 16 | patch << 8 | type, with type 0 dev,
@@ -25,10 +25,13 @@ CAPABILITY_BITS = {
     "MISSION_RALLY": 32768, "RESERVED2": 65536, "PARAM_ENCODE_C_CAST": 131072,
     "COMPONENT_IMPLEMENTS_GIMBAL_MANAGER": 262144, "COMPONENT_ACCEPTS_GCS_CONTROL": 524288,
 }
-# what the SITL implements (genuine PX4 main claims 0xE8FF: the missing ones are
-# MISSION_FLOAT, MISSION_INT, FTP, SET_POSITION_TARGET_GLOBAL_INT, MISSION_FENCE, MISSION_RALLY)
-IMPLEMENTED = ("PARAM_FLOAT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE", "SET_ATTITUDE_TARGET",
-               "SET_POSITION_TARGET_LOCAL_NED", "FLIGHT_TERMINATION", "MAVLINK2")
+# what the SITL implements (genuine PX4 main claims 0xE8FF: the ones missing here are
+# MISSION_FLOAT, FTP and MISSION_RALLY). MISSION_INT and MISSION_FENCE: the mission protocol
+# for the mission and the geofence (plant_sitl/mission.py, tests/sitl/test_mission_protocol.py).
+# SET_POSITION_TARGET_GLOBAL_INT is taken (server.py) but, as PX4 main, not claimed.
+IMPLEMENTED = ("PARAM_FLOAT", "MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE",
+               "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "FLIGHT_TERMINATION",
+               "MAVLINK2", "MISSION_FENCE")
 
 
 def capabilities(names=IMPLEMENTED) -> int:

@@ -6,9 +6,11 @@
 default); see ``data/PROVENANCE.md``. Each parameter the SITL serves is one of:
 
 * **wired**: the SITL's behaviour reads it (``sitl.px4`` of the config: COM_OF_LOSS_T,
-  COM_DISARM_LAND, MPC_* speeds, MIS_TAKEOFF_ALT, RTL_*, LNDMC_TRIG_TIME ...; the attitude
-  law's gains ``ATC_*``, which PX4 does not have); settable within the config's bounds, and a
-  new value takes effect at once;
+  COM_DISARM_LAND, MPC_* speeds, MIS_TAKEOFF_ALT, RTL_*, LNDMC_TRIG_TIME ...; the navigator's
+  ``NAVIGATION_WIRED`` at the CSV's value: NAV_ACC_RAD, NAV_MC_ALT_RAD, GF_ACTION, NAV_RCL_ACT,
+  COM_RC_LOSS_T, MPC_VEL_MANUAL, MPC_XY_VEL_MAX, MPC_ACC_HOR, MAN_DEADZONE ...; the attitude
+  law's gains ``ATC_*``, which PX4 does not have); settable within its bounds, and a new value
+  takes effect at once;
 * **derived**: it describes the simulated vehicle and is computed from the active config
   (SIH_MASS, SIH_IXX/IYY/IZZ, SIH_L_ROLL/PITCH, SIH_T_MAX, SIH_KDV, SIH_T_TAU, SIH_LOC_*,
   MAV_SYS_ID, MAV_COMP_ID); setting it is stored and echoed, and changes nothing (as on PX4,
@@ -47,6 +49,19 @@ PARAM_LIST = -22                 # the link's stream-table key of a list being s
 PX4_CSV = Path(__file__).with_name("data") / "px4_params_sihsim_quadx.csv"
 # names the SITL identifies itself with: PARAM_SET refused (they would need a restart)
 READONLY = frozenset({"MAV_SYS_ID", "MAV_COMP_ID", "MAV_TYPE"})
+# PX4 parameters the navigator and the autopilot read from this table at the CSV's value
+# (plant_sitl/navigator.py, autopilot.py: missions, geofence, go-to, manual control, RC loss):
+# wired, settable within these bounds (ge, gt, le, lt), in effect at once
+NAVIGATION_WIRED = {
+    "NAV_ACC_RAD": (None, 0.0, 200.0, None), "NAV_MC_ALT_RAD": (None, 0.0, 200.0, None),
+    "GF_ACTION": (0, None, 5, None), "NAV_RCL_ACT": (0, None, 6, None),
+    "COM_RC_LOSS_T": (None, 0.0, 35.0, None), "MPC_VEL_MANUAL": (None, 0.0, 20.0, None),
+    "MPC_XY_VEL_MAX": (None, 0.0, 20.0, None), "MPC_Z_VEL_MAX_UP": (None, 0.0, 8.0, None),
+    "MPC_Z_VEL_MAX_DN": (None, 0.0, 4.0, None), "MPC_MAN_Y_MAX": (0.0, None, 400.0, None),
+    "MPC_MAN_TILT_MAX": (0.0, None, 90.0, None), "MAN_DEADZONE": (0.0, None, 1.0, None),
+    "MPC_Z_VEL_P_ACC": (None, 0.0, 15.0, None), "MPC_YAWRAUTO_MAX": (None, 0.0, 360.0, None),
+    "MPC_ACC_HOR": (None, 0.0, 15.0, None),
+}
 
 
 def load_px4_defaults(path: Path = PX4_CSV) -> dict[str, tuple[int, float | int]]:
@@ -102,6 +117,10 @@ class ParamTable:
         self.readonly: set = set(READONLY)
         for name, (ptype, v) in defaults.items():
             self._add(name, v, ptype, (None,) * 4, "served")
+        for name, bounds in NAVIGATION_WIRED.items():
+            if name not in defaults:
+                raise ValueError(f"PX4's parameter set has no {name} (the navigator reads it)")
+            self.bounds[name], self.kind[name] = bounds, "wired"
         for name, v in derived_values(cfg, server.sysid, server.compid).items():
             ptype = defaults.get(name, (REAL32 if isinstance(v, float) else INT32,))[0]
             self._add(name, v, ptype, (None,) * 4, "derived")

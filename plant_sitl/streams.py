@@ -18,9 +18,11 @@ origin is set or changes (once in the recording; ``REQUEST_MESSAGE`` sends it ag
 POSITION_TARGET_GLOBAL_INT while the navigator flies a position setpoint (Hold, take-off,
 land, RTL; not in OFFBOARD). Their builders return None when there is nothing to send.
 MISSION_CURRENT is not a stream in PX4 (its mission manager sends it at 1 Hz on every
-link); the SITL schedules it as one. With no mission it says what PX4 main says with none:
-seq 0, total 65535, MISSION_STATE_NO_MISSION, mission_mode 1 in the navigator's own auto
-modes (RTL, land, mission), 2 otherwise. (The mission implementation fills it in.)
+link, and at once when the current item changes); the SITL schedules it as one here, the one
+source of it (the server sends the same message at once on a change): the mission's current
+item, its length and MISSION_STATE (plant_sitl/navigator.py), mission_mode 1 in the
+navigator's own auto modes (RTL, land, mission), 2 otherwise. With no mission it says what PX4
+main says with none: seq 0, total 65535, MISSION_STATE_NO_MISSION.
 
 Not sent (PX4 sends them, the SITL has nothing behind them): DISTANCE_SENSOR,
 OPEN_DRONE_ID_*, LINK_NODE_STATUS, TIME_ESTIMATE_TO_TARGET, EVENT /
@@ -87,7 +89,6 @@ GPS_H_ACC_MM, GPS_V_ACC_MM, GPS_VEL_ACC_MM_S = 900, 1780, 400
 # velocity horiz/vert, position horiz rel/abs, vert abs/AGL, predicted horiz rel/abs
 EKF_FLAGS = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512
 PWM_DISARMED, PWM_MIN, PWM_MAX = 900, 1000, 2000        # PWM_MAIN_DIS / MIN / MAX
-MISSION_STATE_NO_MISSION = 1
 # CURRENT_MODE.standard_mode (MAV_STANDARD_MODE) of PX4's nav states; others 0 NON_STANDARD
 STANDARD_MODE = {(wire.MAIN_POSCTL, 0): 1, (wire.MAIN_ALTCTL, 0): 4, wire.RTL: 5, wire.MISSION: 6,
                  wire.LAND: 7, wire.TAKEOFF: 8}
@@ -155,8 +156,14 @@ def build(srv, mid: int, link):
         # the plant has no vibration and no clipping
         return (M.MAVLink_vibration_message, (us, 0.0, 0.0, 0.0, 0, 0, 0))
     if mid == MISSION_CURRENT:
+        # the mission manager's values (plant_sitl/mission.py, navigator.py); with no mission
+        # seq 0, total 65535, MISSION_STATE_NO_MISSION, as PX4 main says with none
+        ap = srv.ap
+        n = len(ap.mp.mission)
+        mode = ap.nav_state
         return (M.MAVLink_mission_current_message,
-                (0, 65535, MISSION_STATE_NO_MISSION, mission_mode(srv.ap.nav_state)))
+                (ap.nav.seq if n else 0, n if n else 65535,
+                 ap.nav.state(n, mode == wire.MISSION, mode == wire.HOLD), mission_mode(mode)))
     if mid == POSITION_TARGET_GLOBAL_INT:
         ap = srv.ap
         r = srv.vehicle.pos_ref

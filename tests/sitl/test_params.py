@@ -12,9 +12,9 @@ import struct
 import pytest
 
 from plant_sitl import identity
-from plant_sitl.params import BURST, BURST_PERIOD_US, PX4_CSV
+from plant_sitl.params import BURST, BURST_PERIOD_US, NAVIGATION_WIRED, PX4_CSV
 
-from .harness import Harness, sitl_config
+from .harness import NAN, Harness, sitl_config
 
 SHARED_CSV_SHA256 = "8d8a656e607b4391c6050e4529d24ffdfc6b747e590f6ae9eebd63bca752a418"
 
@@ -63,11 +63,15 @@ def test_request_list_serves_every_px4_parameter_by_name_order():
     for name, (ptype, text) in _csv().items():
         m = got[name]
         assert m.param_type == ptype, name
-        if kind[name] == "served":                     # the CSV's default, bit for bit
+        if kind[name] == "served" or name in NAVIGATION_WIRED:   # the CSV's default, bit for bit
             want = int(text) if ptype == 6 else _f32(float(text))
             assert _value(m) == want, name
-    for name in ("SYS_AUTOSTART", "MPC_XY_VEL_MAX", "NAV_RCL_ACT", "COM_ARM_WO_GPS", "MC_ROLL_P"):
+    for name in ("SYS_AUTOSTART", "COM_RC_IN_MODE", "COM_ARM_WO_GPS", "MC_ROLL_P"):
         assert kind[name] == "served" and name in got
+    # the navigator's parameters: PX4's, at the CSV's value, and wired (the SITL reads them)
+    for name in ("MPC_XY_VEL_MAX", "NAV_RCL_ACT", "NAV_ACC_RAD", "GF_ACTION", "COM_RC_LOSS_T"):
+        assert kind[name] == "wired" and name in NAVIGATION_WIRED and name in got
+    assert _value(got["COM_RC_IN_MODE"]) == 1 and _value(got["NAV_RCL_ACT"]) == 2
     assert _value(got["SYS_AUTOSTART"]) == 10040 and _value(got["MC_ROLL_P"]) == pytest.approx(4.0)
 
 
@@ -94,19 +98,36 @@ def test_vehicle_parameters_derive_from_the_config_and_behaviour_ones_are_wired(
 def test_param_set_on_a_served_parameter_is_stored_and_echoed_unknown_gets_nothing():
     h = Harness(keep={"PARAM_VALUE"})
     h.run(0.2)
-    h.send(h.mav.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", 7.25, 9))
+    h.send(h.mav.param_set_encode(1, 1, b"MPC_JERK_AUTO", 7.25, 9))
     echo = h.of("PARAM_VALUE")[-1].msg
-    assert (echo.param_id, echo.param_value, echo.param_type) == ("MPC_XY_VEL_MAX", 7.25, 9)
+    assert (echo.param_id, echo.param_value, echo.param_type) == ("MPC_JERK_AUTO", 7.25, 9)
     nav = struct.unpack("<f", struct.pack("<i", 2))[0]            # INT32 byte-wise
-    h.send(h.mav.param_set_encode(1, 1, b"NAV_RCL_ACT", nav, 6))
+    h.send(h.mav.param_set_encode(1, 1, b"COM_ARM_WO_GPS", nav, 6))
     assert _value(h.of("PARAM_VALUE")[-1].msg) == 2
-    h.send(h.mav.param_request_read_encode(1, 1, b"MPC_XY_VEL_MAX", -1))
+    h.send(h.mav.param_request_read_encode(1, 1, b"MPC_JERK_AUTO", -1))
     assert h.of("PARAM_VALUE")[-1].msg.param_value == 7.25          # kept
     n = len(h.of("PARAM_VALUE"))
     h.send(h.mav.param_set_encode(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
     h.send(h.mav.param_request_read_encode(1, 1, b"NO_SUCH_PARAM", -1))
     h.run(h.t + 0.05)
     assert len(h.of("PARAM_VALUE")) == n and h.srv.counters["param_unknown"] == 2
+
+
+def test_the_navigators_px4_parameters_are_wired_bounded_and_read_at_once():
+    from plant_sitl import mission as mp
+    from plant_sitl import navigator as nv
+    h = Harness(keep={"PARAM_VALUE"})
+    h.run(0.2)
+    item = mp.Item(0, 3, 16, 0, 1, 0.0, NAN, 0.0, NAN, 0, 0, 10.0, 0)   # param2 NaN: NAV_ACC_RAD
+    assert nv.acceptance_radius(item, h.srv.ap.p) == pytest.approx(2.0)   # PX4's default
+    h.send(h.mav.param_set_encode(1, 1, b"NAV_ACC_RAD", 5.5, 9))
+    assert h.of("PARAM_VALUE")[-1].msg.param_value == 5.5
+    assert nv.acceptance_radius(item, h.srv.ap.p) == 5.5                 # read at once
+    bad = struct.unpack("<f", struct.pack("<i", 9))[0]                   # GF_ACTION 9: no such
+    h.send(h.mav.param_set_encode(1, 1, b"GF_ACTION", bad, 6))
+    assert _value(h.of("PARAM_VALUE")[-1].msg) == 2 and h.srv.ap.p["GF_ACTION"] == 2   # refused
+    h.send(h.mav.param_set_encode(1, 1, b"NAV_ACC_RAD", -1.0, 9))
+    assert h.srv.ap.p["NAV_ACC_RAD"] == 5.5
 
 
 def test_request_list_is_paced_as_px4_hash_first_restart_and_stop():
@@ -172,9 +193,11 @@ def test_autopilot_version_reports_the_mirrored_release_and_truthful_capabilitie
     av = h.of("AUTOPILOT_VERSION")[-1].msg
     assert av.flight_sw_version == 0x01110080                  # 1.17.0 beta
     caps = av.capabilities
-    for name in ("PARAM_FLOAT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE", "SET_ATTITUDE_TARGET",
-                 "SET_POSITION_TARGET_LOCAL_NED", "FLIGHT_TERMINATION", "MAVLINK2"):
+    for name in ("PARAM_FLOAT", "MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE",
+                 "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "FLIGHT_TERMINATION",
+                 "MAVLINK2", "MISSION_FENCE"):
         assert caps & identity.CAPABILITY_BITS[name], name
-    for name in ("MISSION_INT", "MISSION_FENCE", "MISSION_RALLY", "FTP", "MISSION_FLOAT"):
+    assert caps == 0x68DE       # PX4 main's 0xE8FF less MISSION_FLOAT, FTP and MISSION_RALLY
+    for name in ("MISSION_RALLY", "FTP", "MISSION_FLOAT", "RESERVED2"):
         assert not caps & identity.CAPABILITY_BITS[name], name    # not implemented: not claimed
     assert caps == identity.capabilities(identity.IMPLEMENTED)
