@@ -23,9 +23,13 @@ import os
 
 LAWS: dict[str, object] = {}          # qualified name -> the one function object
 _state = {"registered": False}
-# how compiled code runs the laws: IEEE results as CPython computes them (no fast-math), and a
-# division by zero gives inf/nan (numpy's model) instead of raising inside a batch kernel
-_LAW_OPTIONS = {"fastmath": False, "error_model": "numpy"}
+# how compiled code runs the laws: IEEE results as CPython computes them (no fast-math), a
+# division by zero gives inf/nan (numpy's model) instead of raising inside a batch kernel, and
+# no reference counting (_nrt off): the laws and kernels only index arrays their caller owns
+# and allocate none, and with it on, every call level incref'd and decref'd each array
+# argument (w0..w2, z, phi and the three arrays inside the gains' RbfParams) with atomic
+# instructions, half of the compiled loop's time (perf, issue 13)
+_LAW_OPTIONS = {"fastmath": False, "error_model": "numpy", "_nrt": False}
 
 
 def law(fn):
