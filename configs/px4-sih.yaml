@@ -101,6 +101,17 @@ daemon:
   # 0.004 rad (0.8 x mass 0.042 -> 0.015 rad), 0.055 -> 0.022-0.026 rad with the SITL's
   # sensor noise on; position unchanged (0.0086 m both)
   attitude_filter_hz: 2.0
+  # issue 14: PX4's EKF2 reports a velocity that disagrees with the derivative of the position it
+  # reports (sitl.noise: 1.2 m/s per metre of position drift plus 0.1 m/s of its own); a law
+  # that regulates the reported position with the reported velocity holds that offset as a
+  # position error: helix 0.42 / 0.46 / 0.34 m (noise seeds 1-3, in process; without the
+  # velocity's error 0.08 m). A position observer (predict.observe_position) fed the reported
+  # positions and the commands' model acceleration gives the law and the predictor a velocity
+  # consistent with the position (its mismatch state replaces predictor_bias_rad_s's
+  # observer): 0.075 / 0.075 / 0.057 m. 3 rad/s: 0.066 m but attitude-target RMS 0.058 rad;
+  # 4: 0.065 m, 0.073 rad; 8: 0.11 m. A complementary filter of the reported velocity and
+  # positions (velocity_filter_rad_s 3, kept off) gives 0.11-0.12 m.
+  position_observer_rad_s: 2.0
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

@@ -687,6 +687,12 @@ class DaemonConfig:
             "velocity error does not match its position drift (PX4's EKF2) then does not hold "
             "a position error; the law, predictor and observer use it; 0: off (the reported "
             "velocity as it is)")
+    position_observer_rad_s: float = param(
+        0.0, unit="rad/s", ge=0.0, le=50.0,
+        doc="bandwidth of a position observer (predict.observe_position) fed the reported "
+            "positions and the commands' model acceleration, not the reported velocity: its "
+            "velocity and mismatch replace the reported velocity and predictor_bias_rad_s's "
+            "observer in the predictor and the law; 0: off")
 
     def _check(self) -> None:
         if self.dt_min_s > self.dt_max_s:

@@ -43,7 +43,8 @@ from typing import Callable, Optional
 from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
-from .control.predict import active_accel, consistent_velocity, observe_bias, predict, thrust_accel
+from .control.predict import (active_accel, consistent_velocity, observe_bias, observe_position,
+                              predict, thrust_accel)
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -183,6 +184,8 @@ class DaemonCore:
         self._vel_w = d.velocity_filter_rad_s
         self._vel_f = None               # the velocity filter's state (p_hat, offset)
         self._vel_law = None
+        self._pobs_w = d.position_observer_rad_s
+        self._pobs = None                # the position observer's (p, v, b)
         self._next_timesync_tb: Optional[float] = None
         self.timesync_sent = 0
         self.timesync_replies = 0
@@ -786,7 +789,14 @@ class DaemonCore:
         h = self.delay_ms + self._inner_ms
         if h > 0.0 and self.d.delay_compensation and self.origin_enu is not None:
             bias = None
-            if self._bias_w > 0.0:
+            if self._pobs_w > 0.0:
+                if self._pobs is None or not self.airborne:
+                    self._pobs = (pos, vel, (0.0, 0.0, 0.0))
+                else:
+                    self._pobs = observe_position(self._pobs, pos, active_accel(self._accels, tb, h),
+                                                  self._k_over_m, dt, self._pobs_w)
+                _, vel, bias = self._pobs
+            elif self._bias_w > 0.0:
                 if self._v_model is None or not self.airborne:
                     self._v_model, self._bias = vel, (0.0, 0.0, 0.0)
                 else:

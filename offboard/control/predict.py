@@ -141,3 +141,23 @@ def consistent_velocity(state, pos: Sequence[float], vel: Sequence[float], dt: f
         cn.append(ci)
         v.append(vel[i] - ci)
     return tuple(v), (tuple(ph), tuple(cn))
+
+
+def observe_position(state, pos: Sequence[float], accel: Sequence[float],
+                     k_over_m: Sequence[float], dt: float, w_rad_s: float):
+    """One step of a position observer with velocity and constant-acceleration disturbance
+    states, fed the reported position only (not the reported velocity):
+    p' = v + 3 w e,  v' = a + b - (k/m) v + 3 w^2 e,  b' = w^3 e  with e = pos - p (triple pole
+    at ``w_rad_s``); ``accel`` the thrust acceleration the model says acts now
+    (:func:`active_accel`). Its velocity is the derivative of the reported position by the
+    model, so it is consistent with the position whatever the reported velocity's error.
+    ``state`` is (p, v, b). Returns the new state; :func:`predict` takes its v and b."""
+    p, v, b = state
+    l1, l2, l3 = 3.0 * w_rad_s, 3.0 * w_rad_s * w_rad_s, w_rad_s ** 3
+    pn, vn, bn = [], [], []
+    for i in range(3):
+        e = pos[i] - p[i]
+        pn.append(p[i] + dt * (v[i] + l1 * e))
+        vn.append(v[i] + dt * (accel[i] + b[i] - k_over_m[i] * v[i] + l2 * e))
+        bn.append(b[i] + dt * l3 * e)
+    return tuple(pn), tuple(vn), tuple(bn)
