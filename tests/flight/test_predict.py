@@ -6,7 +6,8 @@ import random
 import pytest
 
 from offboard.control import attitude_to_thrust_vector
-from offboard.control.predict import active_accel, observe_bias, predict, thrust_accel
+from offboard.control.predict import (active_accel, consistent_velocity, observe_bias, observe_position,
+                                      predict, thrust_accel)
 
 NO_DRAG = (0.0, 0.0, 0.0)
 
@@ -95,3 +96,47 @@ def test_the_observer_finds_a_model_mismatch():
     # THEN its bias estimate is the mismatch, and the model velocity the vehicle's
     assert b == pytest.approx(true_bias, abs=1e-3)
     assert vm == pytest.approx(v, abs=1e-3)
+
+
+def _drifting_estimate(n, dt):
+    """A vehicle accelerating at 1 m/s^2 north and the estimate of it an estimator like EKF2
+    reports: the position offset by a slow drift d, the velocity wrong by 1.2 d + 0.1 m/s
+    (inconsistent with the reported position's derivative)."""
+    out = []
+    for k in range(n):
+        t = k * dt
+        d = 0.2 * math.sin(0.3 * t)
+        p, v = 0.5 * t * t, t
+        out.append(((0.0, p + d, 0.0), (0.0, v + 1.2 * d + 0.1, 0.0),
+                    (0.0, v + 0.06 * math.cos(0.3 * t), 0.0)))   # the last: d(reported pos)/dt
+    return out
+
+
+def test_the_position_observer_gives_the_reported_positions_derivative():
+    # GIVEN an estimate whose reported velocity disagrees with its positions by up to 0.34 m/s,
+    # a model that knows the 1 m/s^2 but not the 0.5 m/s^2 of mismatch
+    dt, st = 0.01, ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    errs, rep_errs = [], []
+    for k, (pos, vel, dpos) in enumerate(_drifting_estimate(3000, dt)):
+        st = observe_position(st, pos, (0.0, 0.5, 0.0), NO_DRAG, dt, 2.0)
+        if k > 1500:                                 # after 15 s
+            errs.append(abs(st[1][1] - dpos[1]))
+            rep_errs.append(abs(vel[1] - dpos[1]))
+    # THEN its velocity follows the positions' derivative (not the reported velocity) and its
+    # acceleration state holds the mismatch
+    assert max(errs) < 0.02 and max(rep_errs) > 0.3
+    assert st[2][1] == pytest.approx(0.5, abs=0.05)
+
+
+def test_the_complementary_filter_takes_the_slow_velocity_from_the_positions():
+    dt, st = 0.01, None
+    errs, rep_errs = [], []
+    for k, (pos, vel, dpos) in enumerate(_drifting_estimate(3000, dt)):
+        v, st = consistent_velocity(st, pos, vel, dt, 3.0)
+        if k > 1500:
+            errs.append(abs(v[1] - dpos[1]))
+            rep_errs.append(abs(vel[1] - dpos[1]))
+    # its lag on the drifting offset leaves 0.053 m/s of the reported 0.34 m/s
+    assert max(errs) < 0.06 and max(rep_errs) > 0.3
+    # the first call starts from the reported velocity
+    assert consistent_velocity(None, (1.0, 2.0, 3.0), (0.1, 0.2, 0.3), dt, 3.0)[0] == (0.1, 0.2, 0.3)
