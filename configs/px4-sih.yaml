@@ -110,7 +110,7 @@ daemon:
   # consistent with the position (its mismatch state replaces predictor_bias_rad_s's
   # observer): 0.075 / 0.075 / 0.057 m. 3 rad/s: 0.066 m but attitude-target RMS 0.058 rad;
   # 4: 0.065 m, 0.073 rad; 8: 0.11 m. A complementary filter of the reported velocity and
-  # positions (velocity_filter_rad_s 3, kept off) gives 0.11-0.12 m.
+  # positions (tried at 3 rad/s, not kept) gives 0.11-0.12 m.
   position_observer_rad_s: 2.0
 
 attitude_controller:

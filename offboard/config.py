@@ -680,13 +680,6 @@ class DaemonConfig:
         0.0, unit="rad/s", ge=0.0, le=50.0,
         doc="bandwidth of a velocity observer of the model's mismatch (mass, drag, wind), an "
             "acceleration the predictor adds to the commands' (predict.observe_bias); 0: off")
-    velocity_filter_rad_s: float = param(
-        0.0, unit="rad/s", ge=0.0, le=50.0,
-        doc="bandwidth of a complementary filter that takes the reported velocity's slow part "
-            "from the reported positions (predict.consistent_velocity): an estimator whose "
-            "velocity error does not match its position drift (PX4's EKF2) then does not hold "
-            "a position error; the law, predictor and observer use it; 0: off (the reported "
-            "velocity as it is)")
     position_observer_rad_s: float = param(
         0.0, unit="rad/s", ge=0.0, le=50.0,
         doc="bandwidth of a position observer (predict.observe_position) fed the reported "

@@ -43,8 +43,7 @@ from typing import Callable, Optional
 from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
-from .control.predict import (active_accel, consistent_velocity, observe_bias, observe_position,
-                              predict, thrust_accel)
+from .control.predict import active_accel, observe_bias, observe_position, predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -181,9 +180,6 @@ class DaemonCore:
         self._v_model = None             # the bias observer's velocity, and its bias estimate
         self._bias = (0.0, 0.0, 0.0)
         self._att_f = None               # the low-passed (roll, pitch) sent
-        self._vel_w = d.velocity_filter_rad_s
-        self._vel_f = None               # the velocity filter's state (p_hat, offset)
-        self._vel_law = None
         self._pobs_w = d.position_observer_rad_s
         self._pobs = None                # the position observer's (p, v, b)
         self._next_timesync_tb: Optional[float] = None
@@ -669,12 +665,6 @@ class DaemonCore:
         self.fresh_samples = self.fresh_samples + 1 if gap <= d.dt_max_s else 1
         pos = frames.ned_to_enu((m.x, m.y, m.z))
         vel = frames.ned_to_enu((m.vx, m.vy, m.vz))
-        # the velocity the law uses: the reported one, or made consistent with the reported
-        # positions (the trace keeps the reported one)
-        vel_law = vel
-        if self._vel_w > 0.0:
-            vel_law, self._vel_f = consistent_velocity(self._vel_f, pos, vel, dt, self._vel_w)
-        self._vel_law = vel_law
         ph = self.phase
         if ph is Phase.WAIT_TELEMETRY:
             self.streaming = True
@@ -783,7 +773,7 @@ class DaemonCore:
         setpoint will act, never below the take-off point (the ground holds the vehicle up),
         and the reference at tb + H."""
         ref = ref_fn((tb - t0_tb) / 1000.0)
-        vel_rep, vel = vel, self._vel_law if self._vel_w > 0.0 else vel
+        vel_rep = vel                    # traced; the law may use the observer's
         if not self.airborne:            # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
         h = self.delay_ms + self._inner_ms

@@ -116,33 +116,6 @@ def observe_bias(v_model: Sequence[float], bias: Sequence[float], vel: Sequence[
     return tuple(vm), tuple(b)
 
 
-def consistent_velocity(state, pos: Sequence[float], vel: Sequence[float], dt: float,
-                        w_rad_s: float):
-    """One step of a complementary filter that makes the reported velocity consistent with the
-    reported position. An estimator (PX4's EKF2) can report a velocity whose slow error does not
-    match the derivative of the position it reports (a drifting position with a velocity error
-    tied to it); a law that regulates the reported position with that velocity holds the offset
-    as a position error. The filter keeps the reported velocity's fast part and takes its slow
-    part from the positions: with the velocity's offset c against d(pos)/dt as a state,
-
-        p_hat' = vel - c + 2 w (pos - p_hat),   c' = -w^2 (pos - p_hat)
-
-    (critically damped at ``w_rad_s``) and returns vel - c. ``state`` is (p_hat, c) or None
-    (start: p_hat = pos, c = 0). Returns (velocity, new state)."""
-    if state is None:
-        return tuple(vel), (tuple(pos), (0.0, 0.0, 0.0))
-    p_hat, c = state
-    l1, l2 = 2.0 * w_rad_s, w_rad_s * w_rad_s
-    ph, cn, v = [], [], []
-    for i in range(3):
-        innov = pos[i] - p_hat[i]
-        ph.append(p_hat[i] + dt * (vel[i] - c[i] + l1 * innov))
-        ci = c[i] - dt * l2 * innov
-        cn.append(ci)
-        v.append(vel[i] - ci)
-    return tuple(v), (tuple(ph), tuple(cn))
-
-
 def observe_position(state, pos: Sequence[float], accel: Sequence[float],
                      k_over_m: Sequence[float], dt: float, w_rad_s: float):
     """One step of a position observer with velocity and constant-acceleration disturbance

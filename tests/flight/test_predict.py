@@ -6,8 +6,7 @@ import random
 import pytest
 
 from offboard.control import attitude_to_thrust_vector
-from offboard.control.predict import (active_accel, consistent_velocity, observe_bias, observe_position,
-                                      predict, thrust_accel)
+from offboard.control.predict import active_accel, observe_bias, observe_position, predict, thrust_accel
 
 NO_DRAG = (0.0, 0.0, 0.0)
 
@@ -127,16 +126,3 @@ def test_the_position_observer_gives_the_reported_positions_derivative():
     assert max(errs) < 0.02 and max(rep_errs) > 0.3
     assert st[2][1] == pytest.approx(0.5, abs=0.05)
 
-
-def test_the_complementary_filter_takes_the_slow_velocity_from_the_positions():
-    dt, st = 0.01, None
-    errs, rep_errs = [], []
-    for k, (pos, vel, dpos) in enumerate(_drifting_estimate(3000, dt)):
-        v, st = consistent_velocity(st, pos, vel, dt, 3.0)
-        if k > 1500:
-            errs.append(abs(v[1] - dpos[1]))
-            rep_errs.append(abs(vel[1] - dpos[1]))
-    # its lag on the drifting offset leaves 0.053 m/s of the reported 0.34 m/s
-    assert max(errs) < 0.06 and max(rep_errs) > 0.3
-    # the first call starts from the reported velocity
-    assert consistent_velocity(None, (1.0, 2.0, 3.0), (0.1, 0.2, 0.3), dt, 3.0)[0] == (0.1, 0.2, 0.3)
