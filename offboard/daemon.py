@@ -43,7 +43,7 @@ from typing import Callable, Optional
 from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
-from .control.predict import active_accel, observe_bias, predict, thrust_accel
+from .control.predict import active_accel, observe_bias, observe_position, predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -180,6 +180,8 @@ class DaemonCore:
         self._v_model = None             # the bias observer's velocity, and its bias estimate
         self._bias = (0.0, 0.0, 0.0)
         self._att_f = None               # the low-passed (roll, pitch) sent
+        self._pobs_w = d.position_observer_rad_s
+        self._pobs = None                # the position observer's (p, v, b)
         self._next_timesync_tb: Optional[float] = None
         self.timesync_sent = 0
         self.timesync_replies = 0
@@ -771,12 +773,20 @@ class DaemonCore:
         setpoint will act, never below the take-off point (the ground holds the vehicle up),
         and the reference at tb + H."""
         ref = ref_fn((tb - t0_tb) / 1000.0)
+        vel_rep = vel                    # traced; the law may use the observer's
         if not self.airborne:            # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
         h = self.delay_ms + self._inner_ms
         if h > 0.0 and self.d.delay_compensation and self.origin_enu is not None:
             bias = None
-            if self._bias_w > 0.0:
+            if self._pobs_w > 0.0:
+                if self._pobs is None or not self.airborne:
+                    self._pobs = (pos, vel, (0.0, 0.0, 0.0))
+                else:
+                    self._pobs = observe_position(self._pobs, pos, active_accel(self._accels, tb, h),
+                                                  self._k_over_m, dt, self._pobs_w)
+                _, vel, bias = self._pobs
+            elif self._bias_w > 0.0:
                 if self._v_model is None or not self.airborne:
                     self._v_model, self._bias = vel, (0.0, 0.0, 0.0)
                 else:
@@ -816,7 +826,7 @@ class DaemonCore:
             if self.setpoints_refused <= 10:
                 self._emit(now, "error", f"setpoint refused (not sent): {exc}")
             return
-        self._send_setpoint(sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt)
+        self._send_setpoint(sp, tb, now, pos, vel_rep, ref, cmd, diag, dt, adapt)
 
     def _send_setpoint(self, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) -> None:
         if not self.streaming:
