@@ -38,6 +38,10 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# the step and chirp figures' helpers that offboard bench px4-fit took from this script: one copy
+from offboard.benchmarks.px4_fit import _detrend, _first_cross, _ms, find_steps  # noqa: E402
+
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "px4-sih"
 if not DATA.is_dir():
     DATA = Path("/work/shared/data/px4-sih")
@@ -167,21 +171,6 @@ def phase_windows(marks):
     return out
 
 
-def find_steps(tu, u, t0, t1, min_jump=0.03):
-    """Step instants of the target u within [t0, t1): (t_step, level_before, level_after)."""
-    sel = np.nonzero((tu >= t0) & (tu < t1))[0]
-    jumps = [i for i in sel[1:] if abs(u[i] - u[i - 1]) > min_jump]
-    steps, last = [], -math.inf
-    for i in jumps:
-        if tu[i] - last < 0.3:
-            continue
-        last = tu[i]
-        before = np.median(u[(tu >= tu[i] - 0.2) & (tu < tu[i])])
-        after = np.median(u[(tu >= tu[i]) & (tu < tu[i] + 0.1)])
-        steps.append((float(tu[i]), float(before), float(after)))
-    return steps
-
-
 def step_figures(tu, u, ty, y, t_step, step, hold_s, max_delay_s=0.5):
     """Against the commanded change ``step`` (the target's jump at t_step): the times from the
     step to 10 % and 90 % of it on y, the 10-90 % rise, the overshoot (peak beyond the step, %;
@@ -200,18 +189,6 @@ def step_figures(tu, u, ty, y, t_step, step, hold_s, max_delay_s=0.5):
                          delays_s=np.arange(0.0, max_delay_s + 1e-9, 0.002))
     return dict(t10=t10, t90=t90, rise=(t90 - t10) if t10 is not None and t90 is not None else None,
                 overshoot_pct=over, change=change, delay=d, delay_rms=r)
-
-
-def _first_cross(t, frac, level):
-    k = np.nonzero(frac >= level)[0]
-    if len(k) == 0:
-        return None
-    i = k[0]
-    if i == 0:
-        return float(t[0])
-    # linear interpolation between the samples either side of the crossing
-    f0, f1 = frac[i - 1], frac[i]
-    return float(t[i - 1] + (level - f0) / (f1 - f0) * (t[i] - t[i - 1]))
 
 
 def chirp_windows(tu, u, ty, y, spans, fs=200.0):
@@ -238,11 +215,6 @@ def chirp_windows(tu, u, ty, y, spans, fs=200.0):
         rows.append((float(f[band].min()), float(f[band].max()), fc, float(abs(H)), ph,
                      -ph / 360.0 / fc * 1e3))
     return rows
-
-
-def _detrend(x):
-    t = np.arange(len(x))
-    return x - np.polyval(np.polyfit(t, x, 1), t)
 
 
 def highpass_rms(t, x, f_cut=0.5, fs=50.0):
@@ -463,10 +435,6 @@ def _smoothed_derivative(t, x, width_s):
     """Centred difference over +-width_s/2 (the README's 0.5 s smoothing)."""
     h = width_s / 2.0
     return (np.interp(t + h, t, x) - np.interp(t - h, t, x)) / (2 * h)
-
-
-def _ms(x):
-    return "-" if x is None else f"{1e3 * x:.0f}"
 
 
 def _rng(xs):
