@@ -40,7 +40,8 @@ from pymavlink import mavutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 # the step and chirp figures' helpers that offboard bench px4-fit took from this script: one copy
-from offboard.benchmarks.px4_fit import _detrend, _first_cross, _ms, find_steps  # noqa: E402
+from offboard.benchmarks.px4_fit import (_detrend, _first_cross, _ms, chirp_transfer,  # noqa: E402
+                                         find_steps, spectrum_peak)
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "px4-sih"
 if not DATA.is_dir():
@@ -198,22 +199,12 @@ def chirp_windows(tu, u, ty, y, spans, fs=200.0):
     rows = []
     prev = 0.0
     for a, b in spans:
-        tg = np.arange(a, b, 1.0 / fs)
-        uu = _detrend(np.interp(tg, tu, u))
-        yy = _detrend(np.interp(tg, ty, y))
-        w = np.hanning(len(tg))
-        U, Y = np.fft.rfft(uu * w), np.fft.rfft(yy * w)
-        f = np.fft.rfftfreq(len(tg), 1.0 / fs)
-        p = np.abs(U) ** 2
-        band = (p > 0.1 * p.max()) & (f > 0.05)
-        H = np.sum(Y[band] * np.conj(U[band])) / np.sum(p[band])
-        fc = float(np.sum(f[band] * p[band]) / np.sum(p[band]))
+        fb, H, fc = chirp_transfer(tu, u, ty, y, a, b, fs)
         ph = math.degrees(math.atan2(H.imag, H.real))
         while ph - prev > 180.0:
             ph -= 360.0
         prev = ph
-        rows.append((float(f[band].min()), float(f[band].max()), fc, float(abs(H)), ph,
-                     -ph / 360.0 / fc * 1e3))
+        rows.append((float(fb.min()), float(fb.max()), fc, float(abs(H)), ph, -ph / 360.0 / fc * 1e3))
     return rows
 
 
@@ -225,20 +216,6 @@ def highpass_rms(t, x, f_cut=0.5, fs=50.0):
     f = np.fft.rfftfreq(len(xg), 1.0 / fs)
     X[f < f_cut] = 0.0
     return float(np.sqrt(np.mean(np.fft.irfft(X, len(xg)) ** 2)))
-
-
-def spectrum_peak(t, x, f_min=0.5, fs=50.0):
-    """(peak frequency above f_min, fraction of power above f_min) of x's periodogram
-    (mean removed, Hann window)."""
-    tg = np.arange(t[0], t[-1], 1.0 / fs)
-    xg = np.interp(tg, t, x)
-    xg = xg - xg.mean()
-    X = np.fft.rfft(xg * np.hanning(len(xg)))
-    f = np.fft.rfftfreq(len(xg), 1.0 / fs)
-    p = np.abs(X) ** 2
-    hi = f >= f_min
-    k = np.argmax(np.where(hi, p, -1.0))
-    return float(f[k]), float(p[hi].sum() / p[f > 0].sum())
 
 
 # ----------------------------------------------------------------------------- sysid flight

@@ -215,21 +215,27 @@ def _detrend(x):
     return x - np.polyval(np.polyfit(t, x, 1), t)
 
 
+def chirp_transfer(tu, u, ty, y, a, b, fs=200.0):
+    """y against u over [a, b): (the excited band's frequencies (bins above 10 % of the
+    window's peak target power), the transfer H over that band, its power-weighted centre)."""
+    tg = np.arange(a, b, 1.0 / fs)
+    uu = _detrend(np.interp(tg, tu, u))
+    yy = _detrend(np.interp(tg, ty, y))
+    w = np.hanning(len(tg))
+    U, Y = np.fft.rfft(uu * w), np.fft.rfft(yy * w)
+    f = np.fft.rfftfreq(len(tg), 1.0 / fs)
+    p = np.abs(U) ** 2
+    band = (p > 0.1 * p.max()) & (f > 0.05)
+    H = np.sum(Y[band] * np.conj(U[band])) / np.sum(p[band])
+    return f[band], H, float(np.sum(f[band] * p[band]) / np.sum(p[band]))
+
+
 def chirp_windows(tu, u, ty, y, spans, fs=200.0):
     """Per (a, b) span: (f_centre_hz, amplitude ratio, phase_deg) of y against u over the
-    window's excited band (bins above 10 % of its peak target power)."""
+    window's excited band (chirp_transfer)."""
     rows = []
     for a, b in spans:
-        tg = np.arange(a, b, 1.0 / fs)
-        uu = _detrend(np.interp(tg, tu, u))
-        yy = _detrend(np.interp(tg, ty, y))
-        w = np.hanning(len(tg))
-        U, Y = np.fft.rfft(uu * w), np.fft.rfft(yy * w)
-        f = np.fft.rfftfreq(len(tg), 1.0 / fs)
-        p = np.abs(U) ** 2
-        band = (p > 0.1 * p.max()) & (f > 0.05)
-        H = np.sum(Y[band] * np.conj(U[band])) / np.sum(p[band])
-        fc = float(np.sum(f[band] * p[band]) / np.sum(p[band]))
+        _, H, fc = chirp_transfer(tu, u, ty, y, a, b, fs)
         rows.append((fc, float(abs(H)), math.degrees(math.atan2(H.imag, H.real))))
     return rows
 
