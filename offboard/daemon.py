@@ -43,6 +43,7 @@ from typing import Callable, Optional
 from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
+from .control.attitude import lowpass_roll_pitch
 from .control.predict import active_accel, observe_bias, observe_position, predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
@@ -808,13 +809,9 @@ class DaemonCore:
             law_ref = law_ref._replace(yaw_rad=self.att_euler[2], yaw_rate_rad_s=0.0)
         cmd, self.law_state, diag = self.law.step(self.law_state, meas, law_ref, dt, adapt=adapt)
         fhz = self.d.attitude_filter_hz
-        if fhz > 0.0:
-            if self._att_f is None or not self.airborne:
-                self._att_f = (cmd.roll_rad, cmd.pitch_rad)
-            else:
-                a = dt / (dt + 1.0 / (2.0 * math.pi * fhz))
-                r, p = self._att_f
-                self._att_f = (r + a * (cmd.roll_rad - r), p + a * (cmd.pitch_rad - p))
+        if fhz > 0.0:                    # on the ground: the filter starts again
+            self._att_f = lowpass_roll_pitch(self._att_f if self.airborne else None,
+                                             cmd.roll_rad, cmd.pitch_rad, dt, fhz)
             cmd = cmd._replace(roll_rad=self._att_f[0], pitch_rad=self._att_f[1])
         self.last_ref = ref
         if self.d.delay_compensation:

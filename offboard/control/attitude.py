@@ -36,6 +36,16 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % _TWO_PI - math.pi
 
 
+def lowpass_roll_pitch(prev, roll_rad: float, pitch_rad: float, dt: float, cutoff_hz: float):
+    """First-order low-pass (cut-off ``cutoff_hz``) of a commanded (roll, pitch): the new
+    filtered pair from the previous one ``prev``; ``prev`` None starts at the input."""
+    if prev is None:
+        return (roll_rad, pitch_rad)
+    a = dt / (dt + 1.0 / (2.0 * math.pi * cutoff_hz))
+    r, p = prev
+    return (r + a * (roll_rad - r), p + a * (pitch_rad - p))
+
+
 @law
 def clip_symmetric(x: float, limit: float):
     """(x limited to [-limit, limit], whether it was)."""
