@@ -163,6 +163,7 @@ class MavCodec:
         data = bytes(datagram)
         decode = self.mav.decode
         fast = self._fast.decode
+        ids = self._fast.decode_ids
         ok0 = c.frames_ok
         by_id = c.by_id
         signing = self.mav.signing
@@ -210,9 +211,11 @@ class MavCodec:
                 c.bytes_ok += ln
                 if m is SKIPPED:                # valid, but not built (not in decode_ids)
                     mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-                else:                           # (MAVLink 1 frames are built by pymavlink)
+                else:
                     mid = m.get_msgId()
-                    if self._fast.decode_ids is None or mid in self._fast.decode_ids:
+                    # the fast decoder skips ids outside decode_ids; pymavlink builds every
+                    # MAVLink 1 frame, so those are filtered here
+                    if b == 0xFD or ids is None or mid in ids:
                         out.append(m)
                 by_id[mid] = by_id.get(mid, 0) + 1
             i += ln
