@@ -24,7 +24,7 @@ from typing import Callable, Optional
 
 from .program import UsageError
 from .transport.clock import MonotonicClock
-from .transport.endpoint import DatagramEndpoint
+from .transport.endpoint import DatagramEndpoint, bind_udp_socket
 
 
 class UrlError(UsageError, ValueError):
@@ -482,7 +482,6 @@ def open_link(url: ConnectionUrl) -> Link:
     """Open ``url``'s link now, before anything is written: bind its UDP port (refused if in
     use: :class:`~offboard.transport.endpoint.BindError`) or open its serial device
     (:class:`LinkOpenError` if it is missing or busy)."""
-    from .transport.endpoint import bind_udp_socket
     if url.kind == "serial":
         return Link(fd=_open_serial(url))
     if url.kind == "udpin":
