@@ -255,7 +255,7 @@ class SitlServer:
         if k % ae == 0:
             self.ap.tick(k * clock.dt_s, self._ap_dt)        # k * dt_s is clock.t_s
             if k * clock.dt_us >= self._mission_next_us or self.ap.nav.reached_events \
-                    or self.ap.mp.state != "idle":
+                    or self.ap.mp.state != mission_proto.IDLE:
                 self._mission_io(k * clock.dt_us)
         end = k + 1
         if max_steps > 1 and self._record is None:

@@ -90,7 +90,7 @@ GPS_H_ACC_MM, GPS_V_ACC_MM, GPS_VEL_ACC_MM_S = 900, 1780, 400
 EKF_FLAGS = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512
 PWM_DISARMED, PWM_MIN, PWM_MAX = 900, 1000, 2000        # PWM_MAIN_DIS / MIN / MAX
 # CURRENT_MODE.standard_mode (MAV_STANDARD_MODE) of PX4's nav states; others 0 NON_STANDARD
-STANDARD_MODE = {(wire.MAIN_POSCTL, 0): 1, (wire.MAIN_ALTCTL, 0): 4, wire.RTL: 5, wire.MISSION: 6,
+STANDARD_MODE = {wire.POSCTL: 1, wire.ALTCTL: 4, wire.RTL: 5, wire.MISSION: 6,
                  wire.LAND: 7, wire.TAKEOFF: 8}
 
 
