@@ -137,19 +137,15 @@ class SitlServer:
         # log_outgoing=False: the owner of the sockets logs what it takes from ``link.out``
         self._log_out = packet_log if log_outgoing else None
         self.clock = SimClock(cfg.sim.plant_rate_hz)
-        yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(sc.initial_heading_ned_deg))
-        self.vehicle = make_vehicle(cfg, yaw0)
-        self.physics_backend = getattr(self.vehicle, "backend", "python")
-        self._vadvance = getattr(self.vehicle, "advance", None)
         self.params = ParamTable(self)
-        self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self._power_on()
+        self.physics_backend = getattr(self.vehicle, "backend", "python")
         self.stamps = StampCheck()          # does each client stamp vehicle time (lockstep)
         self.links = {
             "offboard": Link("offboard", MavCodec(self.sysid, self.compid), ONBOARD_RATES_HZ),
             "gcs": Link("gcs", MavCodec(self.sysid, self.compid), GCS_RATES_HZ, quiet_until_heard=True),
         }
         self.ap_every = max(1, int(round(cfg.sim.plant_rate_hz / 100.0)))
-        self.telemetry = TelemetryModel(sc.noise, self.clock.dt_s)
         self.counters = {"handled": 0, "refused_setpoints": 0, "foreign_target": 0, "ignored_messages": 0,
                          "commands": 0, "unsupported_commands": 0, "param_sets": 0, "param_unknown": 0,
                          "statustexts": 0, "pings_answered": 0, "timesync_answered": 0, "ftp_nak": 0,
@@ -164,9 +160,6 @@ class SitlServer:
         self._next_due = 0
         self._due_k = 0                      # the step count at which _next_due is reached
         self._ap_dt = self.ap_every * self.clock.dt_s
-        # the telemetry model keeps a history only with a reporting delay
-        self.telemetry.attach(self.vehicle)
-        self._record = self.telemetry.record if self.telemetry.delay_steps else None
         self._ev_sent = 0
         self._att_target_mask = 0b111
         self._mission_next_us = 0            # MISSION_ITEM_REACHED repeats at 1 Hz
@@ -708,6 +701,19 @@ class SitlServer:
             result = UNSUPPORTED
         self._ack(link, m, cmd, result)
 
+    def _power_on(self) -> None:
+        """The vehicle at its start, its autopilot and telemetry model, as at power-on
+        (the constructor and :meth:`reboot`)."""
+        cfg = self.cfg
+        yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(cfg.sitl.initial_heading_ned_deg))
+        self.vehicle = make_vehicle(cfg, yaw0)
+        self._vadvance = getattr(self.vehicle, "advance", None)
+        self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self.telemetry = TelemetryModel(cfg.sitl.noise, self.clock.dt_s)
+        # the telemetry model keeps a history only with a reporting delay
+        self.telemetry.attach(self.vehicle)
+        self._record = self.telemetry.record if self.telemetry.delay_steps else None
+
     def reboot(self) -> None:
         """PREFLIGHT_REBOOT_SHUTDOWN(1) while disarmed: the autopilot restarts as PX4 SITL's
         does. Boot time starts from zero again, the vehicle is back at its start (on the
@@ -719,15 +725,9 @@ class SitlServer:
         mission_store = self.ap.mp
         mission_store.state = mission_proto.IDLE
         self.clock.k = 0
-        yaw0 = wire.yaw_enu_from_yaw_ned(math.radians(cfg.sitl.initial_heading_ned_deg))
-        self.vehicle = make_vehicle(cfg, yaw0)
-        self._vadvance = getattr(self.vehicle, "advance", None)
-        self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self._power_on()
         self.ap.mp = mission_store
         self._apply_attitude_gains()
-        self.telemetry = TelemetryModel(cfg.sitl.noise, self.clock.dt_s)
-        self.telemetry.attach(self.vehicle)
-        self._record = self.telemetry.record if self.telemetry.delay_steps else None
         for link in self.links.values():
             link.interval_us = dict(link.default_interval_us)
             link.next_us = {mid: 0 for mid in link.interval_us}
