@@ -453,18 +453,18 @@ class SitlServer:
             return (M.MAVLink_vfr_hud_message,
                     (math.hypot(v[0], v[1]), math.hypot(v[0], v[1]), hdg,
                      int(round(100 * max(0.0, min(1.0, thr)))),
-                     self.cfg.sitl.home.alt_m - s.pos_ned[2], -v[2]))
+                     self.geo.origin.alt_m - s.pos_ned[2], -v[2]))
         if mid == HIGHRES_IMU:
             a, w = s.acc_frd, s.rates_frd
             mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
-            alt = self.cfg.sitl.home.alt_m - s.pos_ned[2]
+            alt = self.geo.origin.alt_m - s.pos_ned[2]
             press = streams.pressure_hpa(alt)
             return (M.MAVLink_highres_imu_message,
                     (us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0,
                      alt, 25.0, 0x1FFF, 0))
         if mid == ALTITUDE:
             up = -s.pos_ned[2]
-            amsl = self.cfg.sitl.home.alt_m + up
+            amsl = self.geo.origin.alt_m + up
             return (M.MAVLink_altitude_message, (us, amsl, amsl, up, up, NAN, up))
         if mid == ODOMETRY:
             q = s.q_ned_frd
@@ -657,7 +657,7 @@ class SitlServer:
         elif cmd == CMD_NAV_LAND:
             result = ap.command_mode(t, wire.LAND)
         elif cmd == CMD_NAV_TAKEOFF:
-            alt = p[6] - self.cfg.sitl.home.alt_m if _f(p[6]) else None
+            alt = p[6] - self.geo.origin.alt_m if _f(p[6]) else None
             result = ap.takeoff(t, alt)
         elif cmd == CMD_NAV_RTL:
             result = ap.command_mode(t, wire.RTL)
