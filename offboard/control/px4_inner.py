@@ -145,7 +145,6 @@ SIH_QUADX_DEFAULTS = {
     "CA_ROTOR2_PX": 1.0, "CA_ROTOR2_PY": -1.0, "CA_ROTOR2_KM": -0.05, "CA_ROTOR2_CT": 6.5,
     "CA_ROTOR3_PX": -1.0, "CA_ROTOR3_PY": 1.0, "CA_ROTOR3_KM": -0.05, "CA_ROTOR3_CT": 6.5,
 }
-PX4_GAIN_NAMES = tuple(k for k in SIH_QUADX_DEFAULTS if k.startswith("MC_"))
 
 
 def loop_rate_hz(params) -> float:
