@@ -25,7 +25,7 @@ import numpy as np
 from offboard.control.attitude import AttitudeLawState, attitude_tsmc
 from offboard.control.compile import for_kernel, kernel, numba_available
 
-from .dynamics import ground_contact, mix_rotors, mixer_geometry, rk4_step, tilt_rad
+from .dynamics import ground_contact, mix_rotors, rk4_step, tilt_rad
 from .vehicle import ATTITUDE, OFF, POSITION, FlightStats, VehicleSim, attitude_error_sq
 
 AVAILABLE = numba_available()
@@ -162,7 +162,7 @@ class JitVehicleSim(VehicleSim):
     def _pack(self, attitude_cfg) -> None:
         law = self.att_law
         self._args = (for_kernel(law.gains), law.filter._matrix(self.dt_att),
-                      self._plant_c, for_kernel(mixer_geometry(self.P)))
+                      self._plant_c, for_kernel(self._geo))
         self._za = np.empty(law.rbf.n_inputs)
         self._phia = np.empty(law.rbf.nodes)
 
