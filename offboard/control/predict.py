@@ -39,6 +39,15 @@ def thrust_accel(roll: float, pitch: float, yaw: float, thrust_n: float, mass_kg
     return ((cr * cy * sp + sr * sy) * f, (cr * sy * sp - sr * cy) * f, cr * cp * f - gravity_m_s2)
 
 
+def _active_index(history: Sequence[Accel], t_ms: float, horizon_ms: float) -> int:
+    """1 + the index of the entry active at ``t_ms`` (the last one with t_k + H <= t_ms);
+    0 before the first."""
+    i = len(history)
+    while i > 0 and history[i - 1][0] + horizon_ms > t_ms:
+        i -= 1
+    return i
+
+
 def predict(pos: Sequence[float], vel: Sequence[float], t_ms: float, horizon_ms: float,
             history: Sequence[Accel], k_over_m: Sequence[float],
             bias: Sequence[float] | None = None):
@@ -56,10 +65,7 @@ def predict(pos: Sequence[float], vel: Sequence[float], t_ms: float, horizon_ms:
     kx, ky, kz = k_over_m
     bx0, by0, bz0 = bias if bias is not None else (0.0, 0.0, 0.0)
     end = t_ms + horizon_ms
-    # the entry active at t_ms: the last one with t_k + H <= t_ms
-    i = len(history)
-    while i > 0 and history[i - 1][0] + horizon_ms > t_ms:
-        i -= 1
+    i = _active_index(history, t_ms, horizon_ms)
     if i > 0:
         _, ax, ay, az = history[i - 1]
     else:
@@ -91,9 +97,7 @@ def predict(pos: Sequence[float], vel: Sequence[float], t_ms: float, horizon_ms:
 def active_accel(history: Sequence[Accel], t_ms: float, horizon_ms: float) -> tuple[float, float, float]:
     """The thrust acceleration acting at ``t_ms`` by the predictor's model: that of the last
     entry with t_k + H <= t_ms (zero before the first)."""
-    i = len(history)
-    while i > 0 and history[i - 1][0] + horizon_ms > t_ms:
-        i -= 1
+    i = _active_index(history, t_ms, horizon_ms)
     if i == 0:
         return 0.0, 0.0, 0.0
     _, ax, ay, az = history[i - 1]
