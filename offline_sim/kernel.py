@@ -21,7 +21,7 @@ from offboard.control.attitude import attitude_tsmc
 from offboard.control.compile import kernel, law
 from offboard.control.position import position_tsmc
 from offboard.control.rbf import rbf_norm
-from plant_sitl.dynamics import mix_rotors, rk4_step
+from plant_sitl.dynamics import mix_rotors, rk4_step, tilt_rad
 
 # rows of the streaming-metric accumulator MA (27,)
 MA_ROWS = ("sq_x", "sq_y", "sq_z", "cnt", "emax", "last5", "last10", "tilt", "nonfinite",
@@ -162,8 +162,7 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
         else:
             d = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         if stream and is_alive:      # the true tilt of state k
-            c_ = math.cos(ph) * math.cos(th)
-            tl = math.acos(1.0 if c_ > 1.0 else (-1.0 if c_ < -1.0 else c_))
+            tl = tilt_rad(ph, th)
             if tl > MA[7]:
                 MA[7] = tl
         x = rk4_step(pc, dt, x, u, d)
