@@ -494,7 +494,6 @@ class Px4InnerLoop:
         params.update(SIH_T_MAX=t_max, SIH_L_ROLL=plant.arm_length_m,
                       SIH_L_PITCH=plant.arm_length_m,
                       SIH_Q_MAX=plant.torque_coeff / plant.thrust_coeff * t_max)
-        self.params = params
         self.gains = px4_inner_gains(params, rate_hz)
 
     def initial_state(self) -> Px4InnerState:
