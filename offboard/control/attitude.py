@@ -23,7 +23,7 @@ from typing import NamedTuple
 from .compile import law
 from .position import VARIANTS, adapt_weights, tsmc_core
 from .rbf import RbfNetwork, RbfParams, Weights
-from .tsm import SWITCH_KINDS
+from .tsm import switch_constants
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
 _PI = math.pi
@@ -184,7 +184,7 @@ class AttitudeTsmc:
             VARIANTS.index(variant), self.J, tuple(airframe.drag_ang_n_s_rad), tuple(cfg.alpha),
             tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
             tuple(float(b) for b in ntsm[0]), float(ntsm[1]), bool(accel_feedforward),
-            SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
+            *switch_constants(cfg.switching, cfg.eps),
             r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm, self.rbf.params)
 
     def initial_state(self) -> AttitudeLawState:

@@ -25,7 +25,7 @@ from typing import NamedTuple
 from .compile import law
 from .ntsm import ntsm_rate_term, ntsm_surface
 from .rbf import RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
-from .tsm import SWITCH_KINDS, linear_surface, surface, surface_rate_term, switch
+from .tsm import linear_surface, surface, surface_rate_term, switch, switch_constants
 from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
 VARIANTS = ("ann", "mb", "linear", "ntsm")
@@ -258,7 +258,7 @@ class PositionTsmc:
             tuple(k / vehicle.mass_kg for k in vehicle.drag_lin_n_s_m), tuple(cfg.alpha),
             tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
             tuple(float(b) for b in ntsm[0]), float(ntsm[1]),
-            SWITCH_KINDS[cfg.switching], 0.0 if cfg.switching == "sign" else 1.0 / cfg.eps,
+            *switch_constants(cfg.switching, cfg.eps),
             r.input == "errors", r.freeze_when_saturated,
             tilt is not None or tmax != math.inf or tmin > 0.0,
             math.nan if tilt is None else float(tilt), float(tmin), float(tmax),

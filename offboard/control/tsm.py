@@ -35,12 +35,17 @@ def switch(kind: int, s: float, inv_eps: float) -> float:
     return math.tanh(s * inv_eps)
 
 
-def make_switch(kind: str, eps: float):
-    """The reaching-law switching function sw(s) of ``kind`` as a one-argument function."""
+def switch_constants(kind: str, eps: float) -> tuple[int, float]:
+    """(the kind's number, 1/eps) as :func:`switch` takes them (1/eps is 0 for 'sign')."""
     if kind not in SWITCH_KINDS:
         raise ValueError(f"unknown switching function {kind!r}")
     k = SWITCH_KINDS[kind]
-    inv = 0.0 if k == 0 else 1.0 / eps
+    return k, 0.0 if k == 0 else 1.0 / eps
+
+
+def make_switch(kind: str, eps: float):
+    """The reaching-law switching function sw(s) of ``kind`` as a one-argument function."""
+    k, inv = switch_constants(kind, eps)
     return lambda s: switch(k, s, inv)
 
 
