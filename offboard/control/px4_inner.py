@@ -145,7 +145,6 @@ SIH_QUADX_DEFAULTS = {
     "CA_ROTOR2_PX": 1.0, "CA_ROTOR2_PY": -1.0, "CA_ROTOR2_KM": -0.05, "CA_ROTOR2_CT": 6.5,
     "CA_ROTOR3_PX": -1.0, "CA_ROTOR3_PY": 1.0, "CA_ROTOR3_KM": -0.05, "CA_ROTOR3_CT": 6.5,
 }
-PX4_GAIN_NAMES = tuple(k for k in SIH_QUADX_DEFAULTS if k.startswith("MC_"))
 
 
 def loop_rate_hz(params) -> float:
@@ -495,7 +494,6 @@ class Px4InnerLoop:
         params.update(SIH_T_MAX=t_max, SIH_L_ROLL=plant.arm_length_m,
                       SIH_L_PITCH=plant.arm_length_m,
                       SIH_Q_MAX=plant.torque_coeff / plant.thrust_coeff * t_max)
-        self.params = params
         self.gains = px4_inner_gains(params, rate_hz)
 
     def initial_state(self) -> Px4InnerState:
