@@ -3,8 +3,9 @@
 :class:`JitVehicleSim` is a :class:`plant_sitl.vehicle.VehicleSim` whose plant steps run in
 :func:`vehicle_kernel`, n steps per call, bit-identical to ``VehicleSim.step`` (the tests
 step both side by side). The kernel, a plain function compiled by
-``offboard.control.compile.kernel``, calls the laws every simulator calls (``attitude_tsmc``,
-``mix_rotors``, ``rk4_step``) and adds what ``VehicleSim.step`` does around them: the
+``offboard.control.compile.kernel``, calls the laws every simulator calls (``attitude_tsmc``
+and ``mix_rotors``, or with ``attitude_controller.law: px4`` PX4's inner loop
+``px4_inner_euler_step``; ``rk4_step``) and adds what ``VehicleSim.step`` does around them: the
 attitude-loop divider, ground contact, the disturbance table, acc_enu, the torque, input and
 rotor-saturation records, and :class:`FlightStats`.
 
@@ -13,7 +14,12 @@ steps, between two kernel calls, exactly where ``step`` runs it), gust disturban
 vehicle with gusts steps in Python), and everything the autopilot and the wire see (they read
 the same attributes as before, written back after every call). The attitude law's state
 (weights, command filter) lives in arrays while compiled; reading ``astate`` converts it back
-exactly (floats to floats), assigning it (``motors_off``) converts it in.
+exactly (floats to floats), assigning it (``motors_off``) converts it in. PX4's inner-loop
+state (a ``Px4InnerState``) goes into the kernel and comes back out of it as it is.
+
+The kernel is compiled once per law: the px4 law's arguments are None for the sliding-mode
+law and the other way round, and numba drops the branch of the law whose gains are None
+before it types the kernel, so each law's machine code holds that law only.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import numpy as np
 
 from offboard.control.attitude import AttitudeLawState, attitude_tsmc
 from offboard.control.compile import for_kernel, kernel, numba_available
+from offboard.control.px4_inner import Px4InnerLoop, px4_inner_euler_step
 
 from .dynamics import ground_contact, mix_rotors, rk4_step, tilt_rad
 from .vehicle import ATTITUDE, OFF, POSITION, FlightStats, VehicleSim, attitude_error_sq
@@ -35,7 +42,7 @@ _NS = 35
 # int state I: k, on_ground, rotor_sat, source, att_cnt, att_steps, rotor_sat_steps, primed,
 # -, disturbance table's first step, att_every, disturbance active
 _NI = 16
-# float constants K: dt, dt_att, 1/dt, 2.0
+# float constants K: dt, dt_att, 1/dt, 2.0, px4 law: full-scale thrust N
 
 
 def backend_for(choice: str) -> str:
@@ -52,18 +59,23 @@ def backend_for(choice: str) -> str:
 def make_vehicle(cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-tsmc",
                  backend: str | None = None) -> VehicleSim:
     """The vehicle for ``backend`` (default: ``cfg.sitl.physics_backend``). 'auto' falls back
-    to Python for what the kernel does not implement (a controller other than ann-tsmc)."""
+    to Python for what the kernel does not implement (a controller other than ann-tsmc, unless
+    ``attitude_controller.law: px4`` makes the attitude law PX4's inner loop for any)."""
     choice = cfg.sitl.physics_backend if backend is None else backend
     be = backend_for(choice)
-    px4 = cfg.attitude_controller.law == "px4"
-    if be == "jit" and (controller != "ann-tsmc" or px4):
+    if be == "jit" and not _compiled_law(cfg, controller):
         if choice == "jit":
-            what = "attitude_controller.law px4" if px4 else repr(controller)
-            raise ValueError(f"the compiled vehicle implements ann-tsmc only (got {what})")
+            raise ValueError(f"the compiled vehicle implements ann-tsmc and law px4 only "
+                             f"(got {controller!r})")
         be = "python"
     if be == "jit":
         return JitVehicleSim(cfg, initial_yaw_enu_rad, controller)
     return VehicleSim(cfg, initial_yaw_enu_rad, controller)
+
+
+def _compiled_law(cfg, controller: str) -> bool:
+    """Whether the kernel runs this vehicle's attitude law (build_attitude_law's choice)."""
+    return controller == "ann-tsmc" or cfg.attitude_controller.law == "px4"
 
 
 def _tuple_attr(lo: int, hi: int, slot: str):
@@ -132,8 +144,9 @@ class JitVehicleSim(VehicleSim):
     def __init__(self, cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-tsmc"):
         if not AVAILABLE:
             raise ValueError("the compiled vehicle needs numba: pip install 'ann-tsmc-offboard[fast]'")
-        if controller != "ann-tsmc":
-            raise ValueError(f"the compiled vehicle implements ann-tsmc only (got {controller!r})")
+        if not _compiled_law(cfg, controller):
+            raise ValueError(f"the compiled vehicle implements ann-tsmc and law px4 only "
+                             f"(got {controller!r})")
         self._law_in_arrays = False
         self._S = np.zeros(_NS)
         self._I = np.zeros(_NI, dtype=np.int64)
@@ -142,7 +155,8 @@ class JitVehicleSim(VehicleSim):
         self._cmd_packed = None
         super().__init__(cfg, initial_yaw_enu_rad, controller)
         self.stats = _KernelStats(self._S, self._I)
-        nodes = self.att_law.rbf.nodes
+        self._px4 = isinstance(self.att_law, Px4InnerLoop)
+        nodes = 0 if self._px4 else self.att_law.rbf.nodes
         self._Wa = np.zeros((3, nodes))
         self._F = np.zeros(6)
         self._dtab = np.zeros((0, 6))
@@ -161,10 +175,14 @@ class JitVehicleSim(VehicleSim):
     # ------------------------------------------------------------------ law constants + state
     def _pack(self, attitude_cfg) -> None:
         law = self.att_law
-        self._args = (for_kernel(law.gains), law.filter._matrix(self.dt_att),
-                      self._plant_c, for_kernel(self._geo))
-        self._za = np.empty(law.rbf.n_inputs)
-        self._phia = np.empty(law.rbf.nodes)
+        if self._px4:                            # vehicle_kernel's arguments ag .. phia: None
+            self._args = (None, None, None, None, None, None, self._plant_c, None,
+                          for_kernel(law.gains))
+            self._K[4] = law.full_n
+            return
+        self._args = (self._Wa, self._F, for_kernel(law.gains), law.filter._matrix(self.dt_att),
+                      np.empty(law.rbf.n_inputs), np.empty(law.rbf.nodes), self._plant_c,
+                      for_kernel(self._geo), None)
 
     def set_attitude_gains(self, attitude_cfg) -> None:
         state = self.astate                      # the law's state is kept (exact copy)
@@ -187,6 +205,8 @@ class JitVehicleSim(VehicleSim):
         self._law_in_arrays = False
 
     def _law_to_arrays(self) -> None:
+        if self._px4:                            # its state goes through the kernel as it is
+            return
         s = self._astate
         W = self._Wa
         for j in range(3):
@@ -240,11 +260,14 @@ class JitVehicleSim(VehicleSim):
         I[3] = _SOURCE[self.source]
         S = self._S
         f = _kernel()
-        done = f(n, S, I, self._K, self._Wa, self._F, *self._args, self._za, self._phia, self._dtab)
+        px4 = self._px4
+        done, ps = f(n, S, I, self._K, self._dtab, *self._args, self._astate if px4 else None)
         while done < n:                          # the disturbance table ends: the next chunk
             self._disturbance(int(I[0]))
-            done += f(n - done, S, I, self._K, self._Wa, self._F, *self._args, self._za,
-                      self._phia, self._dtab)
+            m, ps = f(n - done, S, I, self._K, self._dtab, *self._args, ps)
+            done += m
+        if px4:
+            self._astate = ps
         self._cx = self._cu = self._ctq = self._cacc = None
 
 
@@ -257,10 +280,13 @@ def _kernel():
     return _compiled["f"]
 
 
-def vehicle_kernel(n, S, I, K, Wa, F, ag, fm, pc, geo, za, phia, D):
-    """Up to n steps of VehicleSim.step; returns the steps done (fewer when the disturbance
-    table D, rows k - dk0, ends: the caller extends it and calls again)."""
-    dt = K[0]; dt_att = K[1]; inv_dt = K[2]; tw = K[3]
+def vehicle_kernel(n, S, I, K, D, Wa, F, ag, fm, za, phia, pc, geo, pg, ps):
+    """Up to n steps of VehicleSim.step; returns (the steps done, PX4's inner-loop state):
+    fewer steps when the disturbance table D, rows k - dk0, ends (the caller extends it and
+    calls again). The attitude law: PX4's inner loop (gains ``pg``, state ``ps``) when ``pg``
+    is given, else the ANN-TSMC (gains ``ag``, weights ``Wa``, filter ``F``, ``fm``, scratch
+    ``za``, ``phia``) and the mixer (``geo``); the other law's arguments are None."""
+    dt = K[0]; dt_att = K[1]; inv_dt = K[2]; tw = K[3]; full_n = K[4]
     dk0 = I[9]; att_every = I[10]; d_active = I[11] != 0
     nd = D.shape[0]
     x = (S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11])
@@ -292,16 +318,24 @@ def vehicle_kernel(n, S, I, K, Wa, F, ag, fm, pc, geo, za, phia, D):
         else:
             if att_cnt == 0:
                 att_cnt = att_every
-                if primed:
-                    f0 = F[0]; f1 = F[1]; f2 = F[2]; f3 = F[3]; f4 = F[4]; f5 = F[5]
-                else:
-                    f0 = rd; f1 = 0.0; f2 = pd; f3 = 0.0; f4 = yd; f5 = 0.0
-                (t0, t1, t2, _, _, _, _, _, _, _, _, F[0], F[1], F[2], F[3], F[4], F[5]) = attitude_tsmc(
-                    ag, Wa[0], Wa[1], Wa[2], za, phia, fm, x[6], x[7], x[8], x[9], x[10], x[11],
-                    rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5, dt_att, True)
-                primed = True
-                u0, u1, u2, u3, u4, sat = mix_rotors(geo, thr, t0, t1, t2)
-                u = (u0, u1, u2, u3, u4)
+                # one law per compiled kernel: numba drops the branch whose gains are None
+                if ag is not None:
+                    if primed:
+                        f0 = F[0]; f1 = F[1]; f2 = F[2]; f3 = F[3]; f4 = F[4]; f5 = F[5]
+                    else:
+                        f0 = rd; f1 = 0.0; f2 = pd; f3 = 0.0; f4 = yd; f5 = 0.0
+                    (t0, t1, t2, _, _, _, _, _, _, _, _, F[0], F[1], F[2], F[3], F[4], F[5]) = attitude_tsmc(
+                        ag, Wa[0], Wa[1], Wa[2], za, phia, fm, x[6], x[7], x[8], x[9], x[10], x[11],
+                        rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5, dt_att, True)
+                    primed = True
+                    u0, u1, u2, u3, u4, sat = mix_rotors(geo, thr, t0, t1, t2)
+                    u = (u0, u1, u2, u3, u4)
+                if pg is not None:               # PX4's inner loop gives the rotors' wrench
+                    ps, w, _, sat = px4_inner_euler_step(
+                        pg, full_n, ps, x[6], x[7], x[8], (x[9], x[10], x[11]),
+                        (rd, pd, yd, thr, yrate), dt_att, False)
+                    t0 = w[1]; t1 = w[2]; t2 = w[3]
+                    u = (w[0], t0, t1, t2, 0.0)
                 rsat_last = sat
                 tv += abs(t0 - tq0) + abs(t1 - tq1) + abs(t2 - tq2)
                 tq0 = t0; tq1 = t1; tq2 = t2
@@ -344,4 +378,4 @@ def vehicle_kernel(n, S, I, K, Wa, F, ag, fm, pc, geo, za, phia, D):
     S[34] = cmin
     I[0] = k; I[1] = 1 if on_ground else 0; I[2] = 1 if rsat_last else 0; I[4] = att_cnt
     I[5] = att_steps; I[6] = sat_steps; I[7] = 1 if primed else 0
-    return done
+    return done, ps

@@ -23,10 +23,12 @@ import math
 from typing import NamedTuple
 
 from .compile import law
+from .types import LawDiag
 
 _FLT_EPSILON = 1.1920929e-07
 # control_allocator ControlAllocationSequentialDesaturation.hpp: MINIMUM_YAW_MARGIN
 _MINIMUM_YAW_MARGIN = 0.15
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 # ----------------------------------------------------------------------------- quaternions
@@ -457,6 +459,19 @@ def px4_inner_step(g, s, q, rate_raw, qd, thrust: float, yawspeed: float, dt: fl
     return new, (ut, mx, my, mz), (t0, t1, t2), not achieved
 
 
+@law
+def px4_inner_euler_step(g, full_n: float, s, roll: float, pitch: float, yaw: float, rate_raw,
+                         cmd, dt: float, landed: bool):
+    """:func:`px4_inner_step` on the SITL's attitude command: attitude and ``cmd``'s
+    (roll, pitch, yaw) as ZYX Euler angles (paper frame), ``cmd[3]`` the collective in N
+    (``full_n`` at normalised thrust 1, clipped to [0, 1]), ``cmd[4]`` the yaw-rate
+    feed-forward. What :meth:`Px4InnerLoop.step` and the compiled SITL vehicle both call."""
+    thrust = cmd[3] / full_n
+    thrust = 0.0 if thrust < 0.0 else (1.0 if thrust > 1.0 else thrust)
+    return px4_inner_step(g, s, quat_from_euler(roll, pitch, yaw), rate_raw,
+                          quat_from_euler(cmd[0], cmd[1], cmd[2]), thrust, cmd[4], dt, landed)
+
+
 def px4_inner_initial(g: Px4InnerGains, rate_raw=(0.0, 0.0, 0.0), thrust: float = 0.0,
                       rate_sp=(0.0, 0.0, 0.0)) -> Px4InnerState:
     """A settled state: filters at the current rate, motors at the collective ``thrust``."""
@@ -505,11 +520,7 @@ class Px4InnerLoop:
     def step(self, state, meas, cmd, dt: float, adapt: bool = True):
         """(wrench, state, LawDiag(normalised torque, 0, saturated)); ``adapt`` False holds the
         rate integrators (PX4: landed)."""
-        from .types import LawDiag
         (r, p, y), rates = meas
-        thrust = cmd[3] / self.full_n
-        thrust = 0.0 if thrust < 0.0 else (1.0 if thrust > 1.0 else thrust)
-        s, wrench, tn, sat = px4_inner_step(self.gains, state, quat_from_euler(r, p, y), rates,
-                                            quat_from_euler(cmd[0], cmd[1], cmd[2]), thrust,
-                                            cmd[4], dt, not adapt)
-        return wrench, s, LawDiag(tn, (0.0, 0.0, 0.0), sat)
+        s, wrench, tn, sat = px4_inner_euler_step(self.gains, self.full_n, state, r, p, y, rates,
+                                                  cmd, dt, not adapt)
+        return wrench, s, LawDiag(tn, _ZERO3, sat)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from offboard.config import default_config_path, load_config
-from offboard.control import attitude, compile as cmp, position, rbf, tsm
+from offboard.control import attitude, compile as cmp, position, px4_inner, rbf, tsm
 from plant_sitl import dynamics, vehicle, vehicle_jit
 from offline_sim import batch, kernel, sim
 from tests.conftest import REPO
@@ -38,6 +38,14 @@ USERS = {
     tsm.surface_rate_term: (position,),
     dynamics.mix_rotors: (sim, vehicle, vehicle_jit, kernel),
     dynamics.rk4_step: (vehicle_jit, kernel),
+    # PX4's inner loop (attitude_controller.law: px4): Px4InnerLoop.step (the Python vehicle)
+    # and the compiled vehicle's kernel call the same function
+    px4_inner.px4_inner_euler_step: (px4_inner, vehicle_jit),
+    px4_inner.px4_inner_step: (px4_inner,),
+    px4_inner.px4_attitude_rates: (px4_inner,),
+    px4_inner.px4_allocate: (px4_inner,),
+    px4_inner.rate_integral: (px4_inner,),
+    px4_inner.lpf2p_step: (px4_inner,),
 }
 
 
@@ -82,6 +90,25 @@ def test_the_batch_kernel_uncompiled_is_member_chunk_and_compiled_wraps_it():
     assert f is kernel.member_chunk or f.py_func is kernel.member_chunk
     g = vehicle_jit._kernel()
     assert g is vehicle_jit.vehicle_kernel or g.py_func is vehicle_jit.vehicle_kernel
+
+
+def test_the_compiled_vehicle_runs_px4s_inner_loop_in_its_own_specialisation():
+    """configs/px4-sih.yaml's vehicle steps in the one vehicle kernel (its py_func is
+    vehicle_kernel), compiled for PX4's gains and state (the sliding-mode law's arguments
+    None), so it runs px4_inner_euler_step, the function Px4InnerLoop.step runs."""
+    if not vehicle_jit.AVAILABLE:
+        pytest.skip("numba is not installed")
+    cfg = load_config(default_config_path("px4-sih.yaml"))
+    v = vehicle_jit.JitVehicleSim(cfg)
+    g = vehicle_jit._kernel()
+    assert g is vehicle_jit.vehicle_kernel or g.py_func is vehicle_jit.vehicle_kernel
+    assert vehicle_jit.px4_inner_euler_step is px4_inner.px4_inner_euler_step
+    if g is not vehicle_jit.vehicle_kernel:
+        names = [tuple(getattr(getattr(t, "instance_class", None), "__name__", str(t))
+                       for t in sig) for sig in g.signatures]
+        px4 = [s for s in names if s[13] == "Px4InnerGains"]
+        assert px4 and px4[0][14] == "Px4InnerState" and px4[0][7] == "none", names
+    assert isinstance(v.att_law, px4_inner.Px4InnerLoop)
 
 
 def _defs(path):

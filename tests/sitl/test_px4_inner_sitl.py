@@ -9,6 +9,7 @@ import pytest
 from offboard.config import default_config_path, load_config
 from offboard.control import AttitudeThrustCmd, Px4InnerLoop
 from plant_sitl.vehicle import VehicleSim
+from plant_sitl import vehicle_jit
 from plant_sitl.vehicle_jit import make_vehicle
 
 from .harness import Harness
@@ -60,11 +61,16 @@ def test_the_sitl_vehicle_answers_an_attitude_step_as_px4_sih_does():
     assert r[-1] == pytest.approx(0.2, abs=0.01)
 
 
-def test_the_compiled_vehicle_does_not_take_the_px4_law():
+def test_the_compiled_vehicle_takes_the_px4_law():
+    # GIVEN px4-sih.yaml THEN the vehicle is compiled when numba is there (the bit-for-bit
+    # comparison with the Python vehicle: tests/sitl/test_vehicle_jit.py), Python otherwise
     cfg = load_config(SIH)
-    assert type(make_vehicle(cfg, backend="auto")) is VehicleSim
-    with pytest.raises(ValueError, match="law px4"):
-        make_vehicle(cfg, backend="jit")
+    v = make_vehicle(cfg, backend="auto")
+    assert isinstance(v.att_law, Px4InnerLoop)
+    assert getattr(v, "backend", "python") == ("jit" if vehicle_jit.AVAILABLE else "python")
+    assert type(make_vehicle(cfg, backend="python")) is VehicleSim
+    if vehicle_jit.AVAILABLE:
+        assert make_vehicle(cfg, backend="jit").backend == "jit"
 
 
 def test_px4_gains_are_served_and_settable_as_px4_parameters():
