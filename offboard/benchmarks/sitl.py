@@ -52,7 +52,8 @@ def _start(config, speed, log_dir):
     if not line.startswith("plant-sitl ready"):
         proc.kill()
         raise RuntimeError(f"plant-sitl did not start: {line} {proc.stderr.read()}")
-    return proc, sock, ("127.0.0.1", ports[0])
+    physics = line.rpartition("physics=")[2] or "?"
+    return proc, sock, ("127.0.0.1", ports[0]), physics
 
 
 def _fly(sock, sitl_addr, wall_s: float, speed: float) -> dict:
@@ -106,7 +107,7 @@ def _run_one(config, speed, wall_s, busy: bool) -> dict:
         if busy:
             burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         try:
-            proc, sock, addr = _start(config, speed, Path(d))
+            proc, sock, addr, physics = _start(config, speed, Path(d))
             try:
                 steal = StealMeter().start()
                 fly = _fly(sock, addr, wall_s, speed)
@@ -130,7 +131,7 @@ def _run_one(config, speed, wall_s, busy: bool) -> dict:
     return {"timing": m["timing"], "max_clock_deviation_s": dev,
             "span_wall_s": (s[-1][0] - s[0][0]) if s else 0.0, "up_m": fly["up_m"],
             "max_altitude_m": m["max_altitude_m"], "armed_flight_s": m["flight_time_s"],
-            "steal_line": steal_line}
+            "steal_line": steal_line, "physics": physics}
 
 
 def run(args) -> int:
@@ -138,19 +139,22 @@ def run(args) -> int:
     r = _run_one(args.config, 1.0, args.duration, busy)
     t = r["timing"]
     drift = abs(t["sim_s"] - t["wall_s"]) / t["wall_s"]
-    print(f"plant-sitl real time, {args.duration:.0f} s wall, other core {'busy' if busy else 'idle'}:")
+    print(f"plant-sitl real time, {args.duration:.0f} s wall, other core {'busy' if busy else 'idle'}, "
+          f"physics {r['physics']}:")
     print(f"  sim {t['sim_s']:.3f} s / wall {t['wall_s']:.3f} s -> drift {100 * drift:.3f} % "
           f"(criterion <= 1 %)")
     print(f"  worst vehicle-clock deviation from wall: {1e3 * r['max_clock_deviation_s']:.1f} ms over "
           f"{r['span_wall_s']:.1f} s ({100 * r['max_clock_deviation_s'] / max(r['span_wall_s'], 1e-9):.3f} %)")
     print(f"  CPU {100 * t['cpu_fraction_of_one_core']:.1f} % of one core (criterion <= 10 %); "
-          f"overruns {t['overruns']}, rebases {t['rebases']}, wake-ups {t['wakeups']}")
+          f"overruns {t['overruns']}, rebases {t['rebases']}, wake-ups {t['wakeups']}; "
+          f"{1e3 * t['cpu_s'] / max(t['sim_s'], 1e-9):.1f} ms CPU per simulated s")
     print(f"  flew: max altitude {r['max_altitude_m']:.2f} m, airborne {r['armed_flight_s']:.1f} s")
     print(f"  {r['steal_line']}")
     r2 = _run_one(args.config, args.speed, args.speed_duration, busy)
     t2 = r2["timing"]
     print(f"plant-sitl --speed {args.speed:g}, {args.speed_duration:.0f} s wall: achieved "
           f"{t2['speed_achieved']:.2f}x (criterion >= {0.8 * args.speed:g}x), CPU "
-          f"{100 * t2['cpu_fraction_of_one_core']:.1f} %, overruns {t2['overruns']}, rebases {t2['rebases']}")
+          f"{100 * t2['cpu_fraction_of_one_core']:.1f} % ({1e3 * t2['cpu_s'] / max(t2['sim_s'], 1e-9):.1f} ms "
+          f"per simulated s), overruns {t2['overruns']}, rebases {t2['rebases']}, physics {r2['physics']}")
     print(f"  {r2['steal_line']}")
     return 0
