@@ -41,11 +41,9 @@ USERS = {
     # PX4's inner loop (attitude_controller.law: px4): Px4InnerLoop.step (the Python vehicle)
     # and the compiled vehicle's kernel call the same function
     px4_inner.px4_inner_euler_step: (px4_inner, vehicle_jit),
-    px4_inner.px4_inner_step: (px4_inner,),
-    px4_inner.px4_attitude_rates: (px4_inner,),
-    px4_inner.px4_allocate: (px4_inner,),
-    px4_inner.rate_integral: (px4_inner,),
-    px4_inner.lpf2p_step: (px4_inner,),
+    **{fn: (px4_inner,) for fn in (px4_inner.px4_inner_step, px4_inner.px4_attitude_rates,
+                                   px4_inner.px4_allocate, px4_inner.rate_integral,
+                                   px4_inner.lpf2p_step)},
 }
 
 
