@@ -7,7 +7,10 @@ optionally with a busy-loop process keeping the other core loaded, and prints:
 * real time: simulation time against wall time over the run (drift at the end and the worst
   deviation seen in the vehicle's time_boot_ms against the wall clock), overruns, and the
   SITL's CPU use as a fraction of one core (its own process time over its run);
-* ``--speed K``: the speed factor achieved.
+* ``--speed K``: the speed factor achieved;
+* the vehicle's cost per plant step in this process, hovering on the same config: the Python
+  vehicle's ``step()`` against the compiled one's ``advance(n)`` in the segments the server
+  gives it (one attitude-law period) and in long runs (``--no-steps``: skip).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ def add_arguments(p) -> None:
     p.add_argument("--speed", type=float, default=10.0, help="speed factor to check")
     p.add_argument("--speed-duration", type=float, default=10.0, help="wall seconds of that run")
     p.add_argument("--no-busy", action="store_true", help="do not load the other core")
+    p.add_argument("--no-steps", action="store_true", help="skip the per-step cost figures")
 
 
 def _start(config, speed, log_dir):
@@ -134,6 +138,39 @@ def _run_one(config, speed, wall_s, busy: bool) -> dict:
             "steal_line": steal_line, "physics": physics}
 
 
+def _step_costs(config) -> str:
+    """us per plant step of the SITL's vehicle, Python and compiled, hovering (best of 5)."""
+    from offboard.config import default_config_path, load_config
+    from offboard.control import AttitudeThrustCmd
+    from plant_sitl.vehicle import VehicleSim
+    from plant_sitl.vehicle_jit import AVAILABLE, JitVehicleSim
+    cfg = load_config(config or default_config_path("sitl.yaml"))
+    hover = cfg.plant.mass_kg * cfg.plant.gravity_m_s2
+    n_steps = 4000
+
+    def best(v, n):
+        v.set_attitude(AttitudeThrustCmd(0.02, -0.01, 0.3, 1.02 * hover, 0.0))
+        adv = getattr(v, "advance", None)
+        ts = []
+        for _ in range(5):
+            t = time.perf_counter()
+            if adv is None:
+                for _ in range(n_steps):
+                    v.step()
+            else:
+                for _ in range(n_steps // n):
+                    adv(n)
+            ts.append(time.perf_counter() - t)
+        return 1e6 * min(ts) / n_steps
+    py = VehicleSim(cfg)
+    out = f"vehicle per plant step ({cfg.attitude_controller.law} law): python {best(py, 1):.2f} us"
+    if AVAILABLE:
+        jit = JitVehicleSim(cfg)
+        out += (f", compiled {best(jit, jit.att_every):.2f} us in segments of {jit.att_every} "
+                f"steps, {best(jit, 1000):.2f} us in runs of 1000")
+    return out
+
+
 def run(args) -> int:
     busy = not args.no_busy
     r = _run_one(args.config, 1.0, args.duration, busy)
@@ -157,4 +194,6 @@ def run(args) -> int:
           f"{100 * t2['cpu_fraction_of_one_core']:.1f} % ({1e3 * t2['cpu_s'] / max(t2['sim_s'], 1e-9):.1f} ms "
           f"per simulated s), overruns {t2['overruns']}, rebases {t2['rebases']}, physics {r2['physics']}")
     print(f"  {r2['steal_line']}")
+    if not args.no_steps:
+        print(_step_costs(args.config))
     return 0
