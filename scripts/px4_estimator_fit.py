@@ -244,6 +244,21 @@ def sysid_fit(path: Path) -> dict:
           f"{h_d:.3f} m/s -> tau {h_tau:.2f} s, smooth {h_sm:.2f} s (model roughness {h_md:.3f})")
     for key, v in pooled.items():
         fit[key] = [v, v, fit[key][2]]
+    # a latency between the truth's stream and LOCAL_POSITION_NED would show as a position
+    # error of latency x velocity: the drift would shrink as the truth is shifted towards it
+    print("truth shifted by L (s): horizontal (N, E pooled) slow drift std m; a latency L0 "
+          "would leave its minimum at L0")
+    shifts = (-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2)
+    row = []
+    for L in shifts:
+        stds = [slow_fast(t, lp[sel, 1 + k] - np.interp(t - L, h_a, h_ned[:, k]))[0] for k in range(2)]
+        row.append(float(np.sqrt(np.mean(np.square(stds)))))
+    print("    " + "  ".join(f"{L:+.2f}: {x:.3f}" for L, x in zip(shifts, row)))
+    v_true = [np.interp(t, h_a, h_v[:, k]) for k in range(3)]
+    print("    truth speed RMS N/E/D " + " / ".join(f"{np.sqrt(np.mean(v * v)):.2f}" for v in v_true)
+          + " m/s: 10 ms of latency is " + " / ".join(f"{0.01 * np.sqrt(np.mean(v * v)) * 1e3:.1f}"
+                                                      for v in v_true) + " mm")
+    fit["drift_vs_truth_shift"] = dict(zip(shifts, row))
     truth_e = euler_from_q(hq)
     sel = (at_a >= a0) & (at_a <= a1)
     ta = at_a[sel]
@@ -279,6 +294,42 @@ def daemon_figures(folder: Path, sysid_own: list | None) -> None:
              "  (identification flight: " + " / ".join(f"{x:.3f}" for x in sysid_own) + ")")
     print(f"airborne {t[0]:.1f}-{t[-1]:.1f} vehicle s: velocity vs the derivative of its own position "
           f"(0.5 s), N/E/D RMS " + " / ".join(f"{x:.3f}" for x in own) + " m/s" + extra)
+    gps_drift(recs, lp_a[sel], lp)
+
+
+GPS_WHITE_M = 0.2       # SIH's simulated GPS: generate_wgn() * 0.2 m on lat and on lon
+GPS_MEAN_N = 8          # GPS_RAW_INT samples averaged (about 1 s at 8 Hz)
+
+
+def gps_drift(recs, lp_a, lp) -> None:
+    """No truth in the daemon flights, but GPS_RAW_INT is SIH's GPS: the truth plus white
+    noise of 0.2 m per horizontal axis (PX4's simulated GPS, generate_wgn() * 0.2). So the
+    estimate minus GPS, averaged over GPS_MEAN_N samples, with the white part's variance
+    (0.2^2 / N) taken off, is the estimate's slow drift at the daemon's speeds (a proxy: EKF2
+    fused the same GPS samples, so the figure is somewhat low)."""
+    g_a, g = arr(recs, "GPS_RAW_INT", ["lat", "lon"])
+    gp = recs.get("GLOBAL_POSITION_INT", [])
+    if len(g_a) < 4 * GPS_MEAN_N or len(gp) < 3:
+        print("no GPS_RAW_INT / GLOBAL_POSITION_INT to compare with")
+        return
+    tb, x, y = lp[:, 0], lp[:, 1], lp[:, 2]
+    gpa = np.array([[m.time_boot_ms, m.lat * 1e-7, m.lon * 1e-7] for _, m in gp])
+    # EKF2's origin: its global estimate minus its local one at the same vehicle time
+    lat0 = float(np.median(gpa[:, 1] - np.degrees(np.interp(gpa[:, 0], tb, x) / EARTH_R_M)))
+    coslat = math.cos(math.radians(lat0))
+    lon0 = float(np.median(gpa[:, 2] - np.degrees(np.interp(gpa[:, 0], tb, y) / (EARTH_R_M * coslat))))
+    s = (g_a > lp_a[0] + 3.0) & (g_a < lp_a[-1] - 3.0)
+    gn = np.radians(g[s, 0] * 1e-7 - lat0) * EARTH_R_M
+    ge = np.radians(g[s, 1] * 1e-7 - lon0) * EARTH_R_M * coslat
+    out = []
+    for k, gk in ((1, gn), (2, ge)):
+        d = np.interp(g_a[s], lp_a, lp[:, k]) - gk
+        sm = np.convolve(d - np.mean(d), np.ones(GPS_MEAN_N) / GPS_MEAN_N, "valid")
+        out.append(math.sqrt(max(np.var(sm) - GPS_WHITE_M ** 2 / GPS_MEAN_N, 0.0)))
+    speed = np.sqrt(np.mean(lp[:, 4] ** 2 + lp[:, 5] ** 2))
+    print(f"estimate - GPS ({int(s.sum())} GPS samples, {GPS_MEAN_N}-sample means, 0.2 m white "
+          f"taken off): slow drift N / E {out[0]:.3f} / {out[1]:.3f} m, pooled "
+          f"{math.sqrt(np.mean(np.square(out))):.3f} m at {speed:.2f} m/s horizontal RMS")
 
 
 def main(argv=None) -> int:
