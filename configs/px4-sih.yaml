@@ -110,7 +110,10 @@ daemon:
   # consistent with the position (its mismatch state replaces predictor_bias_rad_s's
   # observer): 0.075 / 0.075 / 0.057 m. 3 rad/s: 0.066 m but attitude-target RMS 0.058 rad;
   # 4: 0.065 m, 0.073 rad; 8: 0.11 m. A complementary filter of the reported velocity and
-  # positions (tried at 3 rad/s, not kept) gives 0.11-0.12 m.
+  # positions (tried at 3 rad/s, not kept) gives 0.11-0.12 m. Tried and not kept either
+  # (docs/px4-sih-model.md): its acceleration state fed forward into the law (twice the drag
+  # 0.30 -> 0.27 m, helix unchanged); a drag state in it (twice the drag 0.10 m, but the drift
+  # reads as a drag error: helix seed 1 0.075 -> 0.099 m).
   position_observer_rad_s: 2.0
 
 attitude_controller:
@@ -196,6 +199,10 @@ sitl:
   # plus 0.06-0.13 m/s of its own; what is above 0.5 Hz is millimetres; ATTITUDE is not late
   # (0 +- 2 ms) and its fast noise is 0.002 rad. Streams: PX4's onboard rates and what the
   # daemon requests (LOCAL_POSITION_NED 100 Hz, ATTITUDE_QUATERNION 50 Hz, as recorded).
+  # The drift is not a stream-latency artefact (the truth shifted -0.2..+0.2 s: 0.205..0.159 m,
+  # no minimum; the attitude in the same truth messages is 0 +- 4 ms off). On the daemon
+  # flights, against SIH's GPS (GPS_RAW_INT, its 0.2 m white noise taken off), it is 0.10-0.12 m
+  # pooled at 0.8-1.4 m/s: a proxy on 30-40 s, kept at the truth's 0.178 m (docs/px4-sih-model.md).
   noise:
     enabled: true
     seed: 1
