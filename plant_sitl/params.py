@@ -39,6 +39,8 @@ import struct
 import zlib
 from pathlib import Path
 
+from pymavlink.dialects.v20 import common as M
+
 from . import wire
 
 INT32, REAL32, UINT32 = 6, 9, 5
@@ -187,8 +189,21 @@ class ParamTable:
         self.values[name] = _f32(value) if self.types[name] == REAL32 and self.kind[name] != "wired" \
             else value
         if name.startswith("ATC_") or name in self.px4_inner:
-            self.server._apply_attitude_gains()
+            self.apply_attitude_gains()
         return True
+
+    def apply_attitude_gains(self) -> None:
+        """The ATC_* (and PX4 inner-loop) values to the vehicle's attitude law."""
+        v = self.values
+        ac = self.server.cfg.attitude_controller
+        new = dataclasses.replace(
+            ac, alpha=tuple(v[f"ATC_ALPHA_{a}"] for a in "RPY"), beta=tuple(v[f"ATC_BETA_{a}"] for a in "RPY"),
+            c1=tuple(v[f"ATC_C1_{a}"] for a in "RPY"), c2=tuple(v[f"ATC_C2_{a}"] for a in "RPY"),
+            eps=v["ATC_EPS"], rbf=dataclasses.replace(ac.rbf, gamma=v["ATC_RBF_GAMMA"]))
+        if self.px4_inner:
+            new = dataclasses.replace(new, px4=dataclasses.replace(
+                ac.px4, **{k: v[k] for k in self.px4_inner}))
+        self.server.vehicle.set_attitude_gains(new)
 
     def hash_check(self) -> int:
         """CRC-32 over names and wire values (QGC compares it with its cache), as uint32."""
@@ -229,3 +244,79 @@ class ListSender:
             i += 1
         self.next_index = i if i < n else None
         return out
+
+
+def _pid(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]
+
+
+class ParamProtocol:
+    """PARAM_REQUEST_LIST / _READ / PARAM_SET of one SITL server (``srv``), answered with
+    PARAM_VALUE on the link the request came in on; the list paced by the link's
+    :class:`ListSender` in the server's stream schedule."""
+
+    def __init__(self, srv):
+        self.srv = srv
+
+    def request_list(self, link, m) -> None:
+        srv = self.srv
+        if m.target_system == srv.sysid and m.target_component in (srv.compid, 0):
+            if link.param_list.request():
+                link.set_interval(PARAM_LIST, BURST_PERIOD_US, srv.clock.t_us)
+                srv._reschedule()
+        else:
+            srv.counters["foreign_target"] += 1
+
+    def request_read(self, link, m) -> None:
+        srv = self.srv
+        if not srv._for_me(m.target_system, m.target_component):
+            srv.counters["foreign_target"] += 1
+            return
+        names = srv.params.names
+        if m.param_index >= 0:
+            if m.param_index < len(names):
+                self.value(link, names[m.param_index], m.param_index)
+        else:
+            name = _pid(m.param_id)
+            if name == HASH_NAME:
+                self.value(link, HASH_NAME, -1)
+            elif name in srv.params.values:
+                self.value(link, name, srv.params.index[name])
+            else:
+                srv.counters["param_unknown"] += 1
+
+    def set(self, link, m) -> None:
+        srv = self.srv
+        if not srv._for_me(m.target_system, m.target_component):
+            srv.counters["foreign_target"] += 1
+            return
+        name = _pid(m.param_id)
+        if name == HASH_NAME:                      # "stop sending" (MAV_HASH_CHK_EN 1)
+            link.param_list.stop()
+        elif name in srv.params.values:
+            value = srv.params.from_wire(name, m.param_value, m.param_type)
+            if srv.params.set(name, value):
+                srv.counters["param_sets"] += 1
+            self.value(link, name, srv.params.index[name])
+        else:                                      # PX4: console "unknown param", no answer
+            srv.counters["param_unknown"] += 1
+
+    def value(self, link, name: str, index: int) -> None:
+        srv = self.srv
+        if name == HASH_NAME:
+            value, ptype = srv.params.hash_wire_value(), UINT32
+        else:
+            value, ptype = srv.params.wire_value(name), srv.params.types[name]
+        srv._send(link, (M.MAVLink_param_value_message,
+                          (name.encode(), value, ptype, len(srv.params.names), index & 0xFFFF)))
+
+    def burst(self, link) -> None:
+        """The next burst of a PARAM_REQUEST_LIST on ``link`` (params.py)."""
+        srv = self.srv
+        names = link.param_list.burst(srv.params)
+        for name in names or ():
+            self.value(link, name, -1 if name == HASH_NAME else srv.params.index[name])
+        if link.param_list.next_index is None:
+            link.param_done = True

@@ -1,5 +1,6 @@
-"""The streams the SITL sends on each link, at genuine PX4's rates, and the builders of the
-GPS, estimator, actuator and mission-status messages.
+"""The streams the SITL sends on each link, at genuine PX4's rates, and the builder of every
+message they carry (:func:`message`; the GPS, estimator, actuator and mission-status messages
+in :func:`build`).
 
 Where the sets come from:
 
@@ -41,6 +42,7 @@ from pymavlink.dialects.v20 import common as M
 from pymavlink.dialects.v20 import development as D
 
 from . import wire
+from .identity import CAPABILITIES, FLIGHT_SW_VERSION
 
 NAN = float("nan")
 
@@ -106,6 +108,121 @@ def temperature_cdeg(alt_amsl_m: float) -> int:
 
 def mission_mode(nav_state) -> int:
     return 1 if nav_state in (wire.RTL, wire.LAND, wire.MISSION) else 2
+
+
+# SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude stab., yaw,
+# altitude control, xy control, motor outputs, AHRS, pre-arm check
+_SENSORS = 1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 0x200000
+_PREARM = 0x10000000
+_EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+_NAN21 = (float("nan"),) * 21
+
+
+def message(srv, mid: int, link):
+    """The message ``mid`` for ``link`` of the SITL server ``srv`` now: (class, field values),
+    a pymavlink message, or None (nothing to send); the GPS, estimator, actuator and mission
+    messages from :func:`build`."""
+    mav = link.codec.mav
+    ms = srv.clock.time_boot_ms
+    us = srv.clock.t_us
+    ap = srv.ap
+    if mid == HEARTBEAT:
+        mode = ap.nav_state
+        return (M.MAVLink_heartbeat_message,
+                (2, 12, wire.base_mode_of(mode, ap.armed, ap.sp is not None),
+                 wire.custom_mode_of(mode), ap.system_status(srv.t_s), 3))
+    if mid == SYS_STATUS:
+        health = _SENSORS | (_PREARM if ap.arming_check(srv.t_s) is None else 0)
+        return (M.MAVLink_sys_status_message, (_SENSORS | _PREARM, _SENSORS | _PREARM, health,
+                                               150, 16200, -1, 100, 0, 0, 0, 0, 0, 0))
+    if mid == SYSTEM_TIME:
+        return (M.MAVLink_system_time_message, (srv.unix_epoch_us + us, ms))
+    if mid == PING:
+        srv.ping_seq = (srv.ping_seq + 1) & 0xFFFFFFFF
+        return (M.MAVLink_ping_message, (us, srv.ping_seq, 0, 0))
+    if mid == TIMESYNC:
+        return (M.MAVLink_timesync_message, (0, us * 1000))
+    if mid == BATTERY_STATUS:
+        return mav.battery_status_encode(0, 1, 3, 2500, [4050, 4050, 4050, 4050] + [65535] * 6,
+                                         -1, -1, -1, 100)
+    if mid == HOME_POSITION:
+        lat, lon, alt = srv.ap.home_global()
+        he = srv.ap.home_enu
+        return mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                        int(round(alt * 1000)), he[1], he[0], -he[2],
+                                        [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
+    if mid == EXTENDED_SYS_STATE:
+        return (M.MAVLink_extended_sys_state_message, (0, ap.landed_state()))
+    if mid == ATTITUDE_TARGET:
+        c = srv.vehicle.att_cmd
+        q = wire.q_ned_frd_from_euler_enu(c.roll_rad, c.pitch_rad, c.yaw_rad)
+        thr = wire.norm_from_thrust_n(c.thrust_n, srv.cfg.plant)
+        return (M.MAVLink_attitude_target_message,
+                (ms, 0b111, q, 0.0, 0.0, -c.yaw_rate_rad_s, thr))
+    if mid == POSITION_TARGET_LOCAL_NED:
+        r = srv.vehicle.pos_ref
+        if srv.vehicle.source == "position" and r is not None:
+            p = wire.ned_from_enu(r.pos_enu_m)
+            vv = wire.ned_from_enu(r.vel_enu_m_s)
+            return (M.MAVLink_position_target_local_ned_message,
+                    (ms, 1, 0b0000_1001_1100_0000, p[0], p[1], p[2], vv[0], vv[1], vv[2],
+                     NAN, NAN, NAN, wire.yaw_ned_from_yaw_enu(r.yaw_rad), NAN))
+        return (M.MAVLink_position_target_local_ned_message,
+                (ms, 1, 0x0DFF, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN))
+    s = srv.snapshot()
+    if mid == ATTITUDE:
+        r, p, y = s.euler_ned
+        w = s.rates_frd
+        return (M.MAVLink_attitude_message, (ms, r, p, y, w[0], w[1], w[2]))
+    if mid == ATTITUDE_QUATERNION:
+        w = s.rates_frd
+        q = s.q_ned_frd
+        return (M.MAVLink_attitude_quaternion_message,
+                (ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], _ZERO4))
+    if mid == LOCAL_POSITION_NED:
+        p, v = s.pos_ned, s.vel_ned
+        return (M.MAVLink_local_position_ned_message, (ms, p[0], p[1], p[2], v[0], v[1], v[2]))
+    if mid == GLOBAL_POSITION_INT:
+        lat, lon, alt = srv.geo.global_int_from_ned(s.pos_ned)
+        v = s.vel_ned
+        hdg = int(round(math.degrees(s.euler_ned[2]) * 100.0)) % 36000
+        return (M.MAVLink_global_position_int_message,
+                (ms, lat, lon, int(round(alt * 1000)), int(round(-s.pos_ned[2] * 1000)),
+                 int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), hdg))
+    if mid == VFR_HUD:
+        v = s.vel_ned
+        hdg = int(round(math.degrees(s.euler_ned[2]))) % 360
+        thr = wire.norm_from_thrust_n(srv.vehicle.u[0], srv.cfg.plant)
+        return (M.MAVLink_vfr_hud_message,
+                (math.hypot(v[0], v[1]), math.hypot(v[0], v[1]), hdg,
+                 int(round(100 * max(0.0, min(1.0, thr)))),
+                 srv.geo.origin.alt_m - s.pos_ned[2], -v[2]))
+    if mid == HIGHRES_IMU:
+        a, w = s.acc_frd, s.rates_frd
+        mag = wire.qrot(wire.qconj(s.q_ned_frd), _EARTH_FIELD_NED_GAUSS)
+        alt = srv.geo.origin.alt_m - s.pos_ned[2]
+        press = pressure_hpa(alt)
+        return (M.MAVLink_highres_imu_message,
+                (us, a[0], a[1], a[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0,
+                 alt, 25.0, 0x1FFF, 0))
+    if mid == ALTITUDE:
+        up = -s.pos_ned[2]
+        amsl = srv.geo.origin.alt_m + up
+        return (M.MAVLink_altitude_message, (us, amsl, amsl, up, up, NAN, up))
+    if mid == ODOMETRY:
+        q = s.q_ned_frd
+        vb = wire.qrot(wire.qconj(q), s.vel_ned)
+        w = s.rates_frd
+        p = s.pos_ned
+        return (M.MAVLink_odometry_message,
+                (us, 1, 12, p[0], p[1], p[2], q, vb[0], vb[1], vb[2], w[0], w[1], w[2],
+                 _NAN21, _NAN21, 0, 0, 100))
+    if mid == AUTOPILOT_VERSION:
+        return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
+                                            [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                            0x5349544C00000000 + srv.sysid - 1)
+    return build(srv, mid, link)
 
 
 def build(srv, mid: int, link):
