@@ -228,5 +228,5 @@ class CommandHandler:
             link.set_interval(mid, max(iv, srv.clock.dt_us), now)
         else:
             return FAILED
-        srv._reschedule()
+        srv.output.reschedule()
         return ACCEPTED

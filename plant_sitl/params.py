@@ -265,7 +265,7 @@ class ParamProtocol:
         if m.target_system == srv.sysid and m.target_component in (srv.compid, 0):
             if link.param_list.request():
                 link.set_interval(PARAM_LIST, BURST_PERIOD_US, srv.clock.t_us)
-                srv._reschedule()
+                srv.output.reschedule()
         else:
             srv.counters["foreign_target"] += 1
 

@@ -36,55 +36,18 @@ from . import streams, wire
 from .autopilot import Autopilot
 from .clock import SimClock
 from .commands import CommandHandler
-from .framing import FastEncoder
+from .links import STATUSTEXT_MAX_CHARS, Link, LinkOutput  # noqa: F401  (re-exported)
 from .mission_link import MissionLink
 # message ids, and the stream tables of each link (re-exported: the tests take them from here)
-from .streams import (AUTOPILOT_VERSION, GCS_RATES_HZ, HEARTBEAT, LOCAL_POSITION_NED,  # noqa: F401
-                      ONBOARD_RATES_HZ)
+from .streams import AUTOPILOT_VERSION, GCS_RATES_HZ, ONBOARD_RATES_HZ  # noqa: F401
 from .lockstep import StampCheck
 from .noise import TelemetryModel
-from .params import PARAM_LIST, ListSender, ParamProtocol, ParamTable
+from .params import ParamProtocol, ParamTable
 from .setpoint_rx import SetpointReceiver
 from .truth import TruthRecorder
 from .vehicle_jit import make_vehicle
 
 M = mavlink2
-
-STATUSTEXT_MAX_CHARS = 126      # PX4's mavlink_log.text is char[127], NUL-terminated
-
-
-class Link:
-    """One MAVLink link: its codec (sequence, signing, counters), its stream table and output.
-
-    ``quiet_until_heard``: only HEARTBEAT is sent until something arrives on the link (used for
-    the GCS link, so that nobody listening costs no CPU; a ground station that listens first
-    hears the heartbeat, answers with its own, and then gets every stream)."""
-
-    def __init__(self, name: str, codec: MavCodec, default_rates_hz: dict[int, float],
-                 quiet_until_heard: bool = False):
-        self.name = name
-        self.codec = codec
-        self.quiet = quiet_until_heard
-        self.default_interval_us = {mid: int(round(1e6 / hz)) for mid, hz in default_rates_hz.items()}
-        self.interval_us: dict[int, int] = dict(self.default_interval_us)
-        self.next_us: dict[int, int] = {mid: 0 for mid in self.interval_us}
-        self.next_min = 0                       # <= min(next_us.values()): nothing due before
-        self.out: list[bytes] = []
-        self.peer_ids: tuple[int, int] | None = None
-        self.fast = FastEncoder(codec)
-        self.statustext_id = 0                  # PX4's per-link STATUSTEXT id counter
-        self.sent_once: set[int] = set()        # streams sent on change only, already sent
-        self.param_list = ListSender()          # PARAM_REQUEST_LIST, paced (params.py)
-        self.param_done = False                 # the list is out: its schedule ends
-
-    def set_interval(self, mid: int, interval_us: int | None, now_us: int) -> None:
-        if interval_us is None:
-            self.interval_us.pop(mid, None)
-            self.next_us.pop(mid, None)
-        else:
-            self.interval_us[mid] = interval_us
-            self.next_us[mid] = now_us + interval_us if mid in self.next_us else now_us
-        self.next_min = min(self.next_us.values(), default=math.inf)
 
 
 class SitlServer:
@@ -122,10 +85,8 @@ class SitlServer:
         self.ping_seq = 0                   # PING's sequence (streams.py)
         self._snap_k = -1
         self._snap = None
-        self._next_due = 0
-        self._due_k = 0                      # the step count at which _next_due is reached
+        self.output = LinkOutput(self)      # the links' stream schedules, STATUSTEXT
         self._ap_dt = self.ap_every * self.clock.dt_s
-        self._ev_sent = 0
         self._att_target_mask = 0b111
         self.reboots = 0
         # the jobs of the inbound side, and the message builder (streams.py)
@@ -220,8 +181,8 @@ class SitlServer:
         end = k + 1
         if max_steps > 1 and self._record is None:
             end = k - k % ae + ae
-            if self._due_k < end:
-                end = self._due_k
+            if self.output.due_k < end:
+                end = self.output.due_k
             if k + max_steps < end:
                 end = k + max_steps
             if end <= k:
@@ -239,10 +200,10 @@ class SitlServer:
         if self._record is not None:
             self._record(end, self.vehicle)
         self.pos_sample_ms = None
-        if len(self.ap.events) > self._ev_sent:
-            self._flush_events()
-        if end >= self._due_k:                                # clock.t_us >= self._next_due
-            self._emit_streams()
+        if len(self.ap.events) > self.output.ev_sent:
+            self.output.flush_events()
+        if end >= self.output.due_k:                          # clock.t_us >= output.next_due
+            self.output.emit_streams()
         return n
 
     def steps_until(self, t_s: float) -> int:
@@ -266,69 +227,6 @@ class SitlServer:
     def run_until(self, t_s: float) -> None:
         while self.clock.t_s < t_s - 1e-12:
             self.step()
-
-    def _flush_events(self) -> None:
-        # as PX4 (v1.13+, mavlink/streams/STATUSTEXT.hpp): the log text (char[127] in
-        # PX4's mavlink_log, so at most 126 characters) goes out in 50-character chunks with
-        # the same ``id`` and chunk_seq 0, 1, ...; the id counts every message sent on the link,
-        # from 0; a text that is not a multiple of 50 long ends with its NUL padding
-        for ev in self.ap.events[self._ev_sent:]:
-            text = ev.text.encode()[:STATUSTEXT_MAX_CHARS]
-            self.counters["statustexts"] += 1
-            for link in self.links.values():
-                sid = link.statustext_id
-                link.statustext_id = (sid + 1) & 0xFFFF
-                for seq, i in enumerate(range(0, len(text), 50)):
-                    self._send(link, (M.MAVLink_statustext_message,
-                                      (ev.severity, text[i:i + 50], sid, seq)))
-        self._ev_sent = len(self.ap.events)
-
-    def _emit_streams(self) -> None:
-        now = self.clock.t_us
-        nxt = math.inf
-        for link in self.links.values():
-            lmin = link.next_min
-            if lmin > now:                   # nothing due on this link
-                if lmin < nxt:
-                    nxt = lmin
-                continue
-            lmin = math.inf
-            due = link.next_us
-            for mid, t_next in due.items():
-                if t_next <= now:
-                    iv = link.interval_us[mid]
-                    # drift-free schedule; skip missed periods instead of bursting
-                    t_next += iv
-                    if t_next <= now:
-                        t_next = now + iv
-                    due[mid] = t_next
-                    if link.quiet and mid != HEARTBEAT:
-                        continue
-                    if mid == PARAM_LIST:
-                        self.param_proto.burst(link)
-                    else:
-                        msg = self._build(mid, link)
-                        if msg is not None:              # None: nothing to say (streams.py)
-                            self._send(link, msg)
-                        if mid == LOCAL_POSITION_NED and link.name == "offboard":
-                            self.pos_sample_ms = self.clock.time_boot_ms
-                            self._record_truth()
-                if t_next < lmin:
-                    lmin = t_next
-            if link.param_done:
-                link.param_done = False
-                link.set_interval(PARAM_LIST, None, now)
-                lmin = link.next_min
-            link.next_min = lmin
-            if lmin < nxt:
-                nxt = lmin
-        self._next_due = nxt
-        self._due_k = self.clock.first_step_at_or_after_us(nxt)
-
-    def _reschedule(self) -> None:
-        self._next_due = min((t for link in self.links.values() for t in link.next_us.values()),
-                             default=math.inf)
-        self._due_k = self.clock.first_step_at_or_after_us(self._next_due)
 
     # ------------------------------------------------------------------ telemetry
     def snapshot(self):
@@ -360,8 +258,8 @@ class SitlServer:
             except (ValueError, TypeError, OverflowError, struct.error) as exc:
                 # never crash on input: count it (a value pymavlink decoded but we cannot use)
                 self._refuse(f"unusable:{m.get_type()}:{type(exc).__name__}")
-        if len(self.ap.events) > self._ev_sent:
-            self._flush_events()
+        if len(self.ap.events) > self.output.ev_sent:
+            self.output.flush_events()
 
     def _refuse(self, reason: str) -> None:
         self.counters["refused_setpoints"] += 1
@@ -457,15 +355,8 @@ class SitlServer:
         self._power_on()
         self.ap.mp = mission_store
         self.params.apply_attitude_gains()
-        for link in self.links.values():
-            link.interval_us = dict(link.default_interval_us)
-            link.next_us = {mid: 0 for mid in link.interval_us}
-            link.next_min = 0
-            link.codec.mav.seq = 0
+        self.output.restart()
         self._snap_k = -1
-        self._next_due = 0
-        self._due_k = 0
-        self._ev_sent = 0
         self.missions.next_us = 0
         self.missions.seq_sent = -1
         self.reboots += 1
