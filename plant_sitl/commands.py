@@ -1,7 +1,7 @@
 """The SITL's command handling: COMMAND_LONG, COMMAND_INT and SET_MODE as PX4's commander,
 navigator and mavlink receiver answer them (one COMMAND_ACK each, MAV_RESULT as PX4's).
 
-:class:`CommandHandler` belongs to a :class:`plant_sitl.server.SitlServer`: it decodes the
+Each function takes the :class:`plant_sitl.server.SitlServer` (``srv``) first: it decodes the
 command's parameters (COMMAND_INT's lat/lon/alt to the same seven floats as COMMAND_LONG's),
 checks the target, asks the autopilot and acknowledges on the link the command came in on.
 """
@@ -41,192 +41,187 @@ def _f(x) -> bool:
     return isinstance(x, float) and math.isfinite(x) or isinstance(x, int)
 
 
-class CommandHandler:
-    """The commands of one SITL server (``srv``)."""
+def command_long(srv, link, m) -> None:
+    command(srv, link, m, m.command, (m.param1, m.param2, m.param3, m.param4, m.param5,
+                                      m.param6, m.param7), m.target_system, m.target_component)
 
-    def __init__(self, srv):
-        self.srv = srv
 
-    def command_long(self, link, m) -> None:
-        self.command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4, m.param5,
-                                          m.param6, m.param7), m.target_system, m.target_component)
+def command_int(srv, link, m) -> None:
+    z = float(m.z)
+    if m.frame in (3, 6):           # GLOBAL_RELATIVE_ALT(_INT): z above home -> AMSL
+        z += srv.ap.home_global()[2]
+    command(srv, link, m, m.command, (m.param1, m.param2, m.param3, m.param4,
+                                      m.x * 1e-7 if m.x != _INT32_MAX else NAN,
+                                      m.y * 1e-7 if m.y != _INT32_MAX else NAN, z),
+            m.target_system, m.target_component, frame=m.frame)
 
-    def command_int(self, link, m) -> None:
-        z = float(m.z)
-        if m.frame in (3, 6):           # GLOBAL_RELATIVE_ALT(_INT): z above home -> AMSL
-            z += self.srv.ap.home_global()[2]
-        self.command(link, m, m.command, (m.param1, m.param2, m.param3, m.param4,
-                                          m.x * 1e-7 if m.x != _INT32_MAX else NAN,
-                                          m.y * 1e-7 if m.y != _INT32_MAX else NAN, z),
-                     m.target_system, m.target_component, frame=m.frame)
 
-    def set_mode(self, link, m) -> None:
-        srv = self.srv
-        if m.target_system != srv.sysid:
-            srv.counters["foreign_target"] += 1
-            return
-        main, sub = wire.mode_of_custom(m.custom_mode)
-        if not m.base_mode & wire.FLAG_CUSTOM:
+def set_mode(srv, link, m) -> None:
+    if m.target_system != srv.sysid:
+        srv.counters["foreign_target"] += 1
+        return
+    main, sub = wire.mode_of_custom(m.custom_mode)
+    if not m.base_mode & wire.FLAG_CUSTOM:
+        result = TEMPORARILY_REJECTED
+    else:
+        result = srv.ap.set_mode(srv.t_s, wire.mode_from_set_mode(main, sub))
+    _ack(srv, link, m, CMD_DO_SET_MODE, result)
+
+
+def _ack(srv, link, m, command: int, result: int) -> None:
+    srv._send(link, link.codec.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(),
+                                                       m.get_srcComponent()))
+
+
+def command(srv, link, m, cmd: int, p, ts: int, tc: int, frame: int | None = None) -> None:
+    ok = (ts == srv.sysid or (ts == 0 and cmd in _BROADCAST_OK)) and tc in (srv.compid, 0)
+    if not ok:
+        srv.counters["foreign_target"] += 1     # PX4 main: no answer at all
+        return
+    srv.counters["commands"] += 1
+    t = srv.t_s
+    ap = srv.ap
+    if cmd == CMD_ARM_DISARM:
+        force = _f(p[1]) and int(round(p[1])) == FORCE_MAGIC
+        if p[0] == 1.0:
+            result = ap.arm(t, force)
+        elif p[0] == 0.0:
+            result = ap.disarm(t, force)
+        else:
+            result = UNSUPPORTED
+    elif cmd == CMD_DO_SET_MODE:
+        _ack(srv, link, m, cmd, ACCEPTED)          # PX4 main's mavlink receiver, at once
+        if not (_f(p[0]) and int(p[0]) & wire.FLAG_CUSTOM):
             result = TEMPORARILY_REJECTED
         else:
-            result = srv.ap.set_mode(srv.t_s, wire.mode_from_set_mode(main, sub))
-        self._ack(link, m, CMD_DO_SET_MODE, result)
-
-    def _ack(self, link, m, command: int, result: int) -> None:
-        srv = self.srv
-        srv._send(link, link.codec.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(),
-                                                           m.get_srcComponent()))
-
-    def command(self, link, m, cmd: int, p, ts: int, tc: int, frame: int | None = None) -> None:
-        srv = self.srv
-        ok = (ts == srv.sysid or (ts == 0 and cmd in _BROADCAST_OK)) and tc in (srv.compid, 0)
-        if not ok:
-            srv.counters["foreign_target"] += 1     # PX4 main: no answer at all
+            result = ap.set_mode(t, wire.mode_from_set_mode(p[1], p[2]))
+    elif cmd == CMD_NAV_LAND:
+        result = ap.command_mode(t, wire.LAND)
+    elif cmd == CMD_NAV_TAKEOFF:
+        alt = p[6] - srv.geo.origin.alt_m if _f(p[6]) else None
+        result = ap.takeoff(t, alt)
+    elif cmd == CMD_NAV_RTL:
+        result = ap.command_mode(t, wire.RTL)
+    elif cmd in _NAV_COMMANDS:
+        result = _nav_command(srv, link, m, cmd, p, frame)
+        if result is None:
             return
-        srv.counters["commands"] += 1
-        t = srv.t_s
-        ap = srv.ap
-        if cmd == CMD_ARM_DISARM:
-            force = _f(p[1]) and int(round(p[1])) == FORCE_MAGIC
-            if p[0] == 1.0:
-                result = ap.arm(t, force)
-            elif p[0] == 0.0:
-                result = ap.disarm(t, force)
-            else:
-                result = UNSUPPORTED
-        elif cmd == CMD_DO_SET_MODE:
-            self._ack(link, m, cmd, ACCEPTED)          # PX4 main's mavlink receiver, at once
-            if not (_f(p[0]) and int(p[0]) & wire.FLAG_CUSTOM):
-                result = TEMPORARILY_REJECTED
-            else:
-                result = ap.set_mode(t, wire.mode_from_set_mode(p[1], p[2]))
-        elif cmd == CMD_NAV_LAND:
-            result = ap.command_mode(t, wire.LAND)
-        elif cmd == CMD_NAV_TAKEOFF:
-            alt = p[6] - srv.geo.origin.alt_m if _f(p[6]) else None
-            result = ap.takeoff(t, alt)
-        elif cmd == CMD_NAV_RTL:
-            result = ap.command_mode(t, wire.RTL)
-        elif cmd in _NAV_COMMANDS:
-            result = self._nav_command(link, m, cmd, p, frame)
-            if result is None:
-                return
-        elif cmd == CMD_DO_FLIGHTTERMINATION:
-            if _f(p[0]) and p[0] > 0.5 and ap.armed:
-                ap._disarm(t, "flight termination")
-                result = ACCEPTED
-            else:
-                result = DENIED
-        elif cmd == CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(link, p[0], p[1])
-        elif cmd == CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0]) if _f(p[0]) else -1
-            if mid in STREAMABLE:
-                self._ack(link, m, cmd, ACCEPTED)
-                iv = link.interval_us.get(mid, -1)
-                srv._send(link, link.codec.mav.message_interval_encode(mid, iv))
-                return
-            result = FAILED
-        elif cmd in (CMD_REQUEST_MESSAGE, CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_GET_HOME_POSITION):
-            if cmd == CMD_REQUEST_MESSAGE:
-                mid = int(p[0]) if _f(p[0]) else -1
-            elif cmd == CMD_GET_HOME_POSITION:
-                mid = HOME_POSITION
-            else:
-                mid = AUTOPILOT_VERSION if p[0] == 1.0 else -1
-            if mid in REQUESTABLE:
-                link.sent_once.discard(mid)            # a request sends it again
-                msg = srv._build(mid, link)
-                if msg is not None:
-                    self._ack(link, m, cmd, ACCEPTED)
-                    srv._send(link, msg)
-                    return
+    elif cmd == CMD_DO_FLIGHTTERMINATION:
+        if _f(p[0]) and p[0] > 0.5 and ap.armed:
+            ap._disarm(t, "flight termination")
+            result = ACCEPTED
+        else:
             result = DENIED
+    elif cmd == CMD_SET_MESSAGE_INTERVAL:
+        result = _set_interval(srv, link, p[0], p[1])
+    elif cmd == CMD_GET_MESSAGE_INTERVAL:
+        mid = int(p[0]) if _f(p[0]) else -1
+        if mid in STREAMABLE:
+            _ack(srv, link, m, cmd, ACCEPTED)
+            iv = link.interval_us.get(mid, -1)
+            srv._send(link, link.codec.mav.message_interval_encode(mid, iv))
+            return
+        result = FAILED
+    elif cmd in (CMD_REQUEST_MESSAGE, CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_GET_HOME_POSITION):
+        if cmd == CMD_REQUEST_MESSAGE:
+            mid = int(p[0]) if _f(p[0]) else -1
+        elif cmd == CMD_GET_HOME_POSITION:
+            mid = HOME_POSITION
         else:
-            srv.counters["unsupported_commands"] += 1
-            result = UNSUPPORTED
-        self._ack(link, m, cmd, result)
+            mid = AUTOPILOT_VERSION if p[0] == 1.0 else -1
+        if mid in REQUESTABLE:
+            link.sent_once.discard(mid)            # a request sends it again
+            msg = srv._build(mid, link)
+            if msg is not None:
+                _ack(srv, link, m, cmd, ACCEPTED)
+                srv._send(link, msg)
+                return
+        result = DENIED
+    else:
+        srv.counters["unsupported_commands"] += 1
+        result = UNSUPPORTED
+    _ack(srv, link, m, cmd, result)
 
-    def _enu_of(self, lat, lon, alt_amsl):
-        """ENU of a command's position (plant_sitl/geo.py); NaN parts are the vehicle's own."""
-        srv = self.srv
-        x = srv.vehicle.x
-        e, n = x[0], x[1]
-        if _f(lat) and _f(lon) and abs(lat) <= 90.0 and abs(lon) <= 180.0:
-            e, n, _ = srv.ap.proj.enu_from_global(lat, lon, 0.0)
-        up = alt_amsl - srv.ap.proj.origin.alt_m if _f(alt_amsl) else x[2]
-        return (e, n, up)
 
-    def _nav_command(self, link, m, cmd: int, p, frame: int | None):
-        """Commands PX4's commander and navigator fly; returns the MAV_RESULT (None: the
-        answer has been sent)."""
-        srv = self.srv
-        ap = srv.ap
-        t = srv.t_s
-        if cmd == CMD_DO_REPOSITION:
-            # PX4 main takes it as COMMAND_INT in the INT global frames only: MAVSDK 4.1's
-            # goto_location sends MAV_FRAME_GLOBAL (0) and is refused as PX4 refuses it
-            if frame is not None and frame not in (3, 5, 6):
-                return UNSUPPORTED_MAV_FRAME
-            if not (_f(p[1]) and int(p[1]) == 1):
-                return UNSUPPORTED            # "change mode" not requested, or unknown bits
-            yaw = wire.yaw_enu_from_yaw_ned(math.radians(p[3])) if _f(p[3]) else None
-            speed = p[0] if _f(p[0]) and p[0] > 0.0 else None
-            return ap.reposition(t, self._enu_of(p[4], p[5], p[6]), yaw, speed)
-        if cmd == CMD_NAV_LOITER_UNLIM:
-            return ap.set_mode(t, wire.HOLD)
-        if cmd == CMD_DO_CHANGE_SPEED:
-            if not _f(p[1]):
-                return DENIED
-            if p[1] == -1.0:                  # "no change"
-                return ACCEPTED
-            return ap.change_speed(t, p[1])   # > 0 sets it, -2 (or 0) back to MPC_XY_CRUISE
-        if cmd == CMD_DO_SET_HOME:
-            if _f(p[0]) and p[0] == 1.0:
-                x = srv.vehicle.x
-                return ap.set_home((x[0], x[1], x[2]))
-            if not (_f(p[4]) and _f(p[5]) and _f(p[6])):
-                return DENIED
-            return ap.set_home(self._enu_of(p[4], p[5], p[6]))
-        if cmd == CMD_DO_ORBIT:
-            centre = self._enu_of(p[4], p[5], p[6])
+def _enu_of(srv, lat, lon, alt_amsl):
+    """ENU of a command's position (plant_sitl/geo.py); NaN parts are the vehicle's own."""
+    x = srv.vehicle.x
+    e, n = x[0], x[1]
+    if _f(lat) and _f(lon) and abs(lat) <= 90.0 and abs(lon) <= 180.0:
+        e, n, _ = srv.ap.proj.enu_from_global(lat, lon, 0.0)
+    up = alt_amsl - srv.ap.proj.origin.alt_m if _f(alt_amsl) else x[2]
+    return (e, n, up)
+
+
+def _nav_command(srv, link, m, cmd: int, p, frame: int | None):
+    """Commands PX4's commander and navigator fly; returns the MAV_RESULT (None: the
+    answer has been sent)."""
+    ap = srv.ap
+    t = srv.t_s
+    if cmd == CMD_DO_REPOSITION:
+        # PX4 main takes it as COMMAND_INT in the INT global frames only: MAVSDK 4.1's
+        # goto_location sends MAV_FRAME_GLOBAL (0) and is refused as PX4 refuses it
+        if frame is not None and frame not in (3, 5, 6):
+            return UNSUPPORTED_MAV_FRAME
+        if not (_f(p[1]) and int(p[1]) == 1):
+            return UNSUPPORTED            # "change mode" not requested, or unknown bits
+        yaw = wire.yaw_enu_from_yaw_ned(math.radians(p[3])) if _f(p[3]) else None
+        speed = p[0] if _f(p[0]) and p[0] > 0.0 else None
+        return ap.reposition(t, _enu_of(srv, p[4], p[5], p[6]), yaw, speed)
+    if cmd == CMD_NAV_LOITER_UNLIM:
+        return ap.set_mode(t, wire.HOLD)
+    if cmd == CMD_DO_CHANGE_SPEED:
+        if not _f(p[1]):
+            return DENIED
+        if p[1] == -1.0:                  # "no change"
+            return ACCEPTED
+        return ap.change_speed(t, p[1])   # > 0 sets it, -2 (or 0) back to MPC_XY_CRUISE
+    if cmd == CMD_DO_SET_HOME:
+        if _f(p[0]) and p[0] == 1.0:
             x = srv.vehicle.x
-            radius = p[0] if _f(p[0]) else math.hypot(x[0] - centre[0], x[1] - centre[1])
-            radius = max(1.0, min(abs(radius), 1000.0))       # MC_ORBIT_RAD_MAX
-            speed = p[1] if _f(p[1]) else 1.0
-            return ap.orbit(t, centre, radius, speed)
-        if cmd == CMD_DO_PAUSE_CONTINUE:
-            return ap.pause_continue(t, p[0]) if _f(p[0]) else DENIED
-        if cmd == CMD_MISSION_START:
-            return ap.mission_start(t, p[0] if _f(p[0]) else NAN)
-        if cmd == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
-            if not _f(p[0]) or p[0] == 0.0:
-                return ACCEPTED               # nothing asked of the autopilot
-            if p[0] != 1.0:
-                return UNSUPPORTED            # shutdown / bootloader: not in this SITL
-            if ap.armed:
-                return DENIED
-            self._ack(link, m, cmd, ACCEPTED)
-            srv.reboot()
-            return None
-        return UNSUPPORTED
+            return ap.set_home((x[0], x[1], x[2]))
+        if not (_f(p[4]) and _f(p[5]) and _f(p[6])):
+            return DENIED
+        return ap.set_home(_enu_of(srv, p[4], p[5], p[6]))
+    if cmd == CMD_DO_ORBIT:
+        centre = _enu_of(srv, p[4], p[5], p[6])
+        x = srv.vehicle.x
+        radius = p[0] if _f(p[0]) else math.hypot(x[0] - centre[0], x[1] - centre[1])
+        radius = max(1.0, min(abs(radius), 1000.0))       # MC_ORBIT_RAD_MAX
+        speed = p[1] if _f(p[1]) else 1.0
+        return ap.orbit(t, centre, radius, speed)
+    if cmd == CMD_DO_PAUSE_CONTINUE:
+        return ap.pause_continue(t, p[0]) if _f(p[0]) else DENIED
+    if cmd == CMD_MISSION_START:
+        return ap.mission_start(t, p[0] if _f(p[0]) else NAN)
+    if cmd == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+        if not _f(p[0]) or p[0] == 0.0:
+            return ACCEPTED               # nothing asked of the autopilot
+        if p[0] != 1.0:
+            return UNSUPPORTED            # shutdown / bootloader: not in this SITL
+        if ap.armed:
+            return DENIED
+        _ack(srv, link, m, cmd, ACCEPTED)
+        srv.reboot()
+        return None
+    return UNSUPPORTED
 
-    def _set_interval(self, link, p_id, p_iv) -> int:
-        srv = self.srv
-        if not (_f(p_id) and _f(p_iv)):
-            return FAILED
-        mid, iv = int(p_id), int(p_iv)
-        if mid not in STREAMABLE:
-            return FAILED
-        now = srv.clock.t_us
-        if iv == -1:
-            link.set_interval(mid, None, now)
-        elif iv == 0:
-            d = link.default_interval_us.get(mid)
-            link.set_interval(mid, d, now)
-        elif iv > 0:
-            link.set_interval(mid, max(iv, srv.clock.dt_us), now)
-        else:
-            return FAILED
-        srv.output.reschedule()
-        return ACCEPTED
+
+def _set_interval(srv, link, p_id, p_iv) -> int:
+    if not (_f(p_id) and _f(p_iv)):
+        return FAILED
+    mid, iv = int(p_id), int(p_iv)
+    if mid not in STREAMABLE:
+        return FAILED
+    now = srv.clock.t_us
+    if iv == -1:
+        link.set_interval(mid, None, now)
+    elif iv == 0:
+        d = link.default_interval_us.get(mid)
+        link.set_interval(mid, d, now)
+    elif iv > 0:
+        link.set_interval(mid, max(iv, srv.clock.dt_us), now)
+    else:
+        return FAILED
+    srv.output.reschedule()
+    return ACCEPTED

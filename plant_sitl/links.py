@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as M
 from offboard.transport.codec import MavCodec
 
 from .framing import FastEncoder
-from .params import PARAM_LIST, ListSender
+from .params import PARAM_LIST, ListSender, param_burst
 from .streams import HEARTBEAT, LOCAL_POSITION_NED
 
 STATUSTEXT_MAX_CHARS = 126      # PX4's mavlink_log.text is char[127], NUL-terminated
@@ -90,7 +90,7 @@ class LinkOutput:
                 link.statustext_id = (sid + 1) & 0xFFFF
                 for seq, i in enumerate(range(0, len(text), 50)):
                     srv._send(link, (M.MAVLink_statustext_message,
-                                      (ev.severity, text[i:i + 50], sid, seq)))
+                                     (ev.severity, text[i:i + 50], sid, seq)))
         self.ev_sent = len(srv.ap.events)
 
     def emit_streams(self) -> None:
@@ -116,7 +116,7 @@ class LinkOutput:
                     if link.quiet and mid != HEARTBEAT:
                         continue
                     if mid == PARAM_LIST:
-                        srv.param_proto.burst(link)
+                        param_burst(srv, link)
                     else:
                         msg = srv._build(mid, link)
                         if msg is not None:              # None: nothing to say (streams.py)
@@ -139,5 +139,5 @@ class LinkOutput:
     def reschedule(self) -> None:
         srv = self.srv
         self.next_due = min((t for link in srv.links.values() for t in link.next_us.values()),
-                             default=math.inf)
+                            default=math.inf)
         self.due_k = srv.clock.first_step_at_or_after_us(self.next_due)

@@ -40,8 +40,7 @@ class MissionLink:
 
     def current(self, link) -> None:
         """MISSION_CURRENT now (a change), built as the 1 Hz stream builds it (streams.py)."""
-        srv = self.srv
-        srv._send(link, streams.build(srv, MISSION_CURRENT, link))
+        self.srv._send(link, streams.build(self.srv, MISSION_CURRENT, link))
 
     def io(self, now_us: int) -> None:
         """After an autopilot tick: the transfer's retries and timeouts; MISSION_ITEM_REACHED

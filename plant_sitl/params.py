@@ -246,77 +246,72 @@ class ListSender:
         return out
 
 
+# The parameter protocol of a SITL server ``srv``: PARAM_REQUEST_LIST / _READ / PARAM_SET
+# answered with PARAM_VALUE on the link the request came in on; the list paced by the link's
+# ListSender in the server's stream schedule (links.py).
+
 def _pid(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return raw.split("\x00", 1)[0]
 
 
-class ParamProtocol:
-    """PARAM_REQUEST_LIST / _READ / PARAM_SET of one SITL server (``srv``), answered with
-    PARAM_VALUE on the link the request came in on; the list paced by the link's
-    :class:`ListSender` in the server's stream schedule."""
+def request_list(srv, link, m) -> None:
+    if m.target_system == srv.sysid and m.target_component in (srv.compid, 0):
+        if link.param_list.request():
+            link.set_interval(PARAM_LIST, BURST_PERIOD_US, srv.clock.t_us)
+            srv.output.reschedule()
+    else:
+        srv.counters["foreign_target"] += 1
 
-    def __init__(self, srv):
-        self.srv = srv
 
-    def request_list(self, link, m) -> None:
-        srv = self.srv
-        if m.target_system == srv.sysid and m.target_component in (srv.compid, 0):
-            if link.param_list.request():
-                link.set_interval(PARAM_LIST, BURST_PERIOD_US, srv.clock.t_us)
-                srv.output.reschedule()
-        else:
-            srv.counters["foreign_target"] += 1
-
-    def request_read(self, link, m) -> None:
-        srv = self.srv
-        if not srv._for_me(m.target_system, m.target_component):
-            srv.counters["foreign_target"] += 1
-            return
-        names = srv.params.names
-        if m.param_index >= 0:
-            if m.param_index < len(names):
-                self.value(link, names[m.param_index], m.param_index)
-        else:
-            name = _pid(m.param_id)
-            if name == HASH_NAME:
-                self.value(link, HASH_NAME, -1)
-            elif name in srv.params.values:
-                self.value(link, name, srv.params.index[name])
-            else:
-                srv.counters["param_unknown"] += 1
-
-    def set(self, link, m) -> None:
-        srv = self.srv
-        if not srv._for_me(m.target_system, m.target_component):
-            srv.counters["foreign_target"] += 1
-            return
+def request_read(srv, link, m) -> None:
+    if not srv._for_me(m.target_system, m.target_component):
+        srv.counters["foreign_target"] += 1
+        return
+    names = srv.params.names
+    if m.param_index >= 0:
+        if m.param_index < len(names):
+            param_value(srv, link, names[m.param_index], m.param_index)
+    else:
         name = _pid(m.param_id)
-        if name == HASH_NAME:                      # "stop sending" (MAV_HASH_CHK_EN 1)
-            link.param_list.stop()
+        if name == HASH_NAME:
+            param_value(srv, link, HASH_NAME, -1)
         elif name in srv.params.values:
-            value = srv.params.from_wire(name, m.param_value, m.param_type)
-            if srv.params.set(name, value):
-                srv.counters["param_sets"] += 1
-            self.value(link, name, srv.params.index[name])
-        else:                                      # PX4: console "unknown param", no answer
+            param_value(srv, link, name, srv.params.index[name])
+        else:
             srv.counters["param_unknown"] += 1
 
-    def value(self, link, name: str, index: int) -> None:
-        srv = self.srv
-        if name == HASH_NAME:
-            value, ptype = srv.params.hash_wire_value(), UINT32
-        else:
-            value, ptype = srv.params.wire_value(name), srv.params.types[name]
-        srv._send(link, (M.MAVLink_param_value_message,
-                          (name.encode(), value, ptype, len(srv.params.names), index & 0xFFFF)))
 
-    def burst(self, link) -> None:
-        """The next burst of a PARAM_REQUEST_LIST on ``link`` (params.py)."""
-        srv = self.srv
-        names = link.param_list.burst(srv.params)
-        for name in names or ():
-            self.value(link, name, -1 if name == HASH_NAME else srv.params.index[name])
-        if link.param_list.next_index is None:
-            link.param_done = True
+def param_set(srv, link, m) -> None:
+    if not srv._for_me(m.target_system, m.target_component):
+        srv.counters["foreign_target"] += 1
+        return
+    name = _pid(m.param_id)
+    if name == HASH_NAME:                      # "stop sending" (MAV_HASH_CHK_EN 1)
+        link.param_list.stop()
+    elif name in srv.params.values:
+        value = srv.params.from_wire(name, m.param_value, m.param_type)
+        if srv.params.set(name, value):
+            srv.counters["param_sets"] += 1
+        param_value(srv, link, name, srv.params.index[name])
+    else:                                      # PX4: console "unknown param", no answer
+        srv.counters["param_unknown"] += 1
+
+
+def param_value(srv, link, name: str, index: int) -> None:
+    if name == HASH_NAME:
+        value, ptype = srv.params.hash_wire_value(), UINT32
+    else:
+        value, ptype = srv.params.wire_value(name), srv.params.types[name]
+    srv._send(link, (M.MAVLink_param_value_message,
+                      (name.encode(), value, ptype, len(srv.params.names), index & 0xFFFF)))
+
+
+def param_burst(srv, link) -> None:
+    """The next burst of a PARAM_REQUEST_LIST on ``link`` (params.py)."""
+    names = link.param_list.burst(srv.params)
+    for name in names or ():
+        param_value(srv, link, name, -1 if name == HASH_NAME else srv.params.index[name])
+    if link.param_list.next_index is None:
+        link.param_done = True

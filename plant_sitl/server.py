@@ -32,18 +32,16 @@ from offboard.transport.codec import SIGNING_EPOCH_US, MavCodec
 
 from . import mission as mission_proto
 from . import navigator as nv
-from . import streams, wire
+from . import commands, setpoint_rx, streams, wire
 from .autopilot import Autopilot
 from .clock import SimClock
-from .commands import CommandHandler
 from .links import STATUSTEXT_MAX_CHARS, Link, LinkOutput  # noqa: F401  (re-exported)
 from .mission_link import MissionLink
 # message ids, and the stream tables of each link (re-exported: the tests take them from here)
 from .streams import AUTOPILOT_VERSION, GCS_RATES_HZ, ONBOARD_RATES_HZ  # noqa: F401
 from .lockstep import StampCheck
 from .noise import TelemetryModel
-from .params import ParamProtocol, ParamTable
-from .setpoint_rx import SetpointReceiver
+from .params import ParamTable, param_set, request_list, request_read
 from .truth import TruthRecorder
 from .vehicle_jit import make_vehicle
 
@@ -89,10 +87,7 @@ class SitlServer:
         self._ap_dt = self.ap_every * self.clock.dt_s
         self._att_target_mask = 0b111
         self.reboots = 0
-        # the jobs of the inbound side, and the message builder (streams.py)
-        self.commands = CommandHandler(self)
-        self.setpoints = SetpointReceiver(self)
-        self.param_proto = ParamProtocol(self)
+        # the mission messages on the links, and every stream's message (streams.py)
         self.missions = MissionLink(self)
         self._build = functools.partial(streams.message, self)
 
@@ -280,21 +275,21 @@ class SitlServer:
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             link.peer_ids = (m.get_srcSystem(), m.get_srcComponent())
         elif mid == M.MAVLINK_MSG_ID_COMMAND_LONG:
-            self.commands.command_long(link, m)
+            commands.command_long(self, link, m)
         elif mid == M.MAVLINK_MSG_ID_COMMAND_INT:
-            self.commands.command_int(link, m)
+            commands.command_int(self, link, m)
         elif mid == M.MAVLINK_MSG_ID_SET_MODE:
-            self.commands.set_mode(link, m)
+            commands.set_mode(self, link, m)
         elif mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            self.setpoints.attitude_target(m)
+            setpoint_rx.attitude_target(self, m)
         elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            self.setpoints.position_target(m)
+            setpoint_rx.position_target(self, m)
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            self.param_proto.request_list(link, m)
+            request_list(self, link, m)
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
-            self.param_proto.request_read(link, m)
+            request_read(self, link, m)
         elif mid == M.MAVLINK_MSG_ID_PARAM_SET:
-            self.param_proto.set(link, m)
+            param_set(self, link, m)
         elif mid == M.MAVLINK_MSG_ID_PING:
             if m.target_system == 0 and m.target_component == 0:
                 self.counters["pings_answered"] += 1
@@ -314,7 +309,7 @@ class SitlServer:
             else:
                 self.counters["foreign_target"] += 1
         elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            self.setpoints.position_target(m, global_int=True)
+            setpoint_rx.position_target(self, m, global_int=True)
         elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
             # MAVLink FTP is not implemented (and not advertised): every request gets a NAK
             # "UnknownCommand", so clients (MAVProxy's parameter fetch) fall back at once
