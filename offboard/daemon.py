@@ -36,15 +36,12 @@ from __future__ import annotations
 
 import enum
 import math
-import statistics
-from collections import deque
 from typing import Callable, Optional
 
 from . import frames, px4_modes
-from .control import RbfNetwork, build_position_law
+from .control import RbfNetwork
+from .daemon_control import ControlStep
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
-from .control.attitude import lowpass_roll_pitch
-from .control.predict import active_accel, observe_bias, observe_position, predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -108,7 +105,18 @@ def _finite(vals) -> bool:
     return all(math.isfinite(v) for v in vals)
 
 
+def _kept_by(part: str, name: str) -> property:
+    """An attribute of DaemonCore that its collaborator ``part`` keeps."""
+    return property(lambda self: getattr(getattr(self, part), name),
+                    lambda self, value: setattr(getattr(self, part), name, value))
+
+
 class DaemonCore:
+    delay_ms = _kept_by("control", "delay_ms")
+    timesync_replies = _kept_by("control", "timesync_replies")
+    timesync_rejected = _kept_by("control", "timesync_rejected")
+    _ts_pending = _kept_by("control", "_ts_pending")
+
     def __init__(self, cfg, *, codec: Optional[MavCodec] = None,
                  log: Optional[Callable[[float, str, str], None]] = None,
                  trace_writer=None):
@@ -122,8 +130,7 @@ class DaemonCore:
             target_system=d.target_system, target_component=1, link_lost_s=d.link_lost_s))
         self.mav = self.codec.mav
         self.osm = OffboardStateMachine(d.prime_vehicle_s)
-        self.law = build_position_law("ann-tsmc", cfg.position_controller, cfg.vehicle, cfg.baselines)
-        self.law_state = self.law.initial_state()
+        self.control = ControlStep(cfg)    # the law, the predictor and observers, the delay
         self.rate_hz = cfg.position_controller.rate_hz
         self.traj = make_trajectory(cfg.scenario.trajectory)
         self._log_cb = log
@@ -168,25 +175,6 @@ class DaemonCore:
         self.intervals_pending: list[int] = []
         self.reason_pending = ""
         self.stop_requests: list[tuple[float, str]] = []   # (now, why) of request_stop (replay)
-        # the loop delay (TIMESYNC) and the commands in flight, for the predictor
-        self._k_over_m = tuple(k / cfg.vehicle.mass_kg for k in cfg.vehicle.drag_lin_n_s_m)
-        self._mass_g = (cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2)
-        self._accels: deque = deque(maxlen=int(math.ceil((d.delay_max_s + d.inner_loop_delay_s)
-                                                         / d.dt_min_s)) + 2)
-        self._ts_pending: deque = deque(maxlen=8)
-        self._delays_ms: deque = deque(maxlen=5)
-        self.delay_ms = 0.0              # the median of the last replies, vehicle time
-        self._inner_ms = d.inner_loop_delay_s * 1000.0   # the autopilot's attitude lag
-        self._bias_w = d.predictor_bias_rad_s
-        self._v_model = None             # the bias observer's velocity, and its bias estimate
-        self._bias = (0.0, 0.0, 0.0)
-        self._att_f = None               # the low-passed (roll, pitch) sent
-        self._pobs_w = d.position_observer_rad_s
-        self._pobs = None                # the position observer's (p, v, b)
-        self._next_timesync_tb: Optional[float] = None
-        self.timesync_sent = 0
-        self.timesync_replies = 0
-        self.timesync_rejected = 0
         # records: the trace in memory (self.trace), or handed row by row to trace_writer
         # (``add(entry)``; offboard.records.TraceWriter streams it to disk, trace.csv at the end)
         self.trace: list[tuple] = []
@@ -355,7 +343,7 @@ class DaemonCore:
             elif mid == MSG_EXTENDED_SYS_STATE:
                 self.landed_state = int(ev.msg.landed_state)
             elif mid == MSG_TIMESYNC:
-                self._on_timesync(ev.msg)
+                self.control.on_timesync(ev.msg)
             return
         if isinstance(ev, HeartbeatSeen):
             self._on_heartbeat(ev, now)
@@ -621,25 +609,6 @@ class DaemonCore:
         self.att_tb = tb
         self.att_euler = frames.paper_euler_from_q_ned_frd(q)
 
-    def _on_timesync(self, m) -> None:
-        """A reply to one of our TIMESYNC requests: its ts1 is the time_boot_ms (in ns) of
-        the sample whose setpoint went out just before it, its tc1 the vehicle's time (ns)
-        when the request arrived, so tc1 - ts1 is the loop's delay in vehicle time."""
-        if m.tc1 == 0:
-            return                      # the autopilot's own request: we do not sync its clock
-        ts1 = m.ts1
-        if ts1 not in self._ts_pending:
-            self.timesync_rejected += 1     # not ours, or a duplicate
-            return
-        self._ts_pending.remove(ts1)
-        h = (m.tc1 - ts1) / 1e6
-        if not 0.0 <= h <= self.d.delay_max_s * 1000.0:
-            self.timesync_rejected += 1
-            return
-        self.timesync_replies += 1
-        self._delays_ms.append(h)
-        self.delay_ms = statistics.median(self._delays_ms)
-
     def _on_position(self, m, now: float) -> None:
         self.samples += 1
         tb = int(m.time_boot_ms)
@@ -686,7 +655,7 @@ class DaemonCore:
             self._request_offboard(now)
 
     def _idle(self, tb: int, now: float, pos, vel, dt: float) -> None:
-        self.law_state = self.law.initial_state()
+        self.control.law_state = self.control.law.initial_state()
         self.airborne = False
         sp = idle_attitude_target(self.att_euler[2])
         self._send_setpoint(sp, tb, now, pos, vel, None, None, None, dt)
@@ -768,54 +737,10 @@ class DaemonCore:
         self._step_law(ref_fn, t0_tb, tb, now, pos, vel, dt, adapt=self.airborne)
 
     def _step_law(self, ref_fn, t0_tb, tb, now, pos, vel, dt, adapt: bool) -> None:
-        """One law step on the sample at ``tb`` against the reference ``ref_fn`` (seconds
-        since vehicle time ``t0_tb``), traced at ``tb``. With delay compensation (once
-        TIMESYNC measured the delay H) the law sees the state predicted at tb + H, when its
-        setpoint will act, never below the take-off point (the ground holds the vehicle up),
-        and the reference at tb + H."""
-        ref = ref_fn((tb - t0_tb) / 1000.0)
-        vel_rep = vel                    # traced; the law may use the observer's
-        if not self.airborne:            # on the ground: forget what was learnt
-            self.law_state = self.law.initial_state()
-        h = self.delay_ms + self._inner_ms
-        if h > 0.0 and self.d.delay_compensation and self.origin_enu is not None:
-            bias = None
-            if self._pobs_w > 0.0:
-                if self._pobs is None or not self.airborne:
-                    self._pobs = (pos, vel, (0.0, 0.0, 0.0))
-                else:
-                    self._pobs = observe_position(self._pobs, pos, active_accel(self._accels, tb, h),
-                                                  self._k_over_m, dt, self._pobs_w)
-                _, vel, bias = self._pobs
-            elif self._bias_w > 0.0:
-                if self._v_model is None or not self.airborne:
-                    self._v_model, self._bias = vel, (0.0, 0.0, 0.0)
-                else:
-                    self._v_model, self._bias = observe_bias(
-                        self._v_model, self._bias, vel, active_accel(self._accels, tb, h),
-                        self._k_over_m, dt, self._bias_w)
-                bias = self._bias
-            p, v = predict(pos, vel, tb, h, self._accels, self._k_over_m, bias)
-            z0 = self.origin_enu[2]
-            if p[2] < z0:
-                p, v = (p[0], p[1], z0), (v[0], v[1], v[2] if v[2] > 0.0 else 0.0)
-            meas, law_ref = (p, v, self.att_euler[2]), ref_fn((tb + h - t0_tb) / 1000.0)
-        else:
-            meas, law_ref = (pos, vel, self.att_euler[2]), ref
-        if not self.airborne:
-            # hold the heading on the ground, as PX4 does for a landed vehicle: friction holds
-            # the yaw, and a yaw demand the vehicle cannot follow winds up the attitude law
-            # until the rotors saturate, which caps the thrust at lift-off
-            law_ref = law_ref._replace(yaw_rad=self.att_euler[2], yaw_rate_rad_s=0.0)
-        cmd, self.law_state, diag = self.law.step(self.law_state, meas, law_ref, dt, adapt=adapt)
-        fhz = self.d.attitude_filter_hz
-        if fhz > 0.0:                    # on the ground: the filter starts again
-            self._att_f = lowpass_roll_pitch(self._att_f if self.airborne else None,
-                                             cmd.roll_rad, cmd.pitch_rad, dt, fhz)
-            cmd = cmd._replace(roll_rad=self._att_f[0], pitch_rad=self._att_f[1])
+        """One control step (daemon_control.py) on the sample at ``tb``, traced at ``tb``."""
+        ref, vel_rep, cmd, diag = self.control.step(ref_fn, t0_tb, tb, pos, vel, dt, adapt, self.airborne,
+                                                    self.origin_enu, self.att_euler[2])
         self.last_ref = ref
-        if self.d.delay_compensation:
-            self._accels.append((tb,) + thrust_accel(cmd[0], cmd[1], cmd[2], cmd[3], *self._mass_g))
         try:
             sp = encode_attitude_target(cmd, self.cfg.vehicle, yaw_rate_feedforward=self.d.yaw_rate_feedforward)
         except SetpointError as exc:
@@ -834,16 +759,11 @@ class DaemonCore:
         if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
                               OffboardState.ACTIVE):
             self.osm.setpoint_sent(tb / 1000.0)
-        if self.d.delay_compensation and (self._next_timesync_tb is None or tb >= self._next_timesync_tb):
-            # right behind the setpoint, stamped with its sample's time (ns): the reply's tc1
-            # is the vehicle time when both arrived (PX4 answers any tc1 = 0 request)
-            self._next_timesync_tb = tb + 1000.0 / self.d.timesync_rate_hz
-            ts1 = tb * 1_000_000
-            self._ts_pending.append(ts1)
+        ts1 = self.control.timesync_due(tb)
+        if ts1 is not None:
             self.session.send(self.mav.timesync_encode(0, ts1))
-            self.timesync_sent += 1
         # the weight norm, not the weights: the trace must not keep every step's weights alive
-        w = self.law_state[0]
+        w = self.control.law_state[0]
         if w is not self._norm_of:
             self._norm_of, self._w_norm = w, RbfNetwork.norm(w)
         # the raw (immutable) pieces; trace_row() flattens them (after the flight, or in the
@@ -873,9 +793,9 @@ class DaemonCore:
                 "setpoints_refused": self.setpoints_refused,
                 "duplicate_acks": self.session.duplicate_acks, "stray_acks": self.session.stray_acks,
                 "offboard_attempts": self.offboard_attempt, "arm_attempts": self.arm_attempts,
-                "loop_delay_ms": self.delay_ms, "timesync": {
-                    "sent": self.timesync_sent, "replies": self.timesync_replies,
-                    "rejected": self.timesync_rejected},
+                "loop_delay_ms": self.control.delay_ms, "timesync": {
+                    "sent": self.control.timesync_sent, "replies": self.control.timesync_replies,
+                    "rejected": self.control.timesync_rejected},
                 "link": c.as_dict(),
                 "unsigned_heartbeats_by_system": {str(k): v for k, v in
                                                   sorted(c.unsigned_heartbeats.items())}}
