@@ -34,14 +34,15 @@ and the law state reset.
 
 from __future__ import annotations
 
-import enum
 import math
 from typing import Callable, Optional
 
-from . import frames, px4_modes
+from . import daemon_commands, frames, px4_modes
 from .control import RbfNetwork
+from .daemon_commands import MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH
 from .daemon_control import ControlStep
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
+from .phases import _TRACK_CODE, PHASE_CODES, Phase  # noqa: F401  (re-exported)
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
@@ -53,11 +54,6 @@ from .trajectory import hover, make_trajectory, offset
 from .transport.codec import MavCodec
 from .transport.fastframe import AttitudeTargetEncoder
 
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_ATTITUDE_QUATERNION = 31
 MSG_LOCAL_POSITION_NED = 32
 MSG_EXTENDED_SYS_STATE = 245
@@ -68,26 +64,6 @@ DAEMON_MESSAGE_IDS = SESSION_MESSAGE_IDS | {MSG_ATTITUDE_QUATERNION, MSG_LOCAL_P
                                             MSG_EXTENDED_SYS_STATE, MSG_TIMESYNC}
 TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
 
-COMMAND_NAMES = {20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 176: "DO_SET_MODE",
-                 400: "COMPONENT_ARM_DISARM", 511: "SET_MESSAGE_INTERVAL"}
-
-
-class Phase(enum.Enum):
-    WAIT_HEARTBEAT = "wait_heartbeat"
-    WAIT_TELEMETRY = "wait_telemetry"
-    PRIME = "prime"
-    REQUEST_OFFBOARD = "request_offboard"
-    ARM = "arm"
-    TAKEOFF = "takeoff"
-    TRACK = "track"
-    DESCEND = "descend"
-    LAND = "land"
-    FAILSAFE = "failsafe"
-    DONE = "done"
-
-
-PHASE_CODES = {p: i for i, p in enumerate(Phase)}
-_TRACK_CODE = PHASE_CODES[Phase.TRACK]
 _TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
 
 
@@ -348,7 +324,7 @@ class DaemonCore:
         if isinstance(ev, HeartbeatSeen):
             self._on_heartbeat(ev, now)
         elif isinstance(ev, CommandResult):
-            self._on_command_result(ev, now)
+            daemon_commands.on_command_result(self, ev, now)
         elif isinstance(ev, StatusText):
             self.last_statustext = ev.text
             self._emit(now, "statustext", f"[{ev.severity}] {ev.text}")
@@ -391,7 +367,7 @@ class DaemonCore:
                 self.intervals_pending = [(MSG_LOCAL_POSITION_NED, iv), (MSG_ATTITUDE_QUATERNION, iv_att)] + [
                     (mid, -1) for mid in self.d.stop_streams
                     if mid not in (MSG_LOCAL_POSITION_NED, MSG_ATTITUDE_QUATERNION, 0, 77, 253)]
-                self._next_interval(now)
+                daemon_commands.next_interval(self, now)
                 self._set_deadline(now + self.d.telemetry_timeout_s,
                                    f"no fresh, finite LOCAL_POSITION_NED and ATTITUDE_QUATERNION "
                                    f"({self.d.telemetry_ready_samples} samples) within "
@@ -401,7 +377,7 @@ class DaemonCore:
         if state is OffboardState.ACTIVE and before is OffboardState.REQUESTED:
             self._emit(now, "offboard", "OFFBOARD confirmed by heartbeat")
             if self.phase is Phase.REQUEST_OFFBOARD:
-                self._start_arm(now)
+                daemon_commands.start_arm(self, now)
         elif state is OffboardState.LOST and before is OffboardState.ACTIVE:
             self.streaming = False
             self._finish(now, ExitCode.MODE_TAKEN,
@@ -409,120 +385,6 @@ class DaemonCore:
                          f"stopped commanding (phase {self.phase.value})")
         if self.phase is Phase.FAILSAFE and self.failsafe_action == "hold" and ev.mode == px4_modes.HOLD:
             self._finish(now, self.failsafe_code, f"{self.reason_pending}; vehicle in AUTO.LOITER")
-
-    def _next_interval(self, now: float) -> None:
-        if self.intervals_pending:
-            mid, iv = self.intervals_pending[0]
-            self._command(now, MAV_CMD_SET_MESSAGE_INTERVAL, [mid, iv, 0, 0, 0, 0, 0])
-
-    def _on_command_result(self, ev: CommandResult, now: float) -> None:
-        name = COMMAND_NAMES.get(ev.command, str(ev.command))
-        txt = (f"{name}: {ev.result_name}" + (f" (ACKs {list(ev.acks)})" if len(ev.acks) > 1 else "")
-               + (f" after {ev.attempts} attempts" if ev.attempts > 1 else ""))
-        self._emit(now, "ack", txt)
-        c = ev.command
-        if c == MAV_CMD_SET_MESSAGE_INTERVAL:
-            if self.intervals_pending:
-                mid, _ = self.intervals_pending.pop(0)
-                if not ev.accepted:
-                    self._emit(now, "warning", f"SET_MESSAGE_INTERVAL({mid}) {ev.result_name}: "
-                               f"going on with the vehicle's own rate")
-            self._next_interval(now)
-        elif c == MAV_CMD_DO_SET_MODE:
-            if self.phase is Phase.REQUEST_OFFBOARD:
-                if ev.accepted:
-                    self._set_deadline(now + self.d.confirm_timeout_s,
-                                       f"OFFBOARD was ACCEPTED but no heartbeat showed it within "
-                                       f"{self.d.confirm_timeout_s:g} s", ExitCode.FAILED)
-                else:
-                    self._offboard_refused(now, ev)
-            elif self.phase is Phase.FAILSAFE and not ev.accepted:
-                self._emit(now, "error", f"failsafe mode change refused: {ev.result_name}")
-        elif c == MAV_CMD_COMPONENT_ARM_DISARM:
-            if self.phase is Phase.ARM:
-                if ev.accepted:
-                    # go by the ACK (the heartbeat is 1 Hz), confirm with the heartbeat
-                    confirmed = bool(self.session.armed)
-                    self._start_takeoff(now)
-                    if not confirmed:
-                        self._set_deadline(now + self.d.confirm_timeout_s,
-                                           f"arming was ACCEPTED but no heartbeat showed it within "
-                                           f"{self.d.confirm_timeout_s:g} s", ExitCode.FAILED)
-                else:
-                    self._arm_refused(now, ev)
-        elif c in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH):
-            if not ev.accepted and self.phase in (Phase.LAND, Phase.FAILSAFE):
-                if c == MAV_CMD_NAV_LAND:
-                    self._emit(now, "warning", f"NAV_LAND {ev.result_name}: trying DO_SET_MODE AUTO.LAND")
-                    self._set_mode(now, px4_modes.LAND)
-                else:
-                    self._emit(now, "warning", f"RTL {ev.result_name}: trying NAV_LAND")
-                    self._command(now, MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
-
-    def _why(self, ev: CommandResult) -> str:
-        s = ev.result_name
-        if self.last_statustext:
-            s += f"; autopilot said: {self.last_statustext!r}"
-        return s
-
-    # ------------------------------------------------------------------ OFFBOARD
-    def _request_offboard(self, now: float) -> None:
-        if self.done or self.phase is not Phase.REQUEST_OFFBOARD:
-            return
-        self.offboard_attempt += 1
-        self.osm.request(now)
-        self.last_statustext = None
-        self._emit(now, "offboard", f"requesting OFFBOARD (attempt {self.offboard_attempt})")
-        self._set_mode(now, px4_modes.OFFBOARD)
-        # the ACK transaction has its own retries; this bounds the whole attempt
-        total = self.d.command_timeout_s * sum(self.d.command_backoff ** i for i in range(self.d.command_retries + 1))
-        self._set_deadline(now + total + self.d.mode_ack_window_s + self.d.confirm_timeout_s,
-                           "OFFBOARD request got no verdict", ExitCode.FAILED)
-
-    def _offboard_refused(self, now: float, ev: CommandResult) -> None:
-        self.osm.refused()
-        why = self._why(ev)
-        if ev.result is None or self.offboard_attempt >= self.d.offboard_attempts:
-            self._finish(now, ExitCode.REFUSED if ev.result is not None else ExitCode.FAILED,
-                         f"OFFBOARD refused after {self.offboard_attempt} attempts: {why}")
-            return
-        wait = self.d.offboard_retry_s * 2 ** (self.offboard_attempt - 1)
-        self._emit(now, "warning", f"OFFBOARD refused ({why}); retrying in {wait:g} s")
-        self._set_deadline(None)
-        self._schedule(now + wait, self._request_offboard)
-
-    # ------------------------------------------------------------------ arming
-    def _start_arm(self, now: float) -> None:
-        self._set_phase(Phase.ARM, now)
-        if self.session.armed:
-            self._start_takeoff(now)
-            return
-        if not self.d.arm:
-            self._emit(now, "arm", "waiting for an operator to arm (--no-arm)")
-            self._set_deadline(now + self.d.operator_arm_timeout_s,
-                               f"nobody armed the vehicle within {self.d.operator_arm_timeout_s:g} s",
-                               ExitCode.FAILED)
-            return
-        self.arm_deadline = now + self.d.arm_timeout_s
-        self._set_deadline(None)
-        self._arm(now)
-
-    def _arm(self, now: float) -> None:
-        if self.done or self.phase is not Phase.ARM:
-            return
-        self.arm_attempts += 1
-        self.last_statustext = None
-        self._command(now, MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
-
-    def _arm_refused(self, now: float, ev: CommandResult) -> None:
-        why = self._why(ev)
-        if now + self.d.arm_retry_s > self.arm_deadline:
-            self._finish(now, ExitCode.REFUSED,
-                         f"arming refused until the {self.d.arm_timeout_s:g} s deadline "
-                         f"({self.arm_attempts} attempts): {why}")
-            return
-        self._emit(now, "warning", f"arming refused ({why}); retrying in {self.d.arm_retry_s:g} s")
-        self._schedule(now + self.d.arm_retry_s, self._arm)
 
     # ------------------------------------------------------------------ flight
     def _start_takeoff(self, now: float) -> None:
@@ -652,7 +514,7 @@ class DaemonCore:
             self._idle(tb, now, pos, vel, dt)
         if self.phase is Phase.PRIME and self.osm.state is OffboardState.PRIMED:
             self._set_phase(Phase.REQUEST_OFFBOARD, now)
-            self._request_offboard(now)
+            daemon_commands.request_offboard(self, now)
 
     def _idle(self, tb: int, now: float, pos, vel, dt: float) -> None:
         self.control.law_state = self.control.law.initial_state()

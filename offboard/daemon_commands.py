@@ -1,0 +1,146 @@
+"""The daemon's commands to the autopilot and what their verdicts mean: the stream intervals
+(SET_MESSAGE_INTERVAL, one after the other), the OFFBOARD request (DO_SET_MODE, retried with
+back-off when refused, confirmed by the heartbeat), the arming (COMPONENT_ARM_DISARM, retried
+while refused until a deadline, or an operator's) and the fall-backs when NAV_LAND or RTL is
+refused. Each function takes the :class:`offboard.daemon.DaemonCore` first; the phase machine
+there calls them.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+from . import px4_modes
+from .exit_codes import ExitCode
+from .link import CommandResult
+from .phases import Phase
+
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+
+COMMAND_NAMES = {20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 176: "DO_SET_MODE",
+                 400: "COMPONENT_ARM_DISARM", 511: "SET_MESSAGE_INTERVAL"}
+
+
+def next_interval(core, now: float) -> None:
+    if core.intervals_pending:
+        mid, iv = core.intervals_pending[0]
+        core._command(now, MAV_CMD_SET_MESSAGE_INTERVAL, [mid, iv, 0, 0, 0, 0, 0])
+
+
+def on_command_result(core, ev: CommandResult, now: float) -> None:
+    name = COMMAND_NAMES.get(ev.command, str(ev.command))
+    txt = (f"{name}: {ev.result_name}" + (f" (ACKs {list(ev.acks)})" if len(ev.acks) > 1 else "")
+           + (f" after {ev.attempts} attempts" if ev.attempts > 1 else ""))
+    core._emit(now, "ack", txt)
+    c = ev.command
+    if c == MAV_CMD_SET_MESSAGE_INTERVAL:
+        if core.intervals_pending:
+            mid, _ = core.intervals_pending.pop(0)
+            if not ev.accepted:
+                core._emit(now, "warning", f"SET_MESSAGE_INTERVAL({mid}) {ev.result_name}: "
+                           f"going on with the vehicle's own rate")
+        next_interval(core, now)
+    elif c == MAV_CMD_DO_SET_MODE:
+        if core.phase is Phase.REQUEST_OFFBOARD:
+            if ev.accepted:
+                core._set_deadline(now + core.d.confirm_timeout_s,
+                                   f"OFFBOARD was ACCEPTED but no heartbeat showed it within "
+                                   f"{core.d.confirm_timeout_s:g} s", ExitCode.FAILED)
+            else:
+                offboard_refused(core, now, ev)
+        elif core.phase is Phase.FAILSAFE and not ev.accepted:
+            core._emit(now, "error", f"failsafe mode change refused: {ev.result_name}")
+    elif c == MAV_CMD_COMPONENT_ARM_DISARM:
+        if core.phase is Phase.ARM:
+            if ev.accepted:
+                # go by the ACK (the heartbeat is 1 Hz), confirm with the heartbeat
+                confirmed = bool(core.session.armed)
+                core._start_takeoff(now)
+                if not confirmed:
+                    core._set_deadline(now + core.d.confirm_timeout_s,
+                                       f"arming was ACCEPTED but no heartbeat showed it within "
+                                       f"{core.d.confirm_timeout_s:g} s", ExitCode.FAILED)
+            else:
+                arm_refused(core, now, ev)
+    elif c in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH):
+        if not ev.accepted and core.phase in (Phase.LAND, Phase.FAILSAFE):
+            if c == MAV_CMD_NAV_LAND:
+                core._emit(now, "warning", f"NAV_LAND {ev.result_name}: trying DO_SET_MODE AUTO.LAND")
+                core._set_mode(now, px4_modes.LAND)
+            else:
+                core._emit(now, "warning", f"RTL {ev.result_name}: trying NAV_LAND")
+                core._command(now, MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+
+
+def _why(core, ev: CommandResult) -> str:
+    s = ev.result_name
+    if core.last_statustext:
+        s += f"; autopilot said: {core.last_statustext!r}"
+    return s
+
+
+def request_offboard(core, now: float) -> None:
+    if core.done or core.phase is not Phase.REQUEST_OFFBOARD:
+        return
+    core.offboard_attempt += 1
+    core.osm.request(now)
+    core.last_statustext = None
+    core._emit(now, "offboard", f"requesting OFFBOARD (attempt {core.offboard_attempt})")
+    core._set_mode(now, px4_modes.OFFBOARD)
+    # the ACK transaction has its own retries; this bounds the whole attempt
+    total = core.d.command_timeout_s * sum(core.d.command_backoff ** i for i in range(core.d.command_retries + 1))
+    core._set_deadline(now + total + core.d.mode_ack_window_s + core.d.confirm_timeout_s,
+                       "OFFBOARD request got no verdict", ExitCode.FAILED)
+
+
+def offboard_refused(core, now: float, ev: CommandResult) -> None:
+    core.osm.refused()
+    why = _why(core, ev)
+    if ev.result is None or core.offboard_attempt >= core.d.offboard_attempts:
+        core._finish(now, ExitCode.REFUSED if ev.result is not None else ExitCode.FAILED,
+                     f"OFFBOARD refused after {core.offboard_attempt} attempts: {why}")
+        return
+    wait = core.d.offboard_retry_s * 2 ** (core.offboard_attempt - 1)
+    core._emit(now, "warning", f"OFFBOARD refused ({why}); retrying in {wait:g} s")
+    core._set_deadline(None)
+    core._schedule(now + wait, functools.partial(request_offboard, core))
+
+
+def start_arm(core, now: float) -> None:
+    core._set_phase(Phase.ARM, now)
+    if core.session.armed:
+        core._start_takeoff(now)
+        return
+    if not core.d.arm:
+        core._emit(now, "arm", "waiting for an operator to arm (--no-arm)")
+        core._set_deadline(now + core.d.operator_arm_timeout_s,
+                           f"nobody armed the vehicle within {core.d.operator_arm_timeout_s:g} s",
+                           ExitCode.FAILED)
+        return
+    core.arm_deadline = now + core.d.arm_timeout_s
+    core._set_deadline(None)
+    arm(core, now)
+
+
+def arm(core, now: float) -> None:
+    if core.done or core.phase is not Phase.ARM:
+        return
+    core.arm_attempts += 1
+    core.last_statustext = None
+    core._command(now, MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
+
+
+def arm_refused(core, now: float, ev: CommandResult) -> None:
+    why = _why(core, ev)
+    if now + core.d.arm_retry_s > core.arm_deadline:
+        core._finish(now, ExitCode.REFUSED,
+                     f"arming refused until the {core.d.arm_timeout_s:g} s deadline "
+                     f"({core.arm_attempts} attempts): {why}")
+        return
+    core._emit(now, "warning", f"arming refused ({why}); retrying in {core.d.arm_retry_s:g} s")
+    core._schedule(now + core.d.arm_retry_s, functools.partial(arm, core))
