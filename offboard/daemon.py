@@ -37,20 +37,18 @@ from __future__ import annotations
 import math
 from typing import Callable, Optional
 
-from . import daemon_commands, frames, px4_modes
-from .control import RbfNetwork
+from . import daemon_commands, daemon_flight, px4_modes
 from .daemon_commands import MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH
 from .daemon_control import ControlStep
+from .daemon_flight import TRACE_FIELDS, trace_row  # noqa: F401  (re-exported)
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
-from .phases import _TRACK_CODE, PHASE_CODES, Phase  # noqa: F401  (re-exported)
+from .phases import PHASE_CODES, Phase  # noqa: F401  (re-exported)
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)
 from .link.events import result_name
 from .link.session import SESSION_MESSAGE_IDS
-from .setpoint import SetpointError, attitude_target_frame, encode_attitude_target, idle_attitude_target
-from .takeoff import descent_duration_s, takeoff_reference, transition_reference
-from .trajectory import hover, make_trajectory, offset
+from .trajectory import make_trajectory
 from .transport.codec import MavCodec
 from .transport.fastframe import AttitudeTargetEncoder
 
@@ -65,20 +63,6 @@ DAEMON_MESSAGE_IDS = SESSION_MESSAGE_IDS | {MSG_ATTITUDE_QUATERNION, MSG_LOCAL_P
 TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
 
 _TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
-
-
-# columns of the per-sample trace (one row per position sample stepped on)
-TRACE_FIELDS = ("recv_s", "time_boot_ms", "phase", "dt_s",
-                "pos_e_m", "pos_n_m", "pos_u_m", "vel_e_m_s", "vel_n_m_s", "vel_u_m_s",
-                "roll_rad", "pitch_rad", "yaw_rad",
-                "ref_e_m", "ref_n_m", "ref_u_m", "ref_ve_m_s", "ref_vn_m_s", "ref_vu_m_s",
-                "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad", "cmd_thrust_n", "thrust_norm",
-                "q_w", "q_x", "q_y", "q_z", "s_x", "s_y", "s_z", "nn_x", "nn_y", "nn_z",
-                "saturated", "adapt", "w_norm")
-
-
-def _finite(vals) -> bool:
-    return all(math.isfinite(v) for v in vals)
 
 
 def _kept_by(part: str, name: str) -> property:
@@ -313,9 +297,9 @@ class DaemonCore:
         if isinstance(ev, Message):
             mid = ev.msg.get_msgId()
             if mid == MSG_LOCAL_POSITION_NED:
-                self._on_position(ev.msg, now)
+                daemon_flight.on_position(self, ev.msg, now)
             elif mid == MSG_ATTITUDE_QUATERNION:
-                self._on_attitude(ev.msg)
+                daemon_flight.on_attitude(self, ev.msg)
             elif mid == MSG_EXTENDED_SYS_STATE:
                 self.landed_state = int(ev.msg.landed_state)
             elif mid == MSG_TIMESYNC:
@@ -386,7 +370,7 @@ class DaemonCore:
         if self.phase is Phase.FAILSAFE and self.failsafe_action == "hold" and ev.mode == px4_modes.HOLD:
             self._finish(now, self.failsafe_code, f"{self.reason_pending}; vehicle in AUTO.LOITER")
 
-    # ------------------------------------------------------------------ flight
+    # ------------------------------------------------------------------ flight phases
     def _start_takeoff(self, now: float) -> None:
         if self.phase is not Phase.ARM:
             return
@@ -456,196 +440,11 @@ class DaemonCore:
         self._set_deadline(now + self.d.land_timeout_s,
                            f"no disarm within {self.d.land_timeout_s:g} s of NAV_LAND", ExitCode.FAILED)
 
-    # ------------------------------------------------------------------ telemetry
-    def _on_attitude(self, m) -> None:
-        q = (m.q1, m.q2, m.q3, m.q4)
-        if not _finite(q):
-            return
-        n = math.sqrt(sum(c * c for c in q))
-        if not 0.5 < n < 1.5:
-            return
-        q = tuple(c / n for c in q)
-        tb = int(m.time_boot_ms)
-        if self.att_tb is not None and tb < self.att_tb:
-            return
-        self.att_tb = tb
-        self.att_euler = frames.paper_euler_from_q_ned_frd(q)
-
-    def _on_position(self, m, now: float) -> None:
-        self.samples += 1
-        tb = int(m.time_boot_ms)
-        last = self.last_pos_tb
-        if last is not None and tb <= last:
-            self.samples_stale += 1
-            return
-        vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
-        if not _finite(vals):
-            self.samples_nonfinite += 1
-            self.fresh_samples = 0
-            return
-        if self.att_tb is None or abs(tb - self.att_tb) > self.d.attitude_max_age_s * 1000.0:
-            self.samples_no_attitude += 1
-            self.fresh_samples = 0
-            return
-        self.last_pos_tb = tb
-        self.last_fresh_at = now
-        d = self.d
-        gap = (tb - last) / 1000.0 if last is not None else 1.0 / self.rate_hz
-        dt = min(max(gap, d.dt_min_s), d.dt_max_s)
-        if dt != gap:
-            self.dt_clamped += 1
-        self.fresh_samples = self.fresh_samples + 1 if gap <= d.dt_max_s else 1
-        pos = frames.ned_to_enu((m.x, m.y, m.z))
-        vel = frames.ned_to_enu((m.vx, m.vy, m.vz))
-        ph = self.phase
-        if ph is Phase.WAIT_TELEMETRY:
-            self.streaming = True
-            if self.fresh_samples >= d.telemetry_ready_samples and not self.intervals_pending:
-                self._set_phase(Phase.PRIME, now)
-                self._set_deadline(now + d.telemetry_timeout_s,
-                                   f"the setpoint stream could not run {d.prime_vehicle_s:g} s "
-                                   f"(vehicle time) within {d.telemetry_timeout_s:g} s", ExitCode.FAILED)
-        if ph in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
-            self._fly(tb, now, pos, vel, dt)
-        elif ph is Phase.LAND:
-            if self.streaming:
-                self._hold(tb, now, pos, vel, dt)
-        elif self.streaming and ph in (Phase.WAIT_TELEMETRY, Phase.PRIME, Phase.REQUEST_OFFBOARD, Phase.ARM):
-            self._idle(tb, now, pos, vel, dt)
-        if self.phase is Phase.PRIME and self.osm.state is OffboardState.PRIMED:
-            self._set_phase(Phase.REQUEST_OFFBOARD, now)
-            daemon_commands.request_offboard(self, now)
-
-    def _idle(self, tb: int, now: float, pos, vel, dt: float) -> None:
-        self.control.law_state = self.control.law.initial_state()
-        self.airborne = False
-        sp = idle_attitude_target(self.att_euler[2])
-        self._send_setpoint(sp, tb, now, pos, vel, None, None, None, dt)
-
-    def _hold(self, tb, now, pos, vel, dt) -> None:
-        if self._hold_sampler is None:
-            r = self.last_ref
-            p = r.pos_enu_m if r is not None else pos
-            self._hold_sampler = hover(p, r.yaw_rad if r is not None else self.att_euler[2])
-        if self.session.armed is False:
-            self._idle(tb, now, pos, vel, dt)
-            return
-        self._step_law(self._hold_sampler, 0, tb, now, pos, vel, dt, adapt=False)
-
-    def _fly(self, tb: int, now: float, pos, vel, dt: float) -> None:
-        d = self.d
-        if self.takeoff_tb is None:
-            self.takeoff_tb = tb
-            self.origin_enu = pos
-            start = self.traj(0.0)
-            o = pos
-            target = start._replace(pos_enu_m=(start.pos_enu_m[0] + o[0], start.pos_enu_m[1] + o[1],
-                                               start.pos_enu_m[2] + o[2]))
-            self.takeoff_ref = takeoff_reference(o, self.att_euler[2], target, d.takeoff_vehicle_s)
-            self.track_t0_tb = tb + int(round(d.takeoff_vehicle_s * 1000.0))
-            self.track_ref = offset(self.traj, o, 0.0)
-            self._emit(now, "takeoff", f"take-off point ENU ({o[0]:.3f}, {o[1]:.3f}, {o[2]:.3f}) m, "
-                       f"time_boot_ms {tb}")
-        if self.phase is Phase.TAKEOFF and tb >= self.track_t0_tb:
-            self._set_phase(Phase.TRACK, now)
-        if self.phase is Phase.TRACK:
-            t = (tb - self.track_t0_tb) / 1000.0
-            if t >= d.track_vehicle_s:
-                end = self.track_ref(d.track_vehicle_s)
-                h_end = end.pos_enu_m[2] - self.origin_enu[2]
-                if d.descend_height_m is not None and h_end > d.descend_height_m + 0.5:
-                    z1 = self.origin_enu[2] + d.descend_height_m
-                    target = end._replace(pos_enu_m=(end.pos_enu_m[0], end.pos_enu_m[1], z1),
-                                          vel_enu_m_s=(0.0, 0.0, 0.0), acc_enu_m_s2=(0.0, 0.0, 0.0),
-                                          yaw_rate_rad_s=0.0)
-                    T = descent_duration_s(h_end - d.descend_height_m, d.descend_speed_m_s)
-                    self.descent_ref = transition_reference(end, target, T)
-                    self.descent_t0_tb = self.track_t0_tb + int(round(d.track_vehicle_s * 1000.0))
-                    self.descent_end_tb = self.descent_t0_tb + int(round(T * 1000.0))
-                    self._set_phase(Phase.DESCEND, now)
-                    self._emit(now, "descend", f"descending {h_end - d.descend_height_m:.1f} m in "
-                               f"OFFBOARD over {T:.1f} s before NAV_LAND")
-                else:
-                    self._begin_land(now)
-                    if self.streaming:
-                        self._hold(tb, now, pos, vel, dt)
-                    return
-        if self.phase is Phase.DESCEND:
-            if tb >= self.descent_end_tb:
-                self.last_ref = self.descent_ref(1e9)
-                self._begin_land(now)
-                if self.streaming:
-                    self._hold(tb, now, pos, vel, dt)
-                return
-            ref_fn, t0_tb = self.descent_ref, self.descent_t0_tb
-        elif self.phase is Phase.TRACK:
-            ref_fn, t0_tb = self.track_ref, self.track_t0_tb
-        else:
-            ref_fn, t0_tb = self.takeoff_ref, self.takeoff_tb
-        # safety around the take-off point
-        o = self.origin_enu
-        h = pos[2] - o[2]
-        r = math.hypot(pos[0] - o[0], pos[1] - o[1])
-        s = self.cfg.safety
-        if h > s.max_altitude_m or r > s.geofence_radius_m:
-            what = (f"height {h:.2f} m above take-off > max_altitude_m {s.max_altitude_m:g}"
-                    if h > s.max_altitude_m else
-                    f"{r:.2f} m from take-off > geofence_radius_m {s.geofence_radius_m:g}")
-            self._failsafe(now, s.breach_action, ExitCode.BREACH, f"safety breach: {what}")
-            return
-        if not self.airborne and h > d.ground_height_m:
-            self.airborne = True
-            self._emit(now, "takeoff", f"airborne (height {h:.2f} m)")
-        self._step_law(ref_fn, t0_tb, tb, now, pos, vel, dt, adapt=self.airborne)
-
-    def _step_law(self, ref_fn, t0_tb, tb, now, pos, vel, dt, adapt: bool) -> None:
-        """One control step (daemon_control.py) on the sample at ``tb``, traced at ``tb``."""
-        ref, vel_rep, cmd, diag = self.control.step(ref_fn, t0_tb, tb, pos, vel, dt, adapt, self.airborne,
-                                                    self.origin_enu, self.att_euler[2])
-        self.last_ref = ref
-        try:
-            sp = encode_attitude_target(cmd, self.cfg.vehicle, yaw_rate_feedforward=self.d.yaw_rate_feedforward)
-        except SetpointError as exc:
-            self.setpoints_refused += 1
-            if self.setpoints_refused <= 10:
-                self._emit(now, "error", f"setpoint refused (not sent): {exc}")
-            return
-        self._send_setpoint(sp, tb, now, pos, vel_rep, ref, cmd, diag, dt, adapt)
-
-    def _send_setpoint(self, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) -> None:
-        if not self.streaming:
-            return
-        self.session.send_frame(attitude_target_frame(self._sp_encoder, sp, tb,
-                                                      self.session.target_system, 1))
-        self.setpoints_sent += 1
-        if self.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
-                              OffboardState.ACTIVE):
-            self.osm.setpoint_sent(tb / 1000.0)
-        ts1 = self.control.timesync_due(tb)
-        if ts1 is not None:
-            self.session.send(self.mav.timesync_encode(0, ts1))
-        # the weight norm, not the weights: the trace must not keep every step's weights alive
-        w = self.control.law_state[0]
-        if w is not self._norm_of:
-            self._norm_of, self._w_norm = w, RbfNetwork.norm(w)
-        # the raw (immutable) pieces; trace_row() flattens them (after the flight, or in the
-        # trace writer's chunks)
-        ph = PHASE_CODES[self.phase]
-        if ph == _TRACK_CODE:
-            self.track_last_tb = tb
-        entry = (now, tb, ph, dt, pos, vel, self.att_euler, ref, cmd, sp, diag, self._w_norm, adapt)
-        self.trace_phase = ph
-        self.trace_len += 1
-        if self.trace_writer is not None:
-            self.trace_writer.add(entry)
-        else:
-            self.trace.append(entry)
-
+    # ------------------------------------------------------------------ summary
     def trace_rows(self) -> list[tuple]:
         """The in-memory trace as flat rows of TRACE_FIELDS."""
         return [trace_row(e) for e in self.trace]
 
-    # ------------------------------------------------------------------ summary
     def stats(self) -> dict:
         c = self.codec.counters
         return {"samples": self.samples, "samples_stale": self.samples_stale,
@@ -661,24 +460,6 @@ class DaemonCore:
                 "link": c.as_dict(),
                 "unsigned_heartbeats_by_system": {str(k): v for k, v in
                                                   sorted(c.unsigned_heartbeats.items())}}
-
-
-_NAN3 = (math.nan,) * 3
-
-
-def trace_row(entry: tuple) -> tuple:
-    """One trace entry (as DaemonCore keeps it) as a flat row of TRACE_FIELDS."""
-    now, tb, ph, dt, pos, vel, e, ref, cmd, sp, diag, w_norm, adapt = entry
-    rp = ref.pos_enu_m if ref is not None else _NAN3
-    rv = ref.vel_enu_m_s if ref is not None else _NAN3
-    c = tuple(cmd[:4]) if cmd is not None else (0.0, 0.0, e[2], 0.0)
-    if diag is not None:
-        s, nn, sat, wn = diag.s, diag.nn_out, diag.saturated, w_norm
-    else:
-        s, nn, sat, wn = _NAN3, _NAN3, False, 0.0
-    return ((now, tb, ph, dt) + tuple(pos) + tuple(vel) + tuple(e) + tuple(rp)
-            + tuple(rv) + c + (sp.thrust_norm,) + tuple(sp.q_ned_frd) + tuple(s)
-            + tuple(nn) + (int(bool(sat)), int(bool(adapt)), wn))
 
 
 def _mname(mode) -> str:
