@@ -37,10 +37,11 @@ from __future__ import annotations
 import math
 from typing import Callable, Optional
 
-from . import daemon_commands, daemon_flight, px4_modes
+from . import daemon_commands, daemon_flight, daemon_link, px4_modes
 from .daemon_commands import MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH
 from .daemon_control import ControlStep
 from .daemon_flight import TRACE_FIELDS, trace_row  # noqa: F401  (re-exported)
+from .daemon_link import MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED, mode_name
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
 from .phases import PHASE_CODES, Phase  # noqa: F401  (re-exported)
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
@@ -52,8 +53,6 @@ from .trajectory import make_trajectory
 from .transport.codec import MavCodec
 from .transport.fastframe import AttitudeTargetEncoder
 
-MSG_ATTITUDE_QUATERNION = 31
-MSG_LOCAL_POSITION_NED = 32
 MSG_EXTENDED_SYS_STATE = 245
 MSG_TIMESYNC = 111
 # the messages the daemon reads; the codec checks and counts every other frame without
@@ -242,18 +241,6 @@ class DaemonCore:
         self.phase = Phase.DONE
         self.phase_times.setdefault(Phase.DONE.value, now)
 
-    def _unsigned_heartbeats_note(self) -> str:
-        """What the codec dropped of an autopilot that does not sign (signing required)."""
-        hb = self.codec.counters.unsigned_heartbeats
-        if not hb:
-            return ""
-        parts = [f"{n} unsigned heartbeat{'s' if n != 1 else ''} from system {sysid}"
-                 for sysid, n in sorted(hb.items())]
-        were = "were" if len(parts) > 1 or next(iter(hb.values())) != 1 else "was"
-        return (f"; {' and '.join(parts)} {were} dropped because signing is required "
-                f"(--signing-key): the autopilot does not sign (install the key on it with "
-                f"offboard setup-signing, or fly without --signing-key)")
-
     def _check_timers(self, now: float) -> None:
         if self._action_at is not None and now >= self._action_at:
             action = self._action
@@ -267,7 +254,7 @@ class DaemonCore:
             if self.last_statustext and code in (ExitCode.REFUSED, ExitCode.FAILED):
                 msg += f" (last STATUSTEXT: {self.last_statustext!r})"
             if self.phase is Phase.WAIT_HEARTBEAT:
-                msg += self._unsigned_heartbeats_note()
+                msg += daemon_link.unsigned_heartbeats_note(self)
             if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
                 self._failsafe(now, "land", code, msg)
             else:
@@ -306,14 +293,14 @@ class DaemonCore:
                 self.control.on_timesync(ev.msg)
             return
         if isinstance(ev, HeartbeatSeen):
-            self._on_heartbeat(ev, now)
+            daemon_link.on_heartbeat(self, ev, now)
         elif isinstance(ev, CommandResult):
             daemon_commands.on_command_result(self, ev, now)
         elif isinstance(ev, StatusText):
             self.last_statustext = ev.text
             self._emit(now, "statustext", f"[{ev.severity}] {ev.text}")
         elif isinstance(ev, ModeChanged):
-            self._emit(now, "mode", f"{_mname(ev.old)} -> {_mname(ev.new)}")
+            self._emit(now, "mode", f"{mode_name(ev.old)} -> {mode_name(ev.new)}")
         elif isinstance(ev, Armed):
             self._emit(now, "armed", "vehicle armed")
             if self.phase is Phase.ARM:
@@ -323,52 +310,9 @@ class DaemonCore:
         elif isinstance(ev, Disarmed):
             self._on_disarmed(now)
         elif isinstance(ev, LinkLost):
-            self._on_link_lost(ev, now)
+            daemon_link.on_link_lost(self, ev, now)
         elif isinstance(ev, LinkRegained):
-            self._emit(now, "link", "autopilot heartbeat is back (not commanding)")
-            if self.phase is Phase.FAILSAFE and self.failsafe_action == "none":
-                # the vehicle's own failsafe has it; wait for its disarm, then report the loss
-                self.reason_pending += "; link regained"
-                if not self.session.armed:
-                    self._finish(now, self.failsafe_code, self.reason_pending + ", vehicle disarmed")
-                else:
-                    self._set_deadline(now + self.d.land_timeout_s,
-                                       self.reason_pending + f"; no disarm within {self.d.land_timeout_s:g} s",
-                                       self.failsafe_code)
-
-    def _on_heartbeat(self, ev: HeartbeatSeen, now: float) -> None:
-        if ev.first:
-            if ev.autopilot != px4_modes.MAV_AUTOPILOT_PX4:
-                self._finish(now, ExitCode.FAILED, f"system {ev.sysid} component {ev.compid} is not "
-                             f"a PX4 (HEARTBEAT.autopilot = {ev.autopilot}, expected 12)")
-                return
-            self._emit(now, "link", f"PX4 system {ev.sysid} in {_mname(ev.mode)}, "
-                       f"{'armed' if ev.armed else 'disarmed'}, system_status {ev.system_status}")
-            if self.phase is Phase.WAIT_HEARTBEAT:
-                self._set_phase(Phase.WAIT_TELEMETRY, now)
-                iv = round(1e6 / self.rate_hz)
-                iv_att = round(1e6 / self.d.attitude_rate_hz)
-                self.intervals_pending = [(MSG_LOCAL_POSITION_NED, iv), (MSG_ATTITUDE_QUATERNION, iv_att)] + [
-                    (mid, -1) for mid in self.d.stop_streams
-                    if mid not in (MSG_LOCAL_POSITION_NED, MSG_ATTITUDE_QUATERNION, 0, 77, 253)]
-                daemon_commands.next_interval(self, now)
-                self._set_deadline(now + self.d.telemetry_timeout_s,
-                                   f"no fresh, finite LOCAL_POSITION_NED and ATTITUDE_QUATERNION "
-                                   f"({self.d.telemetry_ready_samples} samples) within "
-                                   f"{self.d.telemetry_timeout_s:g} s", ExitCode.FAILED)
-        before = self.osm.state
-        state = self.osm.on_mode(ev.mode)
-        if state is OffboardState.ACTIVE and before is OffboardState.REQUESTED:
-            self._emit(now, "offboard", "OFFBOARD confirmed by heartbeat")
-            if self.phase is Phase.REQUEST_OFFBOARD:
-                daemon_commands.start_arm(self, now)
-        elif state is OffboardState.LOST and before is OffboardState.ACTIVE:
-            self.streaming = False
-            self._finish(now, ExitCode.MODE_TAKEN,
-                         f"the vehicle left OFFBOARD for {_mname(ev.mode)} without our request: "
-                         f"stopped commanding (phase {self.phase.value})")
-        if self.phase is Phase.FAILSAFE and self.failsafe_action == "hold" and ev.mode == px4_modes.HOLD:
-            self._finish(now, self.failsafe_code, f"{self.reason_pending}; vehicle in AUTO.LOITER")
+            daemon_link.on_link_regained(self, now)
 
     # ------------------------------------------------------------------ flight phases
     def _start_takeoff(self, now: float) -> None:
@@ -391,22 +335,6 @@ class DaemonCore:
 
     def _st(self) -> str:
         return f" (last STATUSTEXT: {self.last_statustext!r})" if self.last_statustext else ""
-
-    def _on_link_lost(self, ev: LinkLost, now: float) -> None:
-        self.streaming = False
-        msg = (f"autopilot heartbeat lost (none for {ev.silent_s:.1f} s) in phase {self.phase.value}: "
-               f"stopped streaming")
-        if self.d.reconnect_timeout_s > 0 and self.phase not in (Phase.WAIT_HEARTBEAT,):
-            self._emit(now, "error", msg + f"; waiting {self.d.reconnect_timeout_s:g} s for it")
-            self.osm.stop()
-            self.failsafe_code = ExitCode.LINK_LOST
-            self.reason_pending = msg
-            self.phase = Phase.FAILSAFE
-            self.failsafe_action = "none"
-            self._set_deadline(now + self.d.reconnect_timeout_s, msg + "; it did not come back",
-                               ExitCode.LINK_LOST)
-            return
-        self._finish(now, ExitCode.LINK_LOST, msg)
 
     def _failsafe(self, now: float, action: str, code: int, why: str) -> None:
         """Leave OFFBOARD for ``action``, stop streaming, wait for the disarm (or the mode)."""
@@ -460,7 +388,3 @@ class DaemonCore:
                 "link": c.as_dict(),
                 "unsigned_heartbeats_by_system": {str(k): v for k, v in
                                                   sorted(c.unsigned_heartbeats.items())}}
-
-
-def _mname(mode) -> str:
-    return "UNKNOWN" if mode is None else mode.name
