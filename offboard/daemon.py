@@ -37,11 +37,11 @@ from __future__ import annotations
 import math
 from typing import Callable, Optional
 
-from . import daemon_commands, daemon_flight, daemon_link, px4_modes
-from .daemon_commands import MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH
+from . import daemon_autopilot, daemon_flight, px4_modes
+from .daemon_autopilot import (MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                               MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED, mode_name)
 from .daemon_control import ControlStep
 from .daemon_flight import TRACE_FIELDS, trace_row  # noqa: F401  (re-exported)
-from .daemon_link import MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED, mode_name
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
 from .phases import PHASE_CODES, Phase  # noqa: F401  (re-exported)
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
@@ -254,7 +254,7 @@ class DaemonCore:
             if self.last_statustext and code in (ExitCode.REFUSED, ExitCode.FAILED):
                 msg += f" (last STATUSTEXT: {self.last_statustext!r})"
             if self.phase is Phase.WAIT_HEARTBEAT:
-                msg += daemon_link.unsigned_heartbeats_note(self)
+                msg += daemon_autopilot.unsigned_heartbeats_note(self)
             if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
                 self._failsafe(now, "land", code, msg)
             else:
@@ -293,9 +293,9 @@ class DaemonCore:
                 self.control.on_timesync(ev.msg)
             return
         if isinstance(ev, HeartbeatSeen):
-            daemon_link.on_heartbeat(self, ev, now)
+            daemon_autopilot.on_heartbeat(self, ev, now)
         elif isinstance(ev, CommandResult):
-            daemon_commands.on_command_result(self, ev, now)
+            daemon_autopilot.on_command_result(self, ev, now)
         elif isinstance(ev, StatusText):
             self.last_statustext = ev.text
             self._emit(now, "statustext", f"[{ev.severity}] {ev.text}")
@@ -310,9 +310,9 @@ class DaemonCore:
         elif isinstance(ev, Disarmed):
             self._on_disarmed(now)
         elif isinstance(ev, LinkLost):
-            daemon_link.on_link_lost(self, ev, now)
+            daemon_autopilot.on_link_lost(self, ev, now)
         elif isinstance(ev, LinkRegained):
-            daemon_link.on_link_regained(self, now)
+            daemon_autopilot.on_link_regained(self, now)
 
     # ------------------------------------------------------------------ flight phases
     def _start_takeoff(self, now: float) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from . import daemon_commands, frames
+from . import daemon_autopilot, frames
 from .control import RbfNetwork
 from .exit_codes import ExitCode
 from .link import OffboardState
@@ -92,7 +92,7 @@ def on_position(core, m, now: float) -> None:
         idle(core, tb, now, pos, vel, dt)
     if core.phase is Phase.PRIME and core.osm.state is OffboardState.PRIMED:
         core._set_phase(Phase.REQUEST_OFFBOARD, now)
-        daemon_commands.request_offboard(core, now)
+        daemon_autopilot.request_offboard(core, now)
 
 
 def idle(core, tb: int, now: float, pos, vel, dt: float) -> None:

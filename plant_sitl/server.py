@@ -24,7 +24,7 @@ from __future__ import annotations
 import functools
 import math
 import struct
-from typing import Callable, Iterable
+from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -35,8 +35,7 @@ from . import navigator as nv
 from . import commands, setpoint_rx, streams, wire
 from .autopilot import Autopilot
 from .clock import SimClock
-from .links import STATUSTEXT_MAX_CHARS, Link, LinkOutput  # noqa: F401  (re-exported)
-from .mission_link import MissionLink
+from .links import STATUSTEXT_MAX_CHARS, Link, LinkOutput, MissionLink  # noqa: F401  (re-exported)
 # message ids, and the stream tables of each link (re-exported: the tests take them from here)
 from .streams import AUTOPILOT_VERSION, GCS_RATES_HZ, ONBOARD_RATES_HZ  # noqa: F401
 from .lockstep import StampCheck
@@ -49,8 +48,6 @@ M = mavlink2
 
 
 class SitlServer:
-    LINKS = ("offboard", "gcs")
-
     def __init__(self, cfg, *, unix_epoch_us: int = 1_700_000_000_000_000,
                  packet_log: Callable[[str, str, bytes], None] | None = None,
                  log_outgoing: bool = True):
@@ -85,7 +82,6 @@ class SitlServer:
         self._snap = None
         self.output = LinkOutput(self)      # the links' stream schedules, STATUSTEXT
         self._ap_dt = self.ap_every * self.clock.dt_s
-        self._att_target_mask = 0b111
         self.reboots = 0
         # the mission messages on the links, and every stream's message (streams.py)
         self.missions = MissionLink(self)
