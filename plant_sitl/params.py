@@ -266,8 +266,7 @@ def request_list(srv, link, m) -> None:
 
 
 def request_read(srv, link, m) -> None:
-    if not srv._for_me(m.target_system, m.target_component):
-        srv.counters["foreign_target"] += 1
+    if not srv._for_me(m):
         return
     names = srv.params.names
     if m.param_index >= 0:
@@ -284,8 +283,7 @@ def request_read(srv, link, m) -> None:
 
 
 def param_set(srv, link, m) -> None:
-    if not srv._for_me(m.target_system, m.target_component):
-        srv.counters["foreign_target"] += 1
+    if not srv._for_me(m):
         return
     name = _pid(m.param_id)
     if name == HASH_NAME:                      # "stop sending" (MAV_HASH_CHK_EN 1)

@@ -93,8 +93,7 @@ class SitlServer:
         message's initial_timestamp; refused, silently, while armed. An all-zero key turns
         signing off. Whether unsigned frames are then refused stays as started
         (--require-signing, PX4's MAV_SIGN_CFG)."""
-        if not self._for_me(m.target_system, m.target_component):
-            self.counters["foreign_target"] += 1
+        if not self._for_me(m):
             return
         if self.ap.armed:
             self.counters["signing_refused_armed"] += 1
@@ -261,8 +260,12 @@ class SitlServer:
         self.counters["ignored_messages"] += 1
         self.ignored_by_id[mid] = self.ignored_by_id.get(mid, 0) + 1
 
-    def _for_me(self, ts: int, tc: int) -> bool:
-        return ts in (self.sysid, 0) and tc in (self.compid, 0)
+    def _for_me(self, m) -> bool:
+        """``m`` is addressed to us (or to all); if not, it is counted as foreign."""
+        if m.target_system in (self.sysid, 0) and m.target_component in (self.compid, 0):
+            return True
+        self.counters["foreign_target"] += 1
+        return False
 
     def _handle(self, link: Link, m) -> None:
         mid = m.get_msgId()

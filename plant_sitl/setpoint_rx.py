@@ -20,8 +20,7 @@ NAN = float("nan")
 
 
 def attitude_target(srv, m) -> None:
-    if not srv._for_me(m.target_system, m.target_component):
-        srv.counters["foreign_target"] += 1
+    if not srv._for_me(m):
         return
     mask = m.type_mask
     if mask & 32:                               # THRUST_BODY_SET
@@ -73,8 +72,7 @@ def position_target(srv, m, global_int: bool = False) -> None:
     PX4's mavlink_receiver takes them: fields ignored by type_mask, position, velocity and
     acceleration in any combination (acceleration alone too), FORCE_SET refused; the
     global position goes through plant_sitl/geo.py."""
-    if not srv._for_me(m.target_system, m.target_component):
-        srv.counters["foreign_target"] += 1
+    if not srv._for_me(m):
         return
     mask = m.type_mask
     frame = m.coordinate_frame
