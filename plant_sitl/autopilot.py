@@ -25,16 +25,16 @@ server converts the wire before calling it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
-from offboard.control import AttitudeThrustCmd, RefSample
-
+from . import flight_modes
 from . import mission as mp
 from . import navigator as nv
 from . import wire
 from .geo import GeoOrigin, LocalGeo
+from .setpoint_rx import Setpoint, SetpointKind  # noqa: F401  (re-exported)
 from .vehicle import VehicleSim
+from .wire import SEV_CRITICAL, SEV_INFO
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -42,42 +42,18 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 LANDED_UNDEFINED, ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 0, 1, 2, 3, 4
 # MAV_STATE
 UNINIT, STANDBY, ACTIVE, CRITICAL = 0, 3, 4, 5
-# MAV_SEVERITY
-SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 
 _FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD}
 # GF_ACTION / NAV_RCL_ACT -> the failsafe's mode ("warning" = an event only; terminate/disarm)
 _GF_ACTION = {1: "warning", 2: wire.HOLD, 3: wire.RTL, 4: "terminate", 5: wire.LAND}
 _RCL_ACTION = {1: wire.HOLD, 2: wire.RTL, 3: wire.LAND, 5: "terminate", 6: "terminate"}
 FLOWN_MANUAL_MODES = frozenset({wire.POSCTL, wire.ALTCTL})
-_FLY = {wire.OFFBOARD: "_fly_offboard", wire.MISSION: "_fly_mission", wire.ORBIT: "_fly_orbit",
-        wire.POSCTL: "_fly_posctl", wire.ALTCTL: "_fly_altctl", wire.TAKEOFF: "_fly_takeoff",
-        wire.LAND: "_fly_land", wire.RTL: "_fly_rtl"}
 
 
 class Event(NamedTuple):
     t_s: float
     severity: int
     text: str
-
-
-class SetpointKind:
-    ATTITUDE = "attitude"
-    RATES = "rates"
-    POSITION = "position"
-
-
-@dataclass
-class Setpoint:
-    kind: str
-    att: AttitudeThrustCmd | None = None          # attitude (paper frame, thrust N)
-    rates_flu: tuple | None = None                # rates mode: body FLU rad/s (NaN = hold)
-    thrust_n: float = 0.0
-    pos_enu_m: tuple | None = None                # position mode (None entries not used)
-    vel_enu_m_s: tuple | None = None
-    yaw_enu_rad: float | None = None
-    yaw_rate_rad_s: float | None = None
-    acc_enu_m_s2: tuple | None = None             # acceleration feed-forward (None: not used)
 
 
 class Autopilot:
@@ -352,175 +328,7 @@ class Autopilot:
             v.motors_off()
             return
         # the mode's flight task; Hold (and anything else) holds position
-        getattr(self, _FLY.get(self.nav_state, "_fly_hold"))(t, dt)
-
-    # ------------------------------------------------------------------ flying the modes
-    def _ref(self, pos, vel=(0.0, 0.0, 0.0), yaw=None, yaw_rate=0.0) -> RefSample:
-        return RefSample(tuple(pos), tuple(vel), (0.0, 0.0, 0.0),
-                         self._ref_yaw if yaw is None else yaw, yaw_rate)
-
-    def _idle(self) -> None:
-        self.v.motors_off()
-
-    def _fly_hold(self, t, dt) -> None:
-        if self._hold_ground and self.v.on_ground:
-            self._idle()
-            return
-        self._hold_ground = False
-        if self._brake is not None:
-            b = self._brake
-            sp = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
-            acc = self.p["MPC_ACC_HOR"]
-            if sp <= acc * dt or self._hold_target is not None:
-                self._brake = None
-            else:
-                k = (sp - acc * dt) / sp
-                self._brake = (b[0] * k, b[1] * k, b[2] * k)
-                r = self._ref_pos
-                self._ref_pos = tuple(r[i] + self._brake[i] * dt for i in range(3))
-                dec = tuple(-acc * c / sp for c in b)
-                self.v.set_position_ref(RefSample(self._ref_pos, self._brake, dec, self._ref_yaw, 0.0))
-                return
-        if self._hold_target is not None:       # DO_REPOSITION: fly there, then hold
-            target, yaw, speed = self._hold_target
-            self._turn_towards(target, yaw, dt)
-            pos, vel, _ = self._move_ref(target, speed, dt)
-            self.v.set_position_ref(self._ref(pos, vel))
-            return
-        self.v.set_position_ref(self._ref(self._ref_pos))
-
-    def _turn_towards(self, target, yaw, dt) -> None:
-        """PX4's auto yaw (MPC_YAW_MODE 0): face the next position, or the item's heading,
-        at MPC_YAWRAUTO_MAX at most."""
-        x = self.v.x
-        if yaw is None:
-            de, dn = target[0] - x[0], target[1] - x[1]
-            if math.hypot(de, dn) < 1.0:
-                return
-            yaw = math.atan2(dn, de)
-        err = wire.wrap_pi(yaw - self._ref_yaw)
-        step = math.radians(self.p["MPC_YAWRAUTO_MAX"]) * dt
-        self._ref_yaw = wire.wrap_pi(self._ref_yaw + max(-step, min(step, err)))
-
-    def _move_ref(self, target, speed, dt):
-        """Move the reference towards ``target`` at ``speed``; returns (pos, vel, arrived)."""
-        r = self._ref_pos
-        d = [target[i] - r[i] for i in range(3)]
-        n = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-        step = speed * dt
-        if n <= step or n == 0.0:
-            self._ref_pos = tuple(target)
-            return self._ref_pos, (0.0, 0.0, 0.0), True
-        u = [c / n for c in d]
-        self._ref_pos = tuple(r[i] + u[i] * step for i in range(3))
-        return self._ref_pos, tuple(u[i] * speed for i in range(3)), False
-
-    def _fly_takeoff(self, t, dt) -> None:
-        x = self.v.x
-        target = (self._ref_pos[0], self._ref_pos[1], self._takeoff_alt)
-        pos, vel, arrived = self._move_ref(target, self.p["MPC_TKO_SPEED"], dt)
-        self.v.set_position_ref(self._ref(pos, vel))
-        if arrived and abs(x[2] - self._takeoff_alt) < 0.2:
-            self._event(t, SEV_INFO, "Takeoff complete, holding")
-            if self.failsafe is not None:
-                self.failsafe = wire.HOLD
-            elif self.cmd_mode is not None:
-                self.cmd_mode = wire.HOLD
-            else:
-                self.user_mode = wire.HOLD
-            self._enter(wire.HOLD, t)
-            self._hold_ground = False
-            self._brake = None
-
-    def _descent_speed(self, h: float) -> float:
-        p = self.p
-        fast, slow = p["MPC_Z_V_AUTO_DN"], p["MPC_LAND_SPEED"]
-        a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
-        if h <= a2:
-            return slow
-        if h >= a1 or a1 <= a2:
-            return fast
-        return slow + (fast - slow) * (h - a2) / (a1 - a2)
-
-    def _fly_land(self, t, dt) -> None:
-        if self.landed or (self._hold_ground and self.v.on_ground):
-            self._idle()
-            return
-        self._hold_ground = False
-        h = max(self.v.x[2], 0.0)
-        vdn = self._descent_speed(h)
-        r = self._ref_pos
-        # the reference keeps going down (below the ground too), so touchdown is firm
-        self._ref_pos = (r[0], r[1], max(r[2] - vdn * dt, -1.0))
-        self.v.set_position_ref(self._ref(self._ref_pos, (0.0, 0.0, -vdn)))
-
-    def _fly_rtl(self, t, dt) -> None:
-        if self._rtl_phase == "land":
-            self._fly_land(t, dt)
-            return
-        if self._hold_ground and self.v.on_ground:
-            self._idle()
-            return
-        self._hold_ground = False
-        r = self._ref_pos
-        if self._rtl_phase == "climb":
-            pos, vel, arrived = self._move_ref((r[0], r[1], self._rtl_alt), self.p["MPC_Z_V_AUTO_UP"], dt)
-            if arrived:
-                self._rtl_phase = "return"
-        elif self._rtl_phase == "return":
-            home = self.home_enu
-            pos, vel, arrived = self._move_ref((home[0], home[1], self._rtl_alt), self.cruise_speed(), dt)
-            if arrived:
-                self._rtl_phase = "land"
-        else:
-            pos, vel = r, (0.0, 0.0, 0.0)
-        self.v.set_position_ref(self._ref(pos, vel))
-
-    def _fly_offboard(self, t, dt) -> None:
-        sp = self.sp
-        x = self.v.x
-        if sp is None:                      # cannot happen armed (arming needs a signal)
-            self._fly_hold(t, dt)
-            return
-        if sp.kind == SetpointKind.ATTITUDE:
-            self.v.set_attitude(sp.att)
-        elif sp.kind == SetpointKind.RATES:
-            if self._rate_att is None:
-                self._rate_att = (x[6], x[7], x[8])
-            e = self._rate_att
-            w = tuple(0.0 if not math.isfinite(c) else c for c in sp.rates_flu)
-            er = wire.euler_rates_from_body_rates_flu(e, w)
-            self._rate_att = (max(-1.2, min(1.2, e[0] + er[0] * dt)),
-                              max(-1.2, min(1.2, e[1] + er[1] * dt)), e[2] + er[2] * dt)
-            self.v.set_attitude(AttitudeThrustCmd(self._rate_att[0], self._rate_att[1],
-                                                  self._rate_att[2], sp.thrust_n, er[2]))
-        else:
-            pos = sp.pos_enu_m
-            vel = sp.vel_enu_m_s
-            acc = sp.acc_enu_m_s2
-            if pos is not None and any(map(math.isnan, pos)):
-                # axes not given follow the vehicle (PX4: NaN = not controlled)
-                pos = tuple(x[i] if math.isnan(pos[i]) else pos[i] for i in range(3))
-            if vel is not None and any(map(math.isnan, vel)):
-                vel = tuple((x[3 + i] if pos is None else 0.0) if math.isnan(vel[i]) else vel[i]
-                            for i in range(3))
-            if acc is not None:
-                acc = tuple(0.0 if math.isnan(a) else a for a in acc)
-            if pos is None:
-                # velocity (or acceleration) control: the reference position follows the vehicle
-                pos = (x[0], x[1], x[2])
-            if vel is None:
-                # acceleration alone: no velocity feedback (the vehicle's own velocity)
-                vel = (x[3], x[4], x[5]) if acc is not None else (0.0, 0.0, 0.0)
-            if sp.yaw_enu_rad is not None:
-                self._ref_yaw = sp.yaw_enu_rad
-            yr = sp.yaw_rate_rad_s or 0.0
-            if sp.yaw_enu_rad is None and yr:
-                self._ref_yaw = wire.wrap_pi(self._ref_yaw + yr * dt)
-            if acc is not None:
-                self.v.set_position_ref(RefSample(tuple(pos), tuple(vel), acc, self._ref_yaw, yr))
-                return
-            self.v.set_position_ref(self._ref(pos, vel, self._ref_yaw, yr))
+        flight_modes.FLY.get(self.nav_state, flight_modes.fly_hold)(self, t, dt)
 
     # ------------------------------------------------------------------ navigator commands
     def reposition(self, t: float, target_enu, yaw_enu_rad: float | None, speed: float | None) -> int:
@@ -616,159 +424,3 @@ class Autopilot:
             act = _RCL_ACTION.get(int(self.p["NAV_RCL_ACT"]), wire.RTL)
             self._failsafe_action(t, act, "Failsafe activated: manual control lost")
 
-    # ------------------------------------------------------------------ AUTO.MISSION
-    def _fly_mission(self, t, dt) -> None:
-        items = self.mp.mission
-        nav = self.nav
-        if self._mission_ver != self.mp.changed[mp.MISSION]:
-            self._mission_ver = self.mp.changed[mp.MISSION]
-            nav.reset(min(self.mp.current_seq, max(len(items) - 1, 0)))
-        if not items or nav.finished:
-            self._fly_hold(t, dt)
-            return
-        x = self.v.x
-        here = (x[0], x[1], x[2])
-        nav.started = True
-        # items without a position are done at once (bounded: a DO_JUMP loop ends here)
-        for _ in range(len(items) + 1):
-            it = items[nav.seq]
-            if it.frame in mp.GLOBAL_FRAMES:
-                break
-            if it.command == mp.NAV_RTL:
-                nav.mark_reached(nav.seq)
-                nav.advance(len(items))
-                self.command_mode(t, wire.RTL)
-                return
-            if it.command == mp.DO_JUMP:
-                done = nav.jumps.get(nav.seq, 0)
-                if done < int(it.param2) and 0 <= int(it.param1) < len(items):
-                    nav.jumps[nav.seq] = done + 1
-                    nav.set_current(int(it.param1))
-                    continue
-            elif it.command == mp.DO_CHANGE_SPEED:
-                self.change_speed(t, it.param2)
-            elif it.command == mp.DO_SET_HOME:
-                if it.param1 == 1.0:
-                    self.set_home(here)
-                else:
-                    self.set_home(self.proj.enu_from_global(it.x * 1e-7, it.y * 1e-7, it.z))
-            nav.mark_reached(nav.seq)
-            nav.advance(len(items))
-            if nav.finished:
-                self._fly_hold(t, dt)
-                return
-        else:
-            self._fly_hold(t, dt)
-            return
-        p = self.p
-        tgt = nv.item_target(it, self.proj, self.proj.origin.alt_m + self.home_enu[2], here)
-        alt_rad = p["NAV_MC_ALT_RAD"]
-        if nav.phase is None:
-            self._hold_ground = False
-            if self.landed or not self.taken_off and self.v.on_ground:
-                ground = x[2]
-                climb = max(tgt.pos_enu_m[2], ground + p["MIS_TAKEOFF_ALT"])
-                nav.phase = ("climb", climb)
-            else:
-                nav.phase = ("fly", None)
-            self._ref_pos = here if self.v.on_ground else self._ref_pos
-        kind = nav.phase[0]
-        if kind == "climb":
-            alt = nav.phase[1]
-            pos, vel, _ = self._move_ref((self._ref_pos[0], self._ref_pos[1], alt), p["MPC_TKO_SPEED"], dt)
-            self.v.set_position_ref(self._ref(pos, vel))
-            if abs(x[2] - alt) <= alt_rad:
-                if it.command == mp.NAV_TAKEOFF:
-                    nav.mark_reached(nav.seq)
-                    nav.advance(len(items))
-                else:
-                    nav.phase = ("fly", None)
-            return
-        if it.command == mp.NAV_TAKEOFF:            # in the air: a take-off is a climb
-            target = (self._ref_pos[0], self._ref_pos[1], max(tgt.pos_enu_m[2], self._ref_pos[2]))
-        elif it.command == mp.NAV_LAND:
-            target = (tgt.pos_enu_m[0], tgt.pos_enu_m[1], self._ref_pos[2])
-        else:
-            target = tgt.pos_enu_m
-        if kind == "descend":
-            self._fly_land(t, dt)
-            if self.landed:
-                nav.mark_reached(nav.seq)
-                nav.advance(len(items))
-                nav.finished = True
-            return
-        self._turn_towards(target, tgt.yaw_enu_rad, dt)
-        speed = self.cruise_speed() if it.command != mp.NAV_TAKEOFF else p["MPC_TKO_SPEED"]
-        pos, vel, _ = self._move_ref(target, speed, dt)
-        self.v.set_position_ref(self._ref(pos, vel))
-        d_xy = math.hypot(x[0] - target[0], x[1] - target[1])
-        d_z = abs(x[2] - target[2])
-        if kind == "fly" and d_xy <= nv.acceptance_radius(it, p) and d_z <= alt_rad:
-            if it.command == mp.NAV_LAND:
-                nav.phase = ("descend", None)
-            elif it.command == mp.NAV_LOITER_UNLIM:
-                nav.phase = ("loiter", None)        # stays until the mode or item changes
-            else:
-                hold = it.param1 if it.command in (mp.NAV_WAYPOINT, mp.NAV_LOITER_TIME) else 0.0
-                nav.phase = ("hold", t + (hold if math.isfinite(hold) and hold > 0.0 else 0.0))
-        if nav.phase[0] == "hold" and t >= nav.phase[1]:
-            nav.mark_reached(nav.seq)
-            nav.advance(len(items))
-
-    # ------------------------------------------------------------------ orbit, manual
-    def _fly_orbit(self, t, dt) -> None:
-        if self._orbit is None:
-            self._fly_hold(t, dt)
-            return
-        centre, r, speed, ang = self._orbit
-        ang -= speed / max(r, 1e-3) * dt            # positive speed: clockwise from above
-        self._orbit[3] = ang
-        pt = (centre[0] + r * math.cos(ang), centre[1] + r * math.sin(ang), centre[2])
-        tang = (speed * math.sin(ang), -speed * math.cos(ang), 0.0)
-        pos, vel, arrived = self._move_ref(pt, self.cruise_speed() + abs(speed), dt)
-        acc = (0.0, 0.0, 0.0)
-        if arrived:                                 # on the circle: tangential velocity and
-            vel = tang                              # the centripetal acceleration v^2 / r
-            a = speed * speed / max(r, 1e-3)
-            acc = (-a * math.cos(ang), -a * math.sin(ang), 0.0)
-        x = self.v.x
-        self._ref_yaw = math.atan2(centre[1] - x[1], centre[0] - x[0])   # front to the centre
-        self.v.set_position_ref(RefSample(pos, vel, acc, self._ref_yaw, 0.0))
-
-    def _fly_posctl(self, t, dt) -> None:
-        st = self._manual[1] if self._manual is not None else nv.Sticks(0.0, 0.0, 0.0, 0.0)
-        want, yaw_rate = nv.posctl_velocity(st, self._ref_yaw, self.p)
-        # the horizontal setpoint moves at MPC_ACC_HOR at most (PX4's StickAccelerationXY)
-        prev = self._man_vel
-        step = self.p["MPC_ACC_HOR"] * dt
-        dv = (want[0] - prev[0], want[1] - prev[1])
-        n = math.hypot(*dv)
-        if n > step:
-            dv = (dv[0] * step / n, dv[1] * step / n)
-        vel = (prev[0] + dv[0], prev[1] + dv[1], want[2])
-        if want[0] == 0.0 and want[1] == 0.0 and n <= step:
-            vel = (0.0, 0.0, want[2])
-        self._man_vel = vel
-        if self.v.on_ground and vel[2] <= 0.0:
-            self._ref_pos = (self.v.x[0], self.v.x[1], self.v.x[2])
-            self._idle()
-            return
-        # PX4's FlightTaskManualPosition: a deflected stick is a velocity setpoint (the
-        # position follows the vehicle on that axis), a centred one locks the position
-        x = self.v.x
-        r = self._ref_pos
-        self._ref_pos = tuple(x[i] + vel[i] * dt if vel[i] != 0.0 else r[i] for i in range(3))
-        self._ref_yaw = wire.wrap_pi(self._ref_yaw + yaw_rate * dt)
-        self.v.set_position_ref(self._ref(self._ref_pos, vel, self._ref_yaw, yaw_rate))
-
-    def _fly_altctl(self, t, dt) -> None:
-        st = self._manual[1] if self._manual is not None else nv.Sticks(0.0, 0.0, 0.0, 0.0)
-        x = self.v.x
-        pl = self.cfg.plant
-        roll, pitch, thrust_n, yaw_rate = nv.altctl_attitude(st, self._ref_yaw, x[5],
-                                                             pl.mass_kg * pl.gravity_m_s2, self.p)
-        if self.v.on_ground and st.throttle <= self.p["MAN_DEADZONE"]:
-            self._idle()
-            return
-        self._ref_yaw = wire.wrap_pi(self._ref_yaw + yaw_rate * dt)
-        self.v.set_attitude(AttitudeThrustCmd(roll, pitch, self._ref_yaw, thrust_n, yaw_rate))

@@ -4,19 +4,38 @@ SET_POSITION_TARGET_GLOBAL_INT as PX4's mavlink_receiver takes them.
 Each function takes the :class:`plant_sitl.server.SitlServer` (``srv``) first: it checks the
 target, the type mask and every value it uses (a refused message is counted by reason, never
 flown), converts the wire's NED/FRD to the plant's ENU/FLU (plant_sitl/wire.py, the SITL's
-own conversions) and hands the autopilot a :class:`plant_sitl.autopilot.Setpoint`.
+own conversions) and hands the autopilot a :class:`Setpoint`.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from offboard.control import AttitudeThrustCmd
 
 from . import wire
-from .autopilot import Setpoint, SetpointKind
 
 NAN = float("nan")
+
+
+class SetpointKind:
+    ATTITUDE = "attitude"
+    RATES = "rates"
+    POSITION = "position"
+
+
+@dataclass
+class Setpoint:
+    kind: str
+    att: AttitudeThrustCmd | None = None          # attitude (paper frame, thrust N)
+    rates_flu: tuple | None = None                # rates mode: body FLU rad/s (NaN = hold)
+    thrust_n: float = 0.0
+    pos_enu_m: tuple | None = None                # position mode (None entries not used)
+    vel_enu_m_s: tuple | None = None
+    yaw_enu_rad: float | None = None
+    yaw_rate_rad_s: float | None = None
+    acc_enu_m_s2: tuple | None = None             # acceleration feed-forward (None: not used)
 
 
 def attitude_target(srv, m) -> None:
