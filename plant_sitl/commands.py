@@ -70,7 +70,7 @@ def set_mode(srv, link, m) -> None:
 
 def _ack(srv, link, m, command: int, result: int) -> None:
     srv._send(link, link.codec.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(),
-                                                       m.get_srcComponent()))
+                                                      m.get_srcComponent()))
 
 
 def command(srv, link, m, cmd: int, p, ts: int, tc: int, frame: int | None = None) -> None:

@@ -164,9 +164,9 @@ def fly_offboard(ap, t, dt) -> None:
         w = tuple(0.0 if not math.isfinite(c) else c for c in sp.rates_flu)
         er = wire.euler_rates_from_body_rates_flu(e, w)
         ap._rate_att = (max(-1.2, min(1.2, e[0] + er[0] * dt)),
-                          max(-1.2, min(1.2, e[1] + er[1] * dt)), e[2] + er[2] * dt)
+                        max(-1.2, min(1.2, e[1] + er[1] * dt)), e[2] + er[2] * dt)
         ap.v.set_attitude(AttitudeThrustCmd(ap._rate_att[0], ap._rate_att[1],
-                                              ap._rate_att[2], sp.thrust_n, er[2]))
+                                            ap._rate_att[2], sp.thrust_n, er[2]))
     else:
         pos = sp.pos_enu_m
         vel = sp.vel_enu_m_s

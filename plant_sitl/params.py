@@ -303,7 +303,7 @@ def param_value(srv, link, name: str, index: int) -> None:
     else:
         value, ptype = srv.params.wire_value(name), srv.params.types[name]
     srv._send(link, (M.MAVLink_param_value_message,
-                      (name.encode(), value, ptype, len(srv.params.names), index & 0xFFFF)))
+                     (name.encode(), value, ptype, len(srv.params.names), index & 0xFFFF)))
 
 
 def param_burst(srv, link) -> None:

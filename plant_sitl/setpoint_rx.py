@@ -157,5 +157,5 @@ def _accept(srv, m, sp: Setpoint) -> None:
     """A valid setpoint message ``m``: to the autopilot, its stamp to the lockstep check
     (every setpoint message the SITL accepts goes through here)."""
     srv.stamps.observe((m.get_srcSystem(), m.get_srcComponent()), m.time_boot_ms,
-                        srv.clock.time_boot_ms, 1000.0 * srv.ap.p["COM_OF_LOSS_T"])
+                       srv.clock.time_boot_ms, 1000.0 * srv.ap.p["COM_OF_LOSS_T"])
     srv.ap.setpoint(srv.t_s, sp, m.time_boot_ms)
