@@ -30,6 +30,10 @@ last, non-finite, or without an attitude of the same age is not stepped on (and 
 setpoint). Every setpoint carries the time_boot_ms of the sample it was computed from. On
 the ground (below ground_height_m above take-off, or before take-off) adaptation is frozen
 and the law state reset.
+
+DaemonCore is the phase machine; its parts: the exchange with the autopilot (link
+supervision, commands and their verdicts: ``daemon_autopilot.py``), the position samples and
+the flight on them (``daemon_flight.py``) and the control step (``daemon_control.py``).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ facts sheet (``shared/px4/INTERFACE.md`` section 13 first) describes it.
   MPC_LAND_ALT2, MPC_XY_CRUISE); after TAKEOFF the vehicle holds (AUTO.LOITER).
 
 Units and frames: the autopilot thinks in the plant's frame (ENU, metres, seconds); the
-server converts the wire before calling it.
+server converts the wire before calling it. How each mode is flown is in ``flight_modes.py``.
 """
 
 from __future__ import annotations

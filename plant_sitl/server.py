@@ -15,6 +15,10 @@ steps exactly as n ``step()`` calls, in segments between autopilot ticks and str
 queued ``(link, datagram)`` pairs to whoever owns the sockets. Nothing here reads a clock or
 touches a socket: the runner (``runner.py``) and the tests drive it.
 
+The server steps and dispatches; its jobs are apart: commands (``commands.py``), setpoints
+(``setpoint_rx.py``), the parameter protocol (``params.py``), the links' stream schedule,
+STATUSTEXT and the mission messages (``links.py``), and every message's content (``streams.py``).
+
 Timestamps on the wire (time_boot_ms, time_usec, TIMESYNC ns) are the simulation's clock;
 SYSTEM_TIME.time_unix_usec is ``unix_epoch_us`` (the wall clock at boot) plus simulation time.
 """
