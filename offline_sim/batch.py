@@ -34,6 +34,7 @@ import math
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -184,16 +185,22 @@ class BatchSim:
         self.sin_tab = np.stack(tabs)
 
     # ---------------------------------------------------------------- loop
-    def run(self, record: str = "metrics", backend: str = "auto") -> list[BatchResult]:
+    def run(self, record: str = "metrics", backend: str = "auto",
+            threads: int | None = None) -> list[BatchResult]:
         """Simulate; ``record`` is 'metrics' (streaming, any B) or 'trace' (full traces).
 
         ``backend``: 'jit' (the kernel compiled by numba), 'python' (the same kernel run by
         CPython per member: exact, slow) or 'auto' (environment variable
         PLANT_SITL_BATCH_BACKEND, else jit when numba is installed). Both give the same bits.
+        ``threads``: threads stepping the members of each chunk (default: :func:`default_threads`);
+        the compiled kernel releases the GIL, and every member is independent, so the results do
+        not depend on it.
         """
         if record not in ("metrics", "trace"):
             raise ValueError("record must be 'metrics' or 'trace'")
         self.backend = resolve_backend(backend)
+        self.threads = min(check_threads(threads) if threads is not None
+                           else default_threads(self.backend), self.B)
         return self._run(record)
 
     def _run(self, record: str) -> list[BatchResult]:
@@ -214,8 +221,13 @@ class BatchSim:
         CB = np.zeros((B, R, 5))
         L = int(self.n_tel.max()) + 1
         H = np.zeros((B, L, 12))
-        zp, phip = np.empty(self.p_nin), np.empty(self.p_nodes)
-        za, phia = np.empty(self.a_nin), np.empty(self.a_nodes)
+        T = self.threads
+        # the laws' scratch arrays (input vector z, node activations phi), one set per thread
+        works = [(np.empty(self.p_nin), np.empty(self.p_nodes), np.empty(self.a_nin),
+                  np.empty(self.a_nodes)) for _ in range(T)]
+        n_link = [int(v) for v in self.n_link]
+        n_tel = [int(v) for v in self.n_tel]
+        hover = [float(v) for v in self.hover_thrust]
         pe, ae, ce = self.pos_every, self.att_every, self.check_every
         hover_yaw = float(traj(0.0).yaw_rad)
         # wall_s counts the trajectory tables: sim.run samples the trajectory inside its loop
@@ -231,34 +243,50 @@ class BatchSim:
         REFALL = sink.ref if stream else np.zeros((1, 3))
         no_gust = np.zeros((0, 3))
         start_s = float(self.window_start_s)
-        for k0 in range(0, n, _CHUNK):
-            k1 = min(n, k0 + _CHUNK)
-            sink.begin_chunk(k0, k1)
-            kp0 = -(-k0 // pe) * pe
-            ka0 = -(-k0 // ae) * ae
-            kc0 = -(-k0 // ce) * ce
-            PK = np.arange(kp0, k1, pe)
-            AK = np.arange(ka0, k1, ae)
-            WK = np.arange(kc0, k1, ce)
-            C = k1 - k0
-            rows = (1, 1, 1, 1) if stream else (C, len(PK), len(AK), len(WK))
-            SCm, PRm, ARm, WRm = (np.empty((B, r, w)) for r, w in zip(rows, (12, 11, 14, 2)))
-            for b in range(B):
+
+        def step(part, work, k0, k1, kp0, ka0, kc0, SCm, PRm, ARm, WRm):
+            """Steps k0..k1-1 of the members in ``part``; ``work``: the laws' scratch arrays."""
+            zp, phip, za, phia = work
+            for b in part:
                 dist = self.dists[b]
                 gust = no_gust if dist.gusts is None else dist.gust_rows(k0, k1 - k0)
                 f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
-                  self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], int(self.n_link[b]),
-                  int(self.n_tel[b]), float(self.hover_thrust[b]), hover_yaw, DM[b],
-                  SINT[srow[b, 0]], SINT[srow[b, 1]], gust, X[b], self.X0[b],
-                  Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b], XF[b], REFP, REFC, SCm[b],
-                  PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream, MA[b], REFALL, start_s,
-                  zp, phip, za, phia)
-            if stream:
-                continue
-            sink.states[:C] = SCm.transpose(1, 2, 0)
-            sink.blocks(PK, PRm.transpose(1, 2, 0), AK, ARm.transpose(1, 2, 0), WK,
-                        WRm.transpose(1, 2, 0))
-            sink.end_chunk(k0, k1, flags[:, 1])
+                  self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], n_link[b],
+                  n_tel[b], hover[b], hover_yaw, DM[b], SINT[srow[b, 0]], SINT[srow[b, 1]],
+                  gust, X[b], self.X0[b], Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b],
+                  XF[b], REFP, REFC, SCm[b], PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream,
+                  MA[b], REFALL, start_s, zp, phip, za, phia)
+
+        pool = ThreadPoolExecutor(T, thread_name_prefix="batch") if T > 1 else None
+        try:
+            for k0 in range(0, n, _CHUNK):
+                k1 = min(n, k0 + _CHUNK)
+                sink.begin_chunk(k0, k1)
+                kp0 = -(-k0 // pe) * pe
+                ka0 = -(-k0 // ae) * ae
+                kc0 = -(-k0 // ce) * ce
+                PK = np.arange(kp0, k1, pe)
+                AK = np.arange(ka0, k1, ae)
+                WK = np.arange(kc0, k1, ce)
+                C = k1 - k0
+                rows = (1, 1, 1, 1) if stream else (C, len(PK), len(AK), len(WK))
+                SCm, PRm, ARm, WRm = (np.empty((B, r, w)) for r, w in zip(rows, (12, 11, 14, 2)))
+                if pool is None:
+                    step(range(B), works[0], k0, k1, kp0, ka0, kc0, SCm, PRm, ARm, WRm)
+                else:        # part t = members t, t + T, ... with work buffers t
+                    futs = [pool.submit(step, range(t, B, T), works[t], k0, k1, kp0, ka0, kc0,
+                                        SCm, PRm, ARm, WRm) for t in range(T)]
+                    for fut in futs:
+                        fut.result()
+                if stream:
+                    continue
+                sink.states[:C] = SCm.transpose(1, 2, 0)
+                sink.blocks(PK, PRm.transpose(1, 2, 0), AK, ARm.transpose(1, 2, 0), WK,
+                            WRm.transpose(1, 2, 0))
+                sink.end_chunk(k0, k1, flags[:, 1])
+        finally:
+            if pool is not None:
+                pool.shutdown()
         wall = time.perf_counter() - t0
         alive = flags[:, 0] != 0
         XF[alive] = X[alive]
@@ -272,6 +300,20 @@ class BatchSim:
 
 _SAID = {"python": False}
 BACKENDS = ("auto", "python", "jit")
+
+
+def check_threads(threads) -> int:
+    """``threads`` if it is an integer >= 1, else a ValueError naming the value."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1 (got {threads!r})")
+    return int(threads)
+
+
+def default_threads(backend: str = "jit", processes: int = 1) -> int:
+    """Threads for a batch in each of ``processes`` processes: the compiled kernel releases the
+    GIL, so its share of the cores (at least 1); 1 for the python backend (CPython holds the
+    GIL: threads would only add switching)."""
+    return max(1, (os.cpu_count() or 1) // processes) if backend == "jit" else 1
 
 
 def resolve_backend(backend: str = "auto") -> str:
@@ -425,8 +467,11 @@ def run_batch(cfgs: Sequence, controller: str = "ann-tsmc", record: str = "metri
 
 
 def _run_part(args):
-    cfgs, controller = args
-    res = BatchSim(cfgs, controller, checked=True).run("metrics")
+    cfgs, controller, threads, procs = args
+    bs = BatchSim(cfgs, controller, checked=True)
+    if threads is None:
+        threads = default_threads(resolve_backend(), procs)
+    res = bs.run("metrics", threads=threads)
     return [r.metrics for r in res]
 
 
@@ -441,21 +486,40 @@ def split(items: Sequence, parts: int) -> list[list]:
     return out
 
 
-def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None = None,
-             client=None, max_batch: int = 256) -> list[dict]:
-    """Metrics of every configuration, batched by structure and spread over processes.
+def local_plan(workers: int | None = None, threads: int | None = None) -> tuple[int, int]:
+    """(processes, threads per process or None) for a local run. Default: one process, whose
+    batches run a thread on every core (:func:`default_threads`: no fork, no second load of the
+    compiled kernel, no pickling of members and results); ``workers`` alone: that many
+    processes sharing the cores, ``default_threads(backend, workers)`` threads each (processes x
+    threads <= cores); ``threads``: that many threads in each process."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 0):
+        raise ValueError(f"workers must be an integer >= 1, or 0 for the default (got {workers!r})")
+    if threads is not None:
+        threads = check_threads(threads)
+    return workers or 1, threads
 
-    ``workers``: local processes (default: all cores, 1 = in this process); ``client``: a
-    ``dask.distributed.Client`` to run the parts on instead.
+
+def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None = None,
+             client=None, max_batch: int = 256, threads: int | None = None) -> list[dict]:
+    """Metrics of every configuration, batched by structure, the batches spread over processes
+    and threads.
+
+    ``workers``, ``threads``: local processes and threads per process (:func:`local_plan`;
+    default one process with a thread per core); ``client``: a ``dask.distributed.Client`` to
+    run the parts on instead (each part with ``threads`` threads, default 1: the Dask workers
+    own the cores). The results do not depend on either.
     """
-    import os
     cfgs = list(cfgs)
+    if client is None:
+        procs, per_part = local_plan(workers, threads)
+        nparts = procs
+    else:
+        procs, per_part = 1, (check_threads(threads) if threads is not None else 1)
+        nparts = max(1, len(client.scheduler_info().get("workers", {})) or 1)
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):
         groups.setdefault(structure_key(c), []).append(i)
-    if client is None:
-        workers = workers or os.cpu_count() or 1
-    nparts = workers if client is None else max(1, len(client.scheduler_info().get("workers", {})) or 1)
     tasks: list[tuple[list[int], list]] = []
     for idx in groups.values():
         nchunks = max(nparts, -(-len(idx) // max_batch))
@@ -463,16 +527,16 @@ def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None =
             if part:
                 tasks.append((part, [cfgs[i] for i in part]))
     results: list[dict | None] = [None] * len(cfgs)
-    payload = [(c, controller) for _, c in tasks]
+    payload = [(c, controller, per_part, procs) for _, c in tasks]
     if client is not None:
         futs = client.map(_run_part, payload, pure=False)
         outs = client.gather(futs)
-    elif workers == 1 or len(tasks) == 1:
+    elif procs == 1 or len(tasks) == 1:
         outs = [_run_part(p) for p in payload]
     else:
         import multiprocessing as mp
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-        with ctx.Pool(min(workers, len(tasks))) as pool:
+        with ctx.Pool(min(procs, len(tasks))) as pool:
             outs = pool.map(_run_part, payload)
     for (idx, _), ms in zip(tasks, outs):
         for i, m in zip(idx, ms):

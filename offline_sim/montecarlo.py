@@ -20,7 +20,7 @@ import yaml
 
 from offboard.config import config_from_dict
 
-from .batch import run_many
+from .batch import default_threads, local_plan, resolve_backend, run_many
 
 
 def _fmt(v: float) -> str:
@@ -126,13 +126,17 @@ class McResult:
 
 
 def run_montecarlo(config_path, n: int, seed: int, base_overrides: Sequence[str] = (),
-                   workers: int | None = None, client=None) -> McResult:
+                   workers: int | None = None, client=None, threads: int | None = None) -> McResult:
     raw = read_raw(config_path)
     cfg = config_from_dict(raw, base_overrides)
     ovs = draw_overrides(cfg, n, seed)
     cfgs = member_configs(raw, base_overrides, ovs)
     t0 = time.perf_counter()
-    metrics = run_many(cfgs, workers=workers, client=client)
+    metrics = run_many(cfgs, workers=workers, client=client, threads=threads)
+    # what run_many used: local processes and threads per process (Dask: threads per part)
+    procs, threads = local_plan(workers, threads) if client is None else (1, threads or 1)
+    if threads is None:
+        threads = default_threads(resolve_backend(), procs)
     wall = time.perf_counter() - t0
     sim_total = float(sum(m["sim_s"] or 0.0 for m in metrics))
     bound = cfg.montecarlo.success_pos_rms_m
@@ -162,7 +166,8 @@ def run_montecarlo(config_path, n: int, seed: int, base_overrides: Sequence[str]
                    for k, v in vars(cfg.montecarlo).items() if k not in ("n", "seed")},
         "throughput_vehicle_s_per_s": sim_total / wall if wall > 0 else None,
         "wall_s": wall, "sim_s_total": sim_total,
-        "workers": (workers or os.cpu_count()) if client is None else "dask",
+        "workers": procs if client is None else "dask",
+        "threads": threads,
         "cpu_count": os.cpu_count(),
         "success_bound_pos_rms_m": bound,
         "success_rate": float(np.mean(ok)),

@@ -166,11 +166,11 @@ class Progress:
 
 
 def evaluate(raw, base_overrides, cands: Sequence[Sequence[str]], mc_overrides, objective,
-             torque_weight, workers=None, client=None) -> list[tuple[float, list[dict]]]:
+             torque_weight, workers=None, client=None, threads=None) -> list[tuple[float, list[dict]]]:
     """Score every candidate (a list of --set strings) on the Monte Carlo members, in one run."""
     cfgs = [config_from_dict(raw, list(base_overrides) + list(c) + list(m))
             for c in cands for m in mc_overrides]
-    ms = run_many(cfgs, workers=workers, client=client)
+    ms = run_many(cfgs, workers=workers, client=client, threads=threads)
     k = len(mc_overrides)
     out = []
     for i in range(len(cands)):
@@ -262,7 +262,7 @@ def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
          base_overrides: Sequence[str] = (), objective: str = "worst", torque_weight: float = 0.001,
          mc_n: int = 16, heldout_n: int = 64, heldout_seed: int | None = None, pop: int = 12,
          span: float = 3.0, workers=None, client=None, progress: bool = True,
-         log: Callable[[str], None] | None = None) -> dict[str, Any]:
+         log: Callable[[str], None] | None = None, threads=None) -> dict[str, Any]:
     if method not in ("pso", "ga"):
         raise ValueError("method must be 'pso' or 'ga'")
     if objective not in OBJECTIVES:
@@ -285,7 +285,7 @@ def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
     def run_gen(U: np.ndarray) -> np.ndarray:
         nonlocal used
         cands = [candidate_overrides(cfg, dims, u) for u in U]
-        res = evaluate(raw, base_overrides, cands, mc, objective, torque_weight, workers, client)
+        res = evaluate(raw, base_overrides, cands, mc, objective, torque_weight, workers, client, threads)
         f = np.array([r[0] for r in res])
         used += len(U) * mc_n
         best = min(float(f.min()), history[-1]["best"] if history else math.inf)
@@ -304,8 +304,10 @@ def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
     base_ov: list[str] = []
     # held-out batch (a different seed): baseline and best
     t1 = time.perf_counter()
-    held = evaluate(raw, base_overrides, [base_ov, best_ov], hmc, objective, torque_weight, workers, client)
-    acc = evaluate(raw, base_overrides, [base_ov, best_ov], hmc, "worst", torque_weight, workers, client) \
+    held = evaluate(raw, base_overrides, [base_ov, best_ov], hmc, objective, torque_weight, workers, client,
+                    threads)
+    acc = evaluate(raw, base_overrides, [base_ov, best_ov], hmc, "worst", torque_weight, workers, client,
+                   threads) \
         if objective != "worst" else held
     held_wall = time.perf_counter() - t1
     best_cfg = config_from_dict(raw, list(base_overrides) + best_ov)

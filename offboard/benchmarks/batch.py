@@ -1,7 +1,8 @@
 """Throughput of the batched simulator (``offboard bench batch``).
 
 Prints simulated vehicle-seconds per wall second for B members (default 256) at the config's
-plant rate, in one process and split over the local cores, beside the single-vehicle
+plant rate, in one process (the loop alone, on ``--threads`` threads, default one per core,
+and on one thread) and split over processes (end to end), beside the single-vehicle
 ``offline_sim.sim.run`` figure; each figure is the median of ``--repeat`` runs (the machine
 may be shared: look at the spread).
 """
@@ -17,16 +18,19 @@ import time
 
 def add_arguments(p) -> None:
     from ..cli import add_config_args
+    from ..commands.montecarlo import thread_count
     add_config_args(p)
     p.add_argument("--batch", type=int, default=256, help="members B")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per member (the scenario is 20 s)")
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--workers", type=int, default=None, help="processes for the split run (default: cores)")
+    p.add_argument("--threads", type=thread_count, default=None,
+                   help="threads of the one-process loop (default: one per core)")
 
 
 def run(args) -> int:
     from ..config import load_config
-    from offline_sim.batch import BatchSim, run_many
+    from offline_sim.batch import BatchSim, default_threads, resolve_backend, run_many
     from offline_sim.sim import run as simulate
     base = list(args.overrides) + [f"scenario.duration_s={args.duration}",
                                    f"scenario.metrics_start_s={min(2.0, args.duration / 2)}"]
@@ -38,13 +42,18 @@ def run(args) -> int:
                                              f"scenario.disturbance.scale={1.0 + 4.0 * (i % 7) / 6!r}"])
             for i in range(B)]
     workers = args.workers or os.cpu_count() or 1
-    single, one, split = [], [], []
+    threads = min(args.threads or default_threads(resolve_backend()), B)
+    single, one, one1, split = [], [], [], []
     for _ in range(max(1, args.repeat)):
         r = simulate(cfg0)
         single.append(r.metrics["sim_s"] / r.metrics["wall_s"])
         bs = BatchSim(cfgs)
-        bs.run("metrics")
+        bs.run("metrics", threads=threads)
         one.append(B * args.duration / bs.wall_s)
+        if threads > 1:          # the same loop on one thread, for the threads' share
+            bs = BatchSim(cfgs)
+            bs.run("metrics", threads=1)
+            one1.append(B * args.duration / bs.wall_s)
         t0 = time.perf_counter()
         run_many(cfgs, workers=workers)
         split.append(B * args.duration / (time.perf_counter() - t0))
@@ -56,7 +65,10 @@ def run(args) -> int:
     print(f"  single vehicle (offline_sim.sim.run):     median {med(single):8.1f} vehicle-s/s  "
           f"(min {min(single):.1f}, max {max(single):.1f})")
     print(f"  batch B={B}, 1 process (loop only):      median {med(one):8.1f} vehicle-s/s  "
-          f"(min {min(one):.1f}, max {max(one):.1f})")
+          f"(min {min(one):.1f}, max {max(one):.1f}); {threads} thread{'s' if threads > 1 else ''}")
+    if one1:
+        print(f"  batch B={B}, 1 process, 1 thread (loop):  median {med(one1):8.1f} vehicle-s/s  "
+              f"(min {min(one1):.1f}, max {max(one1):.1f})")
     print(f"  batch B={B}, {workers} processes (end to end): median {med(split):8.1f} vehicle-s/s  "
           f"(min {min(split):.1f}, max {max(split):.1f})")
     print(f"  speed-up over single vehicle: {med(split) / med(single):.1f}x; batch backend: {bs.backend}")

@@ -5,13 +5,28 @@ from __future__ import annotations
 
 HELP = "Monte Carlo robustness on the batched simulator (summary.json, histograms, worst cases)"
 
+import argparse
 import sys
 from pathlib import Path
 
 
+def thread_count(text: str) -> int:
+    """argparse type of --threads: an integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
+    return v
+
+
 def add_scale_out_args(p) -> None:
     p.add_argument("--workers", type=int, default=None,
-                   help="local processes (default: all cores; 1 = this process)")
+                   help="local processes (default: 1, this process, with a thread per core)")
+    p.add_argument("--threads", type=thread_count, default=None,
+                   help="threads per process stepping the batch (default: the cores divided "
+                        "among the processes; the results do not depend on it)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run on a Dask distributed scheduler instead (pip install '.[dask]')")
 
@@ -57,7 +72,8 @@ def run(args) -> int:
     from offline_sim.montecarlo import run_montecarlo, write_outputs
     client = connect_scheduler(args.scheduler)
     try:
-        res = run_montecarlo(args.config, n, seed, args.overrides, workers=args.workers, client=client)
+        res = run_montecarlo(args.config, n, seed, args.overrides, workers=args.workers, client=client,
+                             threads=args.threads)
     finally:
         if client is not None:
             client.close()

@@ -50,7 +50,8 @@ def run(args) -> int:
     try:
         res = tune(args.config, args.method, args.budget, args.seed, args.overrides, args.objective,
                    args.torque_weight, args.mc_n, args.heldout_n, args.heldout_seed, args.pop, args.span,
-                   workers=args.workers, client=client, progress=not args.quiet)
+                   workers=args.workers, client=client, progress=not args.quiet,
+                   threads=args.threads)
     finally:
         if client is not None:
             client.close()
