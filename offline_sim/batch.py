@@ -244,46 +244,55 @@ class BatchSim:
         no_gust = np.zeros((0, 3))
         start_s = float(self.window_start_s)
 
-        def step(part, work, k0, k1, kp0, ka0, kc0, SCm, PRm, ARm, WRm):
-            """Steps k0..k1-1 of the members in ``part``; ``work``: the laws' scratch arrays."""
+        def step(members, work, chunks, SCm, PRm, ARm, WRm):
+            """Every chunk (k0, k1, kp0, ka0, kc0) of ``chunks``, in order, for each member b
+            taken from the iterator ``members``; ``work``: this task's scratch arrays of the laws.
+            Streaming, a member without gusts runs all its steps in one call."""
             zp, phip, za, phia = work
-            for b in part:
+            for b in members:
                 dist = self.dists[b]
-                gust = no_gust if dist.gusts is None else dist.gust_rows(k0, k1 - k0)
-                f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
-                  self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], n_link[b],
-                  n_tel[b], hover[b], hover_yaw, DM[b], SINT[srow[b, 0]], SINT[srow[b, 1]],
-                  gust, X[b], self.X0[b], Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b],
-                  XF[b], REFP, REFC, SCm[b], PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream,
-                  MA[b], REFALL, start_s, zp, phip, za, phia)
+                for k0, k1, kp0, ka0, kc0 in (whole if stream and dist.gusts is None else chunks):
+                    gust = no_gust if dist.gusts is None else dist.gust_rows(k0, k1 - k0)
+                    f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
+                      self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], n_link[b],
+                      n_tel[b], hover[b], hover_yaw, DM[b], SINT[srow[b, 0]], SINT[srow[b, 1]],
+                      gust, X[b], self.X0[b], Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b],
+                      XF[b], REFP, REFC, SCm[b], PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream,
+                      MA[b], REFALL, start_s, zp, phip, za, phia)
 
+        def run(chunks, bufs):
+            """``chunks`` for every member: on this thread, or on T threads that each take the
+            next member when done with one (next() of a range iterator is atomic under the GIL;
+            the members are independent, so the order changes no result)."""
+            members = iter(range(B))
+            if pool is None:
+                step(members, works[0], chunks, *bufs)
+                return
+            for fut in [pool.submit(step, members, works[t], chunks, *bufs) for t in range(T)]:
+                fut.result()
+
+        # chunks of _CHUNK steps (a member's gust samples come in those pieces)
+        bounds = [(k0, min(n, k0 + _CHUNK), -(-k0 // pe) * pe, -(-k0 // ae) * ae, -(-k0 // ce) * ce)
+                  for k0 in range(0, n, _CHUNK)]
+        whole = [(0, n, 0, 0, 0)]
         pool = ThreadPoolExecutor(T, thread_name_prefix="batch") if T > 1 else None
         try:
-            for k0 in range(0, n, _CHUNK):
-                k1 = min(n, k0 + _CHUNK)
-                sink.begin_chunk(k0, k1)
-                kp0 = -(-k0 // pe) * pe
-                ka0 = -(-k0 // ae) * ae
-                kc0 = -(-k0 // ce) * ce
-                PK = np.arange(kp0, k1, pe)
-                AK = np.arange(ka0, k1, ae)
-                WK = np.arange(kc0, k1, ce)
-                C = k1 - k0
-                rows = (1, 1, 1, 1) if stream else (C, len(PK), len(AK), len(WK))
-                SCm, PRm, ARm, WRm = (np.empty((B, r, w)) for r, w in zip(rows, (12, 11, 14, 2)))
-                if pool is None:
-                    step(range(B), works[0], k0, k1, kp0, ka0, kc0, SCm, PRm, ARm, WRm)
-                else:        # part t = members t, t + T, ... with work buffers t
-                    futs = [pool.submit(step, range(t, B, T), works[t], k0, k1, kp0, ka0, kc0,
-                                        SCm, PRm, ARm, WRm) for t in range(T)]
-                    for fut in futs:
-                        fut.result()
-                if stream:
-                    continue
-                sink.states[:C] = SCm.transpose(1, 2, 0)
-                sink.blocks(PK, PRm.transpose(1, 2, 0), AK, ARm.transpose(1, 2, 0), WK,
-                            WRm.transpose(1, 2, 0))
-                sink.end_chunk(k0, k1, flags[:, 1])
+            if stream:        # nothing is collected between chunks: each member runs them all
+                run(bounds, [np.empty((B, 1, w)) for w in (12, 11, 14, 2)])
+            else:
+                for k0, k1, kp0, ka0, kc0 in bounds:
+                    PK = np.arange(kp0, k1, pe)
+                    AK = np.arange(ka0, k1, ae)
+                    WK = np.arange(kc0, k1, ce)
+                    C = k1 - k0
+                    bufs = [np.empty((B, r, w)) for r, w in zip((C, len(PK), len(AK), len(WK)),
+                                                                (12, 11, 14, 2))]
+                    run([(k0, k1, kp0, ka0, kc0)], bufs)
+                    SCm, PRm, ARm, WRm = bufs
+                    sink.states[:C] = SCm.transpose(1, 2, 0)
+                    sink.blocks(PK, PRm.transpose(1, 2, 0), AK, ARm.transpose(1, 2, 0), WK,
+                                WRm.transpose(1, 2, 0))
+                    sink.end_chunk(k0, k1, flags[:, 1])
         finally:
             if pool is not None:
                 pool.shutdown()
@@ -353,9 +362,6 @@ class _TraceSink:
         self.states = np.empty((_CHUNK, 12, B))
         self._st, self._pk, self._pr, self._ak, self._ar, self._wk, self._wr = [], [], [], [], [], [], []
 
-    def begin_chunk(self, k0, k1):
-        pass
-
     def blocks(self, PK, PR, AK, AR, WK, WR):
         self._pk.extend(PK.tolist())
         self._pr.extend(PR)
@@ -395,9 +401,6 @@ class _MetricsSink:
         self.bs = bs
         self.ref = np.ascontiguousarray(sample_table(bs.traj, np.arange(bs.n + 1) * bs.dt)[:, 0:3])
         self.start = bs.window_start_s
-
-    def begin_chunk(self, k0, k1):
-        pass
 
     def finish(self, XF, k_end, diverged, wall):
         bs = self.bs

@@ -103,3 +103,25 @@ def test_montecarlo_threads_option_reported_and_results_unchanged(tmp_path):
         runs[t] = json.loads((tmp_path / t / "summary.json").read_text())
         assert runs[t]["threads"] == int(t) and runs[t]["workers"] == 1
     assert runs["1"]["members"] == runs["2"]["members"]
+
+
+@_NO_JIT
+def test_runs_over_several_chunks_match_single_runs_on_any_thread_count():
+    # 9 s = 9000 plant steps: three kernel chunks of 4096 steps (the gust samples' pieces).
+    # Streaming, a member without gusts runs all its steps in one call, a gust member chunk by
+    # chunk; traced, every member chunk by chunk: all must give sim.run's metrics
+    from offline_sim.sim import run
+    from .test_equivalence import _metric_diff
+    long = ["scenario.duration_s=9", "scenario.metrics_start_s=2.0"]
+    members = [[], MEMBERS[5], ["sim.link_delay_s=0.02", "sim.telemetry_delay_s=0.01",
+                                "scenario.disturbance.scale=3"]]
+    cfgs = [load_config(FLIGHT, long + m) for m in members]
+    singles = [run(c) for c in cfgs]
+    for threads in (1, 2):
+        streamed = BatchSim(cfgs).run("metrics", threads=threads)
+        traced = BatchSim(cfgs).run("trace", threads=threads)
+        for s, a, b in zip(singles, streamed, traced):
+            assert not s.metrics["diverged"]
+            assert _metric_diff(s.metrics, a.metrics) <= 1e-9
+            assert _metric_diff(s.metrics, b.metrics) <= 1e-9
+            assert np.max(np.abs(s.trace["state"] - b.trace["state"])) <= 1e-9
