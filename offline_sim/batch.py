@@ -47,7 +47,7 @@ from offboard.metrics import METRIC_KEYS, _f, _list
 from offboard.schema import to_dict
 from offboard.trajectory import make_trajectory, sample_table
 
-from plant_sitl.disturbance import Disturbance
+from plant_sitl.disturbance import Disturbance, gauss_markov
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
@@ -168,7 +168,7 @@ class BatchSim:
         """Per member: the disturbance's constants DM (active, scale, wind x3, position and
         attitude amplitudes x3) and its two rows of the sine tables (as Disturbance.table)."""
         t = np.arange(self.n) * self.dt
-        self.dists = [Disturbance(c.scenario.disturbance, self.dt) for c in cfgs]   # + gusts
+        self.dists = [Disturbance(c.scenario.disturbance, self.dt) for c in cfgs]
         self.DM = np.zeros((self.B, 11))
         self.sin_rows = np.zeros((self.B, 2), dtype=int)
         rows: dict[float, int] = {}
@@ -242,6 +242,11 @@ class BatchSim:
         MA[:, 5] = MA[:, 6] = -1.0
         REFALL = sink.ref if stream else np.zeros((1, 3))
         no_gust = np.zeros((0, 3))
+        # each run draws its gusts afresh, with the recursion compiled like the kernel
+        has = [c.scenario.disturbance.gusts is not None for c in self.cfgs]
+        rec = kernel_mod.gusts() if self.backend == "jit" and any(has) else gauss_markov
+        gusts = [Disturbance(c.scenario.disturbance, dt, rec) if h else None
+                 for c, h in zip(self.cfgs, has)]
         start_s = float(self.window_start_s)
 
         def step(members, work, chunks, SCm, PRm, ARm, WRm):
@@ -250,9 +255,9 @@ class BatchSim:
             Streaming, a member without gusts runs all its steps in one call."""
             zp, phip, za, phia = work
             for b in members:
-                dist = self.dists[b]
-                for k0, k1, kp0, ka0, kc0 in (whole if stream and dist.gusts is None else chunks):
-                    gust = no_gust if dist.gusts is None else dist.gust_rows(k0, k1 - k0)
+                dist = gusts[b]
+                for k0, k1, kp0, ka0, kc0 in (whole if stream and dist is None else chunks):
+                    gust = no_gust if dist is None else dist.gust_rows(k0, k1 - k0)
                     f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
                       self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], n_link[b],
                       n_tel[b], hover[b], hover_yaw, DM[b], SINT[srow[b, 0]], SINT[srow[b, 1]],

@@ -21,6 +21,7 @@ from offboard.control.attitude import attitude_tsmc
 from offboard.control.compile import kernel, law
 from offboard.control.position import position_tsmc
 from offboard.control.rbf import rbf_norm
+from plant_sitl.disturbance import gauss_markov
 from plant_sitl.dynamics import mix_rotors, rk4_step, tilt_rad
 
 # rows of the streaming-metric accumulator MA (27,)
@@ -203,3 +204,11 @@ def chunk():
     if "f" not in _compiled:
         _compiled["f"] = kernel(member_chunk)
     return _compiled["f"]
+
+
+def gusts():
+    """The gusts' recursion (plant_sitl.disturbance.gauss_markov) compiled for the batch's
+    members with gusts (compiled on first use; itself when numba is missing or disabled)."""
+    if "g" not in _compiled:
+        _compiled["g"] = kernel(gauss_markov)
+    return _compiled["g"]
