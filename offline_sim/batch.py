@@ -24,7 +24,9 @@ it cannot slow the others down. When a single-vehicle run hits a Python floating
 exception between two checks (math.sin(inf)), its trace ends a few steps earlier than the
 batch's; the ``diverged`` flag agrees, the other metrics of such members may not.
 
-``wall_s`` of a batch member is the batch loop's wall time divided by B.
+``wall_s`` of a batch member is the batch loop's wall time divided by B. The members are
+stepped on threads (``run(threads=...)``, default one per core with the compiled kernel,
+which releases the GIL); each member is independent, so the thread count changes no bit.
 """
 
 from __future__ import annotations
@@ -192,7 +194,7 @@ class BatchSim:
         ``backend``: 'jit' (the kernel compiled by numba), 'python' (the same kernel run by
         CPython per member: exact, slow) or 'auto' (environment variable
         PLANT_SITL_BATCH_BACKEND, else jit when numba is installed). Both give the same bits.
-        ``threads``: threads stepping the members of each chunk (default: :func:`default_threads`);
+        ``threads``: threads stepping the members (default: :func:`default_threads`, at most B);
         the compiled kernel releases the GIL, and every member is independent, so the results do
         not depend on it.
         """
