@@ -133,11 +133,11 @@ def run_montecarlo(config_path, n: int, seed: int, base_overrides: Sequence[str]
     cfgs = member_configs(raw, base_overrides, ovs)
     t0 = time.perf_counter()
     metrics = run_many(cfgs, workers=workers, client=client, threads=threads)
+    wall = time.perf_counter() - t0
     # what run_many used: local processes and threads per process (Dask: threads per part)
     procs, threads = local_plan(workers, threads) if client is None else (1, threads or 1)
     if threads is None:
         threads = default_threads(resolve_backend(), procs)
-    wall = time.perf_counter() - t0
     sim_total = float(sum(m["sim_s"] or 0.0 for m in metrics))
     bound = cfg.montecarlo.success_pos_rms_m
     ok = [success(m, bound) for m in metrics]
