@@ -116,8 +116,8 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
                     rsat = adiag[2]
                     tau = tau[1:]
                 else:
-                    *u, rsat = mix_rotors(geo, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
-                    u = tuple(u)
+                    ut, uph, uth, ups, ob, rsat = mix_rotors(geo, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
+                    u = (ut, uph, uth, ups, ob)
                 att_app((k, cur_cmd, tau, rsat, adiag))
             att_cnt -= 1
             x = plant_step(x, u, dtab[k])

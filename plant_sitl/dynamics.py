@@ -24,6 +24,8 @@ every simulator, compiled or not, calls these same functions.
 from __future__ import annotations
 
 import math
+from functools import partial
+from math import cos, sin
 from typing import NamedTuple
 
 from offboard.control.compile import law
@@ -96,41 +98,38 @@ def mixer_geometry(P: PlantParams) -> MixerGeometry:
 
 
 @law
-def rotor_command(m, a: float, b: float, c: float, d: float, lo: float, hi: float):
-    """One rotor's Omega for the normalised demand (a, b, c, d) and its row m of the inverse
-    allocation, clipped to [lo, hi]: (Omega, clipped)."""
-    w = (m[0] * a + m[3] * d) + (m[1] * b + m[2] * c)
-    if w < lo:
-        return lo, True
-    if w > hi:
-        return hi, True
-    return w, False
-
-
-@law
 def mix_rotors(geo, thrust_n: float, tau0: float, tau1: float, tau2: float):
     """Eq. 2 inverted for a four-rotor geometry ``geo`` (MixerGeometry): rotor commands for
     (u_T, u_phi, u_theta, u_psi), clipped per rotor. Returns (u_T, u_phi, u_theta, u_psi,
-    omega_bar, saturated) as realised by the clipped rotors (the demand when none clipped)."""
-    a = thrust_n / geo.kt
-    b = tau0 / geo.kt_l
-    c = tau1 / geo.kt_l
-    d = tau2 / geo.ktau
-    inv, lo, hi = geo.inverse, geo.lo, geo.hi
-    w1, c1 = rotor_command(inv[0], a, b, c, d, lo, hi)
-    w2, c2 = rotor_command(inv[1], a, b, c, d, lo, hi)
-    w3, c3 = rotor_command(inv[2], a, b, c, d, lo, hi)
-    w4, c4 = rotor_command(inv[3], a, b, c, d, lo, hi)
-    o = geo.omega_bar
+    omega_bar, saturated) as realised by the clipped rotors (the demand when none clipped).
+
+    Rotor i's Omega_i = (m_0 a + m_3 d) + (m_1 b + m_2 c) for its row m of the inverse
+    allocation and the normalised demand (a, b, c, d), clipped to [lo, hi]."""
+    kt, kt_l, ktau, lo, hi, inv, fwd, o = geo
+    a = thrust_n / kt
+    b = tau0 / kt_l
+    c = tau1 / kt_l
+    d = tau2 / ktau
+    m1, m2, m3, m4 = inv
+    w1 = (m1[0] * a + m1[3] * d) + (m1[1] * b + m1[2] * c)
+    w2 = (m2[0] * a + m2[3] * d) + (m2[1] * b + m2[2] * c)
+    w3 = (m3[0] * a + m3[3] * d) + (m3[1] * b + m3[2] * c)
+    w4 = (m4[0] * a + m4[3] * d) + (m4[1] * b + m4[2] * c)
+    clipped = w1 < lo or w1 > hi or w2 < lo or w2 > hi or w3 < lo or w3 > hi or w4 < lo or w4 > hi
+    if clipped:                          # (a NaN Omega is kept, and alone is not clipped)
+        w1 = lo if w1 < lo else (hi if w1 > hi else w1)
+        w2 = lo if w2 < lo else (hi if w2 > hi else w2)
+        w3 = lo if w3 < lo else (hi if w3 > hi else w3)
+        w4 = lo if w4 < lo else (hi if w4 > hi else w4)
     ob = 0.0 + o[3] * w4 + o[2] * w3 + o[1] * w2 + o[0] * w1     # Omega_4 + Omega_3 - ...
-    if not (c1 or c2 or c3 or c4):
+    if not clipped:
         return thrust_n, tau0, tau1, tau2, ob, False
-    f1, f2, f3, f4 = geo.forward
+    f1, f2, f3, f4 = fwd
     ut = 0.0 + w1 + w2 + w3 + w4
     r = 0.0 + f1[0] * w1 + f2[0] * w2 + f3[0] * w3 + f4[0] * w4
     p = 0.0 + f1[1] * w1 + f2[1] * w2 + f3[1] * w3 + f4[1] * w4
     y = 0.0 + f1[2] * w1 + f2[2] * w2 + f3[2] * w3 + f4[2] * w4
-    return geo.kt * ut, geo.kt_l * r, geo.kt_l * p, geo.ktau * y, ob, True
+    return kt * ut, kt_l * r, kt_l * p, ktau * y, ob, True
 
 
 def mix(P: PlantParams, thrust_n: float, tau0: float, tau1: float, tau2: float):
@@ -155,17 +154,14 @@ def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: fl
                 dx: float, dy: float, dz: float):
     """Eqs. 1a-1b at one state: (phi_ddot, theta_ddot, psi_ddot, x_ddot, y_ddot, z_ddot).
     c = plant_constants(P); ct = u_T / m; b* = torque / J + disturbance; jro = J_r omega_bar."""
-    kx, ky, kz = c[2], c[3], c[4]
-    ijx, ijy, ijz = c[5], c[6], c[7]
-    a1, a2, a3 = c[8], c[9], c[10]
-    kp, kq, kr = c[12], c[13], c[14]
+    _, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, _, kp, kq, kr = c
     pd = (q * (r * a1 - jro) - kp * p * abs(p)) * ijx + bp
     qd = (p * (r * a2 - jro) - kq * q * abs(q)) * ijy + bq
     rd = (p * q * a3 - kr * r * abs(r)) * ijz + br
-    cph, sph, cth, sth, cps, sps = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    cph, sph, cth, sth, cps, sps = cos(ph), sin(ph), cos(th), sin(th), cos(ps), sin(ps)
     ax = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
     ay = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
-    az = -kz * vz + cph * cth * ct - c[1] + dz
+    az = -kz * vz + cph * cth * ct - g + dz
     return pd, qd, rd, ax, ay, az
 
 
@@ -236,7 +232,7 @@ class Rk4Plant:
         self.params = P
         self.dt = dt
         self._c = c = plant_constants(P)
-        self.step = lambda x, u, d: rk4_step(c, dt, x, u, d)
+        self.step = partial(rk4_step, c, dt)     # step(x, u, d), with no Python frame of its own
 
 
 def hover_input(P: PlantParams) -> tuple:

@@ -21,8 +21,8 @@ import math
 from typing import NamedTuple
 
 from .compile import law
-from .position import VARIANTS, adapt_weights, tsmc_core
-from .rbf import RbfNetwork, RbfParams, Weights
+from .position import ANN, VARIANTS, adapt_weights, tsmc_core
+from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights
 from .tsm import switch_constants
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
@@ -91,17 +91,29 @@ class CommandFilter:
         """
         m = self._matrix(dt)
         w = self.omega
-        return filter_axis(m, w * w, 2.0 * w, x, xd, u, rate, dt)
+        return filter_axes(m, w * w, 2.0 * w, dt, x, xd, u, 0.0, x, xd, u, 0.0, x, xd, u, rate)[6:]
 
 
 @law
-def filter_axis(m, w2: float, w_2: float, x: float, xd: float, u: float, rate: float, dt: float):
-    """One axis of the command filter over dt (m = filter_matrix(omega, dt), w2 = omega^2,
-    w_2 = 2 omega): (x, x_dot, x_ddot) at the end of the period."""
-    a = x - u
-    b = xd - rate
-    a, b = m[0] * a + m[1] * b, m[2] * a + m[3] * b
-    return a + u + rate * dt, b + rate, -w2 * a - w_2 * b
+def filter_axes(m, w2: float, w_2: float, dt: float, x0: float, xd0: float, u0: float,
+                rate0: float, x1: float, xd1: float, u1: float, rate1: float, x2: float,
+                xd2: float, u2: float, rate2: float):
+    """Three axes of the command filter over dt (m = filter_matrix(omega, dt), w2 = omega^2,
+    w_2 = 2 omega), axis i from (x_i, x_dot_i) with input u_i and rate feed-forward rate_i:
+    (x, x_dot, x_ddot) of axis 0, then of axis 1, then of axis 2, at the end of the period."""
+    m00, m01, m10, m11 = m
+    a = x0 - u0
+    b = xd0 - rate0
+    a, b = m00 * a + m01 * b, m10 * a + m11 * b
+    y0, yd0, ydd0 = a + u0 + rate0 * dt, b + rate0, -w2 * a - w_2 * b
+    a = x1 - u1
+    b = xd1 - rate1
+    a, b = m00 * a + m01 * b, m10 * a + m11 * b
+    y1, yd1, ydd1 = a + u1 + rate1 * dt, b + rate1, -w2 * a - w_2 * b
+    a = x2 - u2
+    b = xd2 - rate2
+    a, b = m00 * a + m01 * b, m10 * a + m11 * b
+    return (y0, yd0, ydd0, y1, yd1, ydd1, a + u2 + rate2 * dt, b + rate2, -w2 * a - w_2 * b)
 
 
 class AttitudeLawState(NamedTuple):
@@ -132,6 +144,7 @@ class AttitudeGains(NamedTuple):
     w2: float                    # command filter omega^2
     w_2: float                   # and 2 omega
     torque_max: tuple            # inf: no limit
+    torque_limited: bool         # some torque_max is finite
     rbf: RbfParams
 
 
@@ -147,26 +160,31 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
     # command filter, three axes; yaw unwrapped next to the filter's continuous yaw, with the
     # yaw-rate feed-forward
     yd_u = f4 + ((yd - f4 + _PI) % _TWO_PI - _PI)
-    fr, fr_d, fr_dd = filter_axis(fm, gn.w2, gn.w_2, f0, f1, rd, 0.0, dt)
-    fp, fp_d, fp_dd = filter_axis(fm, gn.w2, gn.w_2, f2, f3, pd, 0.0, dt)
-    fy, fy_d, fy_dd = filter_axis(fm, gn.w2, gn.w_2, f4, f5, yd_u, yaw_rate, dt)
+    fr, fr_d, fr_dd, fp, fp_d, fp_dd, fy, fy_d, fy_dd = filter_axes(
+        fm, gn.w2, gn.w_2, dt, f0, f1, rd, 0.0, f2, f3, pd, 0.0, f4, f5, yd_u, yaw_rate)
     e0 = ph - rd                                                            # eq. 15
     e1 = th - pd
     e2 = (ps - yd + _PI) % _TWO_PI - _PI                                    # wrap_pi
     d0, d1, d2 = p - fr_d, q - fp_d, r - fy_d
-    J, k = gn.J, gn.k_ang                # model term of eq. 17: f_xi(xi, xi_dot) - xi_d_ddot
-    ar, ap, ay = (fr_dd, fp_dd, fy_dd) if gn.accel_ff else (0.0, 0.0, 0.0)
+    J = gn.J
+    m0 = m1 = m2 = 0.0                   # the ann variant has no model term
+    if gn.variant != ANN:                # model term of eq. 17: f_xi(xi, xi_dot) - xi_d_ddot
+        k = gn.k_ang
+        ar, ap, ay = (fr_dd, fp_dd, fy_dd) if gn.accel_ff else (0.0, 0.0, 0.0)
+        m0 = (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0] - ar
+        m1 = (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1] - ap
+        m2 = (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2] - ay
     s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp = tsmc_core(
         gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, ph, th, ps, p, q, r, rd, pd, yd, fr_d,
-        fp_d, fy_d, fr_dd, fp_dd, fy_dd,
-        (q * r * (J[1] - J[2]) - k[0] * p * abs(p)) / J[0] - ar,
-        (p * r * (J[2] - J[0]) - k[1] * q * abs(q)) / J[1] - ap,
-        (p * q * (J[0] - J[1]) - k[2] * r * abs(r)) / J[2] - ay)
-    tm = gn.torque_max
-    t0, sat0 = clip_symmetric(-J[0] * q0, tm[0])
-    t1, sat1 = clip_symmetric(-J[1] * q1, tm[1])
-    t2, sat2 = clip_symmetric(-J[2] * q2, tm[2])
-    sat = sat0 or sat1 or sat2
+        fp_d, fy_d, fr_dd, fp_dd, fy_dd, m0, m1, m2)
+    t0, t1, t2 = -J[0] * q0, -J[1] * q1, -J[2] * q2
+    sat = False
+    if gn.torque_limited:
+        tm = gn.torque_max
+        t0, sat0 = clip_symmetric(t0, tm[0])
+        t1, sat1 = clip_symmetric(t1, tm[1])
+        t2, sat2 = clip_symmetric(t2, tm[2])
+        sat = sat0 or sat1 or sat2
     changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 20
     return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 
@@ -187,6 +205,7 @@ class AttitudeTsmc:
         self.J = tuple(airframe.inertia_kg_m2)
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
+        self._buf = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
         self.filter = CommandFilter(cfg.command_filter_rad_s)
         w = self.filter.omega
         tm = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else (math.inf,) * 3
@@ -195,7 +214,8 @@ class AttitudeTsmc:
             tuple(cfg.beta), tuple(cfg.c1), tuple(cfg.c2), cfg.e_min, tuple(linear_lambda),
             tuple(float(b) for b in ntsm[0]), float(ntsm[1]), bool(accel_feedforward),
             *switch_constants(cfg.switching, cfg.eps),
-            r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm, self.rbf.params)
+            r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm,
+            any(t < math.inf for t in tm), self.rbf.params)
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
@@ -205,17 +225,16 @@ class AttitudeTsmc:
 
     def step(self, state: AttitudeLawState, meas: AttitudeMeas, cmd: AttitudeThrustCmd,
              dt: float, adapt: bool = True):
-        xi, xid = meas
+        (ph, th, ps), (p, q, r) = meas
         rd, pd, yd, _, yaw_rate = cmd
-        f = state[1] if state[2] else (rd, 0.0, pd, 0.0, yd, 0.0)
+        f0, f1, f2, f3, f4, f5 = state[1] if state[2] else (rd, 0.0, pd, 0.0, yd, 0.0)
+        flt = self.filter
+        fm = flt._m if dt == flt._dt else flt._matrix(dt)
+        b = self._buf
         w = state[0]
-        cols = [list(w[0]), list(w[1]), list(w[2])]
-        rn = self.rbf.params
-        (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, *filt) = attitude_tsmc(
-            self.gains, cols[0], cols[1], cols[2], [0.0] * rn.n_inputs, [0.0] * rn.nodes,
-            self.filter._matrix(dt), xi[0], xi[1], xi[2], xid[0], xid[1], xid[2], rd, pd, yd,
-            yaw_rate, f[0], f[1], f[2], f[3], f[4], f[5], dt, adapt)
-        if changed:
-            w = (tuple(cols[0]), tuple(cols[1]), tuple(cols[2]))
-        new_state = _new(AttitudeLawState, (w, tuple(filt), True))
+        b.columns(w)
+        (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, g0, g1, g2, g3, g4, g5) = attitude_tsmc(
+            self.gains, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
+            yaw_rate, f0, f1, f2, f3, f4, f5, dt, adapt)
+        new_state = _new(AttitudeLawState, (b.weights(w, changed), (g0, g1, g2, g3, g4, g5), True))
         return (t0, t1, t2), new_state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

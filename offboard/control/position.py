@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 from .compile import law
 from .ntsm import ntsm_rate_term, ntsm_surface
-from .rbf import RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
+from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
 from .tsm import linear_surface, surface, surface_rate_term, switch, switch_constants
 from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
@@ -219,10 +219,13 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
     Returns (roll, pitch, u_T, s0, s1, s2, nn0, nn1, nn2, saturated, weights_changed)."""
     e0, e1, e2 = p0 - rp0, p1 - rp1, p2 - rp2                               # eq. 7
     d0, d1, d2 = v0 - rv0, v1 - rv1, v2 - rv2
-    km = gn.k_over_m                     # model term of eq. 9: -k/m eta_dot - eta_d_ddot
+    km = gn.k_over_m
+    m0 = m1 = m2 = 0.0                   # the ann variant has no model term
+    if gn.variant != ANN:                # model term of eq. 9: -k/m eta_dot - eta_d_ddot
+        m0, m1, m2 = -km[0] * v0 - ra0, -km[1] * v1 - ra1, -km[2] * v2 - ra2
     s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp = tsmc_core(
         gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
-        rv0, rv1, rv2, ra0, ra1, ra2, -km[0] * v0 - ra0, -km[1] * v1 - ra1, -km[2] * v2 - ra2)
+        rv0, rv1, rv2, ra0, ra1, ra2, m0, m1, m2)
     m = gn.mass
     ux, uy, uz = -m * q0, -m * q1, -m * (q2 - gn.g)
     if gn.variant == ANN and gn.feedforward:      # the reference's model force (not in the paper)
@@ -251,6 +254,7 @@ class PositionTsmc:
         self.g = vehicle.gravity_m_s2
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
+        self._buf = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
         tilt, tmin = cfg.tilt_max_rad, cfg.thrust_min_n
         tmax = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
         self.gains = PositionGains(
@@ -274,16 +278,17 @@ class PositionTsmc:
     def step(self, state: PositionLawState, meas: PositionMeas, ref: RefSample, dt: float,
              adapt: bool = True):
         """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
-        p, v, _ = meas
-        pd, vd, ad, yaw, yaw_rate = ref
+        (p0, p1, p2), (v0, v1, v2), _ = meas
+        (rp0, rp1, rp2), (rv0, rv1, rv2), (ra0, ra1, ra2), yaw, yaw_rate = ref
+        b = self._buf
         w = state[0]
-        cols = [list(w[0]), list(w[1]), list(w[2])]
-        rn = self.rbf.params
+        b.columns(w)
         roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
-            self.gains, cols[0], cols[1], cols[2], [0.0] * rn.n_inputs, [0.0] * rn.nodes,
-            p[0], p[1], p[2], v[0], v[1], v[2], pd[0], pd[1], pd[2], vd[0], vd[1], vd[2],
-            ad[0], ad[1], ad[2], yaw, dt, adapt)
+            self.gains, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
+            rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt, adapt)
         if changed:
-            state = _new(PositionLawState, ((tuple(cols[0]), tuple(cols[1]), tuple(cols[2])),))
+            state = _new(PositionLawState, (b.weights(w, True),))
+        else:
+            b.weights(w, False)
         cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))
         return cmd, state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

@@ -14,6 +14,7 @@ the loop period, then projected onto |W|_F <= bound. ``literal_sign`` takes the 
 from __future__ import annotations
 
 import math
+from math import exp
 from typing import NamedTuple, Sequence
 
 from .compile import law, vector_norm
@@ -43,25 +44,29 @@ class RbfParams(NamedTuple):
 def rbf_basis(net, z, phi) -> bool:
     """phi(z) into ``phi`` (eqs. 10, 18); ``z`` is scaled in place. False when every Gaussian
     underflowed to exactly 0."""
-    n = net.n_inputs
     if not net.unit:
-        for i in range(n):
-            z[i] = z[i] * net.inv_scale[i]
+        inv_scale = net.inv_scale
+        for i in range(net.n_inputs):
+            z[i] = z[i] * inv_scale[i]
     s1 = 0.0
-    for i in range(n):
-        s1 += z[i]
+    for v in z:
+        s1 += v
     h = vector_norm(z)          # correctly rounded sum of squares
     s2 = h * h
+    k2 = net.k2
+    nodes = net.nodes
     # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
     # exp() is exactly 0.0 in double precision, so skip evaluating them
-    if net.k2 * (s2 - s1 * s1 * net.inv_n) > 746.0:
-        for j in range(net.nodes):
+    if k2 * (s2 - s1 * s1 * net.inv_n) > 746.0:
+        for j in range(nodes):
             phi[j] = 0.0
         return False
-    base = -net.k2 * s2
+    base = -k2 * s2
+    lin = net.lin
+    const = net.const
     anyp = False
-    for j in range(net.nodes):
-        v = math.exp(base + net.lin[j] * s1 + net.const[j])
+    for j in range(nodes):
+        v = exp(base + lin[j] * s1 + const[j])
         phi[j] = v
         if v != 0.0:
             anyp = True
@@ -79,8 +84,16 @@ def dot(a, b, n: int) -> float:
 
 @law
 def rbf_output(w0, w1, w2, phi, nodes: int):
-    """y = W^T phi (one column per output axis)."""
-    return dot(w0, phi, nodes), dot(w1, phi, nodes), dot(w2, phi, nodes)
+    """y = W^T phi (one column per output axis; each sum in node order, as :func:`dot`)."""
+    y0 = 0.0
+    y1 = 0.0
+    y2 = 0.0
+    for j in range(nodes):
+        p = phi[j]
+        y0 += w0[j] * p
+        y1 += w1[j] * p
+        y2 += w2[j] * p
+    return y0, y1, y2
 
 
 @law
@@ -95,7 +108,7 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
     if net.gamma == 0.0 or (not anyp and forget == 0.0):
         return False
     g = net.gamma * dt * net.sign
-    decay = 1.0
+    decay = 1.0                 # w * 1.0 is w, bit for bit: no leakage multiplies by 1
     if forget != 0.0:
         decay = 1.0 - net.gamma * dt * forget
         if decay < 0.0:
@@ -105,16 +118,10 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
     g2 = g * s2
     nodes = net.nodes
     for j in range(nodes):
-        a0 = w0[j]
-        a1 = w1[j]
-        a2 = w2[j]
-        if forget != 0.0:
-            a0 = a0 * decay
-            a1 = a1 * decay
-            a2 = a2 * decay
-        w0[j] = a0 + phi[j] * g0
-        w1[j] = a1 + phi[j] * g1
-        w2[j] = a2 + phi[j] * g2
+        p = phi[j]
+        w0[j] = w0[j] * decay + p * g0
+        w1[j] = w1[j] * decay + p * g1
+        w2[j] = w2[j] * decay + p * g2
     if net.bound < math.inf:
         n2 = dot(w0, w0, nodes) + dot(w1, w1, nodes) + dot(w2, w2, nodes)
         if n2 > net.bound * net.bound:
@@ -130,6 +137,42 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
 def rbf_norm(w0, w1, w2, nodes: int) -> float:
     """|W|_F (Figs. 2-3 plot it)."""
     return math.sqrt(0.0 + dot(w0, w0, nodes) + dot(w1, w1, nodes) + dot(w2, w2, nodes))
+
+
+class LawBuffers:
+    """A CPython law wrapper's work memory: the weight columns as three lists, which the laws
+    adapt in place, and the work buffers z (n_inputs) and phi (nodes).
+
+    The state the wrapper returns keeps its weights as tuples (immutable: the law stays pure).
+    The lists are copy-on-write against them: :meth:`columns` copies a state's weights in only
+    when the lists do not already hold them (they do after the previous step returned that
+    state), and :meth:`weights` gives the tuples after the step. One object per law instance,
+    not re-entrant (one step at a time, as every loop steps its law)."""
+
+    __slots__ = ("w0", "w1", "w2", "z", "phi", "_holds")
+
+    def __init__(self, n_inputs: int, nodes: int):
+        self.w0 = [0.0] * nodes
+        self.w1 = [0.0] * nodes
+        self.w2 = [0.0] * nodes
+        self.z = [0.0] * n_inputs
+        self.phi = [0.0] * nodes
+        self._holds = None      # the Weights the lists equal (a reference: its id stays unique)
+
+    def columns(self, w: Weights) -> None:
+        """Make w0..w2 hold the weights w (before a step adapts them in place)."""
+        if w is not self._holds:
+            self.w0[:] = w[0]
+            self.w1[:] = w[1]
+            self.w2[:] = w[2]
+        self._holds = None      # unknown until weights() (a step that raises leaves it so)
+
+    def weights(self, w: Weights, changed: bool) -> Weights:
+        """After the step: w itself when the law left the columns unchanged, else new tuples."""
+        if changed:
+            w = (tuple(self.w0), tuple(self.w1), tuple(self.w2))
+        self._holds = w
+        return w
 
 
 class RbfNetwork:

@@ -15,24 +15,27 @@ SWITCH_KINDS = {"sign": 0, "sat": 1, "tanh": 2}     # the compiled laws take the
 
 
 @law
+def switch(kind: int, s: float, inv_eps: float) -> float:
+    """sw(s) for the kind's number (SWITCH_KINDS): sign(s) (0 at 0), sat(s/eps) (s/eps
+    limited to [-1, 1]) or tanh(s/eps)."""
+    if kind == 0:
+        return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+    if kind == 1:
+        x = s * inv_eps
+        return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+    return math.tanh(s * inv_eps)
+
+
+@law
 def sign(x: float) -> float:
-    """sign(x) with sign(0) = 0."""
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+    """sign(x) with sign(0) = 0 (:func:`switch` 'sign')."""
+    return switch(0, x, 0.0)
 
 
 @law
 def sat(x: float) -> float:
-    return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
-
-
-@law
-def switch(kind: int, s: float, inv_eps: float) -> float:
-    """sw(s) for the kind's number (SWITCH_KINDS): sign(s), sat(s/eps) or tanh(s/eps)."""
-    if kind == 0:
-        return sign(s)
-    if kind == 1:
-        return sat(s * inv_eps)
-    return math.tanh(s * inv_eps)
+    """x limited to [-1, 1] (:func:`switch` 'sat' with eps = 1)."""
+    return switch(1, x, 1.0)
 
 
 def switch_constants(kind: str, eps: float) -> tuple[int, float]:
