@@ -14,7 +14,7 @@ applied to e_dot is positive (p/q and 2 - p/q), so nothing is singular at e = 0 
 e_dot = 0; the terminal surface's rate term alpha beta |e|^(beta-1) e_dot is not (ERRATA 3).
 
 Laws on plain floats (the math of one axis; compile.py): the loops' variant 'ntsm'
-(position.py's sliding_surfaces and surface_rate_terms, shared by both loops) calls them with
+(position.py's tsmc_core and surface_rate_terms, shared by both loops) calls them with
 the model terms of the 'mb' variant.
 """
 

@@ -25,7 +25,7 @@ from typing import NamedTuple
 from .compile import law
 from .ntsm import ntsm_rate_term, ntsm_surface
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_basis, rbf_output, rbf_update
-from .tsm import linear_surface, surface, surface_rate_term, switch, switch_constants
+from .tsm import linear_surface, surface_rate_term, surfaces, switch_constants, switches
 from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
 
 VARIANTS = ("ann", "mb", "linear", "ntsm")
@@ -124,39 +124,6 @@ def limit_thrust_vector(ux: float, uy: float, uz: float, thrust_min: float, thru
 
 
 @law
-def sliding_surfaces(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
-    """Eqs. 8, 16 (the linear baseline: s = e_dot + lambda e; ntsm: s = e + (1/beta)
-    sig(e_dot)^(p/q)): (s0, s1, s2)."""
-    if gn.variant == LINEAR:
-        lam = gn.lam
-        return linear_surface(e0, d0, lam[0]), linear_surface(e1, d1, lam[1]), linear_surface(e2, d2, lam[2])
-    if gn.variant == NTSM:
-        nb, pq = gn.ntsm_beta, gn.ntsm_pq
-        return ntsm_surface(e0, d0, nb[0], pq), ntsm_surface(e1, d1, nb[1], pq), ntsm_surface(e2, d2, nb[2], pq)
-    a, b = gn.alpha, gn.beta
-    return surface(e0, d0, a[0], b[0]), surface(e1, d1, a[1], b[1]), surface(e2, d2, a[2], b[2])
-
-
-@law
-def network_output(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4, x5,
-                   r0, r1, r2, r3, r4, r5, r6, r7, r8):
-    """Eqs. 10, 18 on the input z (``errors``: (e, e_dot); ``full``: the state x0..x5 and the
-    reference r0..r8): (any phi_j != 0, y0, y1, y2); y = 0 where every Gaussian underflowed."""
-    if gn.errors_input:
-        z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
-    else:
-        z[0] = x0; z[1] = x1; z[2] = x2; z[3] = x3; z[4] = x4; z[5] = x5
-        z[6] = r0; z[7] = r1; z[8] = r2; z[9] = r3; z[10] = r4; z[11] = r5
-        z[12] = r6; z[13] = r7; z[14] = r8
-    rn = gn.rbf
-    anyp = rbf_basis(rn, z, phi)
-    if not anyp:
-        return False, 0.0, 0.0, 0.0
-    y0, y1, y2 = rbf_output(w0, w1, w2, phi, rn.nodes)
-    return True, y0, y1, y2
-
-
-@law
 def surface_rate_terms(gn, e0: float, e1: float, e2: float, d0: float, d1: float, d2: float):
     """The model-based laws' d/dt of the surface's error term: alpha beta |e|^(beta-1) e_dot
     (mb, eqs. 9, 17), lambda e_dot (linear) or (beta q/p) sig(e_dot)^(2-p/q) (ntsm)."""
@@ -172,32 +139,46 @@ def surface_rate_terms(gn, e0: float, e1: float, e2: float, d0: float, d1: float
 
 
 @law
-def reaching_terms(gn, y0: float, y1: float, y2: float, s0: float, s1: float, s2: float):
-    """y + c1 s + c2 sw(s) per axis (eqs. 9, 11, 17, 19 before the -m or -J factor)."""
-    c1, c2, kind, inv = gn.c1, gn.c2, gn.switch_kind, gn.inv_eps
-    return (y0 + c1[0] * s0 + c2[0] * switch(kind, s0, inv), y1 + c1[1] * s1 + c2[1] * switch(kind, s1, inv),
-            y2 + c1[2] * s2 + c2[2] * switch(kind, s2, inv))
-
-
-@law
 def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4, x5,
               r0, r1, r2, r3, r4, r5, r6, r7, r8, m0, m1, m2):
-    """What both sliding-mode laws share, per axis: the surface s (eqs. 8, 16), then y = the
-    network's W^T phi(z) (ann, eqs. 10, 18; network input as network_output) or the model term
-    m plus the surface rate term (mb, linear), then q = y + c1 s + c2 sw(s) (eqs. 9, 11, 17,
-    19 before the -m or -J factor). Returns (s0, s1, s2, q0, q1, q2, nn0, nn1, nn2, any phi)."""
-    s0, s1, s2 = sliding_surfaces(gn, e0, e1, e2, d0, d1, d2)
-    if gn.variant == ANN:
-        anyp, y0, y1, y2 = network_output(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1,
-                                          x2, x3, x4, x5, r0, r1, r2, r3, r4, r5, r6, r7, r8)
+    """What both sliding-mode laws share, per axis: the surface s (eqs. 8, 16; the linear
+    baseline: s = e_dot + lambda e; ntsm: s = e + (1/beta) sig(e_dot)^(p/q)), then y = the
+    network's W^T phi(z) (ann, eqs. 10, 18, on the input z = (e, e_dot) for ``errors``, the
+    state x0..x5 and the reference r0..r8 for ``full``; y = 0 where every Gaussian
+    underflowed) or the model term m plus the surface rate term (mb, linear, ntsm), then
+    q = y + c1 s + c2 sw(s) (eqs. 9, 11, 17, 19 before the -m or -J factor).
+    Returns (s0, s1, s2, q0, q1, q2, nn0, nn1, nn2, any phi)."""
+    variant = gn.variant
+    if variant == LINEAR:
+        lam = gn.lam
+        s0, s1, s2 = linear_surface(e0, d0, lam[0]), linear_surface(e1, d1, lam[1]), linear_surface(e2, d2, lam[2])
+    elif variant == NTSM:
+        nb, pq = gn.ntsm_beta, gn.ntsm_pq
+        s0, s1, s2 = ntsm_surface(e0, d0, nb[0], pq), ntsm_surface(e1, d1, nb[1], pq), ntsm_surface(e2, d2, nb[2], pq)
+    else:
+        s0, s1, s2 = surfaces(e0, e1, e2, d0, d1, d2, gn.alpha, gn.beta)
+    anyp = False
+    y0 = y1 = y2 = 0.0
+    if variant == ANN:
+        if gn.errors_input:
+            z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
+        else:
+            z[0] = x0; z[1] = x1; z[2] = x2; z[3] = x3; z[4] = x4; z[5] = x5
+            z[6] = r0; z[7] = r1; z[8] = r2; z[9] = r3; z[10] = r4; z[11] = r5
+            z[12] = r6; z[13] = r7; z[14] = r8
+        rn = gn.rbf
+        anyp = rbf_basis(rn, z, phi)
+        if anyp:
+            y0, y1, y2 = rbf_output(w0, w1, w2, phi, rn.nodes)
         n0, n1, n2 = y0, y1, y2
     else:                                                                   # d_hat = 0
-        anyp = False
         k0, k1, k2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)
         y0, y1, y2 = m0 + k0, m1 + k1, m2 + k2
         n0 = n1 = n2 = 0.0
-    q0, q1, q2 = reaching_terms(gn, y0, y1, y2, s0, s1, s2)
-    return s0, s1, s2, q0, q1, q2, n0, n1, n2, anyp
+    c1, c2 = gn.c1, gn.c2
+    sw0, sw1, sw2 = switches(gn.switch_kind, s0, s1, s2, gn.inv_eps)
+    return (s0, s1, s2, y0 + c1[0] * s0 + c2[0] * sw0, y1 + c1[1] * s1 + c2[1] * sw1,
+            y2 + c1[2] * s2 + c2[2] * sw2, n0, n1, n2, anyp)
 
 
 @law

@@ -44,26 +44,23 @@ class RbfParams(NamedTuple):
 def rbf_basis(net, z, phi) -> bool:
     """phi(z) into ``phi`` (eqs. 10, 18); ``z`` is scaled in place. False when every Gaussian
     underflowed to exactly 0."""
-    if not net.unit:
-        inv_scale = net.inv_scale
-        for i in range(net.n_inputs):
+    # the fields as locals (one unpacking instead of an attribute look-up each)
+    nodes, n_inputs, inv_scale, unit, k2, inv_n, lin, const, _, _, _, _, _ = net
+    if not unit:
+        for i in range(n_inputs):
             z[i] = z[i] * inv_scale[i]
     s1 = 0.0
     for v in z:
         s1 += v
     h = vector_norm(z)          # correctly rounded sum of squares
     s2 = h * h
-    k2 = net.k2
-    nodes = net.nodes
     # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
     # exp() is exactly 0.0 in double precision, so skip evaluating them
-    if k2 * (s2 - s1 * s1 * net.inv_n) > 746.0:
+    if k2 * (s2 - s1 * s1 * inv_n) > 746.0:
         for j in range(nodes):
             phi[j] = 0.0
         return False
     base = -k2 * s2
-    lin = net.lin
-    const = net.const
     anyp = False
     for j in range(nodes):
         v = exp(base + lin[j] * s1 + const[j])
@@ -84,15 +81,15 @@ def dot(a, b, n: int) -> float:
 
 @law
 def rbf_output(w0, w1, w2, phi, nodes: int):
-    """y = W^T phi (one column per output axis; each sum in node order, as :func:`dot`)."""
+    """y = W^T phi (one column per output axis; each sum in node order, as :func:`dot`). The
+    columns and phi hold ``nodes`` elements each (zip runs over them without an index)."""
     y0 = 0.0
     y1 = 0.0
     y2 = 0.0
-    for j in range(nodes):
-        p = phi[j]
-        y0 += w0[j] * p
-        y1 += w1[j] * p
-        y2 += w2[j] * p
+    for a0, a1, a2, p in zip(w0, w1, w2, phi):
+        y0 += a0 * p
+        y1 += a1 * p
+        y2 += a2 * p
     return y0, y1, y2
 
 
@@ -108,8 +105,9 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
     if net.gamma == 0.0 or (not anyp and forget == 0.0):
         return False
     g = net.gamma * dt * net.sign
-    decay = 1.0                 # w * 1.0 is w, bit for bit: no leakage multiplies by 1
-    if forget != 0.0:
+    decay = 1.0
+    leak = forget != 0.0
+    if leak:
         decay = 1.0 - net.gamma * dt * forget
         if decay < 0.0:
             decay = 0.0
@@ -117,11 +115,17 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
     g1 = g * s1
     g2 = g * s2
     nodes = net.nodes
-    for j in range(nodes):
-        p = phi[j]
-        w0[j] = w0[j] * decay + p * g0
-        w1[j] = w1[j] * decay + p * g1
-        w2[j] = w2[j] * decay + p * g2
+    for j, p in enumerate(phi):
+        a0 = w0[j]
+        a1 = w1[j]
+        a2 = w2[j]
+        if leak:
+            a0 = a0 * decay
+            a1 = a1 * decay
+            a2 = a2 * decay
+        w0[j] = a0 + p * g0
+        w1[j] = a1 + p * g1
+        w2[j] = a2 + p * g2
     if net.bound < math.inf:
         n2 = dot(w0, w0, nodes) + dot(w1, w1, nodes) + dot(w2, w2, nodes)
         if n2 > net.bound * net.bound:
