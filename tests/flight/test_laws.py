@@ -243,3 +243,35 @@ def test_flight_position_law_respects_tilt_and_thrust_limits():
         assert tilt <= pc.tilt_max_rad + 1e-9
         assert cmd.thrust_n <= pc.thrust_max_n + 1e-9
         assert cmd.thrust_n * math.cos(tilt) >= pc.thrust_min_n - 1e-9
+
+
+# ---------------------------------------------------------------- purity with reused buffers
+
+def test_law_steps_stay_pure_although_the_wrappers_reuse_their_weight_lists():
+    """The CPython wrappers adapt the weights in lists they keep between steps (copy-on-write
+    against the immutable state, rbf.LawBuffers): a returned state is never changed by later
+    steps, and stepping again from an older state (not the one the lists hold) gives exactly
+    what a fresh law gives from it."""
+    pos, fresh_pos = _pos_law(FLIGHT), _pos_law(FLIGHT)
+    att, fresh_att = _att_law(FLIGHT), _att_law(FLIGHT)
+    ref = RefSample((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    cmd = AttitudeThrustCmd(0.01, -0.01, 0.0, 7.0, 0.0)
+    ps, ast = pos.initial_state(), att.initial_state()
+    p_states, a_states = [ps], [ast]
+    for k in range(6):
+        meas = ((0.01 * k, -0.02, 1.0 + 0.01 * k), (0.05, 0.0, -0.02), 0.0)
+        _, ps, _ = pos.step(ps, meas, ref, 0.01)
+        _, ast, _ = att.step(ast, ((0.0, 0.002 * k, 0.0), (0.01, 0.0, 0.0)), cmd, 0.002)
+        p_states.append(ps)
+        a_states.append(ast)
+    assert p_states[-1].weights != p_states[0].weights        # the networks did adapt
+    assert a_states[-1].weights != a_states[1].weights
+    snapshot = [tuple(map(tuple, s.weights)) for s in p_states + a_states]
+    meas = ((0.03, -0.02, 1.02), (0.05, 0.0, -0.02), 0.0)
+    for old in (p_states[2], p_states[4], p_states[2]):       # older states, out of order
+        assert pos.step(old, meas, ref, 0.01) == fresh_pos.step(old, meas, ref, 0.01)
+    ameas = ((0.0, 0.004, 0.0), (0.01, 0.0, 0.0))
+    for old in (a_states[3], a_states[5], a_states[3]):
+        assert att.step(old, ameas, cmd, 0.002) == fresh_att.step(old, ameas, cmd, 0.002)
+    assert [tuple(map(tuple, s.weights)) for s in p_states + a_states] == snapshot
+    assert all(type(c) is tuple for s in p_states + a_states for c in s.weights)
