@@ -45,7 +45,7 @@ position_controller:
   # excite the loop (12-31 % above 0.5 Hz of the true error, seeds 1-3); 2.5 / 1.0: 0 %, and
   # 6-14 % with the noise. Vertically (thrust only, no attitude lag) it stays stiff, which holds
   # a 0.8 x or 1.25 x mass to 1-2 cm (2 / 1.2 there: 0.52 / 0.97 m).
-  alpha: [1.0, 1.0, 2.5]
+  alpha: [0.7, 0.7, 2.5]
   beta: 0.75
   c1: [2.5, 2.5, 5.0]
   c2: 0.5
@@ -115,6 +115,23 @@ daemon:
   # 0.30 -> 0.27 m, helix unchanged); a drag state in it (twice the drag 0.10 m, but the drift
   # reads as a drag error: helix seed 1 0.075 -> 0.099 m).
   position_observer_rad_s: 2.0
+  # issue 14: the observer above takes EKF2's drift for motion and its constant-acceleration
+  # state mistakes twice the drag for a constant (0.30 m). A Kalman filter of the estimator
+  # (offboard/control/drift_kf.py: position drift d, a velocity reported as v + 1.2 d + its own
+  # drift, unmodelled acceleration b as a random walk; the model EKF2 as fitted on a genuine
+  # PX4 SIH by scripts/px4_estimator_fit.py, the defaults below) tells drift from mismatch by
+  # the velocity's drift structure: on the genuine daemon flights its drift estimate
+  # correlates 0.84-0.94 with LOCAL_POSITION_NED - GPS (scripts/px4_drift_kf_check.py; 0.1 to
+  # -0.6 without that structure). Its b is fed to the observer with the commands' acceleration
+  # and added to the predictor's (the observer keeps the loop's velocity: the filter's own,
+  # the reported position's derivative at about 12 rad/s, lets the noise into the attitude
+  # target, 0.07-0.09 rad, helix 0.049-0.058 m). In process: twice the drag 0.30 -> 0.094 m,
+  # helix seeds 1-3 0.075 / 0.075 / 0.057 -> see docs/px4-sih-model.md. bias_psd 0.03: drag
+  # 0.16 m; 1: helix attitude target 0.07 rad.
+  estimator_model:
+    enabled: true
+    accel_psd_m2_s3: [0.05, 0.05, 0.05]
+    bias_psd_m2_s5: [0.4, 0.4, 0.4]
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

@@ -605,6 +605,10 @@ class EstimatorModelConfig:
     bias_psd_m2_s5: Vec3 = param((0.5, 0.5, 0.5), unit="m^2/s^5", ge=0.0, le=1e4,
                                  doc="tuning: the unmodelled acceleration's random walk, "
                                      "intensity (how fast it follows mass, drag, wind)")
+    bias_filter_hz: float = param(0.0, unit="Hz", ge=0.0, le=100.0,
+                                  doc="tuning: the unmodelled acceleration given to the "
+                                      "predictor (and the position observer) first-order "
+                                      "low-passed at this frequency; 0: as estimated")
 
 
 @dataclass(frozen=True)

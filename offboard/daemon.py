@@ -44,6 +44,7 @@ from . import frames, px4_modes
 from .control import RbfNetwork, build_position_law
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
 from .control.attitude import lowpass_roll_pitch
+from .control import drift_kf
 from .control.predict import active_accel, observe_bias, observe_position, predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
@@ -183,6 +184,8 @@ class DaemonCore:
         self._att_f = None               # the low-passed (roll, pitch) sent
         self._pobs_w = d.position_observer_rad_s
         self._pobs = None                # the position observer's (p, v, b)
+        self._kf_gains = drift_kf.daemon_gains(d.estimator_model, self._k_over_m, cfg.position_controller.rate_hz)
+        self._kf = None                  # the drift filter's state (daemon.estimator_model)
         self._next_timesync_tb: Optional[float] = None
         self.timesync_sent = 0
         self.timesync_replies = 0
@@ -780,13 +783,10 @@ class DaemonCore:
         h = self.delay_ms + self._inner_ms
         if h > 0.0 and self.d.delay_compensation and self.origin_enu is not None:
             bias = None
-            if self._pobs_w > 0.0:
-                if self._pobs is None or not self.airborne:
-                    self._pobs = (pos, vel, (0.0, 0.0, 0.0))
-                else:
-                    self._pobs = observe_position(self._pobs, pos, active_accel(self._accels, tb, h),
-                                                  self._k_over_m, dt, self._pobs_w)
-                _, vel, bias = self._pobs
+            if self._kf_gains is not None or self._pobs_w > 0.0:
+                vel, bias, self._kf, self._pobs = drift_kf.position_inputs(
+                    self._kf, self._kf_gains, self._pobs, self._pobs_w, pos, vel,
+                    active_accel(self._accels, tb, h), self._k_over_m, dt, self.airborne)
             elif self._bias_w > 0.0:
                 if self._v_model is None or not self.airborne:
                     self._v_model, self._bias = vel, (0.0, 0.0, 0.0)

@@ -29,6 +29,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Sequence
 
+from .predict import observe_position
+
 N_STATES = 6            # p, v, u, d, e, b
 P, V, U, D, E, B = range(N_STATES)
 
@@ -51,11 +53,13 @@ class AxisModel(NamedTuple):
 class AxisGain(NamedTuple):
     model: AxisModel
     gain: tuple                 # N_STATES x 2 (position, velocity innovation)
+    bias_filter_hz: float = 0.0   # > 0: b as given out, first-order low-passed
 
 
 class KfState(NamedTuple):
     x: tuple                    # per axis, a tuple of N_STATES
     refused: int                # measurements not fused (non-finite)
+    bias_f: tuple = (0.0, 0.0, 0.0)   # b low-passed (bias_filter_hz), per axis
 
 
 def _matrices(m: AxisModel):
@@ -86,8 +90,10 @@ def _matrices(m: AxisModel):
     return A, Bv, Q, H, R
 
 
-def design(models: Sequence[AxisModel], dt_s: float, iterations: int = 20000) -> tuple:
-    """The steady-state gain per axis for samples every ``dt_s`` (numpy; once, at setup)."""
+def design(models: Sequence[AxisModel], dt_s: float, bias_filter_hz: float = 0.0,
+           iterations: int = 20000) -> tuple:
+    """The steady-state gain per axis for samples every ``dt_s`` (numpy; once, at setup);
+    ``bias_filter_hz`` > 0: the b given out (:func:`outputs`) is b low-passed at it."""
     import numpy as np
 
     out = []
@@ -109,7 +115,7 @@ def design(models: Sequence[AxisModel], dt_s: float, iterations: int = 20000) ->
                 K = Kn
                 break
             K = Kn
-        out.append(AxisGain(m, tuple(tuple(float(k) for k in row) for row in K)))
+        out.append(AxisGain(m, tuple(tuple(float(k) for k in row) for row in K), float(bias_filter_hz)))
     return tuple(out)
 
 
@@ -121,6 +127,11 @@ def axis_models(em, k_over_m: Sequence[float], vel_gain_scale: float = 1.0) -> t
                            em.drift_smooth_s[i], vel_gain_scale * em.vel_drift_gain_per_s[i],
                            em.vel_drift_std_m_s[i], em.vel_drift_tau_s[i], em.accel_psd_m2_s3[i],
                            em.bias_psd_m2_s5[i], float(k_over_m[i])) for i in range(3))
+
+
+def daemon_gains(em, k_over_m: Sequence[float], rate_hz: float):
+    """The gains for ``daemon.estimator_model`` at the position loop's rate; None when off."""
+    return design(axis_models(em, k_over_m), 1.0 / rate_hz, em.bias_filter_hz) if em.enabled else None
 
 
 def track(state: KfState | None, pos, vel, accel, dt: float, gains, airborne: bool) -> KfState:
@@ -135,6 +146,31 @@ def track(state: KfState | None, pos, vel, accel, dt: float, gains, airborne: bo
     return step(state, pos, vel, accel, dt, gains)
 
 
+def position_inputs(kf, gains, pobs, pobs_w: float, pos, vel, accel, k_over_m, dt: float,
+                    airborne: bool):
+    """What the position loop and the predictor get from the reported sample: (velocity,
+    unmodelled acceleration, new filter state, new observer state). With the filter alone
+    (``gains``): its velocity v + d' and b. With the position observer alone (``pobs_w`` > 0,
+    :func:`predict.observe_position`): its velocity and constant-acceleration state. With
+    both: the observer, fed the commands' model acceleration plus the filter's b, gives the
+    velocity, and the filter's b plus the observer's remaining mismatch is the unmodelled
+    acceleration (the filter tells drift from mismatch; the observer keeps the loop's
+    velocity at its bandwidth)."""
+    b_kf = (0.0, 0.0, 0.0)
+    if gains is not None:
+        kf = track(kf, pos, vel, accel, dt, gains, airborne)
+        _, vel_kf, b_kf, _ = outputs(kf, gains)
+        if pobs_w <= 0.0:
+            return vel_kf, b_kf, kf, pobs
+    if pobs is None or not airborne:
+        pobs = (tuple(pos), tuple(vel), (0.0, 0.0, 0.0))
+    else:
+        pobs = observe_position(pobs, pos, tuple(a + b for a, b in zip(accel, b_kf)), k_over_m,
+                                dt, pobs_w)
+    _, v_obs, b_obs = pobs
+    return v_obs, tuple(a + b for a, b in zip(b_obs, b_kf)), kf, pobs
+
+
 def initial_state(pos: Sequence[float], vel: Sequence[float]) -> KfState:
     """At rest on the ground: no drift, no bias; the reported sample taken as the truth."""
     return KfState(tuple((float(p), float(v), 0.0, 0.0, 0.0, 0.0) for p, v in zip(pos, vel)), 0)
@@ -146,7 +182,7 @@ def step(state: KfState, pos: Sequence[float], vel: Sequence[float], accel: Sequ
     update with the reported ``pos`` and ``vel``; a sample with a non-finite value is not
     fused (counted in ``refused``)."""
     fuse = all(math.isfinite(z) for z in pos) and all(math.isfinite(z) for z in vel)
-    xs = []
+    xs, bf = [], []
     for i, ag in enumerate(gains):
         m = ag.model
         p, v, u, d, e, b = state.x[i]
@@ -168,17 +204,20 @@ def step(state: KfState, pos: Sequence[float], vel: Sequence[float], accel: Sequ
             en += k[E][0] * rp + k[E][1] * rv
             b += k[B][0] * rp + k[B][1] * rv
         xs.append((pn, vn, un, dn, en, b))
-    return KfState(tuple(xs), state.refused + (0 if fuse else 1))
+        fh = ag.bias_filter_hz
+        bf.append(state.bias_f[i] + (1.0 - math.exp(-2.0 * math.pi * fh * dt)) * (b - state.bias_f[i])
+                  if fh > 0.0 else b)
+    return KfState(tuple(xs), state.refused + (0 if fuse else 1), tuple(bf))
 
 
 def outputs(state: KfState, gains: Sequence[AxisGain]):
     """(reported position's estimate p + d, its derivative v + d', unmodelled acceleration b,
     drift d) per axis."""
     pos, vel, bias, drift = [], [], [], []
-    for x, ag in zip(state.x, gains):
+    for x, ag, b_f in zip(state.x, gains, state.bias_f):
         p, v, u, d, e, b = x
         pos.append(p + d)
         vel.append(v + (u - d) / ag.model.drift_smooth_s)
-        bias.append(b)
+        bias.append(b_f if ag.bias_filter_hz > 0.0 else b)
         drift.append(d)
     return tuple(pos), tuple(vel), tuple(bias), tuple(drift)

@@ -61,11 +61,12 @@ def assert_bars(rc, fl, tr, m, pos_max_m, att=True, truth=False):
 
 # The config as committed flies the SITL's EKF2 model (sitl.noise: a drifting reported position
 # whose reported velocity disagrees with its derivative). With the position observer
-# (daemon.position_observer_rad_s 2) the daemon does not yet meet issue 14's helix bar there
-# (in process, seeds 1 / 2 / 3: 0.075 / 0.075 / 0.057 m against 0.05 m), nor the robustness
-# bar with twice the drag (0.30 m against 0.10 m): those bars are strict xfails (they fail the
-# suite once met, to be turned into plain asserts). What it does meet is asserted as is.
-HELIX_GAP = ("issue 14 bar not met with the EKF2 model: helix 0.057-0.075 m against 0.05 m "
+# (daemon.position_observer_rad_s 2) and the drift filter's unmodelled acceleration
+# (daemon.estimator_model) the daemon does not yet meet issue 14's helix bar there (in process,
+# seeds 1 / 2 / 3: 0.078 / 0.083 / 0.076 m against 0.05 m; the observer alone 0.075 / 0.075 /
+# 0.057 m): a strict xfail (it fails the suite once met, to be turned into a plain assert).
+# Twice the drag (0.093 m; the observer alone 0.30 m) and what else it meets is asserted as is.
+HELIX_GAP = ("issue 14 bar not met with the EKF2 model: helix 0.076-0.083 m against 0.05 m "
              "(docs/px4-sih-model.md)")
 
 
@@ -103,9 +104,9 @@ def test_the_same_config_is_robust_to_the_mass(plant):
     assert_bars(rc, fl, tr, m, 0.10, att=False, truth=True)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 bar not met with the EKF2 model: twice the "
-                                       "drag 0.30 m against 0.10 m (docs/px4-sih-model.md)")
 def test_the_same_config_is_robust_to_twice_the_drag():
+    """With the drift filter's unmodelled acceleration (daemon.estimator_model) 0.093 m; the
+    position observer alone took the drag error for a constant: 0.30 m."""
     rc, fl, tr, m = fly("plant.drag_scale=2.0")
     assert_bars(rc, fl, tr, m, 0.10, att=False, truth=True)
 
@@ -113,7 +114,7 @@ def test_the_same_config_is_robust_to_twice_the_drag():
 def test_the_reported_velocity_holds_the_estimators_offset():
     """The test can fail: without the position observer the law regulates the reported
     position with EKF2's inconsistent reported velocity and misses by far (0.42 m, seed 1)."""
-    rc, fl, tr, m = fly("daemon.position_observer_rad_s=0")
+    rc, fl, tr, m = fly("daemon.position_observer_rad_s=0", "daemon.estimator_model.enabled=false")
     assert rc == 0
     assert m["pos_rms_3d_m"] > 0.2, m["pos_rms_xyz_m"]
 
@@ -122,7 +123,7 @@ def test_the_old_daemon_limit_cycles_on_px4s_inner_loop():
     """The test can fail: the daemon's sections of the genuine flights' day (every new
     feature off) on the same SITL reproduce PX4's 0.67 Hz limit cycle."""
     rc, fl, tr, m = fly("daemon.inner_loop_delay_s=0", "daemon.predictor_bias_rad_s=0",
-                        "daemon.position_observer_rad_s=0",
+                        "daemon.position_observer_rad_s=0", "daemon.estimator_model.enabled=false",
                         "daemon.attitude_filter_hz=0", "position_controller.feedforward=false",
                         "position_controller.c1=5.0", "position_controller.alpha=2.5",
                         "position_controller.thrust_max_n=12.0")
