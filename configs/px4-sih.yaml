@@ -43,7 +43,8 @@ position_controller:
   # faster than PX4 follows (80 / 63 % of the east / north error's power above 0.5 Hz,
   # attitude-target RMS 0.074 / 0.057 rad); c1 2 / alpha 1.2 lets the SITL's sensor noise
   # excite the loop (12-31 % above 0.5 Hz of the true error, seeds 1-3); 2.5 / 1.0: 0 %, and
-  # 6-14 % with the noise. Vertically (thrust only, no attitude lag) it stays stiff, which holds
+  # 6-14 % with the noise. With the drift filter's b in the loop (daemon.estimator_model) 0.7:
+  # alpha 1.0 lets the attitude target reach 0.065 rad (helix seed 2), 0.85 0.063. Vertically (thrust only, no attitude lag) it stays stiff, which holds
   # a 0.8 x or 1.25 x mass to 1-2 cm (2 / 1.2 there: 0.52 / 0.97 m).
   alpha: [0.7, 0.7, 2.5]
   beta: 0.75
@@ -125,9 +126,10 @@ daemon:
   # -0.6 without that structure). Its b is fed to the observer with the commands' acceleration
   # and added to the predictor's (the observer keeps the loop's velocity: the filter's own,
   # the reported position's derivative at about 12 rad/s, lets the noise into the attitude
-  # target, 0.07-0.09 rad, helix 0.049-0.058 m). In process: twice the drag 0.30 -> 0.094 m,
-  # helix seeds 1-3 0.075 / 0.075 / 0.057 -> see docs/px4-sih-model.md. bias_psd 0.03: drag
-  # 0.16 m; 1: helix attitude target 0.07 rad.
+  # target, 0.07-0.09 rad, helix 0.049-0.058 m). In process: twice the drag 0.30 -> 0.093 m;
+  # helix seeds 1-3 0.075 / 0.075 / 0.057 -> 0.078 / 0.083 / 0.076 m (attitude target 0.051-
+  # 0.056 rad); noise off 0.028 -> 0.014 m. bias_psd 0.03 / 0.1: twice the drag 0.16 / 0.12 m;
+  # 1: helix attitude target 0.07 rad (docs/px4-sih-model.md).
   estimator_model:
     enabled: true
     accel_psd_m2_s3: [0.05, 0.05, 0.05]
