@@ -44,8 +44,9 @@ position_controller:
   # attitude-target RMS 0.074 / 0.057 rad); c1 2 / alpha 1.2 lets the SITL's sensor noise
   # excite the loop (12-31 % above 0.5 Hz of the true error, seeds 1-3); 2.5 / 1.0: 0 %, and
   # 6-14 % with the noise. With the drift filter's b in the loop (daemon.estimator_model) 0.7:
-  # alpha 1.0 lets the attitude target reach 0.065 rad (helix seed 2), 0.85 0.063. Vertically (thrust only, no attitude lag) it stays stiff, which holds
-  # a 0.8 x or 1.25 x mass to 1-2 cm (2 / 1.2 there: 0.52 / 0.97 m).
+  # alpha 1.0 lets the attitude target reach 0.065 rad (helix seed 2), 0.85 0.063. Vertically
+  # (thrust only, no attitude lag) it stays stiff, which holds a 0.8 x or 1.25 x mass to 1-2 cm
+  # (2 / 1.2 there: 0.52 / 0.97 m).
   alpha: [0.7, 0.7, 2.5]
   beta: 0.75
   c1: [2.5, 2.5, 5.0]
