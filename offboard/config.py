@@ -600,9 +600,9 @@ class EstimatorModelConfig:
                                     doc="the reported velocity's own drift, stationary std")
     vel_drift_tau_s: Vec3 = param((1.85, 1.85, 1.0), unit="s", gt=0.0, le=3600.0,
                                   doc="its correlation time")
-    accel_psd_m2_s3: Vec3 = param((0.5, 0.5, 0.5), unit="m^2/s^3", gt=0.0, le=1e4,
+    accel_psd_m2_s3: Vec3 = param((0.05, 0.05, 0.05), unit="m^2/s^3", gt=0.0, le=1e4,
                                   doc="tuning: white acceleration the model misses, intensity")
-    bias_psd_m2_s5: Vec3 = param((0.5, 0.5, 0.5), unit="m^2/s^5", ge=0.0, le=1e4,
+    bias_psd_m2_s5: Vec3 = param((0.4, 0.4, 0.4), unit="m^2/s^5", ge=0.0, le=1e4,
                                  doc="tuning: the unmodelled acceleration's random walk, "
                                      "intensity (how fast it follows mass, drag, wind)")
     bias_filter_hz: float = param(0.0, unit="Hz", ge=0.0, le=100.0,

@@ -19,7 +19,6 @@ PX4, the first correlation is clearly positive and above the second.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -27,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from pymavlink import mavutil  # noqa: E402
-from px4_estimator_fit import DATA, EARTH_R_M, GPS_MEAN_N, arr, read  # noqa: E402
+from px4_estimator_fit import DATA, GPS_MEAN_N, arr, gps_local, read  # noqa: E402
 
 from offboard.config import default_config_path, load_config  # noqa: E402
 from offboard.control import drift_kf  # noqa: E402
@@ -93,23 +92,17 @@ def check(folder: Path, cfg, horizon_s: float) -> list:
     em = cfg.daemon.estimator_model
     k_over_m = tuple(k / cfg.vehicle.mass_kg for k in cfg.vehicle.drag_lin_n_s_m)
     res = []
-    g_a, g = arr(recs, "GPS_RAW_INT", ["lat", "lon"])
-    gp = recs.get("GLOBAL_POSITION_INT", [])
-    gpa = np.array([[m.time_boot_ms, m.lat * 1e-7, m.lon * 1e-7] for _, m in gp])
-    tb, x, y = lp[:, 0], lp[:, 1], lp[:, 2]
-    lat0 = float(np.median(gpa[:, 1] - np.degrees(np.interp(gpa[:, 0], tb, x) / EARTH_R_M)))
-    coslat = math.cos(math.radians(lat0))
-    lon0 = float(np.median(gpa[:, 2] - np.degrees(np.interp(gpa[:, 0], tb, y) / (EARTH_R_M * coslat))))
-    s = (g_a > lp_a[0] + 3.0) & (g_a < lp_a[-1] - 3.0)
-    gn = np.radians(g[s, 0] * 1e-7 - lat0) * EARTH_R_M
-    ge = np.radians(g[s, 1] * 1e-7 - lon0) * EARTH_R_M * coslat
+    local = gps_local(recs, lp_a, lp)
+    if local is None:
+        raise SystemExit(f"{folder}: no GPS_RAW_INT / GLOBAL_POSITION_INT to compare with")
+    g_t, gn, ge = local
     for label, gain_scale in (("model", 1.0), ("gain 0", 0.0)):
         models = drift_kf.axis_models(em, k_over_m, gain_scale)
         d = run_filter(lp, cmds, horizon_s * 1000.0, models)
         row = [label]
         for k, gk in ((0, gn), (1, ge)):
-            rep_minus_gps = np.interp(g_a[s], lp_a, lp[:, 1 + k]) - gk
-            dh = np.interp(g_a[s], lp_a, d[:, k])
+            rep_minus_gps = np.interp(g_t, lp_a, lp[:, 1 + k]) - gk
+            dh = np.interp(g_t, lp_a, d[:, k])
             a = movmean(rep_minus_gps - rep_minus_gps.mean(), GPS_MEAN_N)
             b = movmean(dh - dh.mean(), GPS_MEAN_N)
             row.append((float(np.corrcoef(a, b)[0, 1]), float(np.std(a)), float(np.std(b))))

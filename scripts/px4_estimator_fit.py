@@ -301,33 +301,44 @@ GPS_WHITE_M = 0.2       # SIH's simulated GPS: generate_wgn() * 0.2 m on lat and
 GPS_MEAN_N = 8          # GPS_RAW_INT samples averaged (about 1 s at 8 Hz)
 
 
-def gps_drift(recs, lp_a, lp) -> None:
-    """No truth in the daemon flights, but GPS_RAW_INT is SIH's GPS: the truth plus white
-    noise of 0.2 m per horizontal axis (PX4's simulated GPS, generate_wgn() * 0.2). So the
-    estimate minus GPS, averaged over GPS_MEAN_N samples, with the white part's variance
-    (0.2^2 / N) taken off, is the estimate's slow drift at the daemon's speeds (a proxy: EKF2
-    fused the same GPS samples, so the figure is somewhat low)."""
+def gps_local(recs, lp_a, lp):
+    """GPS_RAW_INT in EKF2's local frame: (arrival times, north m, east m) from 3 s after the
+    first LOCAL_POSITION_NED arrival (``lp_a``, rows time_boot_ms, x, y, ...) to 3 s before the
+    last; None without GPS. EKF2's origin is its global estimate (GLOBAL_POSITION_INT) minus
+    its local one at the same vehicle time."""
     g_a, g = arr(recs, "GPS_RAW_INT", ["lat", "lon"])
     gp = recs.get("GLOBAL_POSITION_INT", [])
     if len(g_a) < 4 * GPS_MEAN_N or len(gp) < 3:
-        print("no GPS_RAW_INT / GLOBAL_POSITION_INT to compare with")
-        return
+        return None
     tb, x, y = lp[:, 0], lp[:, 1], lp[:, 2]
     gpa = np.array([[m.time_boot_ms, m.lat * 1e-7, m.lon * 1e-7] for _, m in gp])
-    # EKF2's origin: its global estimate minus its local one at the same vehicle time
     lat0 = float(np.median(gpa[:, 1] - np.degrees(np.interp(gpa[:, 0], tb, x) / EARTH_R_M)))
     coslat = math.cos(math.radians(lat0))
     lon0 = float(np.median(gpa[:, 2] - np.degrees(np.interp(gpa[:, 0], tb, y) / (EARTH_R_M * coslat))))
     s = (g_a > lp_a[0] + 3.0) & (g_a < lp_a[-1] - 3.0)
     gn = np.radians(g[s, 0] * 1e-7 - lat0) * EARTH_R_M
     ge = np.radians(g[s, 1] * 1e-7 - lon0) * EARTH_R_M * coslat
+    return g_a[s], gn, ge
+
+
+def gps_drift(recs, lp_a, lp) -> None:
+    """No truth in the daemon flights, but GPS_RAW_INT is SIH's GPS: the truth plus white
+    noise of 0.2 m per horizontal axis (PX4's simulated GPS, generate_wgn() * 0.2). So the
+    estimate minus GPS, averaged over GPS_MEAN_N samples, with the white part's variance
+    (0.2^2 / N) taken off, is the estimate's slow drift at the daemon's speeds (a proxy: EKF2
+    fused the same GPS samples, so the figure is somewhat low)."""
+    local = gps_local(recs, lp_a, lp)
+    if local is None:
+        print("no GPS_RAW_INT / GLOBAL_POSITION_INT to compare with")
+        return
+    g_t, gn, ge = local
     out = []
     for k, gk in ((1, gn), (2, ge)):
-        d = np.interp(g_a[s], lp_a, lp[:, k]) - gk
+        d = np.interp(g_t, lp_a, lp[:, k]) - gk
         sm = np.convolve(d - np.mean(d), np.ones(GPS_MEAN_N) / GPS_MEAN_N, "valid")
         out.append(math.sqrt(max(np.var(sm) - GPS_WHITE_M ** 2 / GPS_MEAN_N, 0.0)))
     speed = np.sqrt(np.mean(lp[:, 4] ** 2 + lp[:, 5] ** 2))
-    print(f"estimate - GPS ({int(s.sum())} GPS samples, {GPS_MEAN_N}-sample means, 0.2 m white "
+    print(f"estimate - GPS ({len(g_t)} GPS samples, {GPS_MEAN_N}-sample means, 0.2 m white "
           f"taken off): slow drift N / E {out[0]:.3f} / {out[1]:.3f} m, pooled "
           f"{math.sqrt(np.mean(np.square(out))):.3f} m at {speed:.2f} m/s horizontal RMS")
 
