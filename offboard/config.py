@@ -575,40 +575,48 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class DriftModelConfig:
+    """daemon.estimator_model.drift: the reported position's drift, a Gauss-Markov process u
+    (stationary std, correlation time) smoothed by a first-order lag (d' = (u - d) / smooth)."""
+    std_m: Vec3 = param((0.178, 0.178, 0.099), unit="m", gt=0.0, le=10.0, doc="stationary std")
+    tau_s: Vec3 = param((3.85, 3.85, 6.15), unit="s", gt=0.0, le=3600.0, doc="correlation time")
+    smooth_s: Vec3 = param((1.0, 1.0, 0.05), unit="s", gt=0.0, le=600.0,
+                           doc="smoothing time constant")
+
+
+@dataclass(frozen=True)
+class VelocityDriftModelConfig:
+    """daemon.estimator_model.vel_drift: the reported velocity's own drift (beside the part
+    tied to the position's drift), a first-order Gauss-Markov process."""
+    std_m_s: Vec3 = param((0.108, 0.108, 0.061), unit="m/s", gt=0.0, le=10.0, doc="stationary std")
+    tau_s: Vec3 = param((1.85, 1.85, 1.0), unit="s", gt=0.0, le=3600.0, doc="correlation time")
+
+
+@dataclass(frozen=True)
 class EstimatorModelConfig:
     """daemon.estimator_model: the autopilot's estimator as the daemon's drift Kalman filter
     models it (offboard/control/drift_kf.py), per axis of the daemon's frame (x east, y north,
-    z up). The defaults are PX4 EKF2 as measured on a genuine PX4 SIH against its ground truth
+    z up): reported position p + d + white, reported velocity v + g d + e + white. The defaults
+    are PX4 EKF2 as measured on a genuine PX4 SIH against its ground truth
     (scripts/px4_estimator_fit.py, docs/px4-sih-model.md: N and E pooled, D its own); the
     process noise (accel_psd_m2_s3, bias_psd_m2_s5) is the filter's tuning. enabled: the
-    filter's velocity (the reported position's derivative) and unmodelled acceleration replace
-    the reported velocity and the observers (position_observer_rad_s, predictor_bias_rad_s)."""
+    filter's unmodelled acceleration feeds the position observer and the predictor (with
+    position_observer_rad_s 0 its velocity, the reported position's derivative, replaces the
+    reported velocity as well)."""
     enabled: bool = param(False)
     pos_std_m: Vec3 = param((0.010, 0.010, 0.008), unit="m", gt=0.0, le=10.0,
                             doc="white noise on the reported position")
     vel_std_m_s: Vec3 = param((0.026, 0.026, 0.030), unit="m/s", gt=0.0, le=10.0,
                               doc="white noise on the reported velocity")
-    drift_std_m: Vec3 = param((0.178, 0.178, 0.099), unit="m", gt=0.0, le=10.0,
-                              doc="the reported position's drift, stationary std")
-    drift_tau_s: Vec3 = param((3.85, 3.85, 6.15), unit="s", gt=0.0, le=3600.0,
-                              doc="the drift's correlation time")
-    drift_smooth_s: Vec3 = param((1.0, 1.0, 0.05), unit="s", gt=0.0, le=600.0,
-                                 doc="the drift's first-order smoothing time constant")
+    drift: DriftModelConfig = param(default_factory=DriftModelConfig)
     vel_drift_gain_per_s: Vec3 = param((1.21, 1.21, 0.82), unit="1/s", ge=-10.0, le=10.0,
-                                       doc="the reported velocity's error per metre of drift")
-    vel_drift_std_m_s: Vec3 = param((0.108, 0.108, 0.061), unit="m/s", gt=0.0, le=10.0,
-                                    doc="the reported velocity's own drift, stationary std")
-    vel_drift_tau_s: Vec3 = param((1.85, 1.85, 1.0), unit="s", gt=0.0, le=3600.0,
-                                  doc="its correlation time")
+                                       doc="g: the reported velocity's error per metre of drift")
+    vel_drift: VelocityDriftModelConfig = param(default_factory=VelocityDriftModelConfig)
     accel_psd_m2_s3: Vec3 = param((0.05, 0.05, 0.05), unit="m^2/s^3", gt=0.0, le=1e4,
                                   doc="tuning: white acceleration the model misses, intensity")
     bias_psd_m2_s5: Vec3 = param((0.4, 0.4, 0.4), unit="m^2/s^5", ge=0.0, le=1e4,
                                  doc="tuning: the unmodelled acceleration's random walk, "
                                      "intensity (how fast it follows mass, drag, wind)")
-    bias_filter_hz: float = param(0.0, unit="Hz", ge=0.0, le=100.0,
-                                  doc="tuning: the unmodelled acceleration given to the "
-                                      "predictor (and the position observer) first-order "
-                                      "low-passed at this frequency; 0: as estimated")
 
 
 @dataclass(frozen=True)

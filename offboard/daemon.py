@@ -45,7 +45,7 @@ from .control import RbfNetwork, build_position_law
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
 from .control.attitude import lowpass_roll_pitch
 from .control import drift_kf
-from .control.predict import active_accel, observe_bias, observe_position, predict, thrust_accel
+from .control.predict import active_accel, observe_bias, predict, thrust_accel
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
                    MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
                    SessionConfig, StatusText)

@@ -53,13 +53,11 @@ class AxisModel(NamedTuple):
 class AxisGain(NamedTuple):
     model: AxisModel
     gain: tuple                 # N_STATES x 2 (position, velocity innovation)
-    bias_filter_hz: float = 0.0   # > 0: b as given out, first-order low-passed
 
 
 class KfState(NamedTuple):
     x: tuple                    # per axis, a tuple of N_STATES
     refused: int                # measurements not fused (non-finite)
-    bias_f: tuple = (0.0, 0.0, 0.0)   # b low-passed (bias_filter_hz), per axis
 
 
 def _matrices(m: AxisModel):
@@ -90,10 +88,8 @@ def _matrices(m: AxisModel):
     return A, Bv, Q, H, R
 
 
-def design(models: Sequence[AxisModel], dt_s: float, bias_filter_hz: float = 0.0,
-           iterations: int = 20000) -> tuple:
-    """The steady-state gain per axis for samples every ``dt_s`` (numpy; once, at setup);
-    ``bias_filter_hz`` > 0: the b given out (:func:`outputs`) is b low-passed at it."""
+def design(models: Sequence[AxisModel], dt_s: float, iterations: int = 20000) -> tuple:
+    """The steady-state gain per axis for samples every ``dt_s`` (numpy; once, at setup)."""
     import numpy as np
 
     out = []
@@ -115,7 +111,7 @@ def design(models: Sequence[AxisModel], dt_s: float, bias_filter_hz: float = 0.0
                 K = Kn
                 break
             K = Kn
-        out.append(AxisGain(m, tuple(tuple(float(k) for k in row) for row in K), float(bias_filter_hz)))
+        out.append(AxisGain(m, tuple(tuple(float(k) for k in row) for row in K)))
     return tuple(out)
 
 
@@ -123,15 +119,16 @@ def axis_models(em, k_over_m: Sequence[float], vel_gain_scale: float = 1.0) -> t
     """The three axes' models (the daemon's ENU x, y, z) from a ``daemon.estimator_model``
     config section and the drag the law believes; ``vel_gain_scale`` scales g (0: a filter
     without the velocity's drift structure, for comparison)."""
-    return tuple(AxisModel(em.pos_std_m[i], em.vel_std_m_s[i], em.drift_std_m[i], em.drift_tau_s[i],
-                           em.drift_smooth_s[i], vel_gain_scale * em.vel_drift_gain_per_s[i],
-                           em.vel_drift_std_m_s[i], em.vel_drift_tau_s[i], em.accel_psd_m2_s3[i],
+    dr, vd = em.drift, em.vel_drift
+    return tuple(AxisModel(em.pos_std_m[i], em.vel_std_m_s[i], dr.std_m[i], dr.tau_s[i],
+                           dr.smooth_s[i], vel_gain_scale * em.vel_drift_gain_per_s[i],
+                           vd.std_m_s[i], vd.tau_s[i], em.accel_psd_m2_s3[i],
                            em.bias_psd_m2_s5[i], float(k_over_m[i])) for i in range(3))
 
 
 def daemon_gains(em, k_over_m: Sequence[float], rate_hz: float):
     """The gains for ``daemon.estimator_model`` at the position loop's rate; None when off."""
-    return design(axis_models(em, k_over_m), 1.0 / rate_hz, em.bias_filter_hz) if em.enabled else None
+    return design(axis_models(em, k_over_m), 1.0 / rate_hz) if em.enabled else None
 
 
 def track(state: KfState | None, pos, vel, accel, dt: float, gains, airborne: bool) -> KfState:
@@ -182,7 +179,7 @@ def step(state: KfState, pos: Sequence[float], vel: Sequence[float], accel: Sequ
     update with the reported ``pos`` and ``vel``; a sample with a non-finite value is not
     fused (counted in ``refused``)."""
     fuse = all(math.isfinite(z) for z in pos) and all(math.isfinite(z) for z in vel)
-    xs, bf = [], []
+    xs = []
     for i, ag in enumerate(gains):
         m = ag.model
         p, v, u, d, e, b = state.x[i]
@@ -204,20 +201,17 @@ def step(state: KfState, pos: Sequence[float], vel: Sequence[float], accel: Sequ
             en += k[E][0] * rp + k[E][1] * rv
             b += k[B][0] * rp + k[B][1] * rv
         xs.append((pn, vn, un, dn, en, b))
-        fh = ag.bias_filter_hz
-        bf.append(state.bias_f[i] + (1.0 - math.exp(-2.0 * math.pi * fh * dt)) * (b - state.bias_f[i])
-                  if fh > 0.0 else b)
-    return KfState(tuple(xs), state.refused + (0 if fuse else 1), tuple(bf))
+    return KfState(tuple(xs), state.refused + (0 if fuse else 1))
 
 
 def outputs(state: KfState, gains: Sequence[AxisGain]):
     """(reported position's estimate p + d, its derivative v + d', unmodelled acceleration b,
     drift d) per axis."""
     pos, vel, bias, drift = [], [], [], []
-    for x, ag, b_f in zip(state.x, gains, state.bias_f):
+    for x, ag in zip(state.x, gains):
         p, v, u, d, e, b = x
         pos.append(p + d)
         vel.append(v + (u - d) / ag.model.drift_smooth_s)
-        bias.append(b_f if ag.bias_filter_hz > 0.0 else b)
+        bias.append(b)
         drift.append(d)
     return tuple(pos), tuple(vel), tuple(bias), tuple(drift)

@@ -24,12 +24,12 @@ def _synthetic(em, n, seed, bias_m_s2=0.3):
     sinusoid, reported as the model says: z_p = p + d + n_p, z_v = v + g d + e + n_v, every
     axis alike (x's parameters)."""
     rng = random.Random(seed)
-    tau, ts, sd = em.drift_tau_s[0], em.drift_smooth_s[0], em.drift_std_m[0]
+    tau, ts, sd = em.drift.tau_s[0], em.drift.smooth_s[0], em.drift.std_m[0]
     s_in = sd * math.sqrt((tau + ts) / tau)
     au, bs = math.exp(-DT / tau), math.exp(-DT / ts)
     wu = s_in * math.sqrt(1.0 - au * au)
-    ae = math.exp(-DT / em.vel_drift_tau_s[0])
-    we = em.vel_drift_std_m_s[0] * math.sqrt(1.0 - ae * ae)
+    ae = math.exp(-DT / em.vel_drift.tau_s[0])
+    we = em.vel_drift.std_m_s[0] * math.sqrt(1.0 - ae * ae)
     p = v = u = d = e = 0.0
     for k in range(n):
         t = k * DT
@@ -124,13 +124,14 @@ def test_with_the_observer_the_filters_bias_is_its_input_and_the_sum_is_given_ou
 
 
 @pytest.mark.parametrize("override,key,bound", [
-    ("daemon.estimator_model.drift_tau_s=[0, 3.85, 6.15]", "daemon.estimator_model.drift_tau_s[0]", "> 0"),
-    ("daemon.estimator_model.drift_smooth_s=[1, 1, 0]", "daemon.estimator_model.drift_smooth_s[2]", "> 0"),
+    ("daemon.estimator_model.drift.tau_s=[0, 3.85, 6.15]", "daemon.estimator_model.drift.tau_s[0]", "> 0"),
+    ("daemon.estimator_model.drift.smooth_s=[1, 1, 0]", "daemon.estimator_model.drift.smooth_s[2]", "> 0"),
+    ("daemon.estimator_model.vel_drift.tau_s=[1, -1, 1]", "daemon.estimator_model.vel_drift.tau_s[1]", "> 0"),
     ("daemon.estimator_model.pos_std_m=[0.01, -1, 0.01]", "daemon.estimator_model.pos_std_m[1]", "> 0"),
     ("daemon.estimator_model.bias_psd_m2_s5=[0.4, 0.4, -0.1]", "daemon.estimator_model.bias_psd_m2_s5[2]", ">= 0"),
     ("daemon.estimator_model.vel_drift_gain_per_s=[20, 1.2, 0.8]",
      "daemon.estimator_model.vel_drift_gain_per_s[0]", "<= 10"),
-    ("daemon.estimator_model.drift_std_m=[0.1, 0.1]", "daemon.estimator_model.drift_std_m", "3"),
+    ("daemon.estimator_model.drift.std_m=[0.1, 0.1]", "daemon.estimator_model.drift.std_m", "3"),
     ("daemon.estimator_model.enabeld=true", "daemon.estimator_model.enabeld", ""),
 ])
 def test_bad_estimator_model_keys_name_the_key_and_the_bound(override, key, bound):
