@@ -129,8 +129,8 @@ daemon:
   # the reported position's derivative at about 12 rad/s, lets the noise into the attitude
   # target, 0.07-0.09 rad, helix 0.049-0.058 m). In process: twice the drag 0.30 -> 0.093 m;
   # helix seeds 1-3 0.075 / 0.075 / 0.057 -> 0.078 / 0.083 / 0.076 m (attitude target 0.051-
-  # 0.056 rad); noise off 0.028 -> 0.014 m. bias_psd 0.03 / 0.1: twice the drag 0.16 / 0.12 m;
-  # 1: helix attitude target 0.07 rad (docs/px4-sih-model.md).
+  # 0.056 rad); noise off 0.028 -> 0.014 m. bias_psd 0.03 / 0.1 (alpha 1): twice the drag
+  # 0.16 / 0.12 m; 1 (alpha 1): helix attitude target 0.07 rad (docs/px4-sih-model.md).
   estimator_model:
     enabled: true
     accel_psd_m2_s3: [0.05, 0.05, 0.05]
