@@ -44,14 +44,25 @@ class RbfParams(NamedTuple):
 def rbf_basis(net, z, phi) -> bool:
     """phi(z) into ``phi`` (eqs. 10, 18); ``z`` is scaled in place. False when every Gaussian
     underflowed to exactly 0."""
-    # the fields as locals (one unpacking instead of an attribute look-up each)
-    nodes, n_inputs, inv_scale, unit, k2, inv_n, lin, const, _, _, _, _, _ = net
-    if not unit:
-        for i in range(n_inputs):
-            z[i] = z[i] * inv_scale[i]
     s1 = 0.0
-    for v in z:
-        s1 += v
+    if net.unit:
+        for v in z:
+            s1 += v
+    else:
+        for i, c in enumerate(net.inv_scale):
+            v = z[i] * c
+            z[i] = v
+            s1 += v
+    return rbf_phi(net, z, s1, phi)
+
+
+@law
+def rbf_phi(net, z, s1: float, phi) -> bool:
+    """phi into ``phi`` from the already scaled input ``z`` and its sum ``s1`` (summed in
+    input order from 0.0, as :func:`rbf_basis` does; a caller that fills z can sum as it
+    fills). False when every Gaussian underflowed to exactly 0."""
+    # the fields as locals (one unpacking instead of an attribute look-up each)
+    nodes, _, _, _, k2, inv_n, lin, const, _, _, _, _, _ = net
     h = vector_norm(z)          # correctly rounded sum of squares
     s2 = h * h
     # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
@@ -99,37 +110,33 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
     """One forward-Euler step of W_dot = gamma (phi s^T - sigma W) (eqs. 12, 20, ERRATA 8)
     on the columns in place, then the projection onto |W|_F <= bound. False when W is
     unchanged (frozen, or nothing to learn and no leakage)."""
-    forget = net.leakage
-    if net.e_mod != 0.0:
-        forget += net.e_mod * math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-    if net.gamma == 0.0 or (not anyp and forget == 0.0):
+    # the fields as locals (one unpacking instead of an attribute look-up each)
+    nodes, _, _, _, _, _, _, _, gamma, forget, e_mod, bound, sign = net
+    if e_mod != 0.0:
+        forget += e_mod * math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    if gamma == 0.0 or (not anyp and forget == 0.0):
         return False
-    g = net.gamma * dt * net.sign
-    decay = 1.0
-    leak = forget != 0.0
-    if leak:
-        decay = 1.0 - net.gamma * dt * forget
-        if decay < 0.0:
-            decay = 0.0
+    g = gamma * dt * sign
     g0 = g * s0
     g1 = g * s1
     g2 = g * s2
-    nodes = net.nodes
-    for j, p in enumerate(phi):
-        a0 = w0[j]
-        a1 = w1[j]
-        a2 = w2[j]
-        if leak:
-            a0 = a0 * decay
-            a1 = a1 * decay
-            a2 = a2 * decay
-        w0[j] = a0 + p * g0
-        w1[j] = a1 + p * g1
-        w2[j] = a2 + p * g2
-    if net.bound < math.inf:
+    if forget != 0.0:
+        decay = 1.0 - gamma * dt * forget
+        if decay < 0.0:
+            decay = 0.0
+        for j, p in enumerate(phi):
+            w0[j] = w0[j] * decay + p * g0
+            w1[j] = w1[j] * decay + p * g1
+            w2[j] = w2[j] * decay + p * g2
+    else:
+        for j, p in enumerate(phi):
+            w0[j] = w0[j] + p * g0
+            w1[j] = w1[j] + p * g1
+            w2[j] = w2[j] + p * g2
+    if bound < math.inf:
         n2 = dot(w0, w0, nodes) + dot(w1, w1, nodes) + dot(w2, w2, nodes)
-        if n2 > net.bound * net.bound:
-            f = net.bound / math.sqrt(n2)
+        if n2 > bound * bound:
+            f = bound / math.sqrt(n2)
             for j in range(nodes):
                 w0[j] = w0[j] * f
                 w1[j] = w1[j] * f

@@ -29,7 +29,7 @@ USERS = {
     attitude.attitude_tsmc: (kernel, vehicle_jit),
     position.tsmc_core: (attitude,),
     position.adapt_weights: (attitude,),
-    rbf.rbf_basis: (position,),
+    rbf.rbf_phi: (position,),
     rbf.rbf_update: (position,),
     rbf.rbf_output: (position,),
     rbf.rbf_norm: (kernel,),
