@@ -27,7 +27,7 @@ from offboard.control import AttitudeThrustCmd, build_attitude_law, build_positi
 from offboard.trajectory import make_trajectory
 
 from plant_sitl.disturbance import Disturbance
-from plant_sitl.dynamics import Rk4Plant, mix_rotors, mixer_geometry, plant_params
+from plant_sitl.dynamics import mix_rotors, mixer_geometry, plant_constants, plant_params, rk4_step
 
 from .results import SimResult, _assemble, _metrics, _steps, initial_state
 
@@ -52,7 +52,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     # the onboard attitude law believes the nominal airframe (plant values without the scales)
     att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
     P = plant_params(cfg.plant)
-    plant_step = Rk4Plant(P, dt).step
+    pc = plant_constants(P)      # rk4_step called directly: no partial's C-level call per step
     geo = mixer_geometry(P)
     traj = make_trajectory(cfg.scenario.trajectory)
     dist = Disturbance(cfg.scenario.disturbance, dt)
@@ -120,7 +120,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
                     u = (ut, uph, uth, ups, ob)
                 att_app((k, cur_cmd, tau, rsat, adiag))
             att_cnt -= 1
-            x = plant_step(x, u, dtab[k])
+            x = rk4_step(pc, dt, x, u, dtab[k])
             if chk_cnt == 0:
                 chk_cnt = check_every
                 w_rec.append((k, pstate[0], astate[0]))

@@ -134,7 +134,13 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
             w1[j] = w1[j] + p * g1
             w2[j] = w2[j] + p * g2
     if bound < math.inf:
-        n2 = dot(w0, w0, nodes) + dot(w1, w1, nodes) + dot(w2, w2, nodes)
+        # |W|_F^2 as dot(w0, w0) + dot(w1, w1) + dot(w2, w2), the three sums in one pass
+        q0 = q1 = q2 = 0.0
+        for a0, a1, a2 in zip(w0, w1, w2):
+            q0 += a0 * a0
+            q1 += a1 * a1
+            q2 += a2 * a2
+        n2 = q0 + q1 + q2
         if n2 > bound * bound:
             f = bound / math.sqrt(n2)
             for j in range(nodes):
