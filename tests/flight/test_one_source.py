@@ -37,7 +37,7 @@ USERS = {
     tsm.switches: (position,),
     tsm.surface_rate_term: (position,),
     dynamics.mix_rotors: (sim, vehicle, vehicle_jit, kernel),
-    dynamics.rk4_step: (vehicle_jit, kernel),
+    dynamics.rk4_step: (sim, vehicle_jit, kernel),
     # PX4's inner loop (attitude_controller.law: px4): Px4InnerLoop.step (the Python vehicle)
     # and the compiled vehicle's kernel call the same function
     px4_inner.px4_inner_euler_step: (px4_inner, vehicle_jit),
@@ -78,7 +78,7 @@ def test_the_daemons_laws_and_the_python_sims_run_the_law_functions(monkeypatch)
     pos = _calls(monkeypatch, position, "position_tsmc")
     att = _calls(monkeypatch, attitude, "attitude_tsmc")
     mix = _calls(monkeypatch, sim, "mix_rotors")
-    step = _calls(monkeypatch, dynamics, "rk4_step")
+    step = _calls(monkeypatch, sim, "rk4_step")
     sim.run(cfg)
     assert pos and att and mix and step
 
