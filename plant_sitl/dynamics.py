@@ -158,7 +158,13 @@ def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: fl
     pd = (q * (r * a1 - jro) - kp * p * abs(p)) * ijx + bp
     qd = (p * (r * a2 - jro) - kq * q * abs(q)) * ijy + bq
     rd = (p * q * a3 - kr * r * abs(r)) * ijz + br
-    cph, sph, cth, sth, cps, sps = cos(ph), sin(ph), cos(th), sin(th), cos(ps), sin(ps)
+    # one assignment each: a 6-name tuple assignment would build and unpack a tuple (CPython)
+    cph = cos(ph)
+    sph = sin(ph)
+    cth = cos(th)
+    sth = sin(th)
+    cps = cos(ps)
+    sps = sin(ps)
     ax = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
     ay = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
     az = -kz * vz + cph * cth * ct - g + dz
