@@ -42,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 # the step and chirp figures' helpers that offboard bench px4-fit took from this script: one copy
 from offboard.benchmarks.px4_fit import (_detrend, _first_cross, _ms, chirp_transfer,  # noqa: E402
                                          find_steps, spectrum_peak)
+from offboard.benchmarks.px4_fit import tlog_messages as read_tlog  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "px4-sih"
 if not DATA.is_dir():
@@ -55,20 +56,6 @@ EARTH_R_M = 6371000.0
 
 
 # ----------------------------------------------------------------------------- reading
-
-def read_tlog(path: Path, types: set[str]) -> dict[str, list]:
-    """{type: [(arrival_s, src_system, msg), ...]} for the listed message types."""
-    m = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
-    out: dict[str, list] = {t: [] for t in types}
-    while True:
-        msg = m.recv_match()
-        if msg is None:
-            break
-        t = msg.get_type()
-        if t in out:
-            out[t].append((msg._timestamp, msg.get_srcSystem(), msg))
-    return out
-
 
 def px4_sysid(recs: dict) -> int:
     for _, src, msg in recs.get("HEARTBEAT", []):

@@ -75,21 +75,29 @@ def read_params_file(path) -> dict[str, float]:
     return out
 
 
-def read_tlog(path) -> dict:
-    """The streams the fit needs, from a tlog (pymavlink): vehicle-time arrays, radians, NED/FRD.
-    PARAM_VALUEs the vehicle sent, if any, come back as ``params``."""
+def tlog_messages(path, types) -> dict[str, list]:
+    """{type: [(arrival_s, src_system, msg), ...]} of the listed message types in a tlog
+    (pymavlink, common dialect, robust parsing), in the order recorded."""
     from pymavlink import mavutil
     m = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
-    want = {"HEARTBEAT", "ATTITUDE", "SET_ATTITUDE_TARGET", "LOCAL_POSITION_NED",
-            "NAMED_VALUE_INT", "PARAM_VALUE"}
-    rec = {k: [] for k in want}
+    out: dict[str, list] = {t: [] for t in types}
     while True:
         msg = m.recv_match()
         if msg is None:
             break
         t = msg.get_type()
-        if t in rec:
-            rec[t].append((msg.get_srcSystem(), msg))
+        if t in out:
+            out[t].append((msg._timestamp, msg.get_srcSystem(), msg))
+    return out
+
+
+def read_tlog(path) -> dict:
+    """The streams the fit needs, from a tlog (pymavlink): vehicle-time arrays, radians, NED/FRD.
+    PARAM_VALUEs the vehicle sent, if any, come back as ``params``."""
+    from pymavlink import mavutil
+    rec = {t: [(s, msg) for _, s, msg in rows] for t, rows in tlog_messages(
+        path, ("HEARTBEAT", "ATTITUDE", "SET_ATTITUDE_TARGET", "LOCAL_POSITION_NED",
+               "NAMED_VALUE_INT", "PARAM_VALUE")).items()}
     px4 = [s for s, h in rec["HEARTBEAT"] if h.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4]
     if not px4:
         raise ValueError(f"{path}: no PX4 HEARTBEAT (autopilot 12)")
