@@ -282,9 +282,8 @@ class PositionTsmc:
         roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
             self.gains, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
             rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt, adapt)
+        w = b.weights(w, changed)
         if changed:
-            state = _new(PositionLawState, (b.weights(w, True),))
-        else:
-            b.weights(w, False)
+            state = _new(PositionLawState, (w,))
         cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))
         return cmd, state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))
