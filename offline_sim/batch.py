@@ -510,6 +510,15 @@ def local_plan(workers: int | None = None, threads: int | None = None) -> tuple[
     return workers or 1, threads
 
 
+def run_plan(workers: int | None = None, threads: int | None = None,
+             client=None) -> tuple[int, int | None]:
+    """(local processes, threads per part or None for each part's default) of a
+    :func:`run_many`: :func:`local_plan` without ``client``; with one, (1, ``threads`` or 1)."""
+    if client is None:
+        return local_plan(workers, threads)
+    return 1, (check_threads(threads) if threads is not None else 1)
+
+
 def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None = None,
              client=None, max_batch: int = 256, threads: int | None = None) -> list[dict]:
     """Metrics of every configuration, batched by structure, the batches spread over processes
@@ -521,11 +530,10 @@ def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None =
     own the cores). The results do not depend on either.
     """
     cfgs = list(cfgs)
+    procs, per_part = run_plan(workers, threads, client)
     if client is None:
-        procs, per_part = local_plan(workers, threads)
         nparts = procs
     else:
-        procs, per_part = 1, (check_threads(threads) if threads is not None else 1)
         nparts = max(1, len(client.scheduler_info().get("workers", {})) or 1)
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):

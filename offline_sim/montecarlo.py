@@ -20,7 +20,7 @@ import yaml
 
 from offboard.config import config_from_dict
 
-from .batch import default_threads, local_plan, resolve_backend, run_many
+from .batch import default_threads, resolve_backend, run_many, run_plan
 
 
 def _fmt(v: float) -> str:
@@ -135,7 +135,7 @@ def run_montecarlo(config_path, n: int, seed: int, base_overrides: Sequence[str]
     metrics = run_many(cfgs, workers=workers, client=client, threads=threads)
     wall = time.perf_counter() - t0
     # what run_many used: local processes and threads per process (Dask: threads per part)
-    procs, threads = local_plan(workers, threads) if client is None else (1, threads or 1)
+    procs, threads = run_plan(workers, threads, client)
     if threads is None:
         threads = default_threads(resolve_backend(), procs)
     sim_total = float(sum(m["sim_s"] or 0.0 for m in metrics))
