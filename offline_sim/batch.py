@@ -170,12 +170,12 @@ class BatchSim:
         """Per member: the disturbance's constants DM (active, scale, wind x3, position and
         attitude amplitudes x3) and its two rows of the sine tables (as Disturbance.table)."""
         t = np.arange(self.n) * self.dt
-        self.dists = [Disturbance(c.scenario.disturbance, self.dt) for c in cfgs]
+        dists = [Disturbance(c.scenario.disturbance, self.dt) for c in cfgs]
         self.DM = np.zeros((self.B, 11))
         self.sin_rows = np.zeros((self.B, 2), dtype=int)
         rows: dict[float, int] = {}
         tabs = []
-        for b, d in enumerate(self.dists):
+        for b, d in enumerate(dists):
             s = d.sin
             for j, f in enumerate((s.pos_freq_rad_s, s.att_freq_rad_s) if s else (0.0, 0.0)):
                 if f not in rows:
