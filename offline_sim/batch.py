@@ -170,12 +170,12 @@ class BatchSim:
         """Per member: the disturbance's constants DM (active, scale, wind x3, position and
         attitude amplitudes x3) and its two rows of the sine tables (as Disturbance.table)."""
         t = np.arange(self.n) * self.dt
-        self.dists = [Disturbance(c.scenario.disturbance, self.dt) for c in cfgs]
+        dists = [Disturbance(c.scenario.disturbance, self.dt) for c in cfgs]
         self.DM = np.zeros((self.B, 11))
         self.sin_rows = np.zeros((self.B, 2), dtype=int)
         rows: dict[float, int] = {}
         tabs = []
-        for b, d in enumerate(self.dists):
+        for b, d in enumerate(dists):
             s = d.sin
             for j, f in enumerate((s.pos_freq_rad_s, s.att_freq_rad_s) if s else (0.0, 0.0)):
                 if f not in rows:
@@ -510,6 +510,15 @@ def local_plan(workers: int | None = None, threads: int | None = None) -> tuple[
     return workers or 1, threads
 
 
+def run_plan(workers: int | None = None, threads: int | None = None,
+             client=None) -> tuple[int, int | None]:
+    """(local processes, threads per part or None for each part's default) of a
+    :func:`run_many`: :func:`local_plan` without ``client``; with one, (1, ``threads`` or 1)."""
+    if client is None:
+        return local_plan(workers, threads)
+    return 1, (check_threads(threads) if threads is not None else 1)
+
+
 def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None = None,
              client=None, max_batch: int = 256, threads: int | None = None) -> list[dict]:
     """Metrics of every configuration, batched by structure, the batches spread over processes
@@ -521,11 +530,10 @@ def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None =
     own the cores). The results do not depend on either.
     """
     cfgs = list(cfgs)
+    procs, per_part = run_plan(workers, threads, client)
     if client is None:
-        procs, per_part = local_plan(workers, threads)
         nparts = procs
     else:
-        procs, per_part = 1, (check_threads(threads) if threads is not None else 1)
         nparts = max(1, len(client.scheduler_info().get("workers", {})) or 1)
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):
