@@ -68,18 +68,7 @@ TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon c
 _TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
 
 
-def _kept_by(part: str, name: str) -> property:
-    """An attribute of DaemonCore that its collaborator ``part`` keeps."""
-    return property(lambda self: getattr(getattr(self, part), name),
-                    lambda self, value: setattr(getattr(self, part), name, value))
-
-
 class DaemonCore:
-    delay_ms = _kept_by("control", "delay_ms")
-    timesync_replies = _kept_by("control", "timesync_replies")
-    timesync_rejected = _kept_by("control", "timesync_rejected")
-    _ts_pending = _kept_by("control", "_ts_pending")
-
     def __init__(self, cfg, *, codec: Optional[MavCodec] = None,
                  log: Optional[Callable[[float, str, str], None]] = None,
                  trace_writer=None):

@@ -379,14 +379,14 @@ def test_timesync_replies_that_are_not_ours_are_rejected():
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     core.start(0.0)
     core.on_datagram(bytes(mav.heartbeat_encode(2, 12, 1, 0, 3).pack(mav)), 0.0)
-    core._ts_pending.append(5_000_000)
+    core.control._ts_pending.append(5_000_000)
     for tc1, ts1 in ((9_000_000, 4_000_000),        # not a request we sent
                      (5_000_000 + int(0.5e9), 5_000_000)):   # 500 ms > delay_max_s
         core.on_datagram(bytes(mav.timesync_encode(tc1, ts1).pack(mav)), 0.1)
-    assert core.timesync_rejected == 2 and core.delay_ms == 0.0
-    core._ts_pending.append(6_000_000)
+    assert core.control.timesync_rejected == 2 and core.control.delay_ms == 0.0
+    core.control._ts_pending.append(6_000_000)
     core.on_datagram(bytes(mav.timesync_encode(6_000_000 + 12_000_000, 6_000_000).pack(mav)), 0.2)
-    assert core.timesync_replies == 1 and core.delay_ms == pytest.approx(12.0)
+    assert core.control.timesync_replies == 1 and core.control.delay_ms == pytest.approx(12.0)
 
 
 def test_heading_held_on_the_ground_then_turned_in_the_air(flown):
