@@ -131,12 +131,17 @@ def daemon_gains(em, k_over_m: Sequence[float], rate_hz: float):
     return design(axis_models(em, k_over_m), 1.0 / rate_hz) if em.enabled else None
 
 
+def _finite(pos, vel) -> bool:
+    """Whether a reported sample can be fused (every value finite)."""
+    return all(math.isfinite(z) for z in pos) and all(math.isfinite(z) for z in vel)
+
+
 def track(state: KfState | None, pos, vel, accel, dt: float, gains, airborne: bool) -> KfState:
     """The daemon's use: on the ground (or at the first sample) the filter starts again from
     the reported sample; in flight one :func:`step`."""
     if state is None or not airborne:
         refused = state.refused if state is not None else 0
-        if not (all(math.isfinite(z) for z in pos) and all(math.isfinite(z) for z in vel)):
+        if not _finite(pos, vel):
             base = state if state is not None else initial_state((0.0,) * 3, (0.0,) * 3)
             return base._replace(refused=refused + 1)
         return initial_state(pos, vel)._replace(refused=refused)
@@ -178,7 +183,7 @@ def step(state: KfState, pos: Sequence[float], vel: Sequence[float], accel: Sequ
     """One prediction over ``dt`` (Euler, the model acceleration ``accel`` acting) and one
     update with the reported ``pos`` and ``vel``; a sample with a non-finite value is not
     fused (counted in ``refused``)."""
-    fuse = all(math.isfinite(z) for z in pos) and all(math.isfinite(z) for z in vel)
+    fuse = _finite(pos, vel)
     xs = []
     for i, ag in enumerate(gains):
         m = ag.model
