@@ -15,7 +15,7 @@ from . import daemon_autopilot, frames
 from .control import RbfNetwork
 from .exit_codes import ExitCode
 from .link import OffboardState
-from .phases import _TRACK_CODE, PHASE_CODES, Phase
+from .phases import PHASE_CODES, Phase
 from .setpoint import SetpointError, attitude_target_frame, encode_attitude_target, idle_attitude_target
 from .takeoff import descent_duration_s, takeoff_reference, transition_reference
 from .trajectory import hover, offset
@@ -214,7 +214,7 @@ def send_setpoint(core, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) 
     # the raw (immutable) pieces; trace_row() flattens them (after the flight, or in the
     # trace writer's chunks)
     ph = PHASE_CODES[core.phase]
-    if ph == _TRACK_CODE:
+    if core.phase is Phase.TRACK:
         core.track_last_tb = tb
     entry = (now, tb, ph, dt, pos, vel, core.att_euler, ref, cmd, sp, diag, core._w_norm, adapt)
     core.trace_phase = ph

@@ -20,4 +20,3 @@ class Phase(enum.Enum):
 
 
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
-_TRACK_CODE = PHASE_CODES[Phase.TRACK]
