@@ -167,9 +167,12 @@ def position_inputs(kf, gains, pobs, pobs_w: float, pos, vel, accel, k_over_m, d
     if pobs is None or not airborne:
         pobs = (tuple(pos), tuple(vel), (0.0, 0.0, 0.0))
     else:
-        pobs = observe_position(pobs, pos, tuple(a + b for a, b in zip(accel, b_kf)), k_over_m,
-                                dt, pobs_w)
+        if gains is not None:
+            accel = tuple(a + b for a, b in zip(accel, b_kf))
+        pobs = observe_position(pobs, pos, accel, k_over_m, dt, pobs_w)
     _, v_obs, b_obs = pobs
+    if gains is None:                # the observer alone: nothing of the filter's to add
+        return v_obs, b_obs, kf, pobs
     return v_obs, tuple(a + b for a, b in zip(b_obs, b_kf)), kf, pobs
 
 
