@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from . import wire
+from . import streams, wire
 from .autopilot import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED
 from .streams import (AUTOPILOT_VERSION, HIGHRES_IMU, HOME_POSITION, ODOMETRY, ONBOARD_RATES_HZ,
                       TIMESYNC)
@@ -131,7 +131,7 @@ def command(srv, link, m, cmd: int, p, ts: int, tc: int, frame: int | None = Non
             mid = AUTOPILOT_VERSION if p[0] == 1.0 else -1
         if mid in REQUESTABLE:
             link.sent_once.discard(mid)            # a request sends it again
-            msg = srv._build(mid, link)
+            msg = streams.message(srv, mid, link)
             if msg is not None:
                 _ack(srv, link, m, cmd, ACCEPTED)
                 srv._send(link, msg)

@@ -120,7 +120,7 @@ class LinkOutput:
                     if mid == PARAM_LIST:
                         param_burst(srv, link)
                     else:
-                        msg = srv._build(mid, link)
+                        msg = streams.message(srv, mid, link)
                         if msg is not None:              # None: nothing to say (streams.py)
                             srv._send(link, msg)
                         if mid == LOCAL_POSITION_NED and link.name == "offboard":

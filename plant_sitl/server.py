@@ -25,7 +25,6 @@ SYSTEM_TIME.time_unix_usec is ``unix_epoch_us`` (the wall clock at boot) plus si
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 from typing import Callable
@@ -87,9 +86,7 @@ class SitlServer:
         self.output = LinkOutput(self)      # the links' stream schedules, STATUSTEXT
         self._ap_dt = self.ap_every * self.clock.dt_s
         self.reboots = 0
-        # the mission messages on the links, and every stream's message (streams.py)
-        self.missions = MissionLink(self)
-        self._build = functools.partial(streams.message, self)
+        self.missions = MissionLink(self)   # the mission messages on the links
 
     def _setup_signing(self, m) -> None:
         """PX4: SETUP_SIGNING addressed to us installs the key for every link (PX4 keeps one
@@ -128,7 +125,7 @@ class SitlServer:
         return self.ap.proj
 
     def _send(self, link: Link, msg) -> None:
-        if msg.__class__ is tuple:          # (message class, field values) from _build
+        if msg.__class__ is tuple:          # (message class, field values), streams.message
             buf = link.fast.encode_values(msg[0], msg[1])
         else:
             buf = link.fast.encode(msg)

@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import common as M
 from pymavlink.dialects.v20 import development as D
 
 from offboard.transport.codec import MavCodec
+from plant_sitl import streams
 from plant_sitl.framing import FastEncoder
 from plant_sitl.server import AUTOPILOT_VERSION, ONBOARD_RATES_HZ, STATUSTEXT_MAX_CHARS
 from plant_sitl.streams import GPS_GLOBAL_ORIGIN, POSITION_TARGET_GLOBAL_INT, WHEN_AVAILABLE
@@ -46,7 +47,7 @@ def test_every_built_message_encodes_as_pymavlink(flying, mid):
     h = flying
     link = h.srv.links["offboard"]
     link.sent_once.discard(GPS_GLOBAL_ORIGIN)
-    built = h.srv._build(mid, link)
+    built = streams.message(h.srv, mid, link)
     if mid == POSITION_TARGET_GLOBAL_INT:           # OFFBOARD: no navigator setpoint, as PX4
         assert built is None and mid in WHEN_AVAILABLE
         return
