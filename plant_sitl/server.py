@@ -35,12 +35,12 @@ from offboard.transport.codec import SIGNING_EPOCH_US, MavCodec
 
 from . import mission as mission_proto
 from . import navigator as nv
-from . import commands, setpoint_rx, streams, wire
+from . import commands, setpoint_rx, wire
 from .autopilot import Autopilot
 from .clock import SimClock
-from .links import STATUSTEXT_MAX_CHARS, Link, LinkOutput, MissionLink  # noqa: F401  (re-exported)
-# message ids, and the stream tables of each link (re-exported: the tests take them from here)
-from .streams import AUTOPILOT_VERSION, GCS_RATES_HZ, ONBOARD_RATES_HZ  # noqa: F401
+from .links import Link, LinkOutput, MissionLink
+# the stream tables of each link
+from .streams import GCS_RATES_HZ, ONBOARD_RATES_HZ
 from .lockstep import StampCheck
 from .noise import TelemetryModel
 from .params import ParamTable, param_set, request_list, request_read

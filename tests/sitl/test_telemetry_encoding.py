@@ -11,8 +11,9 @@ from pymavlink.dialects.v20 import development as D
 from offboard.transport.codec import MavCodec
 from plant_sitl import streams
 from plant_sitl.framing import FastEncoder
-from plant_sitl.server import AUTOPILOT_VERSION, ONBOARD_RATES_HZ, STATUSTEXT_MAX_CHARS
-from plant_sitl.streams import GPS_GLOBAL_ORIGIN, POSITION_TARGET_GLOBAL_INT, WHEN_AVAILABLE
+from plant_sitl.links import STATUSTEXT_MAX_CHARS
+from plant_sitl.streams import (AUTOPILOT_VERSION, GPS_GLOBAL_ORIGIN, ONBOARD_RATES_HZ,
+                                POSITION_TARGET_GLOBAL_INT, WHEN_AVAILABLE)
 
 from .harness import Harness
 
