@@ -32,7 +32,7 @@ from . import mission as mp
 from . import navigator as nv
 from . import wire
 from .geo import GeoOrigin, LocalGeo
-from .setpoint_rx import Setpoint, SetpointKind  # noqa: F401  (re-exported)
+from .setpoint_rx import Setpoint, SetpointKind
 from .vehicle import VehicleSim
 from .wire import SEV_CRITICAL, SEV_INFO
 
