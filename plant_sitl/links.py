@@ -158,6 +158,12 @@ class MissionLink:
         self.seq_sent = -1
         self.reached_repeats = 0
 
+    def restart(self) -> None:
+        """At a reboot: MISSION_ITEM_REACHED's 1 Hz repeat from time 0, MISSION_CURRENT sent
+        again at once."""
+        self.next_us = 0
+        self.seq_sent = -1
+
     def message(self, link, m) -> None:
         """One mission-protocol message: plant_sitl/mission.py answers, on this link."""
         srv = self.srv

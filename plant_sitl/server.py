@@ -352,8 +352,7 @@ class SitlServer:
         self.params.apply_attitude_gains()
         self.output.restart()
         self._snap_k = -1
-        self.missions.next_us = 0
-        self.missions.seq_sent = -1
+        self.missions.restart()
         self.reboots += 1
         self.pos_sample_ms = None
 
