@@ -63,12 +63,9 @@ def make_vehicle(cfg, initial_yaw_enu_rad: float = 0.0, controller: str = "ann-t
     ``attitude_controller.law: px4`` makes the attitude law PX4's inner loop for any)."""
     choice = cfg.sitl.physics_backend if backend is None else backend
     be = backend_for(choice)
-    if be == "jit" and not _compiled_law(cfg, controller):
-        if choice == "jit":
-            raise ValueError(f"the compiled vehicle implements ann-tsmc and law px4 only "
-                             f"(got {controller!r})")
+    if be == "jit" and choice == "auto" and not _compiled_law(cfg, controller):
         be = "python"
-    if be == "jit":
+    if be == "jit":                              # JitVehicleSim refuses a law it has not
         return JitVehicleSim(cfg, initial_yaw_enu_rad, controller)
     return VehicleSim(cfg, initial_yaw_enu_rad, controller)
 
