@@ -120,7 +120,7 @@ class LinkOutput:
                     if mid == PARAM_LIST:
                         param_burst(srv, link)
                     else:
-                        msg = srv._build(mid, link)
+                        msg = streams.message(srv, mid, link)
                         if msg is not None:              # None: nothing to say (streams.py)
                             srv._send(link, msg)
                         if mid == LOCAL_POSITION_NED and link.name == "offboard":
@@ -157,6 +157,12 @@ class MissionLink:
         self.link_name = "gcs"               # the link of the last mission transfer
         self.seq_sent = -1
         self.reached_repeats = 0
+
+    def restart(self) -> None:
+        """At a reboot: MISSION_ITEM_REACHED's 1 Hz repeat from time 0, MISSION_CURRENT sent
+        again at once."""
+        self.next_us = 0
+        self.seq_sent = -1
 
     def message(self, link, m) -> None:
         """One mission-protocol message: plant_sitl/mission.py answers, on this link."""

@@ -25,7 +25,6 @@ SYSTEM_TIME.time_unix_usec is ``unix_epoch_us`` (the wall clock at boot) plus si
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 from typing import Callable
@@ -36,12 +35,12 @@ from offboard.transport.codec import SIGNING_EPOCH_US, MavCodec
 
 from . import mission as mission_proto
 from . import navigator as nv
-from . import commands, setpoint_rx, streams, wire
+from . import commands, setpoint_rx, wire
 from .autopilot import Autopilot
 from .clock import SimClock
-from .links import STATUSTEXT_MAX_CHARS, Link, LinkOutput, MissionLink  # noqa: F401  (re-exported)
-# message ids, and the stream tables of each link (re-exported: the tests take them from here)
-from .streams import AUTOPILOT_VERSION, GCS_RATES_HZ, ONBOARD_RATES_HZ  # noqa: F401
+from .links import Link, LinkOutput, MissionLink
+# the stream tables of each link
+from .streams import GCS_RATES_HZ, ONBOARD_RATES_HZ
 from .lockstep import StampCheck
 from .noise import TelemetryModel
 from .params import ParamTable, param_set, request_list, request_read
@@ -87,9 +86,7 @@ class SitlServer:
         self.output = LinkOutput(self)      # the links' stream schedules, STATUSTEXT
         self._ap_dt = self.ap_every * self.clock.dt_s
         self.reboots = 0
-        # the mission messages on the links, and every stream's message (streams.py)
-        self.missions = MissionLink(self)
-        self._build = functools.partial(streams.message, self)
+        self.missions = MissionLink(self)   # the mission messages on the links
 
     def _setup_signing(self, m) -> None:
         """PX4: SETUP_SIGNING addressed to us installs the key for every link (PX4 keeps one
@@ -128,7 +125,7 @@ class SitlServer:
         return self.ap.proj
 
     def _send(self, link: Link, msg) -> None:
-        if msg.__class__ is tuple:          # (message class, field values) from _build
+        if msg.__class__ is tuple:          # (message class, field values), streams.message
             buf = link.fast.encode_values(msg[0], msg[1])
         else:
             buf = link.fast.encode(msg)
@@ -355,8 +352,7 @@ class SitlServer:
         self.params.apply_attitude_gains()
         self.output.restart()
         self._snap_k = -1
-        self.missions.next_us = 0
-        self.missions.seq_sent = -1
+        self.missions.restart()
         self.reboots += 1
         self.pos_sample_ms = None
 
