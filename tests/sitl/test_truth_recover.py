@@ -14,7 +14,7 @@ import pytest
 from offboard.commands.demo import Sitl
 from offboard.config import default_config_path
 from plant_sitl import truth as truth_mod
-from plant_sitl.truth import CHUNK_SAMPLES, FIELDS, TruthRecorder
+from plant_sitl.truth import CHUNK_SAMPLES, FIELDS, TruthRecorder, _sample_bytes
 from tests.daemon.test_sitl_integration import ports4
 
 
@@ -36,8 +36,11 @@ def test_sigkilled_sitl_truth_is_recovered_by_the_documented_command(tmp_path):
     try:
         t_end = time.monotonic() + 30.0
         while time.monotonic() < t_end:
-            p = parts / "t_s"
-            if p.exists() and p.stat().st_size >= want * 8:
+            # every field's part file (a chunk is written field by field: the kill may fall
+            # between two of them, and recovery keeps the chunks all fields hold)
+            if all((parts / name).exists()
+                   and (parts / name).stat().st_size >= want * _sample_bytes(tc, k)
+                   for name, tc, _, k in FIELDS):
                 break
             time.sleep(0.05)
         else:
