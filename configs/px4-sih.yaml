@@ -58,7 +58,7 @@ position_controller:
   # departure: a boundary layer instead of sign(): sign() at 100 Hz makes the attitude
   # reference chatter; sat(s/eps) is sign() for |s| > eps and linear inside.
   switching: sat
-  eps: 0.05
+  eps: 0.03
   e_min: 1.0e-3
   rbf:
     nodes: 5
@@ -102,7 +102,7 @@ daemon:
   # a 2 Hz low-pass on the roll and pitch sent: attitude-target RMS 0.029 / 0.010 -> 0.012 /
   # 0.004 rad (0.8 x mass 0.042 -> 0.015 rad), 0.055 -> 0.022-0.026 rad with the SITL's
   # sensor noise on; position unchanged (0.0086 m both)
-  attitude_filter_hz: 2.0
+  attitude_filter_hz: 5.0
   # issue 14: PX4's EKF2 reports a velocity that disagrees with the derivative of the position it
   # reports (sitl.noise: 1.2 m/s per metre of position drift plus 0.1 m/s of its own); a law
   # that regulates the reported position with the reported velocity holds that offset as a
@@ -135,6 +135,7 @@ daemon:
     enabled: true
     accel_psd_m2_s3: [0.05, 0.05, 0.05]
     bias_psd_m2_s5: [0.4, 0.4, 0.4]
+    predictor_bias_gain: [0.5, 0.5, 1.0]
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

@@ -617,6 +617,10 @@ class EstimatorModelConfig:
     bias_psd_m2_s5: Vec3 = param((0.4, 0.4, 0.4), unit="m^2/s^5", ge=0.0, le=1e4,
                                  doc="tuning: the unmodelled acceleration's random walk, "
                                      "intensity (how fast it follows mass, drag, wind)")
+    predictor_bias_gain: Vec3 = param((1.0, 1.0, 1.0), ge=0.0, le=1.0,
+                                      doc="the share of the filter's unmodelled acceleration "
+                                          "the predictor adds over its horizon (the position "
+                                          "observer is fed all of it)")
 
 
 @dataclass(frozen=True)

@@ -57,13 +57,15 @@ class ControlStep:
         vel_rep = vel                    # traced; the law may use the observer's
         if not airborne:                 # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
+        d = self.d
         h = self.delay_ms + self._inner_ms
         if h > 0.0 and self.d.delay_compensation and origin_enu is not None:
             bias = None
             if self._kf_gains is not None or self._pobs_w > 0.0:
                 vel, bias, self._kf, self._pobs = drift_kf.position_inputs(
                     self._kf, self._kf_gains, self._pobs, self._pobs_w, pos, vel,
-                    active_accel(self._accels, tb, h), self._k_over_m, dt, airborne)
+                    active_accel(self._accels, tb, h), self._k_over_m, dt, airborne,
+                    d.estimator_model.predictor_bias_gain)
             elif self._bias_w > 0.0:
                 if self._v_model is None or not airborne:
                     self._v_model, self._bias = vel, (0.0, 0.0, 0.0)

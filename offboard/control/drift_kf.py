@@ -149,15 +149,15 @@ def track(state: KfState | None, pos, vel, accel, dt: float, gains, airborne: bo
 
 
 def position_inputs(kf, gains, pobs, pobs_w: float, pos, vel, accel, k_over_m, dt: float,
-                    airborne: bool):
+                    airborne: bool, b_gain=(1.0, 1.0, 1.0)):
     """What the position loop and the predictor get from the reported sample: (velocity,
     unmodelled acceleration, new filter state, new observer state). With the filter alone
     (``gains``): its velocity v + d' and b. With the position observer alone (``pobs_w`` > 0,
     :func:`predict.observe_position`): its velocity and constant-acceleration state. With
     both: the observer, fed the commands' model acceleration plus the filter's b, gives the
-    velocity, and the filter's b plus the observer's remaining mismatch is the unmodelled
-    acceleration (the filter tells drift from mismatch; the observer keeps the loop's
-    velocity at its bandwidth)."""
+    velocity, and the observer's remaining mismatch plus ``b_gain`` (per axis) times the
+    filter's b is the unmodelled acceleration the predictor adds (the filter tells drift from
+    mismatch; the observer keeps the loop's velocity at its bandwidth)."""
     b_kf = (0.0, 0.0, 0.0)
     if gains is not None:
         kf = track(kf, pos, vel, accel, dt, gains, airborne)
@@ -173,7 +173,7 @@ def position_inputs(kf, gains, pobs, pobs_w: float, pos, vel, accel, k_over_m, d
     _, v_obs, b_obs = pobs
     if gains is None:                # the observer alone: nothing of the filter's to add
         return v_obs, b_obs, kf, pobs
-    return v_obs, tuple(a + b for a, b in zip(b_obs, b_kf)), kf, pobs
+    return v_obs, tuple(a + g * b for a, b, g in zip(b_obs, b_kf, b_gain)), kf, pobs
 
 
 def initial_state(pos: Sequence[float], vel: Sequence[float]) -> KfState:

@@ -115,6 +115,19 @@ def test_with_the_observer_the_filters_bias_is_its_input_and_the_sum_is_given_ou
                                                        K_OVER_M, DT, airborne=k > 0)
     b_kf = drift_kf.outputs(kf, gains)[2]
     assert bias == pytest.approx(tuple(a + b for a, b in zip(pobs[2], b_kf)))
+    assert any(abs(b) > 1e-6 for b in b_kf)
+    # the predictor's share of the filter's b (estimator_model.predictor_bias_gain): the
+    # observer is fed all of it either way, so its state is the same
+    vel_h, bias_h, kf_h, pobs_h = drift_kf.position_inputs(kf, gains, pobs, 2.0, (0.0, 0.0, 1.0),
+                                                           (0.0, 0.0, 0.0), (0.2, 0.0, 0.0),
+                                                           K_OVER_M, DT, True, (0.5, 0.5, 1.0))
+    _, bias_1, kf_1, pobs_1 = drift_kf.position_inputs(kf, gains, pobs, 2.0, (0.0, 0.0, 1.0),
+                                                       (0.0, 0.0, 0.0), (0.2, 0.0, 0.0),
+                                                       K_OVER_M, DT, True)
+    assert pobs_h == pobs_1 and kf_h == kf_1
+    b_kf1 = drift_kf.outputs(kf_1, gains)[2]
+    assert bias_h == pytest.approx(tuple(a + g * b for a, b, g in zip(pobs_1[2], b_kf1, (0.5, 0.5, 1.0))))
+    assert bias_h[2] == pytest.approx(bias_1[2]) and bias_h[0] != pytest.approx(bias_1[0])
     # the observer alone (filter off) is predict.observe_position, unchanged
     st = ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     vel, bias, kf2, pobs2 = drift_kf.position_inputs(None, None, st, 2.0, (0.1, 0.0, 1.0), (0.0,) * 3,
@@ -132,6 +145,8 @@ def test_with_the_observer_the_filters_bias_is_its_input_and_the_sum_is_given_ou
     ("daemon.estimator_model.vel_drift_gain_per_s=[20, 1.2, 0.8]",
      "daemon.estimator_model.vel_drift_gain_per_s[0]", "<= 10"),
     ("daemon.estimator_model.drift.std_m=[0.1, 0.1]", "daemon.estimator_model.drift.std_m", "3"),
+    ("daemon.estimator_model.predictor_bias_gain=[0.5, 1.5, 1]",
+     "daemon.estimator_model.predictor_bias_gain[1]", "<= 1"),
     ("daemon.estimator_model.enabeld=true", "daemon.estimator_model.enabeld", ""),
 ])
 def test_bad_estimator_model_keys_name_the_key_and_the_bound(override, key, bound):

@@ -62,22 +62,21 @@ def assert_bars(rc, fl, tr, m, pos_max_m, att=True, truth=False):
 # The config as committed flies the SITL's EKF2 model (sitl.noise: a drifting reported position
 # whose reported velocity disagrees with its derivative). With the position observer
 # (daemon.position_observer_rad_s 2) and the drift filter's unmodelled acceleration
-# (daemon.estimator_model) the daemon does not yet meet issue 14's helix bar there (in process,
-# seeds 1 / 2 / 3: 0.078 / 0.083 / 0.076 m against 0.05 m; the observer alone 0.075 / 0.075 /
-# 0.057 m): a strict xfail (it fails the suite once met, to be turned into a plain assert).
-# Twice the drag (0.093 m; the observer alone 0.30 m) and what else it meets is asserted as is.
-HELIX_GAP = ("issue 14 bar not met with the EKF2 model: helix 0.076-0.083 m against 0.05 m "
+# (daemon.estimator_model, half of it horizontally in the predictor) the daemon meets issue 14's
+# attitude-target, tilt and limit-cycle bars on the helix, not yet its position bar (in process,
+# seeds 1 / 2 / 3: 0.068 / 0.069 / 0.069 m against 0.05 m): a strict xfail (it fails the suite
+# once met, to be turned into a plain assert). What it meets is asserted as is.
+HELIX_GAP = ("issue 14 bar not met with the EKF2 model: helix 0.068-0.069 m against 0.05 m "
              "(docs/px4-sih-model.md)")
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_helix_holds_with_the_estimator_model(seed):
     """What the committed config meets on the helix with the estimator model: within 0.10 m,
-    attitude against its target <= 0.06 rad, tilt <= 0.3 rad, no limit cycle (truth)."""
+    and the issue's other bars: attitude against its target <= 0.05 rad per axis (0.039-0.042;
+    the config before, 0.051-0.056), tilt <= 0.3 rad, no limit cycle (truth)."""
     rc, fl, tr, m = fly(f"sitl.noise.seed={seed}")
-    assert_bars(rc, fl, tr, m, 0.10, att=False, truth=True)
-    assert max(m["att_rms_rad"]) <= 0.06, m["att_rms_rad"]
-    assert m["tilt_max_rad"] <= 0.3, m["tilt_max_rad"]
+    assert_bars(rc, fl, tr, m, 0.10, truth=True)
 
 
 @pytest.mark.xfail(strict=True, reason=HELIX_GAP)
@@ -105,7 +104,7 @@ def test_the_same_config_is_robust_to_the_mass(plant):
 
 
 def test_the_same_config_is_robust_to_twice_the_drag():
-    """With the drift filter's unmodelled acceleration (daemon.estimator_model) 0.093 m; the
+    """With the drift filter's unmodelled acceleration (daemon.estimator_model) 0.082 m; the
     position observer alone took the drag error for a constant: 0.30 m."""
     rc, fl, tr, m = fly("plant.drag_scale=2.0")
     assert_bars(rc, fl, tr, m, 0.10, att=False, truth=True)
@@ -126,6 +125,7 @@ def test_the_old_daemon_limit_cycles_on_px4s_inner_loop():
                         "daemon.position_observer_rad_s=0", "daemon.estimator_model.enabled=false",
                         "daemon.attitude_filter_hz=0", "position_controller.feedforward=false",
                         "position_controller.c1=5.0", "position_controller.alpha=2.5",
+                        "position_controller.eps=0.05",
                         "position_controller.thrust_max_n=12.0")
     assert rc == 0
     assert m["pos_rms_3d_m"] > 0.2
