@@ -127,6 +127,85 @@ def fit_gm2(std, tau_1e, dstd, width_s=0.5):
     return best[1], best[2], best[3]
 
 
+BANDS_HZ = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
+WHITE_FLOOR = 0.002     # m, m/s: the least white noise the fit gives (the filter needs some)
+
+
+def band_rms(t, x):
+    """RMS of a detrended error series in each band of BANDS_HZ (50 Hz resampling, FFT)."""
+    t50 = np.arange(t[0], t[-1], 0.02)
+    x50 = np.interp(t50, t, x - np.mean(x))
+    x50 = x50 - np.polyval(np.polyfit(t50, x50, 1), t50)
+    spec = np.fft.rfft(x50)
+    f = np.fft.rfftfreq(len(x50), 0.02)
+    p = 2.0 * np.abs(spec) ** 2 / len(x50) ** 2
+    return np.array([math.sqrt(p[(f >= lo) & (f < hi)].sum()) for lo, hi in zip(BANDS_HZ, BANDS_HZ[1:])])
+
+
+def model_band_rms(std, tau_s, smooth_s, white):
+    """The same bands of the SITL's model (plant_sitl/noise.py): a Gauss-Markov process (std,
+    tau) through a first-order lag (smooth; 0: none), plus white noise of std ``white``
+    sampled at 50 Hz; analytic (the process's spectrum integrated over each band)."""
+    sm = smooth_s if abs(smooth_s - tau_s) > 1e-9 * tau_s else tau_s * (1.0 - 1e-6)
+
+    def cum(w):         # integral of 1 / ((1 + w^2 tau^2)(1 + w^2 sm^2)) dw from 0
+        lag = sm * np.arctan(sm * w) if sm > 0.0 else 0.0
+        return (tau_s * np.arctan(tau_s * w) - lag) / (tau_s ** 2 - sm ** 2)
+
+    c = cum(2.0 * math.pi * np.array(BANDS_HZ)) / cum(1e12)
+    return np.sqrt(std ** 2 * np.diff(c) + white ** 2 * np.diff(BANDS_HZ) / 25.0)
+
+
+def _nelder_mead(f, x0, step=0.3, iterations=3000):
+    n = len(x0)
+    pts = [np.asarray(x0, float)] + [np.asarray(x0, float) + step * np.eye(n)[i] for i in range(n)]
+    vals = [f(p) for p in pts]
+    for _ in range(iterations):
+        order = np.argsort(vals)
+        pts, vals = [pts[i] for i in order], [vals[i] for i in order]
+        c = np.mean(pts[:-1], axis=0)
+        xr = c + (c - pts[-1])
+        fr = f(xr)
+        if fr < vals[0]:
+            xe = c + 2.0 * (c - pts[-1])
+            fe = f(xe)
+            pts[-1], vals[-1] = (xe, fe) if fe < fr else (xr, fr)
+        elif fr < vals[-2]:
+            pts[-1], vals[-1] = xr, fr
+        else:
+            xc = c + 0.5 * (pts[-1] - c)
+            fc = f(xc)
+            if fc < vals[-1]:
+                pts[-1], vals[-1] = xc, fc
+            else:
+                pts = [pts[0] + 0.5 * (p - pts[0]) for p in pts]
+                vals = [f(p) for p in pts]
+    i = int(np.argmin(vals))
+    return pts[i], vals[i]
+
+
+def fit_bands(target, std, tau0, smooth0=None):
+    """(tau, smooth, white) of the model of stationary ``std`` whose band RMS matches
+    ``target`` best (least squares on the logarithms, every band alike); ``smooth0`` None: a
+    first-order process (no lag)."""
+    target = np.asarray(target)
+
+    def unpack(p):
+        q = np.exp(p)
+        return (q[0], q[1], q[2]) if smooth0 is not None else (q[0], 0.0, q[1])
+
+    def cost(p):
+        return float(np.sum((np.log(model_band_rms(std, *unpack(p))) - np.log(target)) ** 2))
+
+    x0 = [tau0, smooth0, 0.005] if smooth0 is not None else [tau0, 0.005]
+    p, _ = _nelder_mead(cost, np.log(x0))
+    return unpack(p)
+
+
+def _bands_line(label, b):
+    return f"{label:58s}" + "  ".join(f"{x:7.4f}" for x in b)
+
+
 def best_lag(t_ref, x_ref, t, x, lags=np.arange(-0.1, 0.3001, 0.002)):
     res = [np.std(x - np.interp(t - d, t_ref, x_ref)) for d in lags]
     i = int(np.argmin(res))
@@ -190,6 +269,7 @@ def sysid_fit(path: Path) -> dict:
            "vel_drift_pos_gain_per_s": [], "vel_drift_std_m_s": [], "vel_drift_tau_s": [],
            "vel_std_m_s": []}
     slow_taus = []
+    pos_bands, vel_bands = [], []
     for k, name in enumerate("NED"):
         dp = lp[sel, 1 + k] - np.interp(t, h_a, h_ned[:, k])
         dv = lp[sel, 4 + k] - np.interp(t, h_a, h_v[:, k])
@@ -204,6 +284,8 @@ def sysid_fit(path: Path) -> dict:
         coef = np.linalg.lstsq(X, dv, rcond=None)[0]
         corr = float(np.corrcoef(dp, dv)[0, 1])
         vs, vt, vf = slow_fast(t, dv - X @ coef)
+        pos_bands.append(band_rms(t, dp))
+        vel_bands.append(band_rms(t, dv - X @ coef))
         vs_all, _, _ = slow_fast(t, dv)
         lag, _ = best_lag(h_a, h_v[:, k], t, lp[sel, 4 + k])
         own = own_deriv_rms(t, lp[sel, 1 + k], lp[sel, 4 + k])
@@ -244,6 +326,7 @@ def sysid_fit(path: Path) -> dict:
           f"{h_d:.3f} m/s -> tau {h_tau:.2f} s, smooth {h_sm:.2f} s (model roughness {h_md:.3f})")
     for key, v in pooled.items():
         fit[key] = [v, v, fit[key][2]]
+    band_refit(fit, pos_bands, vel_bands)
     # a latency between the truth's stream and LOCAL_POSITION_NED would show as a position
     # error of latency x velocity: the drift would shrink as the truth is shifted towards it
     print("truth shifted by L (s): horizontal (N, E pooled) slow drift std m; a latency L0 "
@@ -277,6 +360,52 @@ def sysid_fit(path: Path) -> dict:
             att_hi.append(f)
     fit["att_std_rad"] = float(np.mean(att_hi))
     return fit
+
+
+def band_refit(fit: dict, pos_bands: list, vel_bands: list) -> None:
+    """The errors' spectra against the model's, and the parameters the spectra fix (in ``fit``).
+
+    The time-domain fit above takes everything above 0.5 Hz for white noise, on top of the
+    drifts' own content there, and fits D's drift to its 0.5 s roughness; PX4's spectra say
+    both give the SITL more above 0.5 Hz than EKF2 reports (white: 2 x at 5-10 Hz; D: 1.6 to
+    10 x from 0.5 to 10 Hz). So the white noises, D's drift (tau, smooth) and the velocity
+    drift's tau come from a least-squares fit of the band RMS (logarithms, 0.02-10 Hz, each
+    drift's std kept at its slow std above; white at least WHITE_FLOOR for the velocity). The
+    horizontal drift's tau and smooth stay the time-domain fit's: the two fits are within 20 %
+    of PX4's bands from 0.1 to 1 Hz, on opposite sides, and the time-domain one also keeps the
+    measured 0.5 s roughness and 1/e time (docs/px4-sih-model.md: the closed-loop predictions of
+    the daemon flights do not tell them apart)."""
+    h = lambda b: np.sqrt((np.square(b[0]) + np.square(b[1])) / 2.0)
+    print("\n## error spectra: RMS per band (m, m/s); PX4 = LOCAL_POSITION_NED - truth, N and E pooled")
+    print(f"{'band Hz':58s}" + "  ".join(f"{lo:g}-{hi:g}".rjust(7) for lo, hi in zip(BANDS_HZ, BANDS_HZ[1:])))
+    rows = (("position H", h(pos_bands), 0, "pos"), ("position D", pos_bands[2], 2, "pos"),
+            ("velocity H (minus g x drift)", h(vel_bands), 0, "vel"),
+            ("velocity D (minus g x drift)", vel_bands[2], 2, "vel"))
+    for label, target, k, kind in rows:
+        if kind == "pos":
+            std, tau, sm, white = (fit["pos_drift_std_m"][k], fit["pos_drift_tau_s"][k],
+                                   fit["pos_drift_smooth_s"][k], fit["pos_std_m"][k])
+            b_tau, b_sm, b_white = fit_bands(target, std, tau, max(sm, 0.3))
+            if k == 2:
+                fit["pos_drift_tau_s"][2], fit["pos_drift_smooth_s"][2] = b_tau, b_sm
+            for j in ((0, 1) if k == 0 else (2,)):
+                fit["pos_std_m"][j] = b_white
+            new = (std, fit["pos_drift_tau_s"][k], fit["pos_drift_smooth_s"][k], fit["pos_std_m"][k])
+        else:
+            std, tau, white = fit["vel_drift_std_m_s"][k], fit["vel_drift_tau_s"][k], fit["vel_std_m_s"][k]
+            sm = 0.0
+            b_tau, b_sm, b_white = fit_bands(target, std, tau)
+            for j in ((0, 1) if k == 0 else (2,)):
+                fit["vel_drift_tau_s"][j] = b_tau
+                fit["vel_std_m_s"][j] = max(b_white, WHITE_FLOOR)
+            new = (std, b_tau, 0.0, fit["vel_std_m_s"][k])
+        print(_bands_line(f"{label}: PX4", target))
+        print(_bands_line(f"  time-domain fit (tau {tau:.2f}, smooth {sm:.2f}, white {white:.4f})",
+                          model_band_rms(std, tau, sm, white)))
+        print(_bands_line(f"  band fit (tau {b_tau:.2f}, smooth {b_sm:.2f}, white {b_white:.4f})",
+                          model_band_rms(std, b_tau, b_sm, b_white)))
+        print(_bands_line(f"  sitl.noise (tau {new[1]:.2f}, smooth {new[2]:.2f}, white {new[3]:.4f})",
+                          model_band_rms(*new)))
 
 
 def daemon_figures(folder: Path, sysid_own: list | None) -> None:
