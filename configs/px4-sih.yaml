@@ -58,7 +58,7 @@ position_controller:
   # departure: a boundary layer instead of sign(): sign() at 100 Hz makes the attitude
   # reference chatter; sat(s/eps) is sign() for |s| > eps and linear inside.
   switching: sat
-  eps: 0.03
+  eps: 0.05
   e_min: 1.0e-3
   rbf:
     nodes: 5
@@ -116,7 +116,7 @@ daemon:
   # (docs/px4-sih-model.md): its acceleration state fed forward into the law (twice the drag
   # 0.30 -> 0.27 m, helix unchanged); a drag state in it (twice the drag 0.10 m, but the drift
   # reads as a drag error: helix seed 1 0.075 -> 0.099 m).
-  position_observer_rad_s: 2.0
+  position_observer_rad_s: 3.0
   # issue 14: the observer above takes EKF2's drift for motion and its constant-acceleration
   # state mistakes twice the drag for a constant (0.30 m). A Kalman filter of the estimator
   # (offboard/control/drift_kf.py: position drift d, a velocity reported as v + 1.2 d + its own
@@ -227,18 +227,18 @@ sitl:
   noise:
     enabled: true
     seed: 1
-    pos_std_m: [0.010, 0.010, 0.008]
-    vel_std_m_s: [0.026, 0.026, 0.030]
+    pos_std_m: [0.0058, 0.0058, 0.0006]
+    vel_std_m_s: [0.002, 0.002, 0.002]
     att_std_rad: 0.0023
     rate_std_rad_s: 0.0
     acc_std_m_s2: 0.0
     delay_s: 0.0
     pos_drift_std_m: [0.178, 0.178, 0.099]
-    pos_drift_tau_s: [3.85, 3.85, 6.15]
-    pos_drift_smooth_s: [1.0, 1.0, 0.05]
+    pos_drift_tau_s: [3.85, 3.85, 2.26]
+    pos_drift_smooth_s: [1.0, 1.0, 0.86]
     vel_drift_pos_gain_per_s: [1.21, 1.21, 0.82]
     vel_drift_std_m_s: [0.108, 0.108, 0.061]
-    vel_drift_tau_s: [1.85, 1.85, 1.0]
+    vel_drift_tau_s: [2.79, 2.79, 0.94]
     # ATTITUDE's slow bias against the truth was measured too (std 0.020 / 0.020 / 0.073 rad,
     # 4.4 / 12.4 / 4.8 s): off here, as `att_bias_std_rad: [0.02, 0.02, 0.073]`,
     # `att_bias_tau_s: [4.4, 12.4, 4.8]` it moves every prediction further above PX4's

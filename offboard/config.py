@@ -579,8 +579,8 @@ class DriftModelConfig:
     """daemon.estimator_model.drift: the reported position's drift, a Gauss-Markov process u
     (stationary std, correlation time) smoothed by a first-order lag (d' = (u - d) / smooth)."""
     std_m: Vec3 = param((0.178, 0.178, 0.099), unit="m", gt=0.0, le=10.0, doc="stationary std")
-    tau_s: Vec3 = param((3.85, 3.85, 6.15), unit="s", gt=0.0, le=3600.0, doc="correlation time")
-    smooth_s: Vec3 = param((1.0, 1.0, 0.05), unit="s", gt=0.0, le=600.0,
+    tau_s: Vec3 = param((3.85, 3.85, 2.26), unit="s", gt=0.0, le=3600.0, doc="correlation time")
+    smooth_s: Vec3 = param((1.0, 1.0, 0.86), unit="s", gt=0.0, le=600.0,
                            doc="smoothing time constant")
 
 
@@ -589,7 +589,7 @@ class VelocityDriftModelConfig:
     """daemon.estimator_model.vel_drift: the reported velocity's own drift (beside the part
     tied to the position's drift), a first-order Gauss-Markov process."""
     std_m_s: Vec3 = param((0.108, 0.108, 0.061), unit="m/s", gt=0.0, le=10.0, doc="stationary std")
-    tau_s: Vec3 = param((1.85, 1.85, 1.0), unit="s", gt=0.0, le=3600.0, doc="correlation time")
+    tau_s: Vec3 = param((2.79, 2.79, 0.94), unit="s", gt=0.0, le=3600.0, doc="correlation time")
 
 
 @dataclass(frozen=True)
@@ -604,9 +604,9 @@ class EstimatorModelConfig:
     position_observer_rad_s 0 its velocity, the reported position's derivative, replaces the
     reported velocity as well)."""
     enabled: bool = param(False)
-    pos_std_m: Vec3 = param((0.010, 0.010, 0.008), unit="m", gt=0.0, le=10.0,
+    pos_std_m: Vec3 = param((0.0058, 0.0058, 0.0006), unit="m", gt=0.0, le=10.0,
                             doc="white noise on the reported position")
-    vel_std_m_s: Vec3 = param((0.026, 0.026, 0.030), unit="m/s", gt=0.0, le=10.0,
+    vel_std_m_s: Vec3 = param((0.002, 0.002, 0.002), unit="m/s", gt=0.0, le=10.0,
                               doc="white noise on the reported velocity")
     drift: DriftModelConfig = param(default_factory=DriftModelConfig)
     vel_drift_gain_per_s: Vec3 = param((1.21, 1.21, 0.82), unit="1/s", ge=-10.0, le=10.0,

@@ -21,7 +21,7 @@ identification flight is there too.
 
 Only pymavlink and numpy.
 
-    python scripts/px4_estimator_fit.py [--sysid TLOG] [--daemon DIR ...]
+    python scripts/px4_estimator_fit.py [--sysid TLOG] [--daemon DIR ...] [--bands-json PATH]
 """
 
 from __future__ import annotations
@@ -376,6 +376,9 @@ def band_refit(fit: dict, pos_bands: list, vel_bands: list) -> None:
     measured 0.5 s roughness and 1/e time (docs/px4-sih-model.md: the closed-loop predictions of
     the daemon flights do not tell them apart)."""
     h = lambda b: np.sqrt((np.square(b[0]) + np.square(b[1])) / 2.0)
+    fit["bands"] = {"bands_hz": list(BANDS_HZ), "position_h_m": h(pos_bands).tolist(),
+                    "position_d_m": np.asarray(pos_bands[2]).tolist(),
+                    "velocity_h_m_s": h(vel_bands).tolist(), "velocity_d_m_s": np.asarray(vel_bands[2]).tolist()}
     print("\n## error spectra: RMS per band (m, m/s); PX4 = LOCAL_POSITION_NED - truth, N and E pooled")
     print(f"{'band Hz':58s}" + "  ".join(f"{lo:g}-{hi:g}".rjust(7) for lo, hi in zip(BANDS_HZ, BANDS_HZ[1:])))
     rows = (("position H", h(pos_bands), 0, "pos"), ("position D", pos_bands[2], 2, "pos"),
@@ -478,11 +481,23 @@ def main(argv=None) -> int:
     ap.add_argument("--daemon", type=Path, action="append", default=None,
                     help="a daemon flight folder with flight.tlog (repeatable; default: the "
                          "three daemon_* folders beside the identification flight)")
+    ap.add_argument("--bands-json", type=Path, default=None,
+                    help="write the identification flight's error band RMS here (the test data "
+                         "of tests/sitl/test_estimator_spectrum.py)")
     args = ap.parse_args(argv)
     if not args.sysid.is_file():
         print(f"no such tlog: {args.sysid}", file=sys.stderr)
         return 2
     fit = sysid_fit(args.sysid)
+    if args.bands_json is not None:
+        import hashlib
+        import json
+        sha = hashlib.sha256(args.sysid.read_bytes()).hexdigest()
+        out = {"source": f"{args.sysid.name} (sha256 {sha})", "made_by": "scripts/px4_estimator_fit.py --bands-json",
+               "what": "RMS per band of LOCAL_POSITION_NED - SIH truth (N and E pooled as h; the "
+                       "velocity's minus its fitted gain x the position error), airborne part",
+               **fit["bands"]}
+        args.bands_json.write_text(json.dumps(out, indent=1) + "\n")
     print("\n## sitl.noise fitted (configs/px4-sih.yaml; N and E pooled, D its own)")
     for key in ("pos_std_m", "vel_std_m_s", "pos_drift_std_m", "pos_drift_tau_s", "pos_drift_smooth_s",
                 "vel_drift_pos_gain_per_s", "vel_drift_std_m_s", "vel_drift_tau_s"):

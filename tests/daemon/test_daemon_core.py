@@ -306,8 +306,7 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
         ["attitude_filter_hz", "estimator_model", "inner_loop_delay_s", "position_observer_rad_s",
          "predictor_bias_rad_s"]
     pa, pb = a["position_controller"], b["position_controller"]
-    assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "c1", "eps", "feedforward",
-                                                       "thrust_max_n"]
+    assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "c1", "feedforward", "thrust_max_n"]
     ac = sih.attitude_controller
     assert ac.law == "px4" and ac.rate_hz == 250.0
     assert dataclasses.replace(ac, law="tsmc", rate_hz=flight.attitude_controller.rate_hz) \
