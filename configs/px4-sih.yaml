@@ -99,38 +99,39 @@ daemon:
   # prediction's bias holds the error); with: 0.008 / 0.014 / 0.054 m. 1.5 rad/s: 1 rad/s
   # leaves 0.074 m with twice the drag, 2 rad/s lets more of the sensor noise in
   predictor_bias_rad_s: 1.5
-  # a 2 Hz low-pass on the roll and pitch sent: attitude-target RMS 0.029 / 0.010 -> 0.012 /
-  # 0.004 rad (0.8 x mass 0.042 -> 0.015 rad), 0.055 -> 0.022-0.026 rad with the SITL's
-  # sensor noise on; position unchanged (0.0086 m both)
-  attitude_filter_hz: 5.0
+  # no low-pass on the roll and pitch sent (daemon.attitude_filter_hz 0). A 2 Hz one helped
+  # before the estimator model (attitude-target RMS 0.029 / 0.010 -> 0.012 / 0.004 rad); with
+  # it and the observer below it lags the loop: helix seeds 1-3 0.059 / 0.057 / 0.060 m,
+  # attitude target 0.059-0.063 rad (2 Hz); 0.056 / 0.055 / 0.059 m, 0.047-0.049 rad (5 Hz);
+  # off 0.056 / 0.054 / 0.058 m, 0.043-0.044 rad (in process)
   # issue 14: PX4's EKF2 reports a velocity that disagrees with the derivative of the position it
   # reports (sitl.noise: 1.2 m/s per metre of position drift plus 0.1 m/s of its own); a law
   # that regulates the reported position with the reported velocity holds that offset as a
-  # position error: helix 0.42 / 0.46 / 0.34 m (noise seeds 1-3, in process; without the
-  # velocity's error 0.08 m). A position observer (predict.observe_position) fed the reported
-  # positions and the commands' model acceleration gives the law and the predictor a velocity
-  # consistent with the position (its mismatch state replaces predictor_bias_rad_s's
-  # observer): 0.075 / 0.075 / 0.057 m. 3 rad/s: 0.066 m but attitude-target RMS 0.058 rad;
-  # 4: 0.065 m, 0.073 rad; 8: 0.11 m. A complementary filter of the reported velocity and
-  # positions (tried at 3 rad/s, not kept) gives 0.11-0.12 m. Tried and not kept either
-  # (docs/px4-sih-model.md): its acceleration state fed forward into the law (twice the drag
-  # 0.30 -> 0.27 m, helix unchanged); a drag state in it (twice the drag 0.10 m, but the drift
-  # reads as a drag error: helix seed 1 0.075 -> 0.099 m).
+  # position error (0.28 m, helix seed 1, in process). A position observer
+  # (predict.observe_position) fed the reported positions and the commands' model acceleration
+  # gives the law and the predictor a velocity consistent with the position (its mismatch
+  # state replaces predictor_bias_rad_s's observer). 3 rad/s (in process, with the drift filter
+  # below, seeds 1-3): 0.056 / 0.054 / 0.058 m, attitude target <= 0.044 rad; 2 rad/s: 0.065 /
+  # 0.061 / 0.070 m, 0.036-0.037 rad; 3.5: attitude target 0.047-0.051 rad. Tried and not kept
+  # (docs/px4-sih-model.md): a complementary filter, its acceleration state fed forward, a drag
+  # state in it, a faster vertical observer.
   position_observer_rad_s: 3.0
   # issue 14: the observer above takes EKF2's drift for motion and its constant-acceleration
   # state mistakes twice the drag for a constant (0.30 m). A Kalman filter of the estimator
   # (offboard/control/drift_kf.py: position drift d, a velocity reported as v + 1.2 d + its own
   # drift, unmodelled acceleration b as a random walk; the model EKF2 as fitted on a genuine
-  # PX4 SIH by scripts/px4_estimator_fit.py, the defaults below) tells drift from mismatch by
-  # the velocity's drift structure: on the genuine daemon flights its drift estimate
-  # correlates 0.84-0.94 with LOCAL_POSITION_NED - GPS (scripts/px4_drift_kf_check.py; 0.1 to
-  # -0.6 without that structure). Its b is fed to the observer with the commands' acceleration
-  # and added to the predictor's (the observer keeps the loop's velocity: the filter's own,
-  # the reported position's derivative at about 12 rad/s, lets the noise into the attitude
-  # target, 0.07-0.09 rad, helix 0.049-0.058 m). In process: twice the drag 0.30 -> 0.093 m;
-  # helix seeds 1-3 0.075 / 0.075 / 0.057 -> 0.078 / 0.083 / 0.076 m (attitude target 0.051-
-  # 0.056 rad); noise off 0.028 -> 0.014 m. bias_psd 0.03 / 0.1 (alpha 1): twice the drag
-  # 0.16 / 0.12 m; 1 (alpha 1): helix attitude target 0.07 rad (docs/px4-sih-model.md).
+  # PX4 SIH by scripts/px4_estimator_fit.py, the defaults) tells drift from mismatch by the
+  # velocity's drift structure: on the genuine daemon flights its drift estimate correlates
+  # 0.84-0.94 with LOCAL_POSITION_NED - GPS (scripts/px4_drift_kf_check.py; 0.1 to -0.6
+  # without that structure). Its b is fed to the observer with the commands' acceleration, and
+  # the predictor adds half of it horizontally, all of it vertically (predictor_bias_gain: the
+  # predictor integrates b over its 0.2 s horizon into the velocity the law acts on, and the
+  # filter's b carries the drift's noise; all of it: helix 0.062 / 0.060 / 0.064 m, attitude
+  # target 0.052-0.054 rad; half of it vertically too: 1.25 x mass 0.103 m, a constant the
+  # predictor must take whole). The filter's own velocity (position_observer_rad_s 0, the
+  # reported position's derivative at about 12 rad/s) meets the helix's 0.05 m (0.040-0.047 m,
+  # bias_psd 0.03) but lets the drift's roughness into the attitude target (0.064-0.072 rad).
+  # In process: twice the drag 0.30 -> 0.070 m.
   estimator_model:
     enabled: true
     accel_psd_m2_s3: [0.05, 0.05, 0.05]
@@ -224,6 +225,10 @@ sitl:
   # no minimum; the attitude in the same truth messages is 0 +- 4 ms off). On the daemon
   # flights, against SIH's GPS (GPS_RAW_INT, its 0.2 m white noise taken off), it is 0.10-0.12 m
   # pooled at 0.8-1.4 m/s: a proxy on 30-40 s, kept at the truth's 0.178 m (docs/px4-sih-model.md).
+  # The white noises, the vertical drift's tau and smoothing and the velocity drift's tau fit
+  # the errors' spectra (RMS per band, 0.02-10 Hz): every band from 0.1 to 10 Hz within 1.67 x
+  # of PX4's (tests/sitl/test_estimator_spectrum.py); the time-domain fit alone had twice PX4's
+  # white noise and a vertical drift 1.6-10 x too rough above 0.5 Hz.
   noise:
     enabled: true
     seed: 1

@@ -303,7 +303,7 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
                                                     "position_controller", "sitl", "vehicle"]
     assert [k for k in a["sitl"] if a["sitl"][k] != b["sitl"][k]] == ["noise"]
     assert sorted(k for k in a["daemon"] if a["daemon"][k] != b["daemon"][k]) == \
-        ["attitude_filter_hz", "estimator_model", "inner_loop_delay_s", "position_observer_rad_s",
+        ["estimator_model", "inner_loop_delay_s", "position_observer_rad_s",
          "predictor_bias_rad_s"]
     pa, pb = a["position_controller"], b["position_controller"]
     assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "c1", "feedforward", "thrust_max_n"]

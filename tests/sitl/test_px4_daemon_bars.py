@@ -64,16 +64,16 @@ def assert_bars(rc, fl, tr, m, pos_max_m, att=True, truth=False):
 # (daemon.position_observer_rad_s 2) and the drift filter's unmodelled acceleration
 # (daemon.estimator_model, half of it horizontally in the predictor) the daemon meets issue 14's
 # attitude-target, tilt and limit-cycle bars on the helix, not yet its position bar (in process,
-# seeds 1 / 2 / 3: 0.068 / 0.069 / 0.069 m against 0.05 m): a strict xfail (it fails the suite
+# seeds 1 / 2 / 3: 0.056 / 0.054 / 0.058 m against 0.05 m): a strict xfail (it fails the suite
 # once met, to be turned into a plain assert). What it meets is asserted as is.
-HELIX_GAP = ("issue 14 bar not met with the EKF2 model: helix 0.068-0.069 m against 0.05 m "
+HELIX_GAP = ("issue 14 bar not met with the EKF2 model: helix 0.054-0.058 m against 0.05 m "
              "(docs/px4-sih-model.md)")
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_helix_holds_with_the_estimator_model(seed):
     """What the committed config meets on the helix with the estimator model: within 0.10 m,
-    and the issue's other bars: attitude against its target <= 0.05 rad per axis (0.039-0.042;
+    and the issue's other bars: attitude against its target <= 0.05 rad per axis (0.043-0.044;
     the config before, 0.051-0.056), tilt <= 0.3 rad, no limit cycle (truth)."""
     rc, fl, tr, m = fly(f"sitl.noise.seed={seed}")
     assert_bars(rc, fl, tr, m, 0.10, truth=True)
@@ -104,7 +104,7 @@ def test_the_same_config_is_robust_to_the_mass(plant):
 
 
 def test_the_same_config_is_robust_to_twice_the_drag():
-    """With the drift filter's unmodelled acceleration (daemon.estimator_model) 0.082 m; the
+    """With the drift filter's unmodelled acceleration (daemon.estimator_model) 0.070 m; the
     position observer alone took the drag error for a constant: 0.30 m."""
     rc, fl, tr, m = fly("plant.drag_scale=2.0")
     assert_bars(rc, fl, tr, m, 0.10, att=False, truth=True)
@@ -112,7 +112,7 @@ def test_the_same_config_is_robust_to_twice_the_drag():
 
 def test_the_reported_velocity_holds_the_estimators_offset():
     """The test can fail: without the position observer the law regulates the reported
-    position with EKF2's inconsistent reported velocity and misses by far (0.42 m, seed 1)."""
+    position with EKF2's inconsistent reported velocity and misses by far (0.28 m, seed 1)."""
     rc, fl, tr, m = fly("daemon.position_observer_rad_s=0", "daemon.estimator_model.enabled=false")
     assert rc == 0
     assert m["pos_rms_3d_m"] > 0.2, m["pos_rms_xyz_m"]
