@@ -71,7 +71,12 @@ position_controller:
     # transients fall outside it and do not wind it up.
     input: errors
     input_scale: [0.25, 1.0]
-    gamma: 50.0           # effective integral gain gamma |phi|^2 ~ c_eff^2 / 4
+    # effective integral gain gamma |phi|^2 ~ c_eff^2 / 4. issue 14: 20 (flight.yaml 50): the
+    # network learns EKF2's drift as a disturbance, and fast learning puts it into the attitude
+    # target (helix, in process: gamma 100 / 50 / 25 / 12 -> attitude target 0.065 / 0.051 /
+    # 0.047 / 0.044 rad, position 0.047 / 0.050 / 0.052 / 0.053 m; twice the drag 0.061 /
+    # 0.065 / 0.070 / 0.083 m)
+    gamma: 20.0
     leakage: 0.0
     # departure: projection bound on the weights (the output stays below ~3 m/s^2), and no
     # adaptation while the thrust or tilt limit is active (conditional-integration anti-windup)
@@ -93,7 +98,7 @@ daemon:
   # plus PX4's attitude lag (best-fit pure delay 216 ms on the identification steps). Without
   # it: 0.189 m, a 0.61 / 0.56 Hz limit cycle (72 / 68 % of the error's power above 0.5 Hz),
   # attitude-target RMS 0.144 / 0.125 rad; with it 0.0086 m, 0 %, 0.012 / 0.004 rad
-  inner_loop_delay_s: 0.2
+  inner_loop_delay_s: 0.22
   # the model's mismatch (mass, drag) estimated by a velocity observer and added to the
   # prediction; without: 0.8 x mass 0.114 m, 1.25 x 0.232 m, twice the drag 0.095 m (the
   # prediction's bias holds the error); with: 0.008 / 0.014 / 0.054 m. 1.5 rad/s: 1 rad/s
@@ -137,6 +142,7 @@ daemon:
     accel_psd_m2_s3: [0.05, 0.05, 0.05]
     bias_psd_m2_s5: [0.4, 0.4, 0.4]
     predictor_bias_gain: [0.5, 0.5, 1.0]
+    velocity_blend: 0.45
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

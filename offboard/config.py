@@ -621,6 +621,11 @@ class EstimatorModelConfig:
                                       doc="the share of the filter's unmodelled acceleration "
                                           "the predictor adds over its horizon (the position "
                                           "observer is fed all of it)")
+    velocity_blend: float = param(0.0, ge=0.0, le=1.0,
+                                  doc="with the position observer: the share of the filter's own "
+                                      "velocity (the reported position's derivative as it "
+                                      "estimates it) in the velocity the law and the predictor "
+                                      "get, the rest the observer's")
 
 
 @dataclass(frozen=True)

@@ -65,7 +65,7 @@ class ControlStep:
                 vel, bias, self._kf, self._pobs = drift_kf.position_inputs(
                     self._kf, self._kf_gains, self._pobs, self._pobs_w, pos, vel,
                     active_accel(self._accels, tb, h), self._k_over_m, dt, airborne,
-                    d.estimator_model.predictor_bias_gain)
+                    d.estimator_model.predictor_bias_gain, d.estimator_model.velocity_blend)
             elif self._bias_w > 0.0:
                 if self._v_model is None or not airborne:
                     self._v_model, self._bias = vel, (0.0, 0.0, 0.0)

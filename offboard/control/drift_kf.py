@@ -149,7 +149,7 @@ def track(state: KfState | None, pos, vel, accel, dt: float, gains, airborne: bo
 
 
 def position_inputs(kf, gains, pobs, pobs_w: float, pos, vel, accel, k_over_m, dt: float,
-                    airborne: bool, b_gain=(1.0, 1.0, 1.0)):
+                    airborne: bool, b_gain=(1.0, 1.0, 1.0), blend: float = 0.0):
     """What the position loop and the predictor get from the reported sample: (velocity,
     unmodelled acceleration, new filter state, new observer state). With the filter alone
     (``gains``): its velocity v + d' and b. With the position observer alone (``pobs_w`` > 0,
@@ -157,7 +157,8 @@ def position_inputs(kf, gains, pobs, pobs_w: float, pos, vel, accel, k_over_m, d
     both: the observer, fed the commands' model acceleration plus the filter's b, gives the
     velocity, and the observer's remaining mismatch plus ``b_gain`` (per axis) times the
     filter's b is the unmodelled acceleration the predictor adds (the filter tells drift from
-    mismatch; the observer keeps the loop's velocity at its bandwidth)."""
+    mismatch; the observer keeps the loop's velocity at its bandwidth); ``blend`` of the
+    velocity is the filter's own, the rest the observer's."""
     b_kf = (0.0, 0.0, 0.0)
     if gains is not None:
         kf = track(kf, pos, vel, accel, dt, gains, airborne)
@@ -173,6 +174,8 @@ def position_inputs(kf, gains, pobs, pobs_w: float, pos, vel, accel, k_over_m, d
     _, v_obs, b_obs = pobs
     if gains is None:                # the observer alone: nothing of the filter's to add
         return v_obs, b_obs, kf, pobs
+    if blend > 0.0:
+        v_obs = tuple(a + blend * (b - a) for a, b in zip(v_obs, vel_kf))
     return v_obs, tuple(a + g * b for a, b, g in zip(b_obs, b_kf, b_gain)), kf, pobs
 
 

@@ -306,7 +306,9 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
         ["estimator_model", "inner_loop_delay_s", "position_observer_rad_s",
          "predictor_bias_rad_s"]
     pa, pb = a["position_controller"], b["position_controller"]
-    assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "c1", "feedforward", "thrust_max_n"]
+    assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "c1", "feedforward", "rbf",
+                                                       "thrust_max_n"]
+    assert [k for k in pa["rbf"] if pa["rbf"][k] != pb["rbf"][k]] == ["gamma"]
     ac = sih.attitude_controller
     assert ac.law == "px4" and ac.rate_hz == 250.0
     assert dataclasses.replace(ac, law="tsmc", rate_hz=flight.attitude_controller.rate_hz) \
@@ -320,7 +322,9 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
     fake = FakePx4(mass_kg=1.0, hover_norm=0.4905, arm_refused_s=0.0)
     run(core, fake, max_s=40)
     assert core.exit_code == ExitCode.OK, core.reason
-    assert telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"] < 0.005
+    # (0.010 m: px4-sih.yaml's slower network, gamma 20, learns the fake's residual more slowly
+    # than flight.yaml's 50, 0.003 m)
+    assert telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"] < 0.015
 
 
 def test_heartbeat_loss_with_reconnect_waits_for_the_link_and_the_disarm():

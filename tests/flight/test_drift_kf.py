@@ -128,6 +128,15 @@ def test_with_the_observer_the_filters_bias_is_its_input_and_the_sum_is_given_ou
     b_kf1 = drift_kf.outputs(kf_1, gains)[2]
     assert bias_h == pytest.approx(tuple(a + g * b for a, b, g in zip(pobs_1[2], b_kf1, (0.5, 0.5, 1.0))))
     assert bias_h[2] == pytest.approx(bias_1[2]) and bias_h[0] != pytest.approx(bias_1[0])
+    # estimator_model.velocity_blend: that share of the velocity is the filter's own
+    vel_kf = drift_kf.outputs(kf_1, gains)[1]
+    for blend in (0.45, 1.0):
+        vel_b, bias_b, kf_b, pobs_b = drift_kf.position_inputs(
+            kf, gains, pobs, 2.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0), K_OVER_M, DT,
+            True, (1.0, 1.0, 1.0), blend)
+        assert pobs_b == pobs_1 and kf_b == kf_1 and bias_b == bias_1
+        assert vel_b == pytest.approx(tuple(o + blend * (f - o) for o, f in zip(pobs_1[1], vel_kf)))
+    assert vel_b == pytest.approx(vel_kf) and vel_kf != pytest.approx(pobs_1[1])
     # the observer alone (filter off) is predict.observe_position, unchanged
     st = ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     vel, bias, kf2, pobs2 = drift_kf.position_inputs(None, None, st, 2.0, (0.1, 0.0, 1.0), (0.0,) * 3,
@@ -145,6 +154,7 @@ def test_with_the_observer_the_filters_bias_is_its_input_and_the_sum_is_given_ou
     ("daemon.estimator_model.vel_drift_gain_per_s=[20, 1.2, 0.8]",
      "daemon.estimator_model.vel_drift_gain_per_s[0]", "<= 10"),
     ("daemon.estimator_model.drift.std_m=[0.1, 0.1]", "daemon.estimator_model.drift.std_m", "3"),
+    ("daemon.estimator_model.velocity_blend=1.2", "daemon.estimator_model.velocity_blend", "<= 1"),
     ("daemon.estimator_model.predictor_bias_gain=[0.5, 1.5, 1]",
      "daemon.estimator_model.predictor_bias_gain[1]", "<= 1"),
     ("daemon.estimator_model.enabeld=true", "daemon.estimator_model.enabeld", ""),
