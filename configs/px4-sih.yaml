@@ -71,7 +71,12 @@ position_controller:
     # transients fall outside it and do not wind it up.
     input: errors
     input_scale: [0.25, 1.0]
-    gamma: 50.0           # effective integral gain gamma |phi|^2 ~ c_eff^2 / 4
+    # effective integral gain gamma |phi|^2 ~ c_eff^2 / 4. issue 14: 20 (flight.yaml 50): the
+    # network learns EKF2's drift as a disturbance, and fast learning puts it into the attitude
+    # target (helix, in process: gamma 100 / 50 / 25 / 12 -> attitude target 0.065 / 0.051 /
+    # 0.047 / 0.044 rad, position 0.047 / 0.050 / 0.052 / 0.053 m; twice the drag 0.061 /
+    # 0.065 / 0.070 / 0.083 m)
+    gamma: 20.0
     leakage: 0.0
     # departure: projection bound on the weights (the output stays below ~3 m/s^2), and no
     # adaptation while the thrust or tilt limit is active (conditional-integration anti-windup)
@@ -92,49 +97,55 @@ daemon:
   # the predictor (offboard/control/predict.py) looks ahead over the measured loop delay
   # plus PX4's attitude lag (best-fit pure delay 216 ms on the identification steps). Without
   # it: 0.189 m, a 0.61 / 0.56 Hz limit cycle (72 / 68 % of the error's power above 0.5 Hz),
-  # attitude-target RMS 0.144 / 0.125 rad; with it 0.0086 m, 0 %, 0.012 / 0.004 rad
-  inner_loop_delay_s: 0.2
+  # attitude-target RMS 0.144 / 0.125 rad; with it 0.0086 m, 0 %, 0.012 / 0.004 rad (before
+  # the estimator model). 0.22 s with it (0.2: helix 0.052 / 0.049 / 0.053 m)
+  inner_loop_delay_s: 0.22
   # the model's mismatch (mass, drag) estimated by a velocity observer and added to the
   # prediction; without: 0.8 x mass 0.114 m, 1.25 x 0.232 m, twice the drag 0.095 m (the
   # prediction's bias holds the error); with: 0.008 / 0.014 / 0.054 m. 1.5 rad/s: 1 rad/s
   # leaves 0.074 m with twice the drag, 2 rad/s lets more of the sensor noise in
   predictor_bias_rad_s: 1.5
-  # a 2 Hz low-pass on the roll and pitch sent: attitude-target RMS 0.029 / 0.010 -> 0.012 /
-  # 0.004 rad (0.8 x mass 0.042 -> 0.015 rad), 0.055 -> 0.022-0.026 rad with the SITL's
-  # sensor noise on; position unchanged (0.0086 m both)
-  attitude_filter_hz: 2.0
+  # no low-pass on the roll and pitch sent (daemon.attitude_filter_hz 0). A 2 Hz one helped
+  # before the estimator model (attitude-target RMS 0.029 / 0.010 -> 0.012 / 0.004 rad); with
+  # it and the observer below it lags the loop: helix seeds 1-3 0.059 / 0.057 / 0.060 m,
+  # attitude target 0.059-0.063 rad (2 Hz); 0.056 / 0.055 / 0.059 m, 0.047-0.049 rad (5 Hz);
+  # off 0.056 / 0.054 / 0.058 m, 0.043-0.044 rad (in process, the config before the blend and
+  # gamma below; with them, 2 Hz: 0.051 / 0.049 / 0.054 m)
   # issue 14: PX4's EKF2 reports a velocity that disagrees with the derivative of the position it
   # reports (sitl.noise: 1.2 m/s per metre of position drift plus 0.1 m/s of its own); a law
   # that regulates the reported position with the reported velocity holds that offset as a
-  # position error: helix 0.42 / 0.46 / 0.34 m (noise seeds 1-3, in process; without the
-  # velocity's error 0.08 m). A position observer (predict.observe_position) fed the reported
-  # positions and the commands' model acceleration gives the law and the predictor a velocity
-  # consistent with the position (its mismatch state replaces predictor_bias_rad_s's
-  # observer): 0.075 / 0.075 / 0.057 m. 3 rad/s: 0.066 m but attitude-target RMS 0.058 rad;
-  # 4: 0.065 m, 0.073 rad; 8: 0.11 m. A complementary filter of the reported velocity and
-  # positions (tried at 3 rad/s, not kept) gives 0.11-0.12 m. Tried and not kept either
-  # (docs/px4-sih-model.md): its acceleration state fed forward into the law (twice the drag
-  # 0.30 -> 0.27 m, helix unchanged); a drag state in it (twice the drag 0.10 m, but the drift
-  # reads as a drag error: helix seed 1 0.075 -> 0.099 m).
-  position_observer_rad_s: 2.0
+  # position error (0.28 m, helix seed 1, in process). A position observer
+  # (predict.observe_position) fed the reported positions and the commands' model acceleration
+  # gives the law and the predictor a velocity consistent with the position (its mismatch
+  # state replaces predictor_bias_rad_s's observer). 3 rad/s (in process, with the drift filter
+  # below, seeds 1-3): 0.047 / 0.045 / 0.049 m, attitude target <= 0.050 rad; 2 rad/s: 0.050 /
+  # 0.050 / 0.055 m, twice the drag 0.096 m (0.075 m at 3). Tried and not kept
+  # (docs/px4-sih-model.md): a complementary filter, its acceleration state fed forward, a drag
+  # state in it, a faster vertical observer.
+  position_observer_rad_s: 3.0
   # issue 14: the observer above takes EKF2's drift for motion and its constant-acceleration
   # state mistakes twice the drag for a constant (0.30 m). A Kalman filter of the estimator
   # (offboard/control/drift_kf.py: position drift d, a velocity reported as v + 1.2 d + its own
   # drift, unmodelled acceleration b as a random walk; the model EKF2 as fitted on a genuine
-  # PX4 SIH by scripts/px4_estimator_fit.py, the defaults below) tells drift from mismatch by
-  # the velocity's drift structure: on the genuine daemon flights its drift estimate
-  # correlates 0.84-0.94 with LOCAL_POSITION_NED - GPS (scripts/px4_drift_kf_check.py; 0.1 to
-  # -0.6 without that structure). Its b is fed to the observer with the commands' acceleration
-  # and added to the predictor's (the observer keeps the loop's velocity: the filter's own,
-  # the reported position's derivative at about 12 rad/s, lets the noise into the attitude
-  # target, 0.07-0.09 rad, helix 0.049-0.058 m). In process: twice the drag 0.30 -> 0.093 m;
-  # helix seeds 1-3 0.075 / 0.075 / 0.057 -> 0.078 / 0.083 / 0.076 m (attitude target 0.051-
-  # 0.056 rad); noise off 0.028 -> 0.014 m. bias_psd 0.03 / 0.1 (alpha 1): twice the drag
-  # 0.16 / 0.12 m; 1 (alpha 1): helix attitude target 0.07 rad (docs/px4-sih-model.md).
+  # PX4 SIH by scripts/px4_estimator_fit.py, the defaults) tells drift from mismatch by the
+  # velocity's drift structure: on the genuine daemon flights its drift estimate correlates
+  # 0.84-0.94 with LOCAL_POSITION_NED - GPS (scripts/px4_drift_kf_check.py; 0.1 to -0.6
+  # without that structure). Its b is fed to the observer with the commands' acceleration, and
+  # the predictor adds half of it horizontally, all of it vertically (predictor_bias_gain: the
+  # predictor integrates b over its 0.2 s horizon into the velocity the law acts on, and the
+  # filter's b carries the drift's noise; all of it: helix 0.052 / 0.051 / 0.056 m, attitude
+  # target 0.051-0.055 rad; half of it vertically too: 1.25 x mass 0.10 m, a constant the
+  # predictor must take whole). The filter's own velocity (the reported position's derivative
+  # as it estimates it) does not lag the drift as the observer's does, but carries its
+  # roughness into the attitude target (alone, position_observer_rad_s 0 and bias_psd 0.03:
+  # 0.042 / 0.041 / 0.047 m, 0.066-0.069 rad): velocity_blend takes 45 % of it (0: 0.053 /
+  # 0.050 / 0.056 m, 0.037-0.042 rad). In process: twice the drag 0.30 -> 0.075 m.
   estimator_model:
     enabled: true
     accel_psd_m2_s3: [0.05, 0.05, 0.05]
     bias_psd_m2_s5: [0.4, 0.4, 0.4]
+    predictor_bias_gain: [0.5, 0.5, 1.0]
+    velocity_blend: 0.45
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on
@@ -223,21 +234,25 @@ sitl:
   # no minimum; the attitude in the same truth messages is 0 +- 4 ms off). On the daemon
   # flights, against SIH's GPS (GPS_RAW_INT, its 0.2 m white noise taken off), it is 0.10-0.12 m
   # pooled at 0.8-1.4 m/s: a proxy on 30-40 s, kept at the truth's 0.178 m (docs/px4-sih-model.md).
+  # The white noises, the vertical drift's tau and smoothing and the velocity drift's tau fit
+  # the errors' spectra (RMS per band, 0.02-10 Hz): every band from 0.1 to 10 Hz within 1.67 x
+  # of PX4's (tests/sitl/test_estimator_spectrum.py); the time-domain fit alone had twice PX4's
+  # white noise and a vertical drift 1.6-10 x too rough above 0.5 Hz.
   noise:
     enabled: true
     seed: 1
-    pos_std_m: [0.010, 0.010, 0.008]
-    vel_std_m_s: [0.026, 0.026, 0.030]
+    pos_std_m: [0.0058, 0.0058, 0.0006]
+    vel_std_m_s: [0.002, 0.002, 0.002]
     att_std_rad: 0.0023
     rate_std_rad_s: 0.0
     acc_std_m_s2: 0.0
     delay_s: 0.0
     pos_drift_std_m: [0.178, 0.178, 0.099]
-    pos_drift_tau_s: [3.85, 3.85, 6.15]
-    pos_drift_smooth_s: [1.0, 1.0, 0.05]
+    pos_drift_tau_s: [3.85, 3.85, 2.26]
+    pos_drift_smooth_s: [1.0, 1.0, 0.86]
     vel_drift_pos_gain_per_s: [1.21, 1.21, 0.82]
     vel_drift_std_m_s: [0.108, 0.108, 0.061]
-    vel_drift_tau_s: [1.85, 1.85, 1.0]
+    vel_drift_tau_s: [2.79, 2.79, 0.94]
     # ATTITUDE's slow bias against the truth was measured too (std 0.020 / 0.020 / 0.073 rad,
     # 4.4 / 12.4 / 4.8 s): off here, as `att_bias_std_rad: [0.02, 0.02, 0.073]`,
     # `att_bias_tau_s: [4.4, 12.4, 4.8]` it moves every prediction further above PX4's
