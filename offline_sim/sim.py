@@ -53,7 +53,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
     P = plant_params(cfg.plant)
     pc = plant_constants(P)      # rk4_step called directly: no partial's C-level call per step
-    geo = mixer_geometry(P)
+    geo = tuple(mixer_geometry(P))   # an exact tuple: CPython unpacks it without an iterator
     traj = make_trajectory(cfg.scenario.trajectory)
     dist = Disturbance(cfg.scenario.disturbance, dt)
 

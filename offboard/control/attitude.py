@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .compile import law
+from .compile import cpython_fields, law
 from .position import ANN, VARIANTS, adapt_weights, tsmc_core
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights
 from .tsm import switch_constants
@@ -216,6 +216,7 @@ class AttitudeTsmc:
             *switch_constants(cfg.switching, cfg.eps),
             r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm,
             any(t < math.inf for t in tm), self.rbf.params)
+        self._gn = cpython_fields(self.gains)     # what step() passes (fast attribute reads)
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
@@ -234,7 +235,7 @@ class AttitudeTsmc:
         w = state[0]
         b.columns(w)
         (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, g0, g1, g2, g3, g4, g5) = attitude_tsmc(
-            self.gains, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
+            self._gn, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
             yaw_rate, f0, f1, f2, f3, f4, f5, dt, adapt)
         new_state = _new(AttitudeLawState, (b.weights(w, changed), (g0, g1, g2, g3, g4, g5), True))
         return (t0, t1, t2), new_state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

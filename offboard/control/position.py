@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .compile import law
+from .compile import cpython_fields, law
 from .ntsm import ntsm_rate_term, ntsm_surface
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_output, rbf_phi, rbf_update
 from .tsm import linear_surface, surface_rate_term, surfaces, switch_constants, switches
@@ -263,6 +263,7 @@ class PositionTsmc:
             tilt is not None or tmax != math.inf or tmin > 0.0,
             math.nan if tilt is None else float(tilt), float(tmin), float(tmax),
             float(cfg.thrust_xy_margin_n), self.rbf.params, bool(cfg.feedforward))
+        self._gn = cpython_fields(self.gains)     # what step() passes (fast attribute reads)
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
@@ -280,7 +281,7 @@ class PositionTsmc:
         w = state[0]
         b.columns(w)
         roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
-            self.gains, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
+            self._gn, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
             rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt, adapt)
         w = b.weights(w, changed)
         if changed:

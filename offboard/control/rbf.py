@@ -61,17 +61,19 @@ def rbf_phi(net, z, s1: float, phi) -> bool:
     """phi into ``phi`` from the already scaled input ``z`` and its sum ``s1`` (summed in
     input order from 0.0, as :func:`rbf_basis` does; a caller that fills z can sum as it
     fills). False when every Gaussian underflowed to exactly 0."""
-    # the fields as locals (one unpacking instead of an attribute look-up each)
-    nodes, _, _, _, k2, inv_n, lin, const, _, _, _, _, _ = net
+    nodes = net.nodes
+    k2 = net.k2
     h = vector_norm(z)          # correctly rounded sum of squares
     s2 = h * h
     # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
     # exp() is exactly 0.0 in double precision, so skip evaluating them
-    if k2 * (s2 - s1 * s1 * inv_n) > 746.0:
+    if k2 * (s2 - s1 * s1 * net.inv_n) > 746.0:
         for j in range(nodes):
             phi[j] = 0.0
         return False
     base = -k2 * s2
+    lin = net.lin
+    const = net.const
     anyp = False
     for j in range(nodes):
         v = exp(base + lin[j] * s1 + const[j])
@@ -110,13 +112,14 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
     """One forward-Euler step of W_dot = gamma (phi s^T - sigma W) (eqs. 12, 20, ERRATA 8)
     on the columns in place, then the projection onto |W|_F <= bound. False when W is
     unchanged (frozen, or nothing to learn and no leakage)."""
-    # the fields as locals (one unpacking instead of an attribute look-up each)
-    nodes, _, _, _, _, _, _, _, gamma, forget, e_mod, bound, sign = net
+    gamma = net.gamma
+    forget = net.leakage
+    e_mod = net.e_mod
     if e_mod != 0.0:
         forget += e_mod * math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
     if gamma == 0.0 or (not anyp and forget == 0.0):
         return False
-    g = gamma * dt * sign
+    g = gamma * dt * net.sign
     g0 = g * s0
     g1 = g * s1
     g2 = g * s2
@@ -133,6 +136,7 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
             w0[j] = w0[j] + p * g0
             w1[j] = w1[j] + p * g1
             w2[j] = w2[j] + p * g2
+    bound = net.bound
     if bound < math.inf:
         # |W|_F^2 as dot(w0, w0) + dot(w1, w1) + dot(w2, w2), the three sums in one pass
         q0 = q1 = q2 = 0.0
@@ -143,7 +147,7 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
         n2 = q0 + q1 + q2
         if n2 > bound * bound:
             f = bound / math.sqrt(n2)
-            for j in range(nodes):
+            for j in range(net.nodes):
                 w0[j] = w0[j] * f
                 w1[j] = w1[j] * f
                 w2[j] = w2[j] * f
