@@ -110,18 +110,20 @@ def mix_rotors(geo, thrust_n: float, tau0: float, tau1: float, tau2: float):
     b = tau0 / kt_l
     c = tau1 / kt_l
     d = tau2 / ktau
-    m1, m2, m3, m4 = inv
-    w1 = (m1[0] * a + m1[3] * d) + (m1[1] * b + m1[2] * c)
-    w2 = (m2[0] * a + m2[3] * d) + (m2[1] * b + m2[2] * c)
-    w3 = (m3[0] * a + m3[3] * d) + (m3[1] * b + m3[2] * c)
-    w4 = (m4[0] * a + m4[3] * d) + (m4[1] * b + m4[2] * c)
+    # rotor i's row (thrust, roll, pitch, yaw coefficients), unpacked once (no subscripts)
+    (t1, r1, p1, y1), (t2, r2, p2, y2), (t3, r3, p3, y3), (t4, r4, p4, y4) = inv
+    w1 = (t1 * a + y1 * d) + (r1 * b + p1 * c)
+    w2 = (t2 * a + y2 * d) + (r2 * b + p2 * c)
+    w3 = (t3 * a + y3 * d) + (r3 * b + p3 * c)
+    w4 = (t4 * a + y4 * d) + (r4 * b + p4 * c)
     clipped = w1 < lo or w1 > hi or w2 < lo or w2 > hi or w3 < lo or w3 > hi or w4 < lo or w4 > hi
     if clipped:                          # (a NaN Omega is kept, and alone is not clipped)
         w1 = lo if w1 < lo else (hi if w1 > hi else w1)
         w2 = lo if w2 < lo else (hi if w2 > hi else w2)
         w3 = lo if w3 < lo else (hi if w3 > hi else w3)
         w4 = lo if w4 < lo else (hi if w4 > hi else w4)
-    ob = 0.0 + o[3] * w4 + o[2] * w3 + o[1] * w2 + o[0] * w1     # Omega_4 + Omega_3 - ...
+    o1, o2, o3, o4 = o
+    ob = 0.0 + o4 * w4 + o3 * w3 + o2 * w2 + o1 * w1     # Omega_4 + Omega_3 - ...
     if not clipped:
         return thrust_n, tau0, tau1, tau2, ob, False
     f1, f2, f3, f4 = fwd

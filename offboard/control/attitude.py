@@ -21,8 +21,8 @@ import math
 from typing import NamedTuple
 
 from .compile import cpython_fields, law
-from .position import ANN, VARIANTS, adapt_weights, tsmc_core
-from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights
+from .position import ANN, VARIANTS, tsmc_core
+from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_update
 from .tsm import switch_constants
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
@@ -185,7 +185,9 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
         t1, sat1 = clip_symmetric(t1, tm[1])
         t2, sat2 = clip_symmetric(t2, tm[2])
         sat = sat0 or sat1 or sat2
-    changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 20
+    changed = False                      # the adaptive law (eq. 20), unless frozen
+    if adapt and gn.variant == ANN and not (sat and gn.freeze_when_saturated):
+        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
     return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 
 
@@ -233,9 +235,14 @@ class AttitudeTsmc:
         fm = flt._m if dt == flt._dt else flt._matrix(dt)
         b = self._buf
         w = state[0]
-        b.columns(w)
+        if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
+            b.load(w)
+        b.holds = None
         (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, g0, g1, g2, g3, g4, g5) = attitude_tsmc(
             self._gn, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
             yaw_rate, f0, f1, f2, f3, f4, f5, dt, adapt)
-        new_state = _new(AttitudeLawState, (b.weights(w, changed), (g0, g1, g2, g3, g4, g5), True))
+        if changed:
+            w = b.snapshot()
+        b.holds = w
+        new_state = _new(AttitudeLawState, (w, (g0, g1, g2, g3, g4, g5), True))
         return (t0, t1, t2), new_state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

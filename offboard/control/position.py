@@ -197,16 +197,6 @@ def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4
 
 
 @law
-def adapt_weights(gn, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float, dt: float,
-                  adapt: bool, saturated: bool) -> bool:
-    """The adaptive law (eqs. 12, 20) where it applies: the ann variant, ``adapt``, and not
-    frozen by a saturated output (freeze_when_saturated). True when W changed."""
-    if gn.variant != ANN or not adapt or (saturated and gn.freeze_when_saturated):
-        return False
-    return rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
-
-
-@law
 def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: float, v1: float,
                   v2: float, rp0: float, rp1: float, rp2: float, rv0: float, rv1: float, rv2: float,
                   ra0: float, ra1: float, ra2: float, yaw: float, dt: float, adapt: bool):
@@ -233,7 +223,9 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
         ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
                                               gn.tilt_max, gn.xy_margin)
     roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)           # eq. 6
-    changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 12
+    changed = False                      # the adaptive law (eq. 12), unless frozen
+    if adapt and gn.variant == ANN and not (sat and gn.freeze_when_saturated):
+        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
     return roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed
 
 
@@ -279,12 +271,15 @@ class PositionTsmc:
         (rp0, rp1, rp2), (rv0, rv1, rv2), (ra0, ra1, ra2), yaw, yaw_rate = ref
         b = self._buf
         w = state[0]
-        b.columns(w)
+        if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
+            b.load(w)
+        b.holds = None
         roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
             self._gn, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
             rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt, adapt)
-        w = b.weights(w, changed)
         if changed:
+            w = b.snapshot()
             state = _new(PositionLawState, (w,))
+        b.holds = w
         cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))
         return cmd, state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

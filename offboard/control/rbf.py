@@ -165,12 +165,21 @@ class LawBuffers:
     adapt in place, and the work buffers z (n_inputs) and phi (nodes).
 
     The state the wrapper returns keeps its weights as tuples (immutable: the law stays pure).
-    The lists are copy-on-write against them: :meth:`columns` copies a state's weights in only
-    when the lists do not already hold them (they do after the previous step returned that
-    state), and :meth:`weights` gives the tuples after the step. One object per law instance,
-    not re-entrant (one step at a time, as every loop steps its law)."""
+    The lists are copy-on-write against them; a wrapper's step does, inline (a method call
+    each would cost more than the check)::
 
-    __slots__ = ("w0", "w1", "w2", "z", "phi", "_holds")
+        if w is not b.holds:        # the lists hold w after the step that returned it
+            b.load(w)
+        b.holds = None              # unknown until the step returns (one that raises leaves it so)
+        changed = <the law, adapting b.w0..b.w2 in place>
+        if changed:
+            w = b.snapshot()
+        b.holds = w
+
+    One object per law instance, not re-entrant (one step at a time, as every loop steps its
+    law)."""
+
+    __slots__ = ("w0", "w1", "w2", "z", "phi", "holds")
 
     def __init__(self, n_inputs: int, nodes: int):
         self.w0 = [0.0] * nodes
@@ -178,22 +187,17 @@ class LawBuffers:
         self.w2 = [0.0] * nodes
         self.z = [0.0] * n_inputs
         self.phi = [0.0] * nodes
-        self._holds = None      # the Weights the lists equal (a reference: its id stays unique)
+        self.holds = None       # the Weights the lists equal (a reference: its id stays unique)
 
-    def columns(self, w: Weights) -> None:
+    def load(self, w: Weights) -> None:
         """Make w0..w2 hold the weights w (before a step adapts them in place)."""
-        if w is not self._holds:
-            self.w0[:] = w[0]
-            self.w1[:] = w[1]
-            self.w2[:] = w[2]
-        self._holds = None      # unknown until weights() (a step that raises leaves it so)
+        self.w0[:] = w[0]
+        self.w1[:] = w[1]
+        self.w2[:] = w[2]
 
-    def weights(self, w: Weights, changed: bool) -> Weights:
-        """After the step: w itself when the law left the columns unchanged, else new tuples."""
-        if changed:
-            w = (tuple(self.w0), tuple(self.w1), tuple(self.w2))
-        self._holds = w
-        return w
+    def snapshot(self) -> Weights:
+        """The columns as new tuples (after a step changed them)."""
+        return (tuple(self.w0), tuple(self.w1), tuple(self.w2))
 
 
 class RbfNetwork:
