@@ -8,6 +8,7 @@ yaw, yaw rate). ``paper`` is the helix of Section 3:
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Callable
 
 import numpy as np
@@ -18,19 +19,18 @@ Sampler = Callable[[float], RefSample]
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__ (hot path)
 
 
-def _helix(t, sin, cos):
-    """The helix's (p, v, a) at t: floats with ``math``, columns with numpy's ufuncs."""
+def _helix(sin, cos, yaw, t):
+    """The helix's RefSample at t: floats with ``math``, columns with numpy's ufuncs."""
     s, c = sin(0.5 * t), cos(0.5 * t)
-    return (0.5 * s, 2.0 * c, 2.0 + t), (0.25 * c, -s, 1.0), (-0.125 * s, -0.5 * c, 0.0)
+    return _new(RefSample, ((0.5 * s, 2.0 * c, 2.0 + t), (0.25 * c, -s, 1.0),
+                            (-0.125 * s, -0.5 * c, 0.0), yaw, 0.0))
 
 
 def paper_helix(yaw: float = 0.0) -> Sampler:
-    sin, cos = math.sin, math.cos
-
-    def sample(t: float) -> RefSample:
-        p, v, a = _helix(t, sin, cos)
-        return _new(RefSample, (p, v, a, yaw, 0.0))
-    sample.table = lambda t: _columns(_helix(t, np.sin, np.cos), yaw, 0.0)
+    # the sampler is the partial itself: one Python frame per sample (the simulators sample
+    # it every control step)
+    sample = partial(_helix, math.sin, math.cos, yaw)
+    sample.table = lambda t: _columns(_helix(np.sin, np.cos, yaw, t)[:3], yaw, 0.0)
     return sample
 
 

@@ -142,10 +142,12 @@ def mix(P: PlantParams, thrust_n: float, tau0: float, tau1: float, tau2: float):
 
 
 def plant_constants(P: PlantParams) -> tuple:
-    """What :func:`rk4_step` reads: (1/m, g, k_x/m, k_y/m, k_z/m, 1/J_x, 1/J_y, 1/J_z,
-    J_y - J_z, J_z - J_x, J_x - J_y, J_r, k_phi, k_theta, k_psi)."""
+    """What :func:`rk4_step` reads: (1/m, g, -k_x/m, -k_y/m, -k_z/m, 1/J_x, 1/J_y, 1/J_z,
+    J_y - J_z, J_z - J_x, J_x - J_y, J_r, k_phi, k_theta, k_psi). The linear drag is stored
+    negated: -k_x/m v_x is then one product, not a negation and a product (a float each in
+    CPython, 12 per RK4 step); the negation is exact, so the floats are the same."""
     jx, jy, jz = P.inertia_kg_m2
-    return (1.0 / P.mass_kg, P.gravity_m_s2) + tuple(P.drag_lin_over_m) + (
+    return (1.0 / P.mass_kg, P.gravity_m_s2) + tuple(-k for k in P.drag_lin_over_m) + (
         1.0 / jx, 1.0 / jy, 1.0 / jz, jy - jz, jz - jx, jx - jy, P.rotor_inertia_kg_m2) \
         + tuple(P.drag_ang)
 
@@ -156,7 +158,7 @@ def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: fl
                 dx: float, dy: float, dz: float):
     """Eqs. 1a-1b at one state: (phi_ddot, theta_ddot, psi_ddot, x_ddot, y_ddot, z_ddot).
     c = plant_constants(P); ct = u_T / m; b* = torque / J + disturbance; jro = J_r omega_bar."""
-    _, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, _, kp, kq, kr = c
+    _, g, nkx, nky, nkz, ijx, ijy, ijz, a1, a2, a3, _, kp, kq, kr = c     # nk* = -k/m
     pd = (q * (r * a1 - jro) - kp * p * abs(p)) * ijx + bp
     qd = (p * (r * a2 - jro) - kq * q * abs(q)) * ijy + bq
     rd = (p * q * a3 - kr * r * abs(r)) * ijz + br
@@ -167,9 +169,9 @@ def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: fl
     sth = sin(th)
     cps = cos(ps)
     sps = sin(ps)
-    ax = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
-    ay = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
-    az = -kz * vz + cph * cth * ct - g + dz
+    ax = nkx * vx + (cph * cps * sth + sph * sps) * ct + dx
+    ay = nky * vy + (cph * sps * sth - sph * cps) * ct + dy
+    az = nkz * vz + cph * cth * ct - g + dz
     return pd, qd, rd, ax, ay, az
 
 

@@ -102,18 +102,19 @@ def filter_axes(m, w2: float, w_2: float, dt: float, x0: float, xd0: float, u0: 
     w_2 = 2 omega), axis i from (x_i, x_dot_i) with input u_i and rate feed-forward rate_i:
     (x, x_dot, x_ddot) of axis 0, then of axis 1, then of axis 2, at the end of the period."""
     m00, m01, m10, m11 = m
+    nw2 = -w2                            # once, not a negated float per axis
     a = x0 - u0
     b = xd0 - rate0
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    y0, yd0, ydd0 = a + u0 + rate0 * dt, b + rate0, -w2 * a - w_2 * b
+    y0, yd0, ydd0 = a + u0 + rate0 * dt, b + rate0, nw2 * a - w_2 * b
     a = x1 - u1
     b = xd1 - rate1
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    y1, yd1, ydd1 = a + u1 + rate1 * dt, b + rate1, -w2 * a - w_2 * b
+    y1, yd1, ydd1 = a + u1 + rate1 * dt, b + rate1, nw2 * a - w_2 * b
     a = x2 - u2
     b = xd2 - rate2
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    return (y0, yd0, ydd0, y1, yd1, ydd1, a + u2 + rate2 * dt, b + rate2, -w2 * a - w_2 * b)
+    return (y0, yd0, ydd0, y1, yd1, ydd1, a + u2 + rate2 * dt, b + rate2, nw2 * a - w_2 * b)
 
 
 class AttitudeLawState(NamedTuple):
@@ -242,7 +243,7 @@ class AttitudeTsmc:
             self._gn, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
             yaw_rate, f0, f1, f2, f3, f4, f5, dt, adapt)
         if changed:
-            w = b.snapshot()
+            w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))
         b.holds = w
         new_state = _new(AttitudeLawState, (w, (g0, g1, g2, g3, g4, g5), True))
         return (t0, t1, t2), new_state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

@@ -213,7 +213,8 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
         gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
         rv0, rv1, rv2, ra0, ra1, ra2, m0, m1, m2)
     m = gn.mass
-    ux, uy, uz = -m * q0, -m * q1, -m * (q2 - gn.g)
+    nm = -m                              # once, not a negated float per axis
+    ux, uy, uz = nm * q0, nm * q1, nm * (q2 - gn.g)
     if gn.variant == ANN and gn.feedforward:      # the reference's model force (not in the paper)
         ux += m * (ra0 + km[0] * rv0)
         uy += m * (ra1 + km[1] * rv1)
@@ -278,7 +279,7 @@ class PositionTsmc:
             self._gn, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
             rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt, adapt)
         if changed:
-            w = b.snapshot()
+            w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))
             state = _new(PositionLawState, (w,))
         b.holds = w
         cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))

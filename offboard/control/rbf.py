@@ -173,7 +173,7 @@ class LawBuffers:
         b.holds = None              # unknown until the step returns (one that raises leaves it so)
         changed = <the law, adapting b.w0..b.w2 in place>
         if changed:
-            w = b.snapshot()
+            w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))
         b.holds = w
 
     One object per law instance, not re-entrant (one step at a time, as every loop steps its
@@ -194,11 +194,6 @@ class LawBuffers:
         self.w0[:] = w[0]
         self.w1[:] = w[1]
         self.w2[:] = w[2]
-
-    def snapshot(self) -> Weights:
-        """The columns as new tuples (after a step changed them)."""
-        return (tuple(self.w0), tuple(self.w1), tuple(self.w2))
-
 
 class RbfNetwork:
     """The network's constants (:class:`RbfParams`) and tuple-valued wrappers of the laws."""
