@@ -62,9 +62,9 @@ def trace_dict(states, dt, traj, pk, P, ak, A, wk, Wn) -> dict[str, np.ndarray]:
 
 
 def _assemble(states, pos_rec, att_rec, w_rec, dt, traj) -> dict[str, np.ndarray]:
-    """trace_dict from sim.py's records (tuples of the laws' outputs)."""
-    P = np.array([(*r[1][:4], *r[2].s, *r[2].nn_out, r[2].saturated) for r in pos_rec], dtype=float)
-    A = np.array([(*r[1][:4], *r[2], r[3], *r[4].s, *r[4].nn_out) for r in att_rec], dtype=float)
+    """trace_dict from sim.py's records (flat tuples: the step k, then trace_dict's row)."""
+    P = np.array([r[1:] for r in pos_rec], dtype=float).reshape(len(pos_rec), 11)
+    A = np.array([r[1:] for r in att_rec], dtype=float).reshape(len(att_rec), 14)
     Wn = np.column_stack([_weight_norms([r[1] for r in w_rec]), _weight_norms([r[2] for r in w_rec])])
     return trace_dict(states, dt, traj, np.array([r[0] for r in pos_rec], dtype=int), P,
                       np.array([r[0] for r in att_rec], dtype=int), A,

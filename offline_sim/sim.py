@@ -5,7 +5,10 @@ Timing model (all in simulation time, integer plant steps):
 * the attitude law runs every ``plant_rate / attitude_controller.rate_hz`` steps on the true
   state (it is onboard), the position law every ``plant_rate / position_controller.rate_hz``
   steps on the state of ``sim.telemetry_delay_s`` ago;
-* measurements are passed as plain tuples laid out as PositionMeas / AttitudeMeas;
+* the sliding-mode laws (PositionTsmc, AttitudeTsmc) are called as their law functions
+  (``position_tsmc``, ``attitude_tsmc``, floats in, as the compiled kernel calls them), the
+  loop holding their weight columns and command filter state; any other law through its
+  ``step`` with measurements as plain tuples laid out as PositionMeas / AttitudeMeas;
 * the position law's output reaches the attitude law ``sim.link_delay_s`` later (before the
   first one arrives the attitude law holds a level hover command).
 Delays are rounded to whole plant steps.
@@ -23,7 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from offboard.control import AttitudeThrustCmd, build_attitude_law, build_position_law
+from offboard.control import (AttitudeThrustCmd, AttitudeTsmc, PositionTsmc, attitude, position,
+                              build_attitude_law, build_position_law)
+from offboard.control.attitude import AttitudeLawState
+from offboard.control.position import PositionLawState
 from offboard.trajectory import make_trajectory
 
 from plant_sitl.disturbance import Disturbance
@@ -62,18 +68,37 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     astate = att_law.initial_state()
     pos_step = pos_law.step
     att_step = att_law.step
+    # the sliding-mode laws (PositionTsmc, AttitudeTsmc, every variant) are called as their
+    # law functions, as the compiled kernel calls them (offline_sim/kernel.py): the loop adapts
+    # the weight columns in the wrapper's lists (LawBuffers) and holds the command filter's
+    # state in locals, and makes the law states at the end; the other laws through step()
+    pos_fn = att_fn = None
+    if isinstance(pos_law, PositionTsmc):
+        pos_fn, pg, pb = position.position_tsmc, pos_law._gn, pos_law._buf
+        pb.load(pstate[0])
+        pb.holds = None          # the loop owns the lists from here
+        pw0, pw1, pw2, pz, pphi = pb.w0, pb.w1, pb.w2, pb.z, pb.phi
+    if isinstance(att_law, AttitudeTsmc):
+        att_fn, ag, ab = attitude.attitude_tsmc, att_law._gn, att_law._buf
+        ab.load(astate[0])
+        ab.holds = None
+        aw0, aw1, aw2, az, aphi = ab.w0, ab.w1, ab.w2, ab.z, ab.phi
+        fm = att_law.filter._matrix(dt_att)
+        f0 = f1 = f2 = f3 = f4 = f5 = 0.0
+        primed = False           # the filter starts on the first command
     # attitude_controller.law px4: PX4's inner loop gives the rotors' wrench (its own allocation
     # and SIH's motors), not a torque for the plus mixer
     wrench = getattr(att_law, "gives_wrench", False)
-    cur_cmd = AttitudeThrustCmd(0.0, 0.0, traj(0.0).yaw_rad, cfg.vehicle.mass_kg * cfg.vehicle.gravity_m_s2)
+    # the command the attitude law follows: (roll, pitch, yaw, thrust, yaw rate)
+    cur_cmd = (0.0, 0.0, traj(0.0).yaw_rad, cfg.vehicle.mass_kg * cfg.vehicle.gravity_m_s2, 0.0)
     queue: deque = deque()
     u = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     st_buf = []
     st_ext = st_buf.append
     hist = deque(maxlen=n_tel + 1) if n_tel else None   # recent states, for telemetry delay
-    pos_rec = []     # (k, cmd, diag)
-    att_rec = []     # (k, cmd, torque, rotor_sat, diag)
+    pos_rec = []     # (k, roll, pitch, yaw, thrust, s x3, nn x3, saturated)
+    att_rec = []     # (k, roll, pitch, yaw, thrust reference, torque x3, rotor_sat, s x3, nn x3)
     w_rec = []       # (k, position weights, attitude weights) every 10 ms, for Figs. 2-3
     pos_app = pos_rec.append
     att_app = att_rec.append
@@ -98,8 +123,16 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
                 pos_cnt = pos_every
                 xs = x if hist is None else hist[0]
                 ref = traj(t)
-                cmd, pstate, pdiag = pos_step(pstate, (xs[0:3], xs[3:6], xs[8]), ref, dt_pos)
-                pos_app((k, cmd, pdiag))
+                if pos_fn is not None:
+                    (rp0, rp1, rp2), (rv0, rv1, rv2), (ra0, ra1, ra2), yaw, yaw_rate = ref
+                    roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, _ = pos_fn(
+                        pg, pw0, pw1, pw2, pz, pphi, xs[0], xs[1], xs[2], xs[3], xs[4], xs[5],
+                        rp0, rp1, rp2, rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt_pos, True)
+                    cmd = (roll, pitch, yaw, ut, yaw_rate)
+                    pos_app((k, roll, pitch, yaw, ut, s0, s1, s2, n0, n1, n2, sat))
+                else:
+                    cmd, pstate, (s, nn, sat) = pos_step(pstate, (xs[0:3], xs[3:6], xs[8]), ref, dt_pos)
+                    pos_app((k, *cmd[:4], *s, *nn, sat))
                 if n_link:
                     queue.append((k + n_link, cmd))
                 else:
@@ -110,20 +143,34 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
                     cur_cmd = queue.popleft()[1]
             if att_cnt == 0:
                 att_cnt = att_every
-                tau, astate, adiag = att_step(astate, (x[6:9], x[9:12]), cur_cmd, dt_att)
-                if wrench:
-                    u = (tau[0], tau[1], tau[2], tau[3], 0.0)
-                    rsat = adiag[2]
-                    tau = tau[1:]
-                else:
-                    ut, uph, uth, ups, ob, rsat = mix_rotors(geo, cur_cmd.thrust_n, tau[0], tau[1], tau[2])
+                rd, pd, yd, thr, yr = cur_cmd
+                if att_fn is not None:
+                    if not primed:
+                        f0, f1, f2, f3, f4, f5 = rd, 0.0, pd, 0.0, yd, 0.0
+                        primed = True
+                    (tau0, tau1, tau2, s0, s1, s2, n0, n1, n2, _, _, f0, f1, f2, f3, f4, f5) = att_fn(
+                        ag, aw0, aw1, aw2, az, aphi, fm, x[6], x[7], x[8], x[9], x[10], x[11],
+                        rd, pd, yd, yr, f0, f1, f2, f3, f4, f5, dt_att, True)
+                    ut, uph, uth, ups, ob, rsat = mix_rotors(geo, thr, tau0, tau1, tau2)
                     u = (ut, uph, uth, ups, ob)
-                att_app((k, cur_cmd, tau, rsat, adiag))
+                    att_app((k, rd, pd, yd, thr, tau0, tau1, tau2, rsat, s0, s1, s2, n0, n1, n2))
+                else:
+                    tau, astate, (s, nn, asat) = att_step(astate, (x[6:9], x[9:12]),
+                                                          _new(AttitudeThrustCmd, cur_cmd), dt_att)
+                    if wrench:
+                        u = (tau[0], tau[1], tau[2], tau[3], 0.0)
+                        rsat = asat
+                        tau = tau[1:]
+                    else:
+                        ut, uph, uth, ups, ob, rsat = mix_rotors(geo, thr, tau[0], tau[1], tau[2])
+                        u = (ut, uph, uth, ups, ob)
+                    att_app((k, rd, pd, yd, thr, *tau, rsat, *s, *nn))
             att_cnt -= 1
             x = rk4_step(pc, dt, x, u, dtab[k])
             if chk_cnt == 0:
                 chk_cnt = check_every
-                w_rec.append((k, pstate[0], astate[0]))
+                w_rec.append((k, pstate[0] if pos_fn is None else (tuple(pw0), tuple(pw1), tuple(pw2)),
+                              astate[0] if att_fn is None else (tuple(aw0), tuple(aw1), tuple(aw2))))
                 r = traj(t + dt)[0]
                 ex, ey, ez = x[0] - r[0], x[1] - r[1], x[2] - r[2]
                 e2 = ex * ex + ey * ey + ez * ez
@@ -139,6 +186,11 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     finally:
         if gc_was_enabled:
             gc.enable()
+    if pos_fn is not None:
+        pstate = _new(PositionLawState, ((tuple(pw0), tuple(pw1), tuple(pw2)),))
+    if att_fn is not None:
+        astate = _new(AttitudeLawState, ((tuple(aw0), tuple(aw1), tuple(aw2)),
+                                         (f0, f1, f2, f3, f4, f5), primed))
     st_ext(x)
     wall = time.perf_counter() - t0
     trace = _assemble(np.array(st_buf, dtype=float), pos_rec, att_rec, w_rec, dt, traj)

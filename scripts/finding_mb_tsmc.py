@@ -36,11 +36,14 @@ import numpy as np
 import offboard.control.attitude as att_mod
 import offboard.control.position as pos_mod
 from offboard.config import default_config_path, load_config
+from offboard.control.compile import fields_class
 from offline_sim.sim import run
 
 PAPER = default_config_path("paper.yaml")
 NO_FF = "baselines.attitude_reference_accel_feedforward=false"
-POS, ATT = pos_mod.PositionGains, att_mod.AttitudeGains
+# the gains' types as the laws get them in CPython: the slotted twins the wrappers and sim.py
+# pass (offboard.control.compile.cpython_fields)
+POS, ATT = fields_class(pos_mod.PositionGains), fields_class(att_mod.AttitudeGains)
 LOOP = {POS: "position", ATT: "attitude"}
 
 # the originals, as imported (the wrappers call these)

@@ -203,27 +203,33 @@ def for_kernel(params):
     return type(params)(*out)
 
 
-_FIELDS_CLASSES: dict = {}     # NamedTuple type -> its slotted twin (cpython_fields)
+_FIELDS_CLASSES: dict = {}     # NamedTuple type -> its slotted twin (fields_class)
+
+
+def fields_class(nt: type) -> type:
+    """The ``__slots__`` twin of the NamedTuple type ``nt`` that :func:`cpython_fields` makes
+    (one class per type, made on first use): the same field names, ``_fields`` and a repr."""
+    cls = _FIELDS_CLASSES.get(nt)
+    if cls is None:
+        fields = nt._fields
+        cls = type(nt.__name__ + "Fields", (), {
+            "__slots__": fields, "_fields": fields,
+            "__doc__": f"{nt.__name__}'s fields as slots (offboard.control.compile.cpython_fields)",
+            "__repr__": lambda self: f"{type(self).__name__}(" + ", ".join(
+                f"{f}={getattr(self, f)!r}" for f in self._fields) + ")"})
+        _FIELDS_CLASSES[nt] = cls
+    return cls
 
 
 def cpython_fields(params):
     """A law's parameter NamedTuple (PositionGains, AttitudeGains, RbfParams, ...) as CPython
-    reads it fastest: an object of a ``__slots__`` class with the same field names and values
-    (NamedTuple fields converted the same way), which the CPython wrappers of the laws pass
+    reads it fastest: an object of its :func:`fields_class` with the same field values
+    (NamedTuple fields converted the same way), which the CPython callers of the laws pass
     instead of the NamedTuple. The laws read parameters by attribute (``gn.variant``), which
     both give alike; CPython 3.11 specialises an attribute load from a slot (LOAD_ATTR_SLOT)
     but not from a NamedTuple field (a descriptor call each, about 6x the instructions, tens
     per control step). Compiled code keeps the NamedTuple (:func:`for_kernel`)."""
-    cls = _FIELDS_CLASSES.get(type(params))
-    if cls is None:
-        name = type(params).__name__
-        cls = type(name + "Fields", (), {
-            "__slots__": params._fields, "_fields": params._fields,
-            "__doc__": f"{name}'s fields as slots (offboard.control.compile.cpython_fields)",
-            "__repr__": lambda self: f"{type(self).__name__}(" + ", ".join(
-                f"{f}={getattr(self, f)!r}" for f in self._fields) + ")"})
-        _FIELDS_CLASSES[type(params)] = cls
-    out = object.__new__(cls)
+    out = object.__new__(fields_class(type(params)))
     for name in params._fields:
         v = getattr(params, name)
         object.__setattr__(out, name, cpython_fields(v) if hasattr(v, "_fields") else v)
