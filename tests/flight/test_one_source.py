@@ -82,6 +82,38 @@ def test_the_daemons_laws_and_the_python_sims_run_the_law_functions(monkeypatch)
     assert pos and att and mix and step
 
 
+class _ThroughStep:
+    """A law seen only through its methods (not a PositionTsmc or AttitudeTsmc to sim.py)."""
+
+    def __init__(self, law):
+        self._law = law
+
+    def __getattr__(self, name):
+        return getattr(self._law, name)
+
+
+@pytest.mark.parametrize("name", ["paper.yaml", "flight.yaml"])
+def test_the_python_sims_own_law_calls_fly_as_the_wrappers_steps(monkeypatch, name):
+    """sim.py calls position_tsmc and attitude_tsmc itself (weights in the wrappers' lists, the
+    command filter's state in locals); through the wrappers' step() the same flight comes out,
+    bit for bit, with the same final law states."""
+    cfg = load_config(default_config_path(name), ["scenario.duration_s=0.3", "scenario.metrics_start_s=0.1",
+                                                  "sim.link_delay_s=0.004", "sim.telemetry_delay_s=0.002"])
+    own = sim.run(cfg)
+    bp, ba = sim.build_position_law, sim.build_attitude_law
+    monkeypatch.setattr(sim, "build_position_law", lambda *a: _ThroughStep(bp(*a)))
+    monkeypatch.setattr(sim, "build_attitude_law", lambda *a: _ThroughStep(ba(*a)))
+    through = sim.run(cfg)
+    assert set(own.trace) == set(through.trace)
+    for k, v in own.trace.items():
+        assert np.array_equal(v, through.trace[k]), k
+    assert {k: v for k, v in own.metrics.items() if "wall" not in k and "rtf" not in k} == \
+        {k: v for k, v in through.metrics.items() if "wall" not in k and "rtf" not in k}
+    assert own.final_position_state == through.final_position_state
+    assert own.final_attitude_state == through.final_attitude_state
+    assert type(own.final_attitude_state) is type(through.final_attitude_state)
+
+
 def test_the_batch_kernel_uncompiled_is_member_chunk_and_compiled_wraps_it():
     f = kernel.chunk()
     assert f is kernel.member_chunk or f.py_func is kernel.member_chunk
