@@ -208,17 +208,27 @@ _FIELDS_CLASSES: dict = {}     # NamedTuple type -> its slotted twin (fields_cla
 
 def fields_class(nt: type) -> type:
     """The ``__slots__`` twin of the NamedTuple type ``nt`` that :func:`cpython_fields` makes
-    (one class per type, made on first use): the same field names, ``_fields`` and a repr."""
+    (one class per type, made on first use): the same field names, ``_fields``, a repr, and
+    pickling (a law object holding one pickles, as with the NamedTuple)."""
     cls = _FIELDS_CLASSES.get(nt)
     if cls is None:
         fields = nt._fields
         cls = type(nt.__name__ + "Fields", (), {
-            "__slots__": fields, "_fields": fields,
+            "__slots__": fields, "_fields": fields, "__module__": __name__,
             "__doc__": f"{nt.__name__}'s fields as slots (offboard.control.compile.cpython_fields)",
             "__repr__": lambda self: f"{type(self).__name__}(" + ", ".join(
-                f"{f}={getattr(self, f)!r}" for f in self._fields) + ")"})
+                f"{f}={getattr(self, f)!r}" for f in self._fields) + ")",
+            "__reduce__": lambda self: (_twin, (nt, tuple(getattr(self, f) for f in self._fields)))})
         _FIELDS_CLASSES[nt] = cls
     return cls
+
+
+def _twin(nt: type, values):
+    """An object of ``fields_class(nt)`` with the fields ``values`` (in nt's order)."""
+    out = object.__new__(fields_class(nt))
+    for name, v in zip(nt._fields, values):
+        object.__setattr__(out, name, v)
+    return out
 
 
 def cpython_fields(params):
@@ -229,11 +239,8 @@ def cpython_fields(params):
     both give alike; CPython 3.11 specialises an attribute load from a slot (LOAD_ATTR_SLOT)
     but not from a NamedTuple field (a descriptor call each, about 6x the instructions, tens
     per control step). Compiled code keeps the NamedTuple (:func:`for_kernel`)."""
-    out = object.__new__(fields_class(type(params)))
-    for name in params._fields:
-        v = getattr(params, name)
-        object.__setattr__(out, name, cpython_fields(v) if hasattr(v, "_fields") else v)
-    return out
+    return _twin(type(params), [cpython_fields(v) if hasattr(v, "_fields") else v
+                                for v in params])
 
 
 def _float_tuple(v):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import ast
 import math
 import os
+import pickle
 import random
 import re
 import subprocess
@@ -80,6 +81,32 @@ def test_the_daemons_laws_and_the_python_sims_run_the_law_functions(monkeypatch)
     step = _calls(monkeypatch, sim, "rk4_step")
     sim.run(cfg)
     assert pos and att and mix and step
+
+
+def _same_fields(nt, twin):
+    assert type(twin) is cmp.fields_class(type(nt)) and twin._fields == nt._fields
+    for name, v in zip(nt._fields, nt):
+        if hasattr(v, "_fields"):
+            _same_fields(v, getattr(twin, name))
+        else:
+            assert getattr(twin, name) is v, name
+
+
+def test_the_wrappers_pass_slotted_twins_of_their_gains_which_pickle():
+    """The CPython wrappers pass their gains as compile.cpython_fields twins (slot reads): the
+    same objects field by field, and a law holding one still pickles, stepping as before."""
+    cfg = load_config(default_config_path("flight.yaml"))
+    pos = position.PositionTsmc(cfg.position_controller, cfg.vehicle)
+    att = attitude.AttitudeTsmc(cfg.attitude_controller, cfg.plant)
+    ref = (0.0, 0.0, 1.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0
+    meas = (0.01, -0.02, 0.9), (0.05, 0.0, -0.02), 0.0
+    for law in (pos, att):
+        _same_fields(law.gains, law._gn)
+        back = pickle.loads(pickle.dumps(law))
+        assert type(back._gn) is type(law._gn) and repr(back._gn) == repr(law._gn)
+        assert type(back._gn.rbf) is type(law._gn.rbf)
+    step = lambda p: p.step(p.initial_state(), meas, ref, 0.01)
+    assert step(pickle.loads(pickle.dumps(pos))) == step(pos)
 
 
 class _ThroughStep:
