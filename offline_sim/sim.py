@@ -74,12 +74,12 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     # state in locals, and makes the law states at the end; the other laws through step()
     pos_fn = att_fn = None
     if isinstance(pos_law, PositionTsmc):
-        pos_fn, pg, pb = position.position_tsmc, pos_law._gn, pos_law._buf
+        pos_fn, pg, pb = position.position_tsmc, pos_law.gains_slots, pos_law.buffers
         pb.load(pstate[0])
         pb.holds = None          # the loop owns the lists from here
         pw0, pw1, pw2, pz, pphi = pb.w0, pb.w1, pb.w2, pb.z, pb.phi
     if isinstance(att_law, AttitudeTsmc):
-        att_fn, ag, ab = attitude.attitude_tsmc, att_law._gn, att_law._buf
+        att_fn, ag, ab = attitude.attitude_tsmc, att_law.gains_slots, att_law.buffers
         ab.load(astate[0])
         ab.holds = None
         aw0, aw1, aw2, az, aphi = ab.w0, ab.w1, ab.w2, ab.z, ab.phi

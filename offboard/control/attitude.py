@@ -208,7 +208,7 @@ class AttitudeTsmc:
         self.J = tuple(airframe.inertia_kg_m2)
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
-        self._buf = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
+        self.buffers = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
         self.filter = CommandFilter(cfg.command_filter_rad_s)
         w = self.filter.omega
         tm = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else (math.inf,) * 3
@@ -219,7 +219,7 @@ class AttitudeTsmc:
             *switch_constants(cfg.switching, cfg.eps),
             r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm,
             any(t < math.inf for t in tm), self.rbf.params)
-        self._gn = cpython_fields(self.gains)     # what step() passes (fast attribute reads)
+        self.gains_slots = cpython_fields(self.gains)   # as step() and sim.py pass them (slot reads)
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
@@ -234,13 +234,13 @@ class AttitudeTsmc:
         f0, f1, f2, f3, f4, f5 = state[1] if state[2] else (rd, 0.0, pd, 0.0, yd, 0.0)
         flt = self.filter
         fm = flt._m if dt == flt._dt else flt._matrix(dt)
-        b = self._buf
+        b = self.buffers
         w = state[0]
         if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
             b.load(w)
         b.holds = None
         (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, g0, g1, g2, g3, g4, g5) = attitude_tsmc(
-            self._gn, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
+            self.gains_slots, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
             yaw_rate, f0, f1, f2, f3, f4, f5, dt, adapt)
         if changed:
             w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))

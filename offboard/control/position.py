@@ -243,7 +243,7 @@ class PositionTsmc:
         self.g = vehicle.gravity_m_s2
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
-        self._buf = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
+        self.buffers = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
         tilt, tmin = cfg.tilt_max_rad, cfg.thrust_min_n
         tmax = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
         self.gains = PositionGains(
@@ -256,7 +256,7 @@ class PositionTsmc:
             tilt is not None or tmax != math.inf or tmin > 0.0,
             math.nan if tilt is None else float(tilt), float(tmin), float(tmax),
             float(cfg.thrust_xy_margin_n), self.rbf.params, bool(cfg.feedforward))
-        self._gn = cpython_fields(self.gains)     # what step() passes (fast attribute reads)
+        self.gains_slots = cpython_fields(self.gains)   # as step() and sim.py pass them (slot reads)
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
@@ -270,13 +270,13 @@ class PositionTsmc:
         """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
         (p0, p1, p2), (v0, v1, v2), _ = meas
         (rp0, rp1, rp2), (rv0, rv1, rv2), (ra0, ra1, ra2), yaw, yaw_rate = ref
-        b = self._buf
+        b = self.buffers
         w = state[0]
         if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
             b.load(w)
         b.holds = None
         roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
-            self._gn, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
+            self.gains_slots, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
             rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt, adapt)
         if changed:
             w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))

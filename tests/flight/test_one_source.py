@@ -101,10 +101,10 @@ def test_the_wrappers_pass_slotted_twins_of_their_gains_which_pickle():
     ref = (0.0, 0.0, 1.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0
     meas = (0.01, -0.02, 0.9), (0.05, 0.0, -0.02), 0.0
     for law in (pos, att):
-        _same_fields(law.gains, law._gn)
+        _same_fields(law.gains, law.gains_slots)
         back = pickle.loads(pickle.dumps(law))
-        assert type(back._gn) is type(law._gn) and repr(back._gn) == repr(law._gn)
-        assert type(back._gn.rbf) is type(law._gn.rbf)
+        g, h = law.gains_slots, back.gains_slots
+        assert type(h) is type(g) and repr(h) == repr(g) and type(h.rbf) is type(g.rbf)
     step = lambda p: p.step(p.initial_state(), meas, ref, 0.01)
     assert step(pickle.loads(pickle.dumps(pos))) == step(pos)
 
