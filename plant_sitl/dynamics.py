@@ -110,18 +110,20 @@ def mix_rotors(geo, thrust_n: float, tau0: float, tau1: float, tau2: float):
     b = tau0 / kt_l
     c = tau1 / kt_l
     d = tau2 / ktau
-    m1, m2, m3, m4 = inv
-    w1 = (m1[0] * a + m1[3] * d) + (m1[1] * b + m1[2] * c)
-    w2 = (m2[0] * a + m2[3] * d) + (m2[1] * b + m2[2] * c)
-    w3 = (m3[0] * a + m3[3] * d) + (m3[1] * b + m3[2] * c)
-    w4 = (m4[0] * a + m4[3] * d) + (m4[1] * b + m4[2] * c)
+    # rotor i's row (thrust, roll, pitch, yaw coefficients), unpacked once (no subscripts)
+    (t1, r1, p1, y1), (t2, r2, p2, y2), (t3, r3, p3, y3), (t4, r4, p4, y4) = inv
+    w1 = (t1 * a + y1 * d) + (r1 * b + p1 * c)
+    w2 = (t2 * a + y2 * d) + (r2 * b + p2 * c)
+    w3 = (t3 * a + y3 * d) + (r3 * b + p3 * c)
+    w4 = (t4 * a + y4 * d) + (r4 * b + p4 * c)
     clipped = w1 < lo or w1 > hi or w2 < lo or w2 > hi or w3 < lo or w3 > hi or w4 < lo or w4 > hi
     if clipped:                          # (a NaN Omega is kept, and alone is not clipped)
         w1 = lo if w1 < lo else (hi if w1 > hi else w1)
         w2 = lo if w2 < lo else (hi if w2 > hi else w2)
         w3 = lo if w3 < lo else (hi if w3 > hi else w3)
         w4 = lo if w4 < lo else (hi if w4 > hi else w4)
-    ob = 0.0 + o[3] * w4 + o[2] * w3 + o[1] * w2 + o[0] * w1     # Omega_4 + Omega_3 - ...
+    o1, o2, o3, o4 = o
+    ob = 0.0 + o4 * w4 + o3 * w3 + o2 * w2 + o1 * w1     # Omega_4 + Omega_3 - ...
     if not clipped:
         return thrust_n, tau0, tau1, tau2, ob, False
     f1, f2, f3, f4 = fwd
@@ -140,10 +142,12 @@ def mix(P: PlantParams, thrust_n: float, tau0: float, tau1: float, tau2: float):
 
 
 def plant_constants(P: PlantParams) -> tuple:
-    """What :func:`rk4_step` reads: (1/m, g, k_x/m, k_y/m, k_z/m, 1/J_x, 1/J_y, 1/J_z,
-    J_y - J_z, J_z - J_x, J_x - J_y, J_r, k_phi, k_theta, k_psi)."""
+    """What :func:`rk4_step` reads: (1/m, g, -k_x/m, -k_y/m, -k_z/m, 1/J_x, 1/J_y, 1/J_z,
+    J_y - J_z, J_z - J_x, J_x - J_y, J_r, k_phi, k_theta, k_psi). The linear drag is stored
+    negated: -k_x/m v_x is then one product, not a negation and a product (a float each in
+    CPython, 12 per RK4 step); the negation is exact, so the floats are the same."""
     jx, jy, jz = P.inertia_kg_m2
-    return (1.0 / P.mass_kg, P.gravity_m_s2) + tuple(P.drag_lin_over_m) + (
+    return (1.0 / P.mass_kg, P.gravity_m_s2) + tuple(-k for k in P.drag_lin_over_m) + (
         1.0 / jx, 1.0 / jy, 1.0 / jz, jy - jz, jz - jx, jx - jy, P.rotor_inertia_kg_m2) \
         + tuple(P.drag_ang)
 
@@ -154,7 +158,7 @@ def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: fl
                 dx: float, dy: float, dz: float):
     """Eqs. 1a-1b at one state: (phi_ddot, theta_ddot, psi_ddot, x_ddot, y_ddot, z_ddot).
     c = plant_constants(P); ct = u_T / m; b* = torque / J + disturbance; jro = J_r omega_bar."""
-    _, g, kx, ky, kz, ijx, ijy, ijz, a1, a2, a3, _, kp, kq, kr = c
+    _, g, nkx, nky, nkz, ijx, ijy, ijz, a1, a2, a3, _, kp, kq, kr = c     # nk* = -k/m
     pd = (q * (r * a1 - jro) - kp * p * abs(p)) * ijx + bp
     qd = (p * (r * a2 - jro) - kq * q * abs(q)) * ijy + bq
     rd = (p * q * a3 - kr * r * abs(r)) * ijz + br
@@ -165,9 +169,9 @@ def plant_deriv(c, ph: float, th: float, ps: float, vx: float, vy: float, vz: fl
     sth = sin(th)
     cps = cos(ps)
     sps = sin(ps)
-    ax = -kx * vx + (cph * cps * sth + sph * sps) * ct + dx
-    ay = -ky * vy + (cph * sps * sth - sph * cps) * ct + dy
-    az = -kz * vz + cph * cth * ct - g + dz
+    ax = nkx * vx + (cph * cps * sth + sph * sps) * ct + dx
+    ay = nky * vy + (cph * sps * sth - sph * cps) * ct + dy
+    az = nkz * vz + cph * cth * ct - g + dz
     return pd, qd, rd, ax, ay, az
 
 

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .compile import law
-from .position import ANN, VARIANTS, adapt_weights, tsmc_core
-from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights
+from .compile import cpython_fields, law
+from .position import ANN, VARIANTS, tsmc_core
+from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_update
 from .tsm import switch_constants
 from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
 
@@ -102,18 +102,19 @@ def filter_axes(m, w2: float, w_2: float, dt: float, x0: float, xd0: float, u0: 
     w_2 = 2 omega), axis i from (x_i, x_dot_i) with input u_i and rate feed-forward rate_i:
     (x, x_dot, x_ddot) of axis 0, then of axis 1, then of axis 2, at the end of the period."""
     m00, m01, m10, m11 = m
+    nw2 = -w2                            # once, not a negated float per axis
     a = x0 - u0
     b = xd0 - rate0
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    y0, yd0, ydd0 = a + u0 + rate0 * dt, b + rate0, -w2 * a - w_2 * b
+    y0, yd0, ydd0 = a + u0 + rate0 * dt, b + rate0, nw2 * a - w_2 * b
     a = x1 - u1
     b = xd1 - rate1
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    y1, yd1, ydd1 = a + u1 + rate1 * dt, b + rate1, -w2 * a - w_2 * b
+    y1, yd1, ydd1 = a + u1 + rate1 * dt, b + rate1, nw2 * a - w_2 * b
     a = x2 - u2
     b = xd2 - rate2
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    return (y0, yd0, ydd0, y1, yd1, ydd1, a + u2 + rate2 * dt, b + rate2, -w2 * a - w_2 * b)
+    return (y0, yd0, ydd0, y1, yd1, ydd1, a + u2 + rate2 * dt, b + rate2, nw2 * a - w_2 * b)
 
 
 class AttitudeLawState(NamedTuple):
@@ -185,7 +186,9 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
         t1, sat1 = clip_symmetric(t1, tm[1])
         t2, sat2 = clip_symmetric(t2, tm[2])
         sat = sat0 or sat1 or sat2
-    changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 20
+    changed = False                      # the adaptive law (eq. 20), unless frozen
+    if adapt and gn.variant == ANN and not (sat and gn.freeze_when_saturated):
+        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
     return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 
 
@@ -205,7 +208,7 @@ class AttitudeTsmc:
         self.J = tuple(airframe.inertia_kg_m2)
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
-        self._buf = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
+        self.buffers = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
         self.filter = CommandFilter(cfg.command_filter_rad_s)
         w = self.filter.omega
         tm = tuple(cfg.torque_max_nm) if cfg.torque_max_nm is not None else (math.inf,) * 3
@@ -216,6 +219,7 @@ class AttitudeTsmc:
             *switch_constants(cfg.switching, cfg.eps),
             r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm,
             any(t < math.inf for t in tm), self.rbf.params)
+        self.gains_slots = cpython_fields(self.gains)   # as step() and sim.py pass them (slot reads)
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
@@ -230,11 +234,16 @@ class AttitudeTsmc:
         f0, f1, f2, f3, f4, f5 = state[1] if state[2] else (rd, 0.0, pd, 0.0, yd, 0.0)
         flt = self.filter
         fm = flt._m if dt == flt._dt else flt._matrix(dt)
-        b = self._buf
+        b = self.buffers
         w = state[0]
-        b.columns(w)
+        if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
+            b.load(w)
+        b.holds = None
         (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, g0, g1, g2, g3, g4, g5) = attitude_tsmc(
-            self.gains, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
+            self.gains_slots, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
             yaw_rate, f0, f1, f2, f3, f4, f5, dt, adapt)
-        new_state = _new(AttitudeLawState, (b.weights(w, changed), (g0, g1, g2, g3, g4, g5), True))
+        if changed:
+            w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))
+        b.holds = w
+        new_state = _new(AttitudeLawState, (w, (g0, g1, g2, g3, g4, g5), True))
         return (t0, t1, t2), new_state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

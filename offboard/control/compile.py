@@ -203,5 +203,45 @@ def for_kernel(params):
     return type(params)(*out)
 
 
+_FIELDS_CLASSES: dict = {}     # NamedTuple type -> its slotted twin (fields_class)
+
+
+def fields_class(nt: type) -> type:
+    """The ``__slots__`` twin of the NamedTuple type ``nt`` that :func:`cpython_fields` makes
+    (one class per type, made on first use): the same field names, ``_fields``, a repr, and
+    pickling (a law object holding one pickles, as with the NamedTuple)."""
+    cls = _FIELDS_CLASSES.get(nt)
+    if cls is None:
+        fields = nt._fields
+        cls = type(nt.__name__ + "Fields", (), {
+            "__slots__": fields, "_fields": fields, "__module__": __name__,
+            "__doc__": f"{nt.__name__}'s fields as slots (offboard.control.compile.cpython_fields)",
+            "__repr__": lambda self: f"{type(self).__name__}(" + ", ".join(
+                f"{f}={getattr(self, f)!r}" for f in self._fields) + ")",
+            "__reduce__": lambda self: (_twin, (nt, tuple(getattr(self, f) for f in self._fields)))})
+        _FIELDS_CLASSES[nt] = cls
+    return cls
+
+
+def _twin(nt: type, values):
+    """An object of ``fields_class(nt)`` with the fields ``values`` (in nt's order)."""
+    out = object.__new__(fields_class(nt))
+    for name, v in zip(nt._fields, values):
+        object.__setattr__(out, name, v)
+    return out
+
+
+def cpython_fields(params):
+    """A law's parameter NamedTuple (PositionGains, AttitudeGains, RbfParams, ...) as CPython
+    reads it fastest: an object of its :func:`fields_class` with the same field values
+    (NamedTuple fields converted the same way), which the CPython callers of the laws pass
+    instead of the NamedTuple. The laws read parameters by attribute (``gn.variant``), which
+    both give alike; CPython 3.11 specialises an attribute load from a slot (LOAD_ATTR_SLOT)
+    but not from a NamedTuple field (a descriptor call each, about 6x the instructions, tens
+    per control step). Compiled code keeps the NamedTuple (:func:`for_kernel`)."""
+    return _twin(type(params), [cpython_fields(v) if hasattr(v, "_fields") else v
+                                for v in params])
+
+
 def _float_tuple(v):
     return tuple(_float_tuple(x) for x in v) if isinstance(v, (tuple, list)) else float(v)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .compile import law
+from .compile import cpython_fields, law
 from .ntsm import ntsm_rate_term, ntsm_surface
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_output, rbf_phi, rbf_update
 from .tsm import linear_surface, surface_rate_term, surfaces, switch_constants, switches
@@ -197,16 +197,6 @@ def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4
 
 
 @law
-def adapt_weights(gn, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float, dt: float,
-                  adapt: bool, saturated: bool) -> bool:
-    """The adaptive law (eqs. 12, 20) where it applies: the ann variant, ``adapt``, and not
-    frozen by a saturated output (freeze_when_saturated). True when W changed."""
-    if gn.variant != ANN or not adapt or (saturated and gn.freeze_when_saturated):
-        return False
-    return rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
-
-
-@law
 def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: float, v1: float,
                   v2: float, rp0: float, rp1: float, rp2: float, rv0: float, rv1: float, rv2: float,
                   ra0: float, ra1: float, ra2: float, yaw: float, dt: float, adapt: bool):
@@ -223,7 +213,8 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
         gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
         rv0, rv1, rv2, ra0, ra1, ra2, m0, m1, m2)
     m = gn.mass
-    ux, uy, uz = -m * q0, -m * q1, -m * (q2 - gn.g)
+    nm = -m                              # once, not a negated float per axis
+    ux, uy, uz = nm * q0, nm * q1, nm * (q2 - gn.g)
     if gn.variant == ANN and gn.feedforward:      # the reference's model force (not in the paper)
         ux += m * (ra0 + km[0] * rv0)
         uy += m * (ra1 + km[1] * rv1)
@@ -233,7 +224,9 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
         ux, uy, uz, sat = limit_thrust_vector(ux, uy, uz, gn.thrust_min, gn.thrust_max,
                                               gn.tilt_max, gn.xy_margin)
     roll, pitch, ut = thrust_vector_to_attitude(ux, uy, uz, yaw)           # eq. 6
-    changed = adapt_weights(gn, w0, w1, w2, phi, anyp, s0, s1, s2, dt, adapt, sat)   # eq. 12
+    changed = False                      # the adaptive law (eq. 12), unless frozen
+    if adapt and gn.variant == ANN and not (sat and gn.freeze_when_saturated):
+        changed = rbf_update(gn.rbf, w0, w1, w2, phi, anyp, s0, s1, s2, dt)
     return roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed
 
 
@@ -250,7 +243,7 @@ class PositionTsmc:
         self.g = vehicle.gravity_m_s2
         r = cfg.rbf
         self.rbf = RbfNetwork.from_config(r, literal_sign=cfg.literal_signs)
-        self._buf = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
+        self.buffers = LawBuffers(self.rbf.n_inputs, self.rbf.nodes)
         tilt, tmin = cfg.tilt_max_rad, cfg.thrust_min_n
         tmax = cfg.thrust_max_n if cfg.thrust_max_n is not None else vehicle.thrust_max_n
         self.gains = PositionGains(
@@ -263,6 +256,7 @@ class PositionTsmc:
             tilt is not None or tmax != math.inf or tmin > 0.0,
             math.nan if tilt is None else float(tilt), float(tmin), float(tmax),
             float(cfg.thrust_xy_margin_n), self.rbf.params, bool(cfg.feedforward))
+        self.gains_slots = cpython_fields(self.gains)   # as step() and sim.py pass them (slot reads)
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
@@ -276,14 +270,17 @@ class PositionTsmc:
         """One control period. ``adapt=False`` freezes the weights (e.g. on the ground)."""
         (p0, p1, p2), (v0, v1, v2), _ = meas
         (rp0, rp1, rp2), (rv0, rv1, rv2), (ra0, ra1, ra2), yaw, yaw_rate = ref
-        b = self._buf
+        b = self.buffers
         w = state[0]
-        b.columns(w)
+        if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
+            b.load(w)
+        b.holds = None
         roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed = position_tsmc(
-            self.gains, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
+            self.gains_slots, b.w0, b.w1, b.w2, b.z, b.phi, p0, p1, p2, v0, v1, v2, rp0, rp1, rp2,
             rv0, rv1, rv2, ra0, ra1, ra2, yaw, dt, adapt)
-        w = b.weights(w, changed)
         if changed:
+            w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))
             state = _new(PositionLawState, (w,))
+        b.holds = w
         cmd = _new(AttitudeThrustCmd, (roll, pitch, yaw, ut, yaw_rate))
         return cmd, state, _new(LawDiag, ((s0, s1, s2), (n0, n1, n2), sat))

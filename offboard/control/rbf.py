@@ -61,17 +61,19 @@ def rbf_phi(net, z, s1: float, phi) -> bool:
     """phi into ``phi`` from the already scaled input ``z`` and its sum ``s1`` (summed in
     input order from 0.0, as :func:`rbf_basis` does; a caller that fills z can sum as it
     fills). False when every Gaussian underflowed to exactly 0."""
-    # the fields as locals (one unpacking instead of an attribute look-up each)
-    nodes, _, _, _, k2, inv_n, lin, const, _, _, _, _, _ = net
+    nodes = net.nodes
+    k2 = net.k2
     h = vector_norm(z)          # correctly rounded sum of squares
     s2 = h * h
     # the largest exponent over any centre c is -k (S2 - S1^2 / n); below -746 every
     # exp() is exactly 0.0 in double precision, so skip evaluating them
-    if k2 * (s2 - s1 * s1 * inv_n) > 746.0:
+    if k2 * (s2 - s1 * s1 * net.inv_n) > 746.0:
         for j in range(nodes):
             phi[j] = 0.0
         return False
     base = -k2 * s2
+    lin = net.lin
+    const = net.const
     anyp = False
     for j in range(nodes):
         v = exp(base + lin[j] * s1 + const[j])
@@ -110,13 +112,14 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
     """One forward-Euler step of W_dot = gamma (phi s^T - sigma W) (eqs. 12, 20, ERRATA 8)
     on the columns in place, then the projection onto |W|_F <= bound. False when W is
     unchanged (frozen, or nothing to learn and no leakage)."""
-    # the fields as locals (one unpacking instead of an attribute look-up each)
-    nodes, _, _, _, _, _, _, _, gamma, forget, e_mod, bound, sign = net
+    gamma = net.gamma
+    forget = net.leakage
+    e_mod = net.e_mod
     if e_mod != 0.0:
         forget += e_mod * math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
     if gamma == 0.0 or (not anyp and forget == 0.0):
         return False
-    g = gamma * dt * sign
+    g = gamma * dt * net.sign
     g0 = g * s0
     g1 = g * s1
     g2 = g * s2
@@ -133,6 +136,7 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
             w0[j] = w0[j] + p * g0
             w1[j] = w1[j] + p * g1
             w2[j] = w2[j] + p * g2
+    bound = net.bound
     if bound < math.inf:
         # |W|_F^2 as dot(w0, w0) + dot(w1, w1) + dot(w2, w2), the three sums in one pass
         q0 = q1 = q2 = 0.0
@@ -143,7 +147,7 @@ def rbf_update(net, w0, w1, w2, phi, anyp: bool, s0: float, s1: float, s2: float
         n2 = q0 + q1 + q2
         if n2 > bound * bound:
             f = bound / math.sqrt(n2)
-            for j in range(nodes):
+            for j in range(net.nodes):
                 w0[j] = w0[j] * f
                 w1[j] = w1[j] * f
                 w2[j] = w2[j] * f
@@ -161,12 +165,21 @@ class LawBuffers:
     adapt in place, and the work buffers z (n_inputs) and phi (nodes).
 
     The state the wrapper returns keeps its weights as tuples (immutable: the law stays pure).
-    The lists are copy-on-write against them: :meth:`columns` copies a state's weights in only
-    when the lists do not already hold them (they do after the previous step returned that
-    state), and :meth:`weights` gives the tuples after the step. One object per law instance,
-    not re-entrant (one step at a time, as every loop steps its law)."""
+    The lists are copy-on-write against them; a wrapper's step does, inline (a method call
+    each would cost more than the check)::
 
-    __slots__ = ("w0", "w1", "w2", "z", "phi", "_holds")
+        if w is not b.holds:        # the lists hold w after the step that returned it
+            b.load(w)
+        b.holds = None              # unknown until the step returns (one that raises leaves it so)
+        changed = <the law, adapting b.w0..b.w2 in place>
+        if changed:
+            w = (tuple(b.w0), tuple(b.w1), tuple(b.w2))
+        b.holds = w
+
+    One object per law instance, not re-entrant (one step at a time, as every loop steps its
+    law)."""
+
+    __slots__ = ("w0", "w1", "w2", "z", "phi", "holds")
 
     def __init__(self, n_inputs: int, nodes: int):
         self.w0 = [0.0] * nodes
@@ -174,23 +187,13 @@ class LawBuffers:
         self.w2 = [0.0] * nodes
         self.z = [0.0] * n_inputs
         self.phi = [0.0] * nodes
-        self._holds = None      # the Weights the lists equal (a reference: its id stays unique)
+        self.holds = None       # the Weights the lists equal (a reference: its id stays unique)
 
-    def columns(self, w: Weights) -> None:
+    def load(self, w: Weights) -> None:
         """Make w0..w2 hold the weights w (before a step adapts them in place)."""
-        if w is not self._holds:
-            self.w0[:] = w[0]
-            self.w1[:] = w[1]
-            self.w2[:] = w[2]
-        self._holds = None      # unknown until weights() (a step that raises leaves it so)
-
-    def weights(self, w: Weights, changed: bool) -> Weights:
-        """After the step: w itself when the law left the columns unchanged, else new tuples."""
-        if changed:
-            w = (tuple(self.w0), tuple(self.w1), tuple(self.w2))
-        self._holds = w
-        return w
-
+        self.w0[:] = w[0]
+        self.w1[:] = w[1]
+        self.w2[:] = w[2]
 
 class RbfNetwork:
     """The network's constants (:class:`RbfParams`) and tuple-valued wrappers of the laws."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 import ast
 import math
 import os
+import pickle
 import random
 import re
 import subprocess
@@ -28,9 +29,8 @@ USERS = {
     position.position_tsmc: (kernel,),
     attitude.attitude_tsmc: (kernel, vehicle_jit),
     position.tsmc_core: (attitude,),
-    position.adapt_weights: (attitude,),
     rbf.rbf_phi: (position,),
-    rbf.rbf_update: (position,),
+    rbf.rbf_update: (position, attitude),
     rbf.rbf_output: (position,),
     rbf.rbf_norm: (kernel,),
     tsm.surfaces: (position,),
@@ -81,6 +81,64 @@ def test_the_daemons_laws_and_the_python_sims_run_the_law_functions(monkeypatch)
     step = _calls(monkeypatch, sim, "rk4_step")
     sim.run(cfg)
     assert pos and att and mix and step
+
+
+def _same_fields(nt, twin):
+    assert type(twin) is cmp.fields_class(type(nt)) and twin._fields == nt._fields
+    for name, v in zip(nt._fields, nt):
+        if hasattr(v, "_fields"):
+            _same_fields(v, getattr(twin, name))
+        else:
+            assert getattr(twin, name) is v, name
+
+
+def test_the_wrappers_pass_slotted_twins_of_their_gains_which_pickle():
+    """The CPython wrappers pass their gains as compile.cpython_fields twins (slot reads): the
+    same objects field by field, and a law holding one still pickles, stepping as before."""
+    cfg = load_config(default_config_path("flight.yaml"))
+    pos = position.PositionTsmc(cfg.position_controller, cfg.vehicle)
+    att = attitude.AttitudeTsmc(cfg.attitude_controller, cfg.plant)
+    ref = (0.0, 0.0, 1.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0
+    meas = (0.01, -0.02, 0.9), (0.05, 0.0, -0.02), 0.0
+    for law in (pos, att):
+        _same_fields(law.gains, law.gains_slots)
+        back = pickle.loads(pickle.dumps(law))
+        g, h = law.gains_slots, back.gains_slots
+        assert type(h) is type(g) and repr(h) == repr(g) and type(h.rbf) is type(g.rbf)
+    step = lambda p: p.step(p.initial_state(), meas, ref, 0.01)
+    assert step(pickle.loads(pickle.dumps(pos))) == step(pos)
+
+
+class _ThroughStep:
+    """A law seen only through its methods (not a PositionTsmc or AttitudeTsmc to sim.py)."""
+
+    def __init__(self, law):
+        self._law = law
+
+    def __getattr__(self, name):
+        return getattr(self._law, name)
+
+
+@pytest.mark.parametrize("name", ["paper.yaml", "flight.yaml"])
+def test_the_python_sims_own_law_calls_fly_as_the_wrappers_steps(monkeypatch, name):
+    """sim.py calls position_tsmc and attitude_tsmc itself (weights in the wrappers' lists, the
+    command filter's state in locals); through the wrappers' step() the same flight comes out,
+    bit for bit, with the same final law states."""
+    cfg = load_config(default_config_path(name), ["scenario.duration_s=0.3", "scenario.metrics_start_s=0.1",
+                                                  "sim.link_delay_s=0.004", "sim.telemetry_delay_s=0.002"])
+    own = sim.run(cfg)
+    bp, ba = sim.build_position_law, sim.build_attitude_law
+    monkeypatch.setattr(sim, "build_position_law", lambda *a: _ThroughStep(bp(*a)))
+    monkeypatch.setattr(sim, "build_attitude_law", lambda *a: _ThroughStep(ba(*a)))
+    through = sim.run(cfg)
+    assert set(own.trace) == set(through.trace)
+    for k, v in own.trace.items():
+        assert np.array_equal(v, through.trace[k]), k
+    assert {k: v for k, v in own.metrics.items() if "wall" not in k and "rtf" not in k} == \
+        {k: v for k, v in through.metrics.items() if "wall" not in k and "rtf" not in k}
+    assert own.final_position_state == through.final_position_state
+    assert own.final_attitude_state == through.final_attitude_state
+    assert type(own.final_attitude_state) is type(through.final_attitude_state)
 
 
 def test_the_batch_kernel_uncompiled_is_member_chunk_and_compiled_wraps_it():
