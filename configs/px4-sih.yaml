@@ -98,7 +98,7 @@ daemon:
   # plus PX4's attitude lag (best-fit pure delay 216 ms on the identification steps). Without
   # it: 0.189 m, a 0.61 / 0.56 Hz limit cycle (72 / 68 % of the error's power above 0.5 Hz),
   # attitude-target RMS 0.144 / 0.125 rad; with it 0.0086 m, 0 %, 0.012 / 0.004 rad (before
-  # the estimator model). 0.22 s with it (0.2: helix 0.052 / 0.049 / 0.053 m)
+  # the estimator model). 0.22 s with it (0.2: helix 0.051 / 0.047 / 0.052 m)
   inner_loop_delay_s: 0.22
   # the model's mismatch (mass, drag) estimated by a velocity observer and added to the
   # prediction; without: 0.8 x mass 0.114 m, 1.25 x 0.232 m, twice the drag 0.095 m (the
@@ -110,7 +110,7 @@ daemon:
   # it and the observer below it lags the loop: helix seeds 1-3 0.059 / 0.057 / 0.060 m,
   # attitude target 0.059-0.063 rad (2 Hz); 0.056 / 0.055 / 0.059 m, 0.047-0.049 rad (5 Hz);
   # off 0.056 / 0.054 / 0.058 m, 0.043-0.044 rad (in process, the config before the blend and
-  # gamma below; with them, 2 Hz: 0.051 / 0.049 / 0.054 m)
+  # gamma below; with them, 2 Hz: 0.050 / 0.046 / 0.051 m)
   # issue 14: PX4's EKF2 reports a velocity that disagrees with the derivative of the position it
   # reports (sitl.noise: 1.2 m/s per metre of position drift plus 0.1 m/s of its own); a law
   # that regulates the reported position with the reported velocity holds that offset as a
@@ -118,8 +118,8 @@ daemon:
   # (predict.observe_position) fed the reported positions and the commands' model acceleration
   # gives the law and the predictor a velocity consistent with the position (its mismatch
   # state replaces predictor_bias_rad_s's observer). 3 rad/s (in process, with the drift filter
-  # below, seeds 1-3): 0.047 / 0.045 / 0.049 m, attitude target <= 0.050 rad; 2 rad/s: 0.050 /
-  # 0.050 / 0.055 m, twice the drag 0.096 m (0.075 m at 3). Tried and not kept
+  # below, seeds 1-3): 0.046 / 0.043 / 0.048 m, attitude target <= 0.049 rad; 2 rad/s: 0.048 /
+  # 0.047 / 0.053 m, twice the drag 0.104 m (0.071 m at 3). Tried and not kept
   # (docs/px4-sih-model.md): a complementary filter, its acceleration state fed forward, a drag
   # state in it, a faster vertical observer.
   position_observer_rad_s: 3.0
@@ -133,19 +133,20 @@ daemon:
   # without that structure). Its b is fed to the observer with the commands' acceleration, and
   # the predictor adds half of it horizontally, all of it vertically (predictor_bias_gain: the
   # predictor integrates b over its 0.2 s horizon into the velocity the law acts on, and the
-  # filter's b carries the drift's noise; all of it: helix 0.052 / 0.051 / 0.056 m, attitude
-  # target 0.051-0.055 rad; half of it vertically too: 1.25 x mass 0.10 m, a constant the
+  # filter's b carries the drift's noise; all of it: helix 0.050 / 0.048 / 0.054 m, attitude
+  # target 0.050-0.052 rad; half of it vertically too: 1.25 x mass 0.10 m, a constant the
   # predictor must take whole). The filter's own velocity (the reported position's derivative
   # as it estimates it) does not lag the drift as the observer's does, but carries its
   # roughness into the attitude target (alone, position_observer_rad_s 0 and bias_psd 0.03:
-  # 0.042 / 0.041 / 0.047 m, 0.066-0.069 rad): velocity_blend takes 45 % of it (0: 0.053 /
-  # 0.050 / 0.056 m, 0.037-0.042 rad). In process: twice the drag 0.30 -> 0.075 m.
+  # 0.042 / 0.041 / 0.047 m, 0.066-0.069 rad): velocity_blend takes 55 % of it (0: 0.053 /
+  # 0.051 / 0.056 m, 0.034-0.039 rad). accel_psd: the filter's trust in the model (the defaults
+  # 0.05: attitude target 0.049-0.052 rad). In process: twice the drag 0.30 -> 0.071 m.
   estimator_model:
     enabled: true
-    accel_psd_m2_s3: [0.05, 0.05, 0.05]
+    accel_psd_m2_s3: [0.15, 0.15, 0.5]
     bias_psd_m2_s5: [0.4, 0.4, 0.4]
     predictor_bias_gain: [0.5, 0.5, 1.0]
-    velocity_blend: 0.45
+    velocity_blend: 0.55
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

@@ -63,10 +63,10 @@ def assert_bars(rc, fl, tr, m, pos_max_m, att=True, truth=False):
 # whose reported velocity disagrees with its derivative, fitted to a genuine PX4 SIH's spectrum).
 # With the position observer (daemon.position_observer_rad_s 3), the drift filter
 # (daemon.estimator_model: its unmodelled acceleration, half of it horizontally in the
-# predictor, and 45 % of its velocity) and a slower network (gamma 20) the daemon meets issue
-# 14's helix bars on noise seeds 1-3, in process: 0.047 / 0.045 / 0.049 m, attitude target
-# <= 0.0496 rad. The margin is small: over seeds 1-6 the position RMS is 0.045-0.062 m
-# (mean 0.051), the attitude target 0.046-0.050 rad (docs/px4-sih-model.md).
+# predictor, and 55 % of its velocity) and a slower network (gamma 20) the daemon meets issue
+# 14's helix bars on noise seeds 1-3, in process: 0.046 / 0.043 / 0.048 m, attitude target
+# <= 0.049 rad. The margin is small: over seeds 1-6 the position RMS is 0.043-0.060 m
+# (mean 0.049), the attitude target 0.046-0.049 rad (docs/px4-sih-model.md).
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_helix_bars_hold_with_the_estimator_model(seed):
     """Issue 14's helix bars on the EKF2 model: <= 0.05 m on telemetry, attitude against its
@@ -94,7 +94,7 @@ def test_the_same_config_is_robust_to_the_mass(plant):
 
 
 def test_the_same_config_is_robust_to_twice_the_drag():
-    """With the drift filter's unmodelled acceleration (daemon.estimator_model) 0.075 m; the
+    """With the drift filter's unmodelled acceleration (daemon.estimator_model) 0.071 m; the
     position observer alone took the drag error for a constant: 0.30 m."""
     rc, fl, tr, m = fly("plant.drag_scale=2.0")
     assert_bars(rc, fl, tr, m, 0.10, att=False, truth=True)
