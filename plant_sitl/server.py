@@ -313,7 +313,7 @@ class SitlServer:
         elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
             # MAVLink FTP is not implemented (and not advertised): every request gets a NAK
             # "UnknownCommand", so clients (MAVProxy's parameter fetch) fall back at once
-            if m.target_system in (self.sysid, 0) and m.target_component in (self.compid, 0):
+            if self._for_me(m):
                 req = bytes(m.payload)
                 seq = int.from_bytes(req[0:2], "little")
                 nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, req[2], 129, 1, req[3], 0, 0, 0) + bytes([7])

@@ -231,3 +231,8 @@ def test_ftp_requests_get_a_nak_so_clients_fall_back():
     assert (r.target_system, r.target_component) == (245, 191)
     assert int.from_bytes(p[0:2], "little") == 8                  # seq + 1
     assert (p[3], p[4], p[5], p[12]) == (129, 1, 4, 7)            # NAK, size 1, req OpenFileRO, UnknownCommand
+    # one for another vehicle gets no answer and is counted as foreign, as every such message
+    n, foreign = len(h.of("FILE_TRANSFER_PROTOCOL")), h.srv.counters["foreign_target"]
+    h.send(h.mav.file_transfer_protocol_encode(0, 7, 1, list(req.ljust(251, b"\0"))))
+    assert len(h.of("FILE_TRANSFER_PROTOCOL")) == n
+    assert h.srv.counters["foreign_target"] == foreign + 1 and h.srv.counters["ftp_nak"] == 1
