@@ -25,47 +25,45 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from pymavlink import mavutil  # noqa: E402
 from px4_estimator_fit import DATA, GPS_MEAN_N, arr, gps_local, read  # noqa: E402
 
+from offboard.benchmarks.px4_fit import tlog_messages  # noqa: E402
 from offboard.config import default_config_path, load_config  # noqa: E402
 from offboard.control import drift_kf  # noqa: E402
+from offboard.control.predict import active_accel  # noqa: E402
+from offboard.thrust import norm_to_newton  # noqa: E402
 
 
-def sent_accels(folder: Path, mass_kg: float, g_m_s2: float, full_scale_n: float):
+def sent_accels(folder: Path, vehicle):
     """(time_boot_ms, a_east, a_north, a_up) of every SET_ATTITUDE_TARGET the daemon sent (in
-    the tlog; stamped with its sample's vehicle time): thrust_norm x full scale along the
-    target attitude's body -z, over the mass, minus gravity."""
-    m = mavutil.mavlink_connection(str(folder / "flight.tlog"), dialect="common", robust_parsing=True)
+    the tlog; stamped with its sample's vehicle time): its thrust in Newtons (the daemon's
+    thrust map, offboard/thrust.py) along the target attitude's body -z, over the mass, minus
+    gravity; the daemon's predictor's history entries (offboard/control/predict.py)."""
     out = []
-    while True:
-        msg = m.recv_match(type="SET_ATTITUDE_TARGET")
-        if msg is None:
-            break
+    sent = tlog_messages(folder / "flight.tlog", ("SET_ATTITUDE_TARGET",))["SET_ATTITUDE_TARGET"]
+    for _, _, msg in sent:
         w, x, y, z = msg.q
-        f = msg.thrust * full_scale_n / mass_kg
+        f = norm_to_newton(msg.thrust, vehicle) / vehicle.mass_kg
         # NED thrust direction = R(q) (0, 0, -1)
         an = -2.0 * (x * z + w * y) * f
         ae = -2.0 * (y * z - w * x) * f
-        ad = -(1.0 - 2.0 * (x * x + y * y)) * f + g_m_s2
+        ad = -(1.0 - 2.0 * (x * x + y * y)) * f + vehicle.gravity_m_s2
         out.append((float(msg.time_boot_ms), ae, an, -ad))
     return out
 
 
 def run_filter(lp, cmds, horizon_ms, models):
-    """d_hat (NED, per LOCAL_POSITION_NED sample, from the first airborne one)."""
+    """d_hat (NED, per LOCAL_POSITION_NED sample, from the first airborne one); the
+    acceleration acting at each sample is the daemon's rule (predict.active_accel)."""
     dt_nom = float(np.median(np.diff(lp[:, 0]))) / 1000.0
     # the filter works in the daemon's ENU: x east, y north, z up
     gains = drift_kf.design(models, dt_nom)
-    acc_t = np.array([c[0] for c in cmds])
-    acc = [c[1:] for c in cmds]
     st, out, t_prev = None, [], None
     for row in lp:
         tb = row[0]
         pos = (row[2], row[1], -row[3])
         vel = (row[5], row[4], -row[6])
-        i = int(np.searchsorted(acc_t + horizon_ms, tb, side="right"))
-        a = acc[i - 1] if i > 0 else (0.0, 0.0, 0.0)
+        a = active_accel(cmds, tb, horizon_ms)
         if st is None:
             st = drift_kf.initial_state(pos, vel)
         else:
@@ -87,8 +85,7 @@ def check(folder: Path, cfg, horizon_s: float) -> list:
     air = np.nonzero(up > 0.3)[0]
     sel = slice(air[0], air[-1] + 1)
     lp_a, lp = lp_a[sel], lp[sel]
-    cmds = sent_accels(folder, cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2,
-                       4.0 * cfg.vehicle.rotor_thrust_max_n)
+    cmds = sent_accels(folder, cfg.vehicle)
     em = cfg.daemon.estimator_model
     k_over_m = tuple(k / cfg.vehicle.mass_kg for k in cfg.vehicle.drag_lin_n_s_m)
     res = []
