@@ -160,9 +160,6 @@ class ParamTable:
         self.bounds[name] = bounds
         self.kind[name] = kind
 
-    def __len__(self) -> int:
-        return len(self.names)
-
     def wire_value(self, name: str) -> float:
         v = self.values[name]
         if self.types[name] == INT32:

@@ -215,10 +215,6 @@ class SitlServer:
     def run_steps(self, n: int) -> None:
         self.advance(n, stop_at_sample=False)
 
-    def run_until(self, t_s: float) -> None:
-        while self.clock.t_s < t_s - 1e-12:
-            self.step()
-
     # ------------------------------------------------------------------ telemetry
     def snapshot(self):
         k = self.clock.k
