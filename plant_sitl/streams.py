@@ -124,8 +124,8 @@ def message(srv, mid: int, link):
     a pymavlink message, or None (nothing to send); the GPS, estimator, actuator and mission
     messages from :func:`build`."""
     mav = link.codec.mav
-    ms = srv.clock.time_boot_ms
     us = srv.clock.t_us
+    ms = us // 1000                                 # clock.time_boot_ms, without a second read
     ap = srv.ap
     if mid == HEARTBEAT:
         mode = ap.nav_state
@@ -222,13 +222,15 @@ def message(srv, mid: int, link):
         return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
                                             [0] * 8, [0] * 8, [0] * 8, 0, 0,
                                             0x5349544C00000000 + srv.sysid - 1)
-    return build(srv, mid, link)
+    return build(srv, mid, link, us)
 
 
-def build(srv, mid: int, link):
-    """The message ``mid`` for ``link`` now: (class, field values), or None (nothing to send)."""
-    ms = srv.clock.time_boot_ms
-    us = srv.clock.t_us
+def build(srv, mid: int, link, us: int | None = None):
+    """The message ``mid`` for ``link`` now: (class, field values), or None (nothing to send).
+    ``us``: the clock's t_us, when the caller (:func:`message`) has read it already."""
+    if us is None:
+        us = srv.clock.t_us
+    ms = us // 1000
     if mid == GPS_RAW_INT:
         s = srv.snapshot()
         lat, lon, alt = srv.geo.global_int_from_ned(s.pos_ned)
