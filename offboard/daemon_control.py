@@ -41,6 +41,8 @@ class ControlStep:
         self._pobs = None                # the position observer's (p, v, b)
         self._kf_gains = drift_kf.daemon_gains(d.estimator_model, self._k_over_m, cfg.position_controller.rate_hz)
         self._kf = None                  # the drift filter's state (daemon.estimator_model)
+        self._kf_b_gain = d.estimator_model.predictor_bias_gain
+        self._kf_blend = d.estimator_model.velocity_blend
         self._next_timesync_tb: Optional[float] = None
         self.timesync_sent = 0
         self.timesync_replies = 0
@@ -57,7 +59,6 @@ class ControlStep:
         vel_rep = vel                    # traced; the law may use the observer's
         if not airborne:                 # on the ground: forget what was learnt
             self.law_state = self.law.initial_state()
-        d = self.d
         h = self.delay_ms + self._inner_ms
         if h > 0.0 and self.d.delay_compensation and origin_enu is not None:
             bias = None
@@ -65,7 +66,7 @@ class ControlStep:
                 vel, bias, self._kf, self._pobs = drift_kf.position_inputs(
                     self._kf, self._kf_gains, self._pobs, self._pobs_w, pos, vel,
                     active_accel(self._accels, tb, h), self._k_over_m, dt, airborne,
-                    d.estimator_model.predictor_bias_gain, d.estimator_model.velocity_blend)
+                    self._kf_b_gain, self._kf_blend)
             elif self._bias_w > 0.0:
                 if self._v_model is None or not airborne:
                     self._v_model, self._bias = vel, (0.0, 0.0, 0.0)
