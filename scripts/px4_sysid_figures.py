@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 # the step and chirp figures' helpers that offboard bench px4-fit took from this script: one copy
 from offboard.benchmarks.px4_fit import (_detrend, _first_cross, _ms, chirp_transfer,  # noqa: E402
                                          find_steps, spectrum_peak)
-from offboard.benchmarks.px4_fit import tlog_messages as read_tlog  # noqa: E402
+from offboard.benchmarks.px4_fit import tlog_messages  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "px4-sih"
 if not DATA.is_dir():
@@ -213,7 +213,7 @@ TYPES = {"HEARTBEAT", "ATTITUDE", "ATTITUDE_TARGET", "SET_ATTITUDE_TARGET", "LOC
 
 
 def sysid_report(path: Path) -> None:
-    recs = read_tlog(path, TYPES)
+    recs = tlog_messages(path, TYPES)
     sys_id = px4_sysid(recs)
     print(f"# {path.name}: PX4 system {sys_id}")
 
@@ -418,8 +418,8 @@ def daemon_report(folder: Path) -> None:
 
     cfg = load_config(folder / "config.yaml")
     met = json.loads((folder / "metrics.json").read_text())
-    recs = read_tlog(folder / "flight.tlog", {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE",
-                                              "ATTITUDE_QUATERNION", "SET_ATTITUDE_TARGET"})
+    recs = tlog_messages(folder / "flight.tlog", {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE",
+                                                  "ATTITUDE_QUATERNION", "SET_ATTITUDE_TARGET"})
     sys_id = px4_sysid(recs)
     t0_tb = met["daemon"]["track_t0_time_boot_ms"] / 1000.0
     origin = met["daemon"]["takeoff_point_enu_m"]

@@ -95,23 +95,22 @@ def read_tlog(path) -> dict:
     """The streams the fit needs, from a tlog (pymavlink): vehicle-time arrays, radians, NED/FRD.
     PARAM_VALUEs the vehicle sent, if any, come back as ``params``."""
     from pymavlink import mavutil
-    rec = {t: [(s, msg) for _, s, msg in rows] for t, rows in tlog_messages(
-        path, ("HEARTBEAT", "ATTITUDE", "SET_ATTITUDE_TARGET", "LOCAL_POSITION_NED",
-               "NAMED_VALUE_INT", "PARAM_VALUE")).items()}
-    px4 = [s for s, h in rec["HEARTBEAT"] if h.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4]
+    rec = tlog_messages(path, ("HEARTBEAT", "ATTITUDE", "SET_ATTITUDE_TARGET", "LOCAL_POSITION_NED",
+                               "NAMED_VALUE_INT", "PARAM_VALUE"))
+    px4 = [s for _, s, h in rec["HEARTBEAT"] if h.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4]
     if not px4:
         raise ValueError(f"{path}: no PX4 HEARTBEAT (autopilot 12)")
     sid = px4[0]
-    att = [msg for s, msg in rec["ATTITUDE"] if s == sid]
-    sp = [msg for _, msg in rec["SET_ATTITUDE_TARGET"] if msg.target_system == sid]
-    lp = [msg for s, msg in rec["LOCAL_POSITION_NED"] if s == sid]
-    marks = [(msg.time_boot_ms / 1000.0, msg.value) for _, msg in rec["NAMED_VALUE_INT"]
+    att = [msg for _, s, msg in rec["ATTITUDE"] if s == sid]
+    sp = [msg for _, _, msg in rec["SET_ATTITUDE_TARGET"] if msg.target_system == sid]
+    lp = [msg for _, s, msg in rec["LOCAL_POSITION_NED"] if s == sid]
+    marks = [(msg.time_boot_ms / 1000.0, msg.value) for _, _, msg in rec["NAMED_VALUE_INT"]
              if msg.name.rstrip("\x00") == "phase"]
     if not att or not sp or not marks:
         raise ValueError(f"{path}: needs ATTITUDE, SET_ATTITUDE_TARGET and NAMED_VALUE_INT "
                          f"'phase' marks (found {len(att)}, {len(sp)}, {len(marks)})")
     params = {}
-    for s, msg in rec["PARAM_VALUE"]:
+    for _, s, msg in rec["PARAM_VALUE"]:
         if s == sid:
             params[msg.param_id.rstrip("\x00")] = float(msg.param_value)
     return {
