@@ -49,9 +49,8 @@ from .daemon_flight import TRACE_FIELDS, trace_row  # noqa: F401  (re-exported)
 from .exit_codes import ExitCode  # noqa: F401  (re-exported: the flight's exit codes)
 from .phases import PHASE_CODES, Phase  # noqa: F401  (re-exported)
 from .link import (Armed, CommandResult, Disarmed, HeartbeatSeen, LinkLost, LinkRegained,
-                   MavlinkSession, Message, ModeChanged, OffboardState, OffboardStateMachine,
-                   SessionConfig, StatusText)
-from .link.events import result_name
+                   MavlinkSession, Message, ModeChanged, OffboardStateMachine, SessionConfig,
+                   StatusText)
 from .link.session import SESSION_MESSAGE_IDS
 from .trajectory import make_trajectory
 from .transport.codec import MavCodec

@@ -339,7 +339,6 @@ class SitlServer:
         parameters (and the stored mission and fence, PX4's dataman) are kept, signing is
         kept; clients see time_boot_ms go back and reconnect. (The runner re-anchors its
         pacing on the reset clock; ``reboots`` counts them.)"""
-        cfg = self.cfg
         mission_store = self.ap.mp
         mission_store.state = mission_proto.IDLE
         self.clock.k = 0

@@ -18,8 +18,6 @@ from __future__ import annotations
 HELP = "plant-sitl real-time drift, CPU use, and --speed factor (subprocess + UDP companion)"
 
 import json
-import math
-import os
 import select
 import signal
 import socket
