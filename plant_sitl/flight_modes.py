@@ -347,9 +347,8 @@ def fly_posctl(ap, t, dt) -> None:
 def fly_altctl(ap, t, dt) -> None:
     st = ap._manual[1] if ap._manual is not None else nv.Sticks(0.0, 0.0, 0.0, 0.0)
     x = ap.v.x
-    pl = ap.cfg.plant
     roll, pitch, thrust_n, yaw_rate = nv.altctl_attitude(st, ap._ref_yaw, x[5],
-                                                         pl.mass_kg * pl.gravity_m_s2, ap.p)
+                                                         ap.cfg.plant.weight_n, ap.p)
     if ap.v.on_ground and st.throttle <= ap.p["MAN_DEADZONE"]:
         idle(ap)
         return

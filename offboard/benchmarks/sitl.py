@@ -143,7 +143,7 @@ def _step_costs(config) -> str:
     from plant_sitl.vehicle import VehicleSim
     from plant_sitl.vehicle_jit import AVAILABLE, JitVehicleSim
     cfg = load_config(config or default_config_path("sitl.yaml"))
-    hover = cfg.plant.mass_kg * cfg.plant.gravity_m_s2
+    hover = cfg.plant.weight_n
     n_steps = 4000
 
     def best(v, n):
