@@ -43,7 +43,7 @@ def _f(x) -> bool:
 
 def command_long(srv, link, m) -> None:
     command(srv, link, m, m.command, (m.param1, m.param2, m.param3, m.param4, m.param5,
-                                      m.param6, m.param7), m.target_system, m.target_component)
+                                      m.param6, m.param7))
 
 
 def command_int(srv, link, m) -> None:
@@ -53,7 +53,7 @@ def command_int(srv, link, m) -> None:
     command(srv, link, m, m.command, (m.param1, m.param2, m.param3, m.param4,
                                       m.x * 1e-7 if m.x != _INT32_MAX else NAN,
                                       m.y * 1e-7 if m.y != _INT32_MAX else NAN, z),
-            m.target_system, m.target_component, frame=m.frame)
+            frame=m.frame)
 
 
 def set_mode(srv, link, m) -> None:
@@ -73,11 +73,9 @@ def _ack(srv, link, m, command: int, result: int) -> None:
                                                       m.get_srcComponent()))
 
 
-def command(srv, link, m, cmd: int, p, ts: int, tc: int, frame: int | None = None) -> None:
-    ok = (ts == srv.sysid or (ts == 0 and cmd in _BROADCAST_OK)) and tc in (srv.compid, 0)
-    if not ok:
-        srv.counters["foreign_target"] += 1     # PX4 main: no answer at all
-        return
+def command(srv, link, m, cmd: int, p, frame: int | None = None) -> None:
+    if not srv._for_me(m, any_system=cmd in _BROADCAST_OK):
+        return                                  # PX4 main: no answer at all
     srv.counters["commands"] += 1
     t = srv.t_s
     ap = srv.ap

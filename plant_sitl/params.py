@@ -254,12 +254,9 @@ def _pid(raw) -> str:
 
 
 def request_list(srv, link, m) -> None:
-    if m.target_system == srv.sysid and m.target_component in (srv.compid, 0):
-        if link.param_list.request():
-            link.set_interval(PARAM_LIST, BURST_PERIOD_US, srv.clock.t_us)
-            srv.output.reschedule()
-    else:
-        srv.counters["foreign_target"] += 1
+    if srv._for_me(m, any_system=False) and link.param_list.request():
+        link.set_interval(PARAM_LIST, BURST_PERIOD_US, srv.clock.t_us)
+        srv.output.reschedule()
 
 
 def request_read(srv, link, m) -> None:

@@ -257,9 +257,11 @@ class SitlServer:
         self.counters["ignored_messages"] += 1
         self.ignored_by_id[mid] = self.ignored_by_id.get(mid, 0) + 1
 
-    def _for_me(self, m) -> bool:
-        """``m`` is addressed to us (or to all); if not, it is counted as foreign."""
-        if m.target_system in (self.sysid, 0) and m.target_component in (self.compid, 0):
+    def _for_me(self, m, any_system: bool = True) -> bool:
+        """``m`` is addressed to us (or to all: target_system 0 when ``any_system``,
+        target_component 0); if not, it is counted as foreign."""
+        ts = m.target_system
+        if (ts == self.sysid or (any_system and ts == 0)) and m.target_component in (self.compid, 0):
             return True
         self.counters["foreign_target"] += 1
         return False
