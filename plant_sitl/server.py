@@ -215,10 +215,6 @@ class SitlServer:
     def run_steps(self, n: int) -> None:
         self.advance(n, stop_at_sample=False)
 
-    def run_until(self, t_s: float) -> None:
-        while self.clock.t_s < t_s - 1e-12:
-            self.step()
-
     # ------------------------------------------------------------------ telemetry
     def snapshot(self):
         k = self.clock.k
@@ -261,9 +257,11 @@ class SitlServer:
         self.counters["ignored_messages"] += 1
         self.ignored_by_id[mid] = self.ignored_by_id.get(mid, 0) + 1
 
-    def _for_me(self, m) -> bool:
-        """``m`` is addressed to us (or to all); if not, it is counted as foreign."""
-        if m.target_system in (self.sysid, 0) and m.target_component in (self.compid, 0):
+    def _for_me(self, m, any_system: bool = True) -> bool:
+        """``m`` is addressed to us (or to all: target_system 0 when ``any_system``,
+        target_component 0); if not, it is counted as foreign."""
+        ts = m.target_system
+        if (ts == self.sysid or (any_system and ts == 0)) and m.target_component in (self.compid, 0):
             return True
         self.counters["foreign_target"] += 1
         return False
@@ -343,7 +341,6 @@ class SitlServer:
         parameters (and the stored mission and fence, PX4's dataman) are kept, signing is
         kept; clients see time_boot_ms go back and reconnect. (The runner re-anchors its
         pacing on the reset clock; ``reboots`` counts them.)"""
-        cfg = self.cfg
         mission_store = self.ap.mp
         mission_store.state = mission_proto.IDLE
         self.clock.k = 0
