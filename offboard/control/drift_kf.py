@@ -61,7 +61,8 @@ class KfState(NamedTuple):
 
 
 def _matrices(m: AxisModel):
-    """Continuous A (N x N), B (N), Q diagonal intensities (N), H (2 x N), R diagonal (2)."""
+    """Continuous A (N x N), Q diagonal intensities (N), H (2 x N), R diagonal (2); the
+    commands' acceleration enters v' with gain 1 (:func:`step`)."""
     A = [[0.0] * N_STATES for _ in range(N_STATES)]
     A[P][V] = 1.0
     A[V][V] = -m.k_over_m_per_s
@@ -70,8 +71,6 @@ def _matrices(m: AxisModel):
     A[D][U] = 1.0 / m.drift_smooth_s
     A[D][D] = -1.0 / m.drift_smooth_s
     A[E][E] = -1.0 / m.vel_drift_tau_s
-    Bv = [0.0] * N_STATES
-    Bv[V] = 1.0
     # u's input scaled so that d's stationary std is drift_std (as the SITL's GaussMarkov)
     s_in2 = m.drift_std_m ** 2 * (m.drift_tau_s + m.drift_smooth_s) / m.drift_tau_s
     Q = [0.0] * N_STATES
@@ -85,7 +84,7 @@ def _matrices(m: AxisModel):
     H[1][D] = m.vel_drift_gain_per_s
     H[1][E] = 1.0
     R = [m.pos_std_m ** 2, m.vel_std_m_s ** 2]
-    return A, Bv, Q, H, R
+    return A, Q, H, R
 
 
 def design(models: Sequence[AxisModel], dt_s: float, iterations: int = 20000) -> tuple:
@@ -94,7 +93,7 @@ def design(models: Sequence[AxisModel], dt_s: float, iterations: int = 20000) ->
 
     out = []
     for m in models:
-        A, _, Q, H, R = _matrices(m)
+        A, Q, H, R = _matrices(m)
         F = np.eye(N_STATES) + dt_s * np.array(A)
         Qd = np.diag(Q) * dt_s
         Hm, Rm = np.array(H), np.diag(R)
