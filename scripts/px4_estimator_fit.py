@@ -375,30 +375,31 @@ def band_refit(fit: dict, pos_bands: list, vel_bands: list) -> None:
     of PX4's bands from 0.1 to 1 Hz, on opposite sides, and the time-domain one also keeps the
     measured 0.5 s roughness and 1/e time (docs/px4-sih-model.md: the closed-loop predictions of
     the daemon flights do not tell them apart)."""
-    h = lambda b: np.sqrt((np.square(b[0]) + np.square(b[1])) / 2.0)
-    fit["bands"] = {"bands_hz": list(BANDS_HZ), "position_h_m": h(pos_bands).tolist(),
+    pos_h, vel_h = (np.sqrt((np.square(b[0]) + np.square(b[1])) / 2.0) for b in (pos_bands, vel_bands))
+    fit["bands"] = {"bands_hz": list(BANDS_HZ), "position_h_m": pos_h.tolist(),
                     "position_d_m": np.asarray(pos_bands[2]).tolist(),
-                    "velocity_h_m_s": h(vel_bands).tolist(), "velocity_d_m_s": np.asarray(vel_bands[2]).tolist()}
+                    "velocity_h_m_s": vel_h.tolist(), "velocity_d_m_s": np.asarray(vel_bands[2]).tolist()}
     print("\n## error spectra: RMS per band (m, m/s); PX4 = LOCAL_POSITION_NED - truth, N and E pooled")
     print(f"{'band Hz':58s}" + "  ".join(f"{lo:g}-{hi:g}".rjust(7) for lo, hi in zip(BANDS_HZ, BANDS_HZ[1:])))
-    rows = (("position H", h(pos_bands), 0, "pos"), ("position D", pos_bands[2], 2, "pos"),
-            ("velocity H (minus g x drift)", h(vel_bands), 0, "vel"),
+    rows = (("position H", pos_h, 0, "pos"), ("position D", pos_bands[2], 2, "pos"),
+            ("velocity H (minus g x drift)", vel_h, 0, "vel"),
             ("velocity D (minus g x drift)", vel_bands[2], 2, "vel"))
     for label, target, k, kind in rows:
+        axes = (0, 1) if k == 0 else (2,)       # N and E pooled, D its own
         if kind == "pos":
             std, tau, sm, white = (fit["pos_drift_std_m"][k], fit["pos_drift_tau_s"][k],
                                    fit["pos_drift_smooth_s"][k], fit["pos_std_m"][k])
             b_tau, b_sm, b_white = fit_bands(target, std, tau, max(sm, 0.3))
             if k == 2:
                 fit["pos_drift_tau_s"][2], fit["pos_drift_smooth_s"][2] = b_tau, b_sm
-            for j in ((0, 1) if k == 0 else (2,)):
+            for j in axes:
                 fit["pos_std_m"][j] = b_white
             new = (std, fit["pos_drift_tau_s"][k], fit["pos_drift_smooth_s"][k], fit["pos_std_m"][k])
         else:
             std, tau, white = fit["vel_drift_std_m_s"][k], fit["vel_drift_tau_s"][k], fit["vel_std_m_s"][k]
             sm = 0.0
             b_tau, b_sm, b_white = fit_bands(target, std, tau)
-            for j in ((0, 1) if k == 0 else (2,)):
+            for j in axes:
                 fit["vel_drift_tau_s"][j] = b_tau
                 fit["vel_std_m_s"][j] = max(b_white, WHITE_FLOOR)
             new = (std, b_tau, 0.0, fit["vel_std_m_s"][k])
