@@ -598,7 +598,8 @@ class EstimatorModelConfig:
     models it (offboard/control/drift_kf.py), per axis of the daemon's frame (x east, y north,
     z up): reported position p + d + white, reported velocity v + g d + e + white. The defaults
     are PX4 EKF2 as measured on a genuine PX4 SIH against its ground truth
-    (scripts/px4_estimator_fit.py, docs/px4-sih-model.md: N and E pooled, D its own); the
+    (scripts/px4_estimator_fit.py, docs/px4-sih-model.md: N and E pooled, D its own; the
+    velocity's white noise is the fit's 2 mm/s floor, the spectrum leaving none); the
     process noise (accel_psd_m2_s3, bias_psd_m2_s5) is the filter's tuning. enabled: the
     filter's unmodelled acceleration feeds the position observer and the predictor (with
     position_observer_rad_s 0 its velocity, the reported position's derivative, replaces the
