@@ -129,7 +129,7 @@ daemon:
   # drift, unmodelled acceleration b as a random walk; the model EKF2 as fitted on a genuine
   # PX4 SIH by scripts/px4_estimator_fit.py, the defaults) tells drift from mismatch by the
   # velocity's drift structure: on the genuine daemon flights its drift estimate correlates
-  # 0.84-0.94 with LOCAL_POSITION_NED - GPS (scripts/px4_drift_kf_check.py; 0.1 to -0.6
+  # 0.85-0.93 with LOCAL_POSITION_NED - GPS (scripts/px4_drift_kf_check.py; 0.1 to -0.6
   # without that structure). Its b is fed to the observer with the commands' acceleration, and
   # the predictor adds half of it horizontally, all of it vertically (predictor_bias_gain: the
   # predictor integrates b over its 0.2 s horizon into the velocity the law acts on, and the
