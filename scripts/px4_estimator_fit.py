@@ -34,6 +34,9 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from offboard.benchmarks.px4_fit import tlog_messages  # noqa: E402
+
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "px4-sih"
 if not DATA.is_dir():
     DATA = Path("/work/shared/data/px4-sih")
@@ -41,22 +44,20 @@ EARTH_R_M = 6371000.0
 FS_HZ = 10.0            # resampling rate of the slow parts
 
 
+READ_TYPES = ("HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+              "HIL_STATE_QUATERNION", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "NAMED_VALUE_INT")
+
+
 def read(path: Path) -> dict:
-    """{type: [(arrival_s, msg)]} of the autopilot's messages (the first PX4 heartbeat's
-    system) and the NAMED_VALUE_INT phase marks the sender wrote."""
-    m = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
-    rows = []
-    while True:
-        msg = m.recv_match()
-        if msg is None:
-            break
-        rows.append((msg._timestamp, msg.get_srcSystem(), msg))
-    px4 = next(s for _, s, msg in rows if msg.get_type() == "HEARTBEAT"
-               and msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4)
+    """{type: [(arrival_s, msg)]} of the autopilot's messages of READ_TYPES (the first PX4
+    heartbeat's system) and the NAMED_VALUE_INT phase marks the sender wrote."""
+    rec = tlog_messages(path, READ_TYPES)
+    px4 = next(s for _, s, msg in rec["HEARTBEAT"] if msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4)
     out: dict = {"_sys": px4}
-    for a, s, msg in rows:
-        if s == px4 or msg.get_type() == "NAMED_VALUE_INT":
-            out.setdefault(msg.get_type(), []).append((a, msg))
+    for t, rows in rec.items():
+        kept = [(a, msg) for a, s, msg in rows if s == px4 or t == "NAMED_VALUE_INT"]
+        if kept:
+            out[t] = kept
     return out
 
 
