@@ -11,14 +11,12 @@ from pathlib import Path
 
 
 def thread_count(text: str) -> int:
-    """argparse type of --threads: an integer >= 1."""
+    """argparse type of --threads: an integer >= 1 (offline_sim.batch.check_threads)."""
+    from offline_sim.batch import check_threads
     try:
-        v = int(text)
+        return check_threads(int(text))
     except ValueError:
-        v = 0
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
-    return v
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})") from None
 
 
 def add_scale_out_args(p) -> None:
