@@ -477,11 +477,8 @@ def run_batch(cfgs: Sequence, controller: str = "ann-tsmc", record: str = "metri
 
 
 def _run_part(args):
-    cfgs, controller, threads, procs = args
-    bs = BatchSim(cfgs, controller, checked=True)
-    if threads is None:
-        threads = default_threads(resolve_backend(), procs)
-    res = bs.run("metrics", threads=threads)
+    cfgs, controller, threads = args
+    res = BatchSim(cfgs, controller, checked=True).run("metrics", threads=threads)
     return [r.metrics for r in res]
 
 
@@ -511,11 +508,13 @@ def local_plan(workers: int | None = None, threads: int | None = None) -> tuple[
 
 
 def run_plan(workers: int | None = None, threads: int | None = None,
-             client=None) -> tuple[int, int | None]:
-    """(local processes, threads per part or None for each part's default) of a
-    :func:`run_many`: :func:`local_plan` without ``client``; with one, (1, ``threads`` or 1)."""
+             client=None) -> tuple[int, int]:
+    """(local processes, threads per part) of a :func:`run_many`: :func:`local_plan` without
+    ``client``, its default threads ``default_threads(backend, processes)``; with one, (1,
+    ``threads`` or 1)."""
     if client is None:
-        return local_plan(workers, threads)
+        procs, threads = local_plan(workers, threads)
+        return procs, threads if threads is not None else default_threads(resolve_backend(), procs)
     return 1, (check_threads(threads) if threads is not None else 1)
 
 
@@ -545,7 +544,7 @@ def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None =
             if part:
                 tasks.append((part, [cfgs[i] for i in part]))
     results: list[dict | None] = [None] * len(cfgs)
-    payload = [(c, controller, per_part, procs) for _, c in tasks]
+    payload = [(c, controller, per_part) for _, c in tasks]
     if client is not None:
         futs = client.map(_run_part, payload, pure=False)
         outs = client.gather(futs)

@@ -20,7 +20,7 @@ import yaml
 
 from offboard.config import config_from_dict
 
-from .batch import default_threads, resolve_backend, run_many, run_plan
+from .batch import run_many, run_plan
 
 
 def _fmt(v: float) -> str:
@@ -136,8 +136,6 @@ def run_montecarlo(config_path, n: int, seed: int, base_overrides: Sequence[str]
     wall = time.perf_counter() - t0
     # what run_many used: local processes and threads per process (Dask: threads per part)
     procs, threads = run_plan(workers, threads, client)
-    if threads is None:
-        threads = default_threads(resolve_backend(), procs)
     sim_total = float(sum(m["sim_s"] or 0.0 for m in metrics))
     bound = cfg.montecarlo.success_pos_rms_m
     ok = [success(m, bound) for m in metrics]

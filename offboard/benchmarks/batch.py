@@ -30,7 +30,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..config import load_config
-    from offline_sim.batch import BatchSim, default_threads, resolve_backend, run_many
+    from offline_sim.batch import BatchSim, run_many
     from offline_sim.sim import run as simulate
     base = list(args.overrides) + [f"scenario.duration_s={args.duration}",
                                    f"scenario.metrics_start_s={min(2.0, args.duration / 2)}"]
@@ -42,13 +42,13 @@ def run(args) -> int:
                                              f"scenario.disturbance.scale={1.0 + 4.0 * (i % 7) / 6!r}"])
             for i in range(B)]
     workers = args.workers or os.cpu_count() or 1
-    threads = min(args.threads or default_threads(resolve_backend()), B)
     single, one, one1, split = [], [], [], []
     for _ in range(max(1, args.repeat)):
         r = simulate(cfg0)
         single.append(r.metrics["sim_s"] / r.metrics["wall_s"])
         bs = BatchSim(cfgs)
-        bs.run("metrics", threads=threads)
+        bs.run("metrics", threads=args.threads)
+        threads = bs.threads     # BatchSim's default (one per core) when not given, at most B
         one.append(B * args.duration / bs.wall_s)
         if threads > 1:          # the same loop on one thread, for the threads' share
             bs = BatchSim(cfgs)
