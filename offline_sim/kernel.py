@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from offboard.control.attitude import attitude_tsmc
+from offboard.control.attitude import attitude_tsmc, filter_start
 from offboard.control.compile import kernel, law
 from offboard.control.position import position_tsmc
 from offboard.control.rbf import rbf_norm
@@ -113,7 +113,7 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
             else:
                 rd = 0.0; pd = 0.0; yd = hover_yaw; thr = hover_thrust; yrate = 0.0
             if k == 0:
-                F[0] = rd; F[1] = 0.0; F[2] = pd; F[3] = 0.0; F[4] = yd; F[5] = 0.0
+                F[0], F[1], F[2], F[3], F[4], F[5] = filter_start(rd, pd, yd)
             (t0, t1, t2, s0, s1, s2, y0, y1, y2, _, _, F[0], F[1], F[2], F[3], F[4], F[5]) = attitude_tsmc(
                 ag, Wa[0], Wa[1], Wa[2], za, phia, fm, ph, th, ps, p, q, r, rd, pd, yd, yrate,
                 F[0], F[1], F[2], F[3], F[4], F[5], dt_att, True)

@@ -146,7 +146,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
                 rd, pd, yd, thr, yr = cur_cmd
                 if att_fn is not None:
                     if not primed:
-                        f0, f1, f2, f3, f4, f5 = rd, 0.0, pd, 0.0, yd, 0.0
+                        f0, f1, f2, f3, f4, f5 = attitude.filter_start(rd, pd, yd)
                         primed = True
                     (tau0, tau1, tau2, s0, s1, s2, n0, n1, n2, _, _, f0, f1, f2, f3, f4, f5) = att_fn(
                         ag, aw0, aw1, aw2, az, aphi, fm, x[6], x[7], x[8], x[9], x[10], x[11],
@@ -169,8 +169,8 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
             x = rk4_step(pc, dt, x, u, dtab[k])
             if chk_cnt == 0:
                 chk_cnt = check_every
-                w_rec.append((k, pstate[0] if pos_fn is None else (tuple(pw0), tuple(pw1), tuple(pw2)),
-                              astate[0] if att_fn is None else (tuple(aw0), tuple(aw1), tuple(aw2))))
+                w_rec.append((k, pstate[0] if pos_fn is None else pb.weights(),
+                              astate[0] if att_fn is None else ab.weights()))
                 r = traj(t + dt)[0]
                 ex, ey, ez = x[0] - r[0], x[1] - r[1], x[2] - r[2]
                 e2 = ex * ex + ey * ey + ez * ez
@@ -187,10 +187,9 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
         if gc_was_enabled:
             gc.enable()
     if pos_fn is not None:
-        pstate = _new(PositionLawState, ((tuple(pw0), tuple(pw1), tuple(pw2)),))
+        pstate = _new(PositionLawState, (pb.weights(),))
     if att_fn is not None:
-        astate = _new(AttitudeLawState, ((tuple(aw0), tuple(aw1), tuple(aw2)),
-                                         (f0, f1, f2, f3, f4, f5), primed))
+        astate = _new(AttitudeLawState, (ab.weights(), (f0, f1, f2, f3, f4, f5), primed))
     st_ext(x)
     wall = time.perf_counter() - t0
     trace = _assemble(np.array(st_buf, dtype=float), pos_rec, att_rec, w_rec, dt, traj)

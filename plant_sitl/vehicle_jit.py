@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from offboard.control.attitude import AttitudeLawState, attitude_tsmc
+from offboard.control.attitude import AttitudeLawState, attitude_tsmc, filter_start
 from offboard.control.compile import for_kernel, kernel, numba_available
 from offboard.control.px4_inner import Px4InnerLoop, px4_inner_euler_step
 
@@ -320,7 +320,7 @@ def vehicle_kernel(n, S, I, K, D, Wa, F, ag, fm, za, phia, pc, geo, pg, ps):
                     if primed:
                         f0 = F[0]; f1 = F[1]; f2 = F[2]; f3 = F[3]; f4 = F[4]; f5 = F[5]
                     else:
-                        f0 = rd; f1 = 0.0; f2 = pd; f3 = 0.0; f4 = yd; f5 = 0.0
+                        f0, f1, f2, f3, f4, f5 = filter_start(rd, pd, yd)
                     (t0, t1, t2, _, _, _, _, _, _, _, _, F[0], F[1], F[2], F[3], F[4], F[5]) = attitude_tsmc(
                         ag, Wa[0], Wa[1], Wa[2], za, phia, fm, x[6], x[7], x[8], x[9], x[10], x[11],
                         rd, pd, yd, yrate, f0, f1, f2, f3, f4, f5, dt_att, True)

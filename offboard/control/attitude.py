@@ -117,6 +117,13 @@ def filter_axes(m, w2: float, w_2: float, dt: float, x0: float, xd0: float, u0: 
     return (y0, yd0, ydd0, y1, yd1, ydd1, a + u2 + rate2 * dt, b + rate2, nw2 * a - w_2 * b)
 
 
+@law
+def filter_start(rd: float, pd: float, yd: float):
+    """The command filter's state (x, x_dot for roll, pitch, yaw) on its first command: at the
+    command, at rest (AttitudeLawState.filt before the law is primed)."""
+    return rd, 0.0, pd, 0.0, yd, 0.0
+
+
 class AttitudeLawState(NamedTuple):
     weights: Weights
     # command filter (x, x_dot) for roll, pitch, yaw; yaw x is unwrapped (continuous)
@@ -231,7 +238,7 @@ class AttitudeTsmc:
              dt: float, adapt: bool = True):
         (ph, th, ps), (p, q, r) = meas
         rd, pd, yd, _, yaw_rate = cmd
-        f0, f1, f2, f3, f4, f5 = state[1] if state[2] else (rd, 0.0, pd, 0.0, yd, 0.0)
+        f0, f1, f2, f3, f4, f5 = state[1] if state[2] else filter_start(rd, pd, yd)
         flt = self.filter
         fm = flt._m if dt == flt._dt else flt._matrix(dt)
         b = self.buffers

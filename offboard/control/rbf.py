@@ -195,6 +195,11 @@ class LawBuffers:
         self.w1[:] = w[1]
         self.w2[:] = w[2]
 
+    def weights(self) -> Weights:
+        """The weights the lists w0..w2 hold now, as a state keeps them (tuples)."""
+        return (tuple(self.w0), tuple(self.w1), tuple(self.w2))
+
+
 class RbfNetwork:
     """The network's constants (:class:`RbfParams`) and tuple-valued wrappers of the laws."""
 
