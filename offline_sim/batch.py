@@ -156,7 +156,7 @@ class BatchSim:
         als = [AttitudeTsmc(c.attitude_controller, c.plant, "ann") for c in cfgs]
         self.p_gains = [for_kernel(l.gains) for l in pls]
         self.a_gains = [for_kernel(l.gains) for l in als]
-        self.f_m = [l.filter._matrix(self.dt_att) for l in als]
+        self.f_m = [l.filter.matrix(self.dt_att) for l in als]
         self.p_nodes, self.p_nin = pls[0].rbf.nodes, pls[0].rbf.n_inputs
         self.a_nodes, self.a_nin = als[0].rbf.nodes, als[0].rbf.n_inputs
         self.hover_thrust = np.array([c.vehicle.mass_kg * c.vehicle.gravity_m_s2 for c in cfgs])

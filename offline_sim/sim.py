@@ -83,7 +83,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
         ab.load(astate[0])
         ab.holds = None
         aw0, aw1, aw2, az, aphi = ab.w0, ab.w1, ab.w2, ab.z, ab.phi
-        fm = att_law.filter._matrix(dt_att)
+        fm = att_law.filter.matrix(dt_att)
         f0 = f1 = f2 = f3 = f4 = f5 = 0.0
         primed = False           # the filter starts on the first command
     # attitude_controller.law px4: PX4's inner loop gives the rotors' wrench (its own allocation

@@ -177,7 +177,7 @@ class JitVehicleSim(VehicleSim):
                           for_kernel(law.gains))
             self._K[4] = law.full_n
             return
-        self._args = (self._Wa, self._F, for_kernel(law.gains), law.filter._matrix(self.dt_att),
+        self._args = (self._Wa, self._F, for_kernel(law.gains), law.filter.matrix(self.dt_att),
                       np.empty(law.rbf.n_inputs), np.empty(law.rbf.nodes), self._plant_c,
                       for_kernel(self._geo), None)
 

@@ -78,7 +78,8 @@ class CommandFilter:
         self._dt = None
         self._m = None
 
-    def _matrix(self, dt: float):
+    def matrix(self, dt: float):
+        """filter_matrix(omega, dt), kept for the last dt."""
         if dt != self._dt:
             self._m = filter_matrix(self.omega, dt)
             self._dt = dt
@@ -89,7 +90,7 @@ class CommandFilter:
 
         Returns (x, x_dot, x_ddot) at the end of the period.
         """
-        m = self._matrix(dt)
+        m = self.matrix(dt)
         w = self.omega
         return filter_axes(m, w * w, 2.0 * w, dt, x, xd, u, 0.0, x, xd, u, 0.0, x, xd, u, rate)[6:]
 
@@ -240,7 +241,7 @@ class AttitudeTsmc:
         rd, pd, yd, _, yaw_rate = cmd
         f0, f1, f2, f3, f4, f5 = state[1] if state[2] else filter_start(rd, pd, yd)
         flt = self.filter
-        fm = flt._m if dt == flt._dt else flt._matrix(dt)
+        fm = flt._m if dt == flt._dt else flt.matrix(dt)   # matrix(dt), its cache read inline
         b = self.buffers
         w = state[0]
         if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
