@@ -78,7 +78,8 @@ class CommandFilter:
         self._dt = None
         self._m = None
 
-    def _matrix(self, dt: float):
+    def matrix(self, dt: float):
+        """filter_matrix(omega, dt), kept for the last dt."""
         if dt != self._dt:
             self._m = filter_matrix(self.omega, dt)
             self._dt = dt
@@ -89,7 +90,7 @@ class CommandFilter:
 
         Returns (x, x_dot, x_ddot) at the end of the period.
         """
-        m = self._matrix(dt)
+        m = self.matrix(dt)
         w = self.omega
         return filter_axes(m, w * w, 2.0 * w, dt, x, xd, u, 0.0, x, xd, u, 0.0, x, xd, u, rate)[6:]
 
@@ -115,6 +116,13 @@ def filter_axes(m, w2: float, w_2: float, dt: float, x0: float, xd0: float, u0: 
     b = xd2 - rate2
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
     return (y0, yd0, ydd0, y1, yd1, ydd1, a + u2 + rate2 * dt, b + rate2, nw2 * a - w_2 * b)
+
+
+@law
+def filter_start(rd: float, pd: float, yd: float):
+    """The command filter's state (x, x_dot for roll, pitch, yaw) on its first command: at the
+    command, at rest (AttitudeLawState.filt before the law is primed)."""
+    return rd, 0.0, pd, 0.0, yd, 0.0
 
 
 class AttitudeLawState(NamedTuple):
@@ -231,9 +239,9 @@ class AttitudeTsmc:
              dt: float, adapt: bool = True):
         (ph, th, ps), (p, q, r) = meas
         rd, pd, yd, _, yaw_rate = cmd
-        f0, f1, f2, f3, f4, f5 = state[1] if state[2] else (rd, 0.0, pd, 0.0, yd, 0.0)
+        f0, f1, f2, f3, f4, f5 = state[1] if state[2] else filter_start(rd, pd, yd)
         flt = self.filter
-        fm = flt._m if dt == flt._dt else flt._matrix(dt)
+        fm = flt._m if dt == flt._dt else flt.matrix(dt)   # matrix(dt), its cache read inline
         b = self.buffers
         w = state[0]
         if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
