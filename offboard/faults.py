@@ -86,17 +86,13 @@ class FaultCounters:
     reordered: int = 0
     scheduled: int = 0       # deliveries scheduled (submitted - dropped - cut + duplicated)
 
-    def as_dict(self) -> dict:
-        return asdict(self)
-
 
 class FaultModel:
     """Seedable, sans-I/O: ``submit(datagram, now)`` returns the deliveries it schedules."""
 
-    def __init__(self, seed: int = 0, loss: float = 0.0, delay: float = 0.0, jitter: float = 0.0,
-                 duplicate: float = 0.0, reorder: float = 0.0, corrupt: float = 0.0,
-                 reorder_s: float = 0.02, cut_at: Optional[float] = None):
-        self.spec = FaultSpec(loss, delay, jitter, duplicate, reorder, corrupt, reorder_s, cut_at)
+    def __init__(self, seed: int = 0, **faults):
+        """``faults``: the fields of :class:`FaultSpec` (loss=, delay=, ...)."""
+        self.spec = FaultSpec(**faults)
         self.rng = random.Random(seed)
         self.counters = FaultCounters()
         self._fifo_t = float("-inf")      # latest in-order delivery time scheduled
@@ -111,15 +107,12 @@ class FaultModel:
     def cut_now(self, cut: bool = True) -> None:
         self._cut = cut
 
-    def is_cut(self, now: float) -> bool:
-        return self._cut or (self.spec.cut_at is not None and now >= self.spec.cut_at)
-
     def submit(self, datagram: bytes, now: float) -> list[tuple[float, bytes]]:
         s = self.spec
         c = self.counters
         rng = self.rng
         c.submitted += 1
-        if self.is_cut(now):
+        if self._cut or (s.cut_at is not None and now >= s.cut_at):
             c.cut += 1
             return []
         # draw every random number in a fixed order so that one knob does not shift another
@@ -262,7 +255,7 @@ class UdpFaultProxy:
                 self._loop.call_later(dt, send, d)     # a no-op once the proxy is closed
 
     def snapshot(self) -> ProxyStats:
-        return replace(self.stats, up=self.up.counters.as_dict(), down=self.down.counters.as_dict())
+        return replace(self.stats, up=asdict(self.up.counters), down=asdict(self.down.counters))
 
     def close(self) -> None:
         for ep in (self._front, self._back):
