@@ -26,6 +26,28 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, out: Path, fname: str) -> str:
+    fig.tight_layout()
+    fig.savefig(out / fname, dpi=110)
+    plt.close(fig)
+    return fname
+
+
+def _against_reference(plt, t, value, ref, names, unit: str, title: str):
+    """Three stacked axes: each column of ``value`` (solid) over ``ref``'s (dashed, if any)."""
+    fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for i, name in enumerate(names):
+        if ref is not None:
+            axs[i].plot(t, ref[:, i], "k--", lw=1, label="reference")
+        axs[i].plot(t, value[:, i], lw=1, label="vehicle")
+        axs[i].set_ylabel(f"{name} [{unit}]")
+        axs[i].grid(True, alpha=0.3)
+    axs[0].legend(loc="best")
+    axs[0].set_title(title)
+    axs[-1].set_xlabel("t [s]")
+    return fig
+
+
 def figures(data: dict, out: Path, title: str = "") -> list[str]:
     plt = _plt()
     out = Path(out)
@@ -35,47 +57,22 @@ def figures(data: dict, out: Path, title: str = "") -> list[str]:
     pos, ref = data["pos"], data["pos_ref"]
     if "w_t" in data:
         for key, name, fig_no in (("pos_w_norm", "position", 2), ("att_w_norm", "attitude", 3)):
-            if key in data and data[key] is not None:
+            if data.get(key) is not None:
                 fig, ax = plt.subplots(figsize=(7, 3))
                 ax.plot(data["w_t"], data[key])
                 ax.set_xlabel("t [s]")
                 ax.set_ylabel(r"$\|\hat W\|_F$")
                 ax.set_title(f"Fig. {fig_no}: RBF weights, {name} network {title}".strip())
                 ax.grid(True, alpha=0.3)
-                fname = f"fig{fig_no}_weights_{name}.png"
-                fig.tight_layout()
-                fig.savefig(out / fname, dpi=110)
-                plt.close(fig)
-                written.append(fname)
-    fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
-    for i, lab in enumerate("xyz"):
-        axs[i].plot(t, ref[:, i], "k--", lw=1, label="reference")
-        axs[i].plot(t, pos[:, i], lw=1, label="vehicle")
-        axs[i].set_ylabel(f"{lab} [m]")
-        axs[i].grid(True, alpha=0.3)
-    axs[0].legend(loc="best")
-    axs[0].set_title(f"Fig. 4: position (ENU) {title}".strip())
-    axs[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(out / "fig4_position.png", dpi=110)
-    plt.close(fig)
-    written.append("fig4_position.png")
-    if "att" in data and data.get("att") is not None:
-        at = data.get("att_t", t)
-        fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
-        for i, lab in enumerate(("roll", "pitch", "yaw")):
-            if data.get("att_ref") is not None:
-                axs[i].plot(at, data["att_ref"][:, i], "k--", lw=1, label="reference")
-            axs[i].plot(at, data["att"][:, i], lw=1, label="vehicle")
-            axs[i].set_ylabel(f"{lab} [rad]")
-            axs[i].grid(True, alpha=0.3)
-        axs[0].legend(loc="best")
-        axs[0].set_title(f"Fig. 5: attitude (paper Euler angles) {title}".strip())
-        axs[-1].set_xlabel("t [s]")
-        fig.tight_layout()
-        fig.savefig(out / "fig5_attitude.png", dpi=110)
-        plt.close(fig)
-        written.append("fig5_attitude.png")
+                written.append(_save(plt, fig, out, f"fig{fig_no}_weights_{name}.png"))
+    fig = _against_reference(plt, t, pos, ref, "xyz", "m",
+                             f"Fig. 4: position (ENU) {title}".strip())
+    written.append(_save(plt, fig, out, "fig4_position.png"))
+    if data.get("att") is not None:
+        fig = _against_reference(plt, data.get("att_t", t), data["att"], data.get("att_ref"),
+                                 ("roll", "pitch", "yaw"), "rad",
+                                 f"Fig. 5: attitude (paper Euler angles) {title}".strip())
+        written.append(_save(plt, fig, out, "fig5_attitude.png"))
     fig = plt.figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="3d")
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1, label="reference")
@@ -85,10 +82,7 @@ def figures(data: dict, out: Path, title: str = "") -> list[str]:
     ax.set_zlabel("z up [m]")
     ax.legend(loc="best")
     ax.set_title(f"Fig. 6: 3-D trajectory {title}".strip())
-    fig.tight_layout()
-    fig.savefig(out / "fig6_trajectory_3d.png", dpi=110)
-    plt.close(fig)
-    written.append("fig6_trajectory_3d.png")
+    written.append(_save(plt, fig, out, "fig6_trajectory_3d.png"))
     return written
 
 
@@ -96,14 +90,14 @@ def figures_from_sim(trace: dict, out: Path, title: str = "") -> list[str]:
     """Figures from a :func:`offline_sim.sim.run` trace."""
     st = trace["state"]
     data = {"t": trace["t"], "pos": st[:, 0:3], "pos_ref": trace["pos_ref"]}
+    att_err = None
     if "att_t" in trace:
-        data.update(att_t=trace["att_t"], att=st[trace["att_state_idx"], 6:9], att_ref=trace["att_ref"])
+        att = st[trace["att_state_idx"], 6:9]
+        data.update(att_t=trace["att_t"], att=att, att_ref=trace["att_ref"])
+        att_err = wrap_angle(att - trace["att_ref"])
     if "w_t" in trace:
         data.update(w_t=trace["w_t"], pos_w_norm=trace["pos_w_norm"], att_w_norm=trace["att_w_norm"])
     written = figures(data, out, title)
-    att_err = None
-    if "att_t" in trace:
-        att_err = wrap_angle(st[trace["att_state_idx"], 6:9] - trace["att_ref"])
     series = [ErrorSeries("simulation (ground truth)", trace["t"], st[:, 0:3] - trace["pos_ref"],
                           trace.get("att_t"), att_err)]
     return written + error_figure(series, out, title=title)
