@@ -79,8 +79,6 @@ class TraceWriter:
             try:
                 loop = asyncio.get_running_loop()
             except RuntimeError:
-                loop = None
-            if loop is None:
                 self.flush()
             else:
                 self._scheduled = True
@@ -169,13 +167,6 @@ def write_trace_csv(path: Path, tr) -> None:
         w.writerow(TRACE_FIELDS)
         for c in chunks:
             w.writerows([repr(v) for v in row] for row in c.tolist())
-
-
-def read_trace_csv(path: Path) -> np.ndarray:
-    return np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
-
-
-VERDICTS = ("ok", "missed_bound", "cut_short", "diverged")
 
 
 @dataclass(frozen=True)
@@ -279,6 +270,18 @@ class ClockSpan:
                 "speedup_over_real_time": vehicle_s / daemon_s if daemon_s > 0 else None}
 
 
+def _telemetry_series(trk: np.ndarray, t0_tb) -> tuple:
+    """t (s from ``t0_tb``), position, reference and the other series of the trace rows
+    ``trk``, as keywords of tracking_metrics and TrackingAccumulator.add."""
+    t = (col(trk, "time_boot_ms") - t0_tb) / 1000.0
+    att = col(trk, "roll_rad", "pitch_rad", "yaw_rad")
+    series = {"att": att, "att_ref": col(trk, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad"),
+              "tilt": np.arccos(np.clip(np.cos(att[:, 0]) * np.cos(att[:, 1]), -1.0, 1.0)),
+              "thrust": col(trk, "cmd_thrust_n"),
+              "nn_pos": np.linalg.norm(col(trk, "nn_x", "nn_y", "nn_z"), axis=1)}
+    return t, col(trk, "pos_e_m", "pos_n_m", "pos_u_m"), col(trk, "ref_e_m", "ref_n_m", "ref_u_m"), series
+
+
 def telemetry_metrics(core, tr: np.ndarray, wall_s: Optional[float] = None,
                       clocks: Optional[ClockSpan] = None) -> dict:
     """Tracking metrics of the tracking phase, from the telemetry the daemon saw
@@ -295,17 +298,9 @@ def telemetry_metrics(core, tr: np.ndarray, wall_s: Optional[float] = None,
         m["diverged"] = None
         m["unavailable"] = sorted(set(m["unavailable"]) | {"diverged"})
         return judge(m, win, d.tracking_bound_m)
-    t = (col(trk, "time_boot_ms") - core.track_t0_tb) / 1000.0
-    att = col(trk, "roll_rad", "pitch_rad", "yaw_rad")
-    att_ref = col(trk, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad")
-    tilt = np.arccos(np.clip(np.cos(att[:, 0]) * np.cos(att[:, 1]), -1.0, 1.0))
-    nn = np.linalg.norm(col(trk, "nn_x", "nn_y", "nn_z"), axis=1)
-    m = tracking_metrics(t, col(trk, "pos_e_m", "pos_n_m", "pos_u_m"),
-                         col(trk, "ref_e_m", "ref_n_m", "ref_u_m"),
-                         window_start_s=d.metrics_start_s, att=att, att_ref=att_ref, att_t=t,
-                         tilt=tilt, ctrl_t=t, torque=None, thrust=col(trk, "cmd_thrust_n"),
-                         rotor_sat=None, nn_pos=nn, nn_att=None, sim_s=float(t[-1] - t[0]),
-                         wall_s=wall_s)
+    t, pos, ref, series = _telemetry_series(trk, core.track_t0_tb)
+    m = tracking_metrics(t, pos, ref, window_start_s=d.metrics_start_s, att_t=t, ctrl_t=t,
+                         sim_s=float(t[-1] - t[0]), wall_s=wall_s, **series)
     return judge(m, win, d.tracking_bound_m)
 
 
@@ -325,16 +320,27 @@ def telemetry_metrics_streamed(core, path: Path, wall_s: Optional[float] = None,
             clocks.add(trk)
         if core.track_t0_tb is None:
             continue
-        t = (col(trk, "time_boot_ms") - core.track_t0_tb) / 1000.0
-        att = col(trk, "roll_rad", "pitch_rad", "yaw_rad")
-        acc.add(t, col(trk, "pos_e_m", "pos_n_m", "pos_u_m"), col(trk, "ref_e_m", "ref_n_m", "ref_u_m"),
-                att=att, att_ref=col(trk, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad"),
-                tilt=np.arccos(np.clip(np.cos(att[:, 0]) * np.cos(att[:, 1]), -1.0, 1.0)),
-                thrust=col(trk, "cmd_thrust_n"),
-                nn_pos=np.linalg.norm(col(trk, "nn_x", "nn_y", "nn_z"), axis=1))
+        t, pos, ref, series = _telemetry_series(trk, core.track_t0_tb)
+        acc.add(t, pos, ref, **series)
     if n < 2 or core.track_t0_tb is None:
         return telemetry_metrics(core, np.zeros((0, len(TRACE_FIELDS))), wall_s)
     return judge(acc.result(sim_s=acc.t_last - acc.t_first, wall_s=wall_s), win, d.tracking_bound_m)
+
+
+def _enu_from_ned(ned) -> np.ndarray:
+    """Rows of NED vectors as rows of ENU vectors."""
+    ned = np.asarray(ned, dtype=float)
+    return np.stack([ned[:, 1], ned[:, 0], -ned[:, 2]], axis=1)
+
+
+def _truth_series(core, win: TrackingWindow, truth: dict) -> tuple:
+    """t (s from the tracking start), ground-truth position (ENU) and the daemon's reference
+    of the truth rows (``time_boot_ms``, ``pos_ned_m``) inside the window."""
+    tb = np.asarray(truth["time_boot_ms"], dtype=float)
+    sel = win.select(tb)
+    t = (tb[sel] - core.track_t0_tb) / 1000.0
+    ref = np.array([core.track_ref(float(x)).pos_enu_m for x in t]).reshape(-1, 3)
+    return t, _enu_from_ned(np.asarray(truth["pos_ned_m"], dtype=float)[sel]), ref
 
 
 def ground_truth_metrics(core, truth: dict) -> dict:
@@ -345,12 +351,7 @@ def ground_truth_metrics(core, truth: dict) -> dict:
     if core.track_t0_tb is None or core.track_ref is None:
         return judge({"pos_rms_3d_m": None, "diverged": None, "note": "no tracking phase"},
                      win, d.tracking_bound_m)
-    tb = np.asarray(truth["time_boot_ms"], dtype=float)
-    sel = win.select(tb)
-    t = (tb[sel] - core.track_t0_tb) / 1000.0
-    pos_ned = np.asarray(truth["pos_ned_m"], dtype=float)[sel]
-    pos_enu = np.stack([pos_ned[:, 1], pos_ned[:, 0], -pos_ned[:, 2]], axis=1)
-    ref = np.array([core.track_ref(float(x)).pos_enu_m for x in t]).reshape(-1, 3)
+    t, pos_enu, ref = _truth_series(core, win, truth)
     return judge(tracking_metrics(t, pos_enu, ref, window_start_s=d.metrics_start_s,
                                   sim_s=float(t[-1] - t[0]) if len(t) else None),
                  win, d.tracking_bound_m)
@@ -397,15 +398,7 @@ def ground_truth_metrics_npz(core, path: Path) -> dict:
                      win, d.tracking_bound_m)
     acc = TrackingAccumulator(d.metrics_start_s)
     for ch in iter_npz_chunks(path, ("time_boot_ms", "pos_ned_m")):
-        tb = np.asarray(ch["time_boot_ms"], dtype=float)
-        sel = win.select(tb)
-        t = (tb[sel] - core.track_t0_tb) / 1000.0
-        if not len(t):
-            continue
-        pos_ned = np.asarray(ch["pos_ned_m"], dtype=float)[sel]
-        pos_enu = np.stack([pos_ned[:, 1], pos_ned[:, 0], -pos_ned[:, 2]], axis=1)
-        ref = np.array([core.track_ref(float(x)).pos_enu_m for x in t]).reshape(-1, 3)
-        acc.add(t, pos_enu, ref)
+        acc.add(*_truth_series(core, win, ch))          # (an empty chunk adds nothing)
     return judge(acc.result(sim_s=(acc.t_last - acc.t_first) if acc.n else None),
                  win, d.tracking_bound_m)
 
@@ -415,10 +408,8 @@ def _clean(o):
         return {k: _clean(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
         return [_clean(v) for v in o]
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, (np.floating,)):
-        return _clean(float(o))
+    if isinstance(o, (float, np.floating)):
+        return float(o) if math.isfinite(o) else None
     if isinstance(o, (np.integer,)):
         return int(o)
     return o
@@ -430,18 +421,18 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     writer = getattr(core, "trace_writer", None)
+    clocks = ClockSpan()
     if writer is not None:          # streamed during the flight: read back chunk by chunk
         writer.close()
         if writer.path != out / "trace.csv":
             raise ValueError(f"the trace was streamed to {writer.path}, not into {out}")
-        tr = None
-        clocks = ClockSpan()
-        m = telemetry_metrics_streamed(core, writer.bin_path, wall_s, clocks)   # the same rows, faster
+        trace, rows, max_rows = writer.bin_path, core.trace_len, writer.rows_written
+        m = telemetry_metrics_streamed(core, trace, wall_s, clocks)   # the same rows, faster
     else:
-        tr = trace_array(core)
-        write_trace_csv(out / "trace.csv", tr)
-        clocks = ClockSpan()
-        m = telemetry_metrics(core, tr, wall_s, clocks)
+        trace = trace_array(core)
+        rows, max_rows = len(trace), None
+        write_trace_csv(out / "trace.csv", trace)
+        m = telemetry_metrics(core, trace, wall_s, clocks)
     m["source"] = "telemetry (LOCAL_POSITION_NED, ATTITUDE_QUATERNION) of the tracking phase"
     m["loop"] = {"tracking": {**loop_stats.summary({TRACK_CODE}), **clocks.summary()},
                  "all": loop_stats.summary(None), "endpoint": loop_stats.endpoint}
@@ -456,28 +447,32 @@ def write_run_dir(out: Path, core, loop_stats, *, url: str = "", wall_s: Optiona
     (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     (out / "config.yaml").write_text(dump_config(core.cfg))
     files = ["flight.tlog", "trace.csv", "metrics.json", "config.yaml"]
-    if plots and (core.trace_len if tr is None else len(tr)):
+    if plots and rows:
         try:
             import matplotlib  # noqa: F401
         except ImportError:
-            plots = False
-        if plots:
-            files += (write_figures(out, core, tr) if tr is not None else
-                      write_figures_streamed(out, core, writer.bin_path, writer.rows_written))
+            pass
+        else:
+            files += write_figures(out, core, trace, max_rows)
     m["_files"] = files
     return m
 
 
-def flight_rows_for_figures(path: Path, max_rows: Optional[int] = None, codes=FLIGHT_CODES,
+def flight_rows_for_figures(trace, max_rows: Optional[int] = None, codes=FLIGHT_CODES,
                             max_points: int = MAX_PLOT_POINTS) -> np.ndarray:
-    """The take-off and tracking rows (phases ``codes``) of a streamed trace.csv, thinned as
-    write_figures thins them (every k-th, at most ``max_points``), in two passes over the file."""
+    """The take-off and tracking rows (phases ``codes``) of a trace, thinned to every k-th
+    (at most ``max_points``: a figure needs no more, which keeps plotting fast). ``trace``
+    is an array, or a streamed trace.csv (or its binary rows) read in two passes."""
     codes = list(codes)
-    n = sum(int(np.isin(col(tr, "phase"), codes).sum()) for tr in iter_trace_chunks(path, max_rows))
+
+    def chunks():
+        return [trace] if isinstance(trace, np.ndarray) else iter_trace_chunks(Path(trace), max_rows)
+
+    n = sum(int(np.isin(col(tr, "phase"), codes).sum()) for tr in chunks())
     step = int(np.ceil(n / max_points)) if n > max_points else 1
     keep = []
     i0 = 0
-    for tr in iter_trace_chunks(path, max_rows):
+    for tr in chunks():
         fl = tr[np.isin(col(tr, "phase"), codes)]
         first = (-i0) % step                 # index in this chunk of the next kept row
         keep.append(fl[first::step])
@@ -485,16 +480,12 @@ def flight_rows_for_figures(path: Path, max_rows: Optional[int] = None, codes=FL
     return np.concatenate(keep) if keep else np.zeros((0, len(TRACE_FIELDS)))
 
 
-def write_figures_streamed(out: Path, core, path: Path, max_rows: Optional[int] = None) -> list[str]:
-    return _figures(out, core, flight_rows_for_figures(path, max_rows))
+def write_figures(out: Path, core, trace, max_rows: Optional[int] = None) -> list[str]:
+    """The figures of a flight's trace (an array or a streamed trace file)."""
+    return _figures(out, core, flight_rows_for_figures(trace, max_rows))
 
 
-def write_figures(out: Path, core, tr: np.ndarray) -> list[str]:
-    sel = np.isin(col(tr, "phase"), list(FLIGHT_CODES))
-    fl = tr[sel]
-    if len(fl) > MAX_PLOT_POINTS:           # a figure needs no more: keeps plotting fast
-        fl = fl[::int(np.ceil(len(fl) / MAX_PLOT_POINTS))]
-    return _figures(out, core, fl)
+write_figures_streamed = write_figures      # (the name the streamed callers use)
 
 
 def _figures(out: Path, core, fl: np.ndarray) -> list[str]:
@@ -528,12 +519,7 @@ def write_error_figure(out: Path, core, trace=None, truth_path: Optional[Path] =
     if trace is None:
         w = getattr(core, "trace_writer", None)
         trace = w.read_path if w is not None else trace_array(core)
-    if isinstance(trace, np.ndarray):
-        fl = trace[np.isin(col(trace, "phase"), list(REFERENCE_CODES))] if len(trace) else trace
-        if len(fl) > MAX_ERROR_POINTS:
-            fl = fl[::int(np.ceil(len(fl) / MAX_ERROR_POINTS))]
-    else:
-        fl = flight_rows_for_figures(Path(trace), codes=REFERENCE_CODES, max_points=MAX_ERROR_POINTS)
+    fl = flight_rows_for_figures(trace, codes=REFERENCE_CODES, max_points=MAX_ERROR_POINTS)
     if len(fl) < 2:
         return []
     tb = col(fl, "time_boot_ms")
@@ -555,7 +541,7 @@ def write_error_figure(out: Path, core, trace=None, truth_path: Optional[Path] =
             ttb_a, ned = np.concatenate(ttb), np.concatenate(tpos)
             q = np.concatenate(tq)
             idx = np.searchsorted(tb, ttb_a)           # the trace row of each truth sample
-            enu = np.stack([ned[:, 1], ned[:, 0], -ned[:, 2]], axis=1)
+            enu = _enu_from_ned(ned)
             att = np.array([frames.paper_euler_from_q_ned_frd(tuple(r)) for r in q]).reshape(-1, 3)
             tt = (ttb_a - t0) / 1000.0
             series.append(plotmod.ErrorSeries("ground truth", tt, enu - pos_ref[idx], tt,
