@@ -279,7 +279,8 @@ def _telemetry_series(trk: np.ndarray, t0_tb) -> tuple:
               "tilt": np.arccos(np.clip(np.cos(att[:, 0]) * np.cos(att[:, 1]), -1.0, 1.0)),
               "thrust": col(trk, "cmd_thrust_n"),
               "nn_pos": np.linalg.norm(col(trk, "nn_x", "nn_y", "nn_z"), axis=1)}
-    return t, col(trk, "pos_e_m", "pos_n_m", "pos_u_m"), col(trk, "ref_e_m", "ref_n_m", "ref_u_m"), series
+    pos, ref = col(trk, "pos_e_m", "pos_n_m", "pos_u_m"), col(trk, "ref_e_m", "ref_n_m", "ref_u_m")
+    return t, pos, ref, series
 
 
 def telemetry_metrics(core, tr: np.ndarray, wall_s: Optional[float] = None,
@@ -466,7 +467,9 @@ def flight_rows_for_figures(trace, max_rows: Optional[int] = None, codes=FLIGHT_
     codes = list(codes)
 
     def chunks():
-        return [trace] if isinstance(trace, np.ndarray) else iter_trace_chunks(Path(trace), max_rows)
+        if isinstance(trace, np.ndarray):
+            return [trace]
+        return iter_trace_chunks(Path(trace), max_rows)
 
     n = sum(int(np.isin(col(tr, "phase"), codes).sum()) for tr in chunks())
     step = int(np.ceil(n / max_points)) if n > max_points else 1
