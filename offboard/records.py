@@ -534,15 +534,14 @@ def write_error_figure(out: Path, core, trace=None, truth_path: Optional[Path] =
                                   t, plotmod.wrap_angle(col(fl, "roll_rad", "pitch_rad", "yaw_rad")
                                                         - att_ref))]
     if truth_path is not None and Path(truth_path).is_file():
-        ttb, tpos, tq = [], [], []
-        for ch in iter_npz_chunks(truth_path, ("time_boot_ms", "pos_ned_m", "q_ned_frd")):
+        keys = ("time_boot_ms", "pos_ned_m", "q_ned_frd")
+        kept: dict = {k: [] for k in keys}
+        for ch in iter_npz_chunks(truth_path, keys):
             keep = np.isin(ch["time_boot_ms"], tb)
-            ttb.append(ch["time_boot_ms"][keep])
-            tpos.append(ch["pos_ned_m"][keep])
-            tq.append(ch["q_ned_frd"][keep])
-        if ttb and sum(len(a) for a in ttb):
-            ttb_a, ned = np.concatenate(ttb), np.concatenate(tpos)
-            q = np.concatenate(tq)
+            for k in keys:
+                kept[k].append(ch[k][keep])
+        if sum(len(a) for a in kept["time_boot_ms"]):
+            ttb_a, ned, q = (np.concatenate(kept[k]) for k in keys)
             idx = np.searchsorted(tb, ttb_a)           # the trace row of each truth sample
             enu = _enu_from_ned(ned)
             att = np.array([frames.paper_euler_from_q_ned_frd(tuple(r)) for r in q]).reshape(-1, 3)
