@@ -41,6 +41,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from . import px4_modes
 from .transport.codec import MavCodec
+from .transport.tlog import _frame_len
 
 TIMELINE_KINDS = ("arm", "disarm", "mode", "system_status", "landed_state", "ack", "command",
                   "statustext", "event", "invalid_setpoint", "link_gap", "reboot",
@@ -64,9 +65,7 @@ PX4_EVENT_LOG_LEVELS = {0: "EMERGENCY", 1: "ALERT", 2: "CRITICAL", 3: "ERROR", 4
 _TS = struct.Struct(">Q")
 
 # SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK)
-_ATT_ROLL_RATE_IGNORE = 1
-_ATT_PITCH_RATE_IGNORE = 2
-_ATT_YAW_RATE_IGNORE = 4
+_ATT_RATE_FIELDS = ((1, "body_roll_rate"), (2, "body_pitch_rate"), (4, "body_yaw_rate"))
 _ATT_THROTTLE_IGNORE = 64
 _ATT_ATTITUDE_IGNORE = 128
 
@@ -76,6 +75,10 @@ _POS_TARGET_FIELDS_LOCAL = ((1, "x"), (2, "y"), (4, "z"), (8, "vx"), (16, "vy"),
                             (2048, "yaw_rate"))
 _POS_TARGET_FIELDS_GLOBAL = ((8, "vx"), (16, "vy"), (32, "vz"), (64, "afx"), (128, "afy"),
                              (256, "afz"), (1024, "yaw"), (2048, "yaw_rate"), (4, "alt"))
+# the setpoint messages judged, and their fields that must be finite unless masked
+SETPOINT_FIELDS = {"SET_ATTITUDE_TARGET": _ATT_RATE_FIELDS,
+                   "SET_POSITION_TARGET_LOCAL_NED": _POS_TARGET_FIELDS_LOCAL,
+                   "SET_POSITION_TARGET_GLOBAL_INT": _POS_TARGET_FIELDS_GLOBAL}
 
 
 def _enum_name(enum: str, value: int, prefix: str | None = None) -> str:
@@ -98,19 +101,6 @@ class Record:
 class Noise:
     offset: int
     length: int
-
-
-def _frame_len(buf: bytes, i: int) -> int | None:
-    n = len(buf) - i
-    if n < 2:
-        return None
-    if buf[i] == 0xFD:
-        if n < 3:
-            return None
-        return 12 + buf[i + 1] + (13 if buf[i + 2] & 0x01 else 0)
-    if buf[i] == 0xFE:
-        return 8 + buf[i + 1]
-    return None
 
 
 _MAX_GAP_US = 24 * 3600 * 1_000_000
@@ -200,8 +190,10 @@ def setpoint_problems(msg) -> list[str]:
     type_mask says are used are judged."""
     name = msg.get_type()
     out: list[str] = []
+    if name not in SETPOINT_FIELDS:
+        return out
+    tm = int(msg.type_mask)
     if name == "SET_ATTITUDE_TARGET":
-        tm = int(msg.type_mask)
         if not tm & _ATT_ATTITUDE_IGNORE:
             q = [float(x) for x in msg.q]
             if not _finite(*q):
@@ -216,29 +208,18 @@ def setpoint_problems(msg) -> list[str]:
                 out.append("thrust not finite")
             elif not 0.0 <= t <= 1.0:
                 out.append(f"thrust {t:.6g} outside 0..1")
-        for bit, field in ((_ATT_ROLL_RATE_IGNORE, "body_roll_rate"),
-                           (_ATT_PITCH_RATE_IGNORE, "body_pitch_rate"),
-                           (_ATT_YAW_RATE_IGNORE, "body_yaw_rate")):
-            if not tm & bit and not _finite(getattr(msg, field)):
-                out.append(f"{field} not finite")
-    elif name in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-        tm = int(msg.type_mask)
-        fields = (_POS_TARGET_FIELDS_LOCAL if name.endswith("LOCAL_NED")
-                  else _POS_TARGET_FIELDS_GLOBAL)
-        for bit, field in fields:
-            if not tm & bit and not _finite(getattr(msg, field)):
-                out.append(f"{field} not finite")
+    for bit, field in SETPOINT_FIELDS[name]:
+        if not tm & bit and not _finite(getattr(msg, field)):
+            out.append(f"{field} not finite")
     return out
 
 
 def _fmt_params(msg) -> list:
     out = []
-    for k in ("param1", "param2", "param3", "param4", "param5", "param6", "param7"):
-        v = getattr(msg, k, None)
-        if v is None:
-            continue
-        v = float(v)
-        out.append(None if math.isnan(v) else v)
+    for i in range(1, 8):
+        v = getattr(msg, f"param{i}", None)
+        if v is not None:
+            out.append(None if math.isnan(float(v)) else float(v))
     return out
 
 
@@ -250,7 +231,6 @@ def inspect_tlog(path: str | Path) -> dict:
     systems: dict[tuple[int, int], dict] = {}
     messages: dict[str, dict] = {}
     timeline: list[dict] = []
-    noise_bytes = 0
     noise_segments = []
     corrupt = 0
     unknown = 0
@@ -269,11 +249,9 @@ def inspect_tlog(path: str | Path) -> dict:
     odo_resets: dict[tuple[int, int], int] = {}
 
     def sysentry(key):
-        s = systems.get(key)
-        if s is None:
-            s = systems[key] = {"sysid": key[0], "compid": key[1], "frames": 0,
-                                "heartbeats": 0, "type": None, "autopilot": None, "seq_lost": 0}
-        return s
+        return systems.setdefault(key, {"sysid": key[0], "compid": key[1], "frames": 0,
+                                        "heartbeats": 0, "type": None, "autopilot": None,
+                                        "seq_lost": 0})
 
     last_seq: dict[tuple[int, int], int] = {}
 
@@ -294,7 +272,6 @@ def inspect_tlog(path: str | Path) -> dict:
 
     for item in scan_tlog(data):
         if isinstance(item, Noise):
-            noise_bytes += item.length
             noise_segments.append({"offset": item.offset, "length": item.length})
             continue
         records += 1
@@ -375,14 +352,14 @@ def inspect_tlog(path: str | Path) -> dict:
             elif name == "STATUSTEXT":
                 timeline.append({**base, "kind": "statustext", "text": m.text,
                                  "severity": _enum_name("MAV_SEVERITY", m.severity)})
-            elif name in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
-                          "SET_POSITION_TARGET_GLOBAL_INT"):
+            elif name in SETPOINT_FIELDS:
                 problems = setpoint_problems(m)
                 if problems:
                     timeline.append({**base, "kind": "invalid_setpoint", "message": name,
                                      "problems": problems, "time_boot_ms": int(m.time_boot_ms)})
 
     duration_s = (t_last - t0) / 1e6 if records else 0.0
+    noise_bytes = sum(seg["length"] for seg in noise_segments)
     # Only now, with the whole log read, is it known which system ids never sent a frame that
     # could be verified: their (unknown-id, unchecked) frames are noise, not systems.
     noise_keys = {k for k in systems if k[0] not in verified_sysids}
@@ -574,33 +551,32 @@ def armed_spells(summary: dict, sysid: int, compid: int = 1) -> list[tuple[float
     return spells
 
 
+# timeline kinds whose text is their fields in a template
+_DESCRIBE = {
+    "mode": "mode {mode} (main {main_mode}, sub {sub_mode}, base_mode {base_mode})",
+    "system_status": "system_status {name}",
+    "landed_state": "landed_state {landed_state}",
+    "ack": "ACK {name} ({command}) -> {result_name} to {target}",
+    "statustext": "STATUSTEXT [{severity}] {text}",
+    "event": "EVENT id 0x{event_id:08x} [{log_level}] seq {sequence}",
+    "reboot": "REBOOT: {message}.time_boot_ms {time_boot_ms_before} -> {time_boot_ms_after}",
+}
+
+
 def describe(e: dict) -> str:
     """One line of human text for a timeline entry."""
     k = e["kind"]
-    if k == "mode":
-        return f"mode {e['mode']} (main {e['main_mode']}, sub {e['sub_mode']}, base_mode {e['base_mode']})"
-    if k == "system_status":
-        return f"system_status {e['name']}"
-    if k == "landed_state":
-        return f"landed_state {e['landed_state']}"
-    if k == "ack":
-        return f"ACK {e['name']} ({e['command']}) -> {e['result_name']} to {e['target']}"
+    if k in _DESCRIBE:
+        return _DESCRIBE[k].format(**e)
     if k == "command":
         ps = ", ".join("nan" if p is None else f"{p:g}" for p in e["params"])
         return f"command {e['name']} ({e['command']}) [{ps}] to {e['target']}"
-    if k == "statustext":
-        return f"STATUSTEXT [{e['severity']}] {e['text']}"
-    if k == "event":
-        return f"EVENT id 0x{e['event_id']:08x} [{e['log_level']}] seq {e['sequence']}"
     if k == "invalid_setpoint":
         return f"INVALID {e['message']}: {'; '.join(e['problems'])}"
     if k == "link_gap":
         end = "the end of the log" if e["end_s"] is None else f"{e['end_s']:.3f} s"
         return (f"LINK GAP: no heartbeat for {e['length_s']:.2f} s (until {end}; "
                 f"{e['other_frames']} other frames from it meanwhile)")
-    if k == "reboot":
-        return (f"REBOOT: {e['message']}.time_boot_ms {e['time_boot_ms_before']} -> "
-                f"{e['time_boot_ms_after']}")
     if k == "estimator_reset" and e["message"] == "ODOMETRY":
         return (f"ESTIMATOR RESET: ODOMETRY.reset_counter {e['reset_counter_before']} -> "
                 f"{e['reset_counter_after']}")
@@ -608,6 +584,10 @@ def describe(e: dict) -> str:
         j = ", ".join(f"{v:+.2f}" for v in e["jump_m"])
         return f"ESTIMATOR RESET: LOCAL_POSITION_NED jump [{j}] m over {e['dt_s']:.3f} s"
     return k
+
+
+def _entry_line(e: dict) -> str:
+    return f"  {e['t_s']:9.3f}  {e['sysid']:>3d}/{e['compid']:<3d} {describe(e)}"
 
 
 def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
@@ -643,14 +623,11 @@ def format_summary(s: dict, *, max_timeline: int | None = None) -> str:
                         ("reboots (time_boot_ms going back)", s["reboots"]),
                         ("estimator resets (LOCAL_POSITION_NED jumps, ODOMETRY.reset_counter steps)",
                          s["estimator_resets"])):
-        lines += ["", f"{title}: {len(rows) or 'none'}"]
-        for e in rows:
-            lines.append(f"  {e['t_s']:9.3f}  {e['sysid']:>3d}/{e['compid']:<3d} {describe(e)}")
+        lines += ["", f"{title}: {len(rows) or 'none'}"] + [_entry_line(e) for e in rows]
     tl = s["timeline"]
     lines += ["", f"timeline ({len(tl)} entries):"]
     shown = tl if max_timeline is None else tl[:max_timeline]
-    for e in shown:
-        lines.append(f"  {e['t_s']:9.3f}  {e['sysid']:>3d}/{e['compid']:<3d} {describe(e)}")
+    lines += [_entry_line(e) for e in shown]
     if len(shown) < len(tl):
         lines.append(f"  ... {len(tl) - len(shown)} more (use --json or --max-timeline)")
     return "\n".join(lines)

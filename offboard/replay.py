@@ -27,10 +27,7 @@ from typing import Callable, Iterable, Optional, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .logtools import Record, frame_header, scan_tlog
-
-SETPOINT_MESSAGES = ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
-                     "SET_POSITION_TARGET_GLOBAL_INT")
+from .logtools import SETPOINT_FIELDS, Record, frame_header, scan_tlog
 
 
 class ReplayCore(Protocol):
@@ -153,7 +150,7 @@ def _keyed_setpoints(msgs) -> dict:
     seen: dict = {}
     keyed: dict = {}
     for m in msgs:
-        if m is None or m.get_type() not in SETPOINT_MESSAGES:
+        if m is None or m.get_type() not in SETPOINT_FIELDS:
             continue
         base = (m.get_type(), int(m.time_boot_ms))
         k = seen.get(base, 0)
@@ -300,7 +297,7 @@ def compare_outputs(recorded: list[bytes], replayed: list[bytes]) -> Comparison:
         payloads = []
         for m, p in zip(msgs, raw):
             name = m.get_type() if m is not None else "UNDECODABLE"
-            if name in SETPOINT_MESSAGES:
+            if name in SETPOINT_FIELDS:
                 continue
             counts[name] = counts.get(name, 0) + 1
             payloads.append(_payload(p))
