@@ -114,10 +114,6 @@ def drive(core: ReplayCore, incoming: Iterable[tuple[float, bytes]],
 
 
 # ---------------------------------------------------------------------------- comparison
-def _f32_bits(x: float) -> bytes:
-    return struct.pack("<f", x)
-
-
 def setpoint_fields(m) -> dict[str, float]:
     name = m.get_type()
     d: dict[str, float] = {"target_system": m.target_system,
@@ -235,17 +231,13 @@ class Comparison:
         return "\n".join(lines)
 
     def as_dict(self) -> dict:
-        return {
-            "setpoints_recorded": self.setpoints_recorded, "setpoints_replayed": self.setpoints_replayed,
-            "matched": self.matched, "only_recorded": self.only_recorded,
-            "only_replayed": self.only_replayed, "identical_setpoints": self.identical_setpoints,
-            "bit_identical": self.bit_identical, "max_abs_diff": self.max_abs_diff,
-            "fields": {k: {"compared": f.compared, "differing": f.differing, "max_abs": f.max_abs,
-                           "rms": f.rms, "at_time_boot_ms": f.at_time_boot_ms}
-                       for k, f in self.fields.items()},
-            "other_recorded": self.other_recorded, "other_replayed": self.other_replayed,
-            "other_identical": self.other_identical,
-        }
+        def pick(obj, names: str) -> dict:
+            return {n: getattr(obj, n) for n in names.split()}
+        return {**pick(self, "setpoints_recorded setpoints_replayed matched only_recorded "
+                             "only_replayed identical_setpoints bit_identical max_abs_diff"),
+                "fields": {k: pick(f, "compared differing max_abs rms at_time_boot_ms")
+                           for k, f in self.fields.items()},
+                **pick(self, "other_recorded other_replayed other_identical")}
 
 
 def _payload(p: bytes) -> bytes:
@@ -279,7 +271,7 @@ def compare_outputs(recorded: list[bytes], replayed: list[bytes]) -> Comparison:
             x, y = float(fa[name]), float(fb[name])
             f = c.fields.setdefault(name, FieldDiff())
             f.compared += 1
-            if _f32_bits(x) == _f32_bits(y):
+            if struct.pack("<f", x) == struct.pack("<f", y):          # as sent: float32
                 continue
             same = False
             f.differing += 1
