@@ -43,16 +43,13 @@ def param(default: Any = dataclasses.MISSING, *, unit: str = "", doc: str = "",
     return dataclasses.field(default=default, metadata=meta)
 
 
+# the scalar types a key may have: (one, several) in messages
+_SCALARS = {float: ("a number", "numbers"), int: ("an integer", "integers"),
+            bool: ("true/false", "true/false values"), str: ("a string", "strings")}
+
+
 def _type_name(tp: Any) -> str:
-    if tp is float:
-        return "a number"
-    if tp is int:
-        return "an integer"
-    if tp is bool:
-        return "true/false"
-    if tp is str:
-        return "a string"
-    return getattr(tp, "__name__", str(tp))
+    return _SCALARS[tp][0] if tp in _SCALARS else getattr(tp, "__name__", str(tp))
 
 
 _COUNT = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
@@ -62,9 +59,7 @@ def _plural(tp: Any) -> str:
     """'numbers', 'integers', 'lists of three numbers', ... (the elements of a list)."""
     if get_origin(tp) is tuple:
         return "lists" + _list_words(tp)[len("a list"):]
-    name = _type_name(tp)
-    return {"a number": "numbers", "an integer": "integers", "a string": "strings",
-            "true/false": "true/false values"}.get(name, name)
+    return _SCALARS[tp][1] if tp in _SCALARS else _type_name(tp)
 
 
 def _example(tp: Any, k: int = 1) -> Any:
@@ -102,10 +97,9 @@ def _shape(tp: Any, default: Any = None) -> str:
 
 
 def _check_bounds(key: str, value: float, meta: dict) -> None:
-    if isinstance(value, float) and not math.isfinite(value):
-        # Infinity is allowed only when no upper bound says otherwise; NaN never.
-        if math.isnan(value):
-            raise ConfigError(key, "must be a finite number (got nan)")
+    # Infinity is allowed only when no upper bound says otherwise; NaN never.
+    if isinstance(value, float) and math.isnan(value):
+        raise ConfigError(key, "must be a finite number (got nan)")
     for name, op, text in (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="),
                            ("lt", lambda v, b: v < b, "<"), ("le", lambda v, b: v <= b, "<=")):
         bound = meta.get(name)
@@ -160,28 +154,18 @@ def _convert(key: str, tp: Any, raw: Any, meta: dict) -> Any:
         if not isinstance(raw, dict):
             raise ConfigError(key, f"must be a mapping (got {raw!r})")
         return build(tp, raw, key)
-    if tp is bool:
-        if not isinstance(raw, bool):
-            raise ConfigError(key, f"must be true/false (got {raw!r})")
-        return raw
-    if tp is int:
-        if isinstance(raw, bool) or not isinstance(raw, int):
-            raise ConfigError(key, f"must be an integer (got {raw!r})")
-        _check_bounds(key, raw, meta)
-        return raw
-    if tp is float:
-        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-            raise ConfigError(key, f"must be a number (got {raw!r})")
-        value = float(raw)
-        _check_bounds(key, value, meta)
-        return value
-    if tp is str:
-        if not isinstance(raw, str):
-            raise ConfigError(key, f"must be a string (got {raw!r})")
+    if tp in _SCALARS:
+        # nothing is coerced but an int where a float is expected (a bool is no number)
+        if not isinstance(raw, (int, float) if tp is float else tp) or \
+                (isinstance(raw, bool) and tp is not bool):
+            raise ConfigError(key, f"must be {_type_name(tp)} (got {raw!r})")
         choices = meta.get("choices")
-        if choices and raw not in choices:
+        if tp is str and choices and raw not in choices:
             raise ConfigError(key, f"must be one of {', '.join(choices)} (got {raw!r})")
-        return raw
+        value = float(raw) if tp is float else raw
+        if tp in (int, float):
+            _check_bounds(key, value, meta)
+        return value
     raise TypeError(f"schema: unsupported field type {tp!r} at {key}")
 
 
@@ -235,8 +219,7 @@ def set_dotted(raw: dict, dotted: str, value: Any) -> None:
     for i, part in enumerate(parts[:-1]):
         nxt = node.get(part)
         if nxt is None:
-            nxt = {}
-            node[part] = nxt
+            nxt = node[part] = {}
         if not isinstance(nxt, dict):
             raise ConfigError(".".join(parts[:i + 1]), "is not a section; cannot set a key inside it")
         node = nxt
