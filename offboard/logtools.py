@@ -81,13 +81,12 @@ SETPOINT_FIELDS = {"SET_ATTITUDE_TARGET": _ATT_RATE_FIELDS,
                    "SET_POSITION_TARGET_GLOBAL_INT": _POS_TARGET_FIELDS_GLOBAL}
 
 
-def _enum_name(enum: str, value: int, prefix: str | None = None) -> str:
+def _enum_name(enum: str, value: int) -> str:
+    """The name of an enum value without the enum's prefix (MAV_STATE_ACTIVE -> ACTIVE)."""
     entry = mavlink2.enums.get(enum, {}).get(int(value))
     if entry is None:
         return str(value)
-    name = entry.name
-    p = prefix if prefix is not None else enum + "_"
-    return name[len(p):] if name.startswith(p) else name
+    return entry.name.removeprefix(enum + "_")
 
 
 @dataclass(frozen=True)
@@ -490,20 +489,19 @@ def _altitude_summary(a: dict) -> dict:
     """Height above the first segment's origin (stitched across estimator resets): first,
     highest, and the climb from the height at the first armed sample to the highest after it;
     then the raw per-segment figures (each in its own estimator frame)."""
-    out = {"source": "LOCAL_POSITION_NED", "up_m_first": None, "up_m_max": None, "t_max_s": None,
-           "up_m_at_first_arm": None, "t_first_arm_s": None, "climb_after_arm_m": None,
-           "t_climb_max_s": None}
-    for t_s, up_m, armed in a["samples"]:
-        if out["up_m_first"] is None:
-            out["up_m_first"] = up_m
-        if out["up_m_max"] is None or up_m > out["up_m_max"]:
-            out["up_m_max"], out["t_max_s"] = up_m, t_s
-        if armed and out["up_m_at_first_arm"] is None:
-            out["up_m_at_first_arm"], out["t_first_arm_s"] = up_m, t_s
-        if out["up_m_at_first_arm"] is not None:
-            climb = up_m - out["up_m_at_first_arm"]
-            if out["climb_after_arm_m"] is None or climb > out["climb_after_arm_m"]:
-                out["climb_after_arm_m"], out["t_climb_max_s"] = climb, t_s
+    out = {"source": "LOCAL_POSITION_NED", **dict.fromkeys((
+        "up_m_first", "up_m_max", "t_max_s", "up_m_at_first_arm", "t_first_arm_s",
+        "climb_after_arm_m", "t_climb_max_s"))}
+    samples = a["samples"]                     # (t_s, up_m, armed); max() keeps the first
+    if samples:
+        out["up_m_first"] = samples[0][1]
+        out["t_max_s"], out["up_m_max"], _ = max(samples, key=lambda r: r[1])
+    i = next((i for i, (_, _, armed) in enumerate(samples) if armed), None)
+    if i is not None:
+        t_s, base = samples[i][:2]
+        out["up_m_at_first_arm"], out["t_first_arm_s"] = base, t_s
+        t_s, up_m, _ = max(samples[i:], key=lambda r: r[1] - base)
+        out["climb_after_arm_m"], out["t_climb_max_s"] = up_m - base, t_s
     out["resets"] = sum(seg["start"] == "estimator reset" for seg in a["segments"])
     out["segments"] = a["segments"]
     return out
