@@ -423,10 +423,6 @@ class SimConfig:
     telemetry_delay_s: float = param(0.0, unit="s", ge=0.0, le=1.0,
                                      doc="age of the state the position loop sees")
 
-    @property
-    def plant_dt_s(self) -> float:
-        return 1.0 / self.plant_rate_hz
-
 
 # --------------------------------------------------------------------------------------------
 # Programs around the laws. Each section belongs to one program; the SITL never reads the
