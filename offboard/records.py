@@ -485,14 +485,8 @@ def flight_rows_for_figures(trace, max_rows: Optional[int] = None, codes=FLIGHT_
 
 def write_figures(out: Path, core, trace, max_rows: Optional[int] = None) -> list[str]:
     """The figures of a flight's trace (an array or a streamed trace file)."""
-    return _figures(out, core, flight_rows_for_figures(trace, max_rows))
-
-
-write_figures_streamed = write_figures      # (the name the streamed callers use)
-
-
-def _figures(out: Path, core, fl: np.ndarray) -> list[str]:
     from . import plots as plotmod
+    fl = flight_rows_for_figures(trace, max_rows)
     if len(fl) < 2:
         return []
     t0 = core.track_t0_tb if core.track_t0_tb is not None else fl[0, 1]
@@ -503,6 +497,9 @@ def _figures(out: Path, core, fl: np.ndarray) -> list[str]:
             "att_ref": col(fl, "cmd_roll_rad", "cmd_pitch_rad", "cmd_yaw_rad"),
             "w_t": t, "pos_w_norm": col(fl, "w_norm"), "att_w_norm": None}
     return plotmod.figures(data, out, title="(offboard run, telemetry)")
+
+
+write_figures_streamed = write_figures      # (the name the streamed callers use)
 
 
 # the phases in which the daemon flies against its own reference (the error figure's rows)
