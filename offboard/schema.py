@@ -19,7 +19,7 @@ import dataclasses
 import math
 import types
 import typing
-from typing import Any, Literal, Union, get_args, get_origin
+from typing import Any, Union, get_args, get_origin
 
 from .program import UsageError
 
@@ -110,27 +110,12 @@ def _check_bounds(key: str, value: float, meta: dict) -> None:
 
 def _convert(key: str, tp: Any, raw: Any, meta: dict) -> Any:
     origin = get_origin(tp)
-    # Optional[X] / X | None
+    # Optional[X] / X | None: the one kind of union a field may have
     if origin in (Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
-        if raw is None:
-            if type(None) in get_args(tp):
-                return None
-            raise ConfigError(key, "must not be null")
-        if len(args) == 1:
-            return _convert(key, args[0], raw, meta)
-        errors = []
-        for a in args:
-            try:
-                return _convert(key, a, raw, meta)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(key, "does not match any allowed form: " + "; ".join(errors))
-    if origin is Literal:
-        allowed = get_args(tp)
-        if raw not in allowed:
-            raise ConfigError(key, f"must be one of {', '.join(map(repr, allowed))} (got {raw!r})")
-        return raw
+        if len(args) != 1:
+            raise TypeError(f"schema: unsupported field type {tp!r} at {key}")
+        return None if raw is None else _convert(key, args[0], raw, meta)
     if origin is tuple:
         args = get_args(tp)
         broadcast = len(args) >= 1 and args[-1] is not Ellipsis and all(a is float for a in args)
