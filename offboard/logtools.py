@@ -455,10 +455,9 @@ def _position_sample(a: dict, m, base: dict, armed: bool | None, resets: list) -
         if dt < 0:
             start = "reboot"                         # a new estimator: nothing to stitch
         else:
-            jump = []
-            for p0, p1, v0, v1 in zip(ppos, pos, pvel, vel):
-                pred = (v0 + v1) / 2 * dt if _finite(v0, v1) else 0.0
-                jump.append(p1 - p0 - pred)
+            # the step less what the mean velocity explains (nothing, if a velocity is not finite)
+            jump = [p1 - p0 - ((v0 + v1) / 2 * dt if _finite(v0, v1) else 0.0)
+                    for p0, p1, v0, v1 in zip(ppos, pos, pvel, vel)]
             lim = RESET_JUMP_M + RESET_ACCEL_M_S2 * dt * dt
             jumped = [abs(j) > lim for j in jump]
             if any(jumped):
@@ -478,8 +477,7 @@ def _position_sample(a: dict, m, base: dict, armed: bool | None, resets: list) -
     seg = a["segments"][-1]
     seg["samples"] += 1
     seg["t_end_s"], seg["up_m_last"] = t_s, up_m
-    if up_m < seg["up_m_min"]:
-        seg["up_m_min"] = up_m
+    seg["up_m_min"] = min(seg["up_m_min"], up_m)
     if up_m > seg["up_m_max"]:
         seg["up_m_max"], seg["t_max_s"] = up_m, t_s
     a["samples"].append((t_s, up_m + a["z_offset_m"], bool(armed)))
