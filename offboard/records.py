@@ -547,10 +547,8 @@ def write_error_figure(out: Path, core, trace=None, truth_path: Optional[Path] =
                                               plotmod.wrap_angle(att - att_ref[idx])))
     names = {PHASE_CODES[p]: p.value for p in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)}
     ph = col(fl, "phase")
-    spans = []
-    for code in sorted(set(ph.tolist()), key=lambda c: t[ph == c][0]):
-        sel = ph == code
-        spans.append((names[int(code)], float(t[sel][0]), float(t[sel][-1])))
+    spans = [(names[int(code)], float(t[ph == code][0]), float(t[ph == code][-1]))
+             for code in sorted(set(ph.tolist()), key=lambda c: t[ph == c][0])]
     t_end = float(t[-1])
     if core.last_pos_tb is not None and (core.last_pos_tb - t0) / 1000.0 > t_end:
         end = (core.last_pos_tb - t0) / 1000.0
