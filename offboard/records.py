@@ -314,15 +314,12 @@ def telemetry_metrics_streamed(core, path: Path, wall_s: Optional[float] = None,
     n = 0
     for tr in iter_trace_chunks(path):
         trk = tr[win.select(col(tr, "time_boot_ms"))]
-        if not len(trk):
-            continue
-        n += len(trk)
-        if clocks is not None:
-            clocks.add(trk)
-        if core.track_t0_tb is None:
-            continue
-        t, pos, ref, series = _telemetry_series(trk, core.track_t0_tb)
-        acc.add(t, pos, ref, **series)
+        if len(trk):                    # (never without a tracking phase: the window is empty)
+            n += len(trk)
+            if clocks is not None:
+                clocks.add(trk)
+            t, pos, ref, series = _telemetry_series(trk, core.track_t0_tb)
+            acc.add(t, pos, ref, **series)
     if n < 2 or core.track_t0_tb is None:
         return telemetry_metrics(core, np.zeros((0, len(TRACE_FIELDS))), wall_s)
     return judge(acc.result(sim_s=acc.t_last - acc.t_first, wall_s=wall_s), win, d.tracking_bound_m)
