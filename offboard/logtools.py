@@ -507,10 +507,7 @@ def _altitude_summary(a: dict) -> dict:
 
 def _heartbeat_entries(m, base: dict, st: dict, timeline: list) -> None:
     armed = px4_modes.heartbeat_armed(m.base_mode)
-    if st.get("armed") is None:
-        if armed:
-            timeline.append({**base, "kind": "arm"})
-    elif armed != st["armed"]:
+    if armed != st.get("armed", False):          # (the first heartbeat: only an arm is news)
         timeline.append({**base, "kind": "arm" if armed else "disarm"})
     st["armed"] = armed
     mode = px4_modes.heartbeat_mode(m.base_mode, m.custom_mode)
