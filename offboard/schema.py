@@ -19,7 +19,7 @@ import dataclasses
 import math
 import types
 import typing
-from typing import Any, Literal, Union, get_args, get_origin
+from typing import Any, Union, get_args, get_origin
 
 from .program import UsageError
 
@@ -43,16 +43,13 @@ def param(default: Any = dataclasses.MISSING, *, unit: str = "", doc: str = "",
     return dataclasses.field(default=default, metadata=meta)
 
 
+# the scalar types a key may have: (one, several) in messages
+_SCALARS = {float: ("a number", "numbers"), int: ("an integer", "integers"),
+            bool: ("true/false", "true/false values"), str: ("a string", "strings")}
+
+
 def _type_name(tp: Any) -> str:
-    if tp is float:
-        return "a number"
-    if tp is int:
-        return "an integer"
-    if tp is bool:
-        return "true/false"
-    if tp is str:
-        return "a string"
-    return getattr(tp, "__name__", str(tp))
+    return _SCALARS[tp][0] if tp in _SCALARS else getattr(tp, "__name__", str(tp))
 
 
 _COUNT = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
@@ -62,9 +59,7 @@ def _plural(tp: Any) -> str:
     """'numbers', 'integers', 'lists of three numbers', ... (the elements of a list)."""
     if get_origin(tp) is tuple:
         return "lists" + _list_words(tp)[len("a list"):]
-    name = _type_name(tp)
-    return {"a number": "numbers", "an integer": "integers", "a string": "strings",
-            "true/false": "true/false values"}.get(name, name)
+    return _SCALARS[tp][1] if tp in _SCALARS else _type_name(tp)
 
 
 def _example(tp: Any, k: int = 1) -> Any:
@@ -102,10 +97,9 @@ def _shape(tp: Any, default: Any = None) -> str:
 
 
 def _check_bounds(key: str, value: float, meta: dict) -> None:
-    if isinstance(value, float) and not math.isfinite(value):
-        # Infinity is allowed only when no upper bound says otherwise; NaN never.
-        if math.isnan(value):
-            raise ConfigError(key, "must be a finite number (got nan)")
+    # Infinity is allowed only when no upper bound says otherwise; NaN never.
+    if isinstance(value, float) and math.isnan(value):
+        raise ConfigError(key, "must be a finite number (got nan)")
     for name, op, text in (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="),
                            ("lt", lambda v, b: v < b, "<"), ("le", lambda v, b: v <= b, "<=")):
         bound = meta.get(name)
@@ -116,27 +110,12 @@ def _check_bounds(key: str, value: float, meta: dict) -> None:
 
 def _convert(key: str, tp: Any, raw: Any, meta: dict) -> Any:
     origin = get_origin(tp)
-    # Optional[X] / X | None
+    # Optional[X] / X | None: the one kind of union a field may have
     if origin in (Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
-        if raw is None:
-            if type(None) in get_args(tp):
-                return None
-            raise ConfigError(key, "must not be null")
-        if len(args) == 1:
-            return _convert(key, args[0], raw, meta)
-        errors = []
-        for a in args:
-            try:
-                return _convert(key, a, raw, meta)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(key, "does not match any allowed form: " + "; ".join(errors))
-    if origin is Literal:
-        allowed = get_args(tp)
-        if raw not in allowed:
-            raise ConfigError(key, f"must be one of {', '.join(map(repr, allowed))} (got {raw!r})")
-        return raw
+        if len(args) != 1:
+            raise TypeError(f"schema: unsupported field type {tp!r} at {key}")
+        return None if raw is None else _convert(key, args[0], raw, meta)
     if origin is tuple:
         args = get_args(tp)
         broadcast = len(args) >= 1 and args[-1] is not Ellipsis and all(a is float for a in args)
@@ -160,28 +139,18 @@ def _convert(key: str, tp: Any, raw: Any, meta: dict) -> Any:
         if not isinstance(raw, dict):
             raise ConfigError(key, f"must be a mapping (got {raw!r})")
         return build(tp, raw, key)
-    if tp is bool:
-        if not isinstance(raw, bool):
-            raise ConfigError(key, f"must be true/false (got {raw!r})")
-        return raw
-    if tp is int:
-        if isinstance(raw, bool) or not isinstance(raw, int):
-            raise ConfigError(key, f"must be an integer (got {raw!r})")
-        _check_bounds(key, raw, meta)
-        return raw
-    if tp is float:
-        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-            raise ConfigError(key, f"must be a number (got {raw!r})")
-        value = float(raw)
-        _check_bounds(key, value, meta)
-        return value
-    if tp is str:
-        if not isinstance(raw, str):
-            raise ConfigError(key, f"must be a string (got {raw!r})")
+    if tp in _SCALARS:
+        # nothing is coerced but an int where a float is expected (a bool is no number)
+        if not isinstance(raw, (int, float) if tp is float else tp) or \
+                (isinstance(raw, bool) and tp is not bool):
+            raise ConfigError(key, f"must be {_type_name(tp)} (got {raw!r})")
         choices = meta.get("choices")
-        if choices and raw not in choices:
+        if tp is str and choices and raw not in choices:
             raise ConfigError(key, f"must be one of {', '.join(choices)} (got {raw!r})")
-        return raw
+        value = float(raw) if tp is float else raw
+        if tp in (int, float):
+            _check_bounds(key, value, meta)
+        return value
     raise TypeError(f"schema: unsupported field type {tp!r} at {key}")
 
 
@@ -235,8 +204,7 @@ def set_dotted(raw: dict, dotted: str, value: Any) -> None:
     for i, part in enumerate(parts[:-1]):
         nxt = node.get(part)
         if nxt is None:
-            nxt = {}
-            node[part] = nxt
+            nxt = node[part] = {}
         if not isinstance(nxt, dict):
             raise ConfigError(".".join(parts[:i + 1]), "is not a section; cannot set a key inside it")
         node = nxt
