@@ -116,10 +116,12 @@ class TraceWriter:
 
 
 def iter_trace_chunks(path: Path, max_rows: Optional[int] = None,
-                      chunk_rows: int = READ_CHUNK_ROWS) -> Iterator[np.ndarray]:
+                      chunk_rows: Optional[int] = None) -> Iterator[np.ndarray]:
     """trace.csv (or TraceWriter's binary rows, ``.bin``) as float arrays of at most
-    ``chunk_rows`` rows (the first ``max_rows`` rows only, if given): a long trace is read
-    without holding it in memory."""
+    ``chunk_rows`` rows (READ_CHUNK_ROWS, as it is at the call, when None; the first
+    ``max_rows`` rows only, if given): a long trace is read without holding it in memory."""
+    if chunk_rows is None:
+        chunk_rows = READ_CHUNK_ROWS
     left = math.inf if max_rows is None else int(max_rows)
     width = len(TRACE_FIELDS)
     if Path(path).suffix == ".bin":

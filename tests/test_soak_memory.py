@@ -151,6 +151,7 @@ def test_streamed_records_equal_the_in_memory_ones(tmp_path):
     chunk = rec.READ_CHUNK_ROWS
     try:
         rec.READ_CHUNK_ROWS = 333                 # chunks that cut the flight rows anywhere
+        assert len(next(rec.iter_trace_chunks(tmp_path / "trace.csv"))) == 333
         fl_new = flight_rows_for_figures(tmp_path / "trace.csv")
     finally:
         rec.READ_CHUNK_ROWS = chunk
