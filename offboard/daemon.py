@@ -95,7 +95,6 @@ class DaemonCore:
         self._deadline_msg = ""
         self._action_at: Optional[float] = None     # a scheduled retry
         self._action: Optional[Callable[[float], None]] = None
-        self.started_at: Optional[float] = None
         # telemetry
         self.last_pos_tb: Optional[int] = None
         self.att_tb: Optional[int] = None
@@ -144,7 +143,6 @@ class DaemonCore:
 
     # ================================================================== public API
     def start(self, now: float) -> list[bytes]:
-        self.started_at = now
         self._set_phase(Phase.WAIT_HEARTBEAT, now)
         self._set_deadline(now + self.d.heartbeat_timeout_s,
                            f"no heartbeat from an autopilot (component 1) within "

@@ -25,6 +25,7 @@ from typing import Callable, Optional
 from .program import UsageError
 from .transport.clock import MonotonicClock
 from .transport.endpoint import DatagramEndpoint, bind_udp_socket
+from .transport.tlog import frame_len
 
 
 class UrlError(UsageError, ValueError):
@@ -105,10 +106,8 @@ class StreamFramer:
             if i:
                 out.append(bytes(b[:i]))      # junk: the codec counts it as discarded
                 del b[:i]
-            if len(b) < 3:
-                break
-            n = (12 + b[1] + (13 if b[2] & 1 else 0)) if b[0] == 0xFD else 8 + b[1]
-            if len(b) < n:
+            n = frame_len(b, 0)
+            if n is None or len(b) < n:
                 break
             out.append(bytes(b[:n]))
             del b[:n]
@@ -216,9 +215,8 @@ class LoopStats:
             from .daemon import PHASE_CODES, Phase
             selections = (None, {PHASE_CODES[Phase.TRACK]})
         self.record_cpu = record_cpu
-        self._acc = {(None if s is None else frozenset(s)): None for s in selections}
-        for key in self._acc:
-            self._acc[key] = _LoopAccumulator(key)
+        keys = (None if s is None else frozenset(s) for s in selections)
+        self._acc = {key: _LoopAccumulator(key) for key in keys}
         self._n_recorded = 0
         self.time_base_us: Optional[int] = None  # .tlog stamp of the core's time 0 (replay)
         self.endpoint: dict = {}
@@ -255,16 +253,10 @@ class LoopStats:
             span = a.cpu_t_last - a.cpu_t_first
             out["cpu_frac_one_core"] = (a.cpu_last[0] - a.cpu_first[0]) / span if span > 0 else None
             out["cpu_user_frac_one_core"] = (a.cpu_last[1] - a.cpu_first[1]) / span if span > 0 else None
-        lr = a.latency_return
-        out["latency_incl_sendto_p50_ms"] = lr.percentile(50) * 1e3 if lr.n else None
-        out["latency_incl_sendto_p99_ms"] = lr.percentile(99) * 1e3 if lr.n else None
-        lat = a.latency
-        if lat.n:
-            out["latency_p50_ms"] = lat.percentile(50) * 1e3
-            out["latency_p99_ms"] = lat.percentile(99) * 1e3
-            out["latency_max_ms"] = lat.max * 1e3
-        else:
-            out["latency_p50_ms"] = out["latency_p99_ms"] = out["latency_max_ms"] = None
+        for name, h in (("latency_incl_sendto", a.latency_return), ("latency", a.latency)):
+            for p in (50, 99):
+                out[f"{name}_p{p}_ms"] = h.percentile(p) * 1e3 if h.n else None
+        out["latency_max_ms"] = a.latency.max * 1e3 if a.latency.n else None
         return out
 
 
@@ -298,9 +290,10 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     clock = clock or MonotonicClock()
     loop = asyncio.get_running_loop()
     done = loop.create_future()
-    timer = [None]
+    timer = None
     stats = stats if stats is not None else LoopStats()
-    ep_holder: dict = {}
+    ep: Optional[DatagramEndpoint] = None      # the UDP endpoint, or
+    serial_fd: Optional[int] = None            # the serial port's file descriptor
     t0_us = 0              # set when the core starts (below), before any datagram is handled
 
     def rel(t_us: int) -> float:
@@ -310,14 +303,12 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     pending: list = []     # .tlog records of one handled datagram, written once all is sent
 
     def send_all(datagrams):
-        ep = ep_holder.get("ep")
-        fd = ep_holder.get("serial")
         for d in datagrams:
             t = clock.now()
             if ep is not None:
                 ok = ep.sendto(d)
-            elif fd is not None:
-                os.write(fd, d)
+            elif serial_fd is not None:
+                os.write(serial_fd, d)
                 ok = True
             else:
                 continue
@@ -328,6 +319,7 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                 pending.append((clock.wall_us(), d))
 
     def write_pending():
+        # (records are pending only with a tlog)
         if pending:
             w = tlog.write
             for t_us, d in pending:
@@ -337,7 +329,8 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     def emit(_t, datagrams):
         send_all(datagrams)
 
-    def after(now_in: Optional[float]):
+    def after():
+        nonlocal timer
         if core.done:
             if not done.done():
                 done.set_result(core.exit_code)
@@ -346,14 +339,14 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         if dl is None:
             return
         delay = max(0.0, dl - rel(clock.wall_us()))
-        h = timer[0]
+        h = timer
         # keep a timer that fires no later than needed (firing early costs one idle call);
         # re-arming on every datagram would churn the event loop's heap
         if h is not None and not h.cancelled() and h.when() <= loop.time() + delay + 1e-6:
             return
         if h is not None:
             h.cancel()
-        timer[0] = loop.call_later(delay, on_timer)
+        timer = loop.call_later(delay, on_timer)
 
     def handle(data: bytes, t_us: int, recv_mono: float):
         # the setpoint goes out first; the .tlog records (received, then sent, in that order
@@ -365,37 +358,33 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         n0 = core.setpoints_sent
         sent_at[0] = None
         send_all(core.on_datagram(data, now))
-        if tlog is not None:
-            write_pending()
+        write_pending()
         if core.setpoints_sent != n0 and sent_at[0] is not None:
             stats.record(core.trace_phase, sent_at[0] - recv_mono, sent_at[1] - recv_mono, now)
-        after(now)
+        after()
 
     def on_datagram(data: bytes, addr, _now: float):
         handle(data, clock.wall_us(), _now)
 
     def on_timer():
-        timer[0] = None
-        now = rel(clock.wall_us())
-        fire_due(core, now, emit)          # nothing is due if it fired early
-        if tlog is not None:
-            write_pending()
-        after(now)
+        nonlocal timer
+        timer = None
+        fire_due(core, rel(clock.wall_us()), emit)      # nothing is due if it fired early
+        write_pending()
+        after()
 
     def on_signal(name):
         now = rel(clock.wall_us())
         fire_due(core, now, emit)
         send_all(core.request_stop(now, name))
-        if tlog is not None:
-            write_pending()
-        after(None)
+        write_pending()
+        after()
 
     if link is None:
         link = open_link(url)
     sock, fd = link.sock, link.fd
     link.sock = link.fd = None            # run_core owns (and closes) them from here
     if fd is not None:
-        ep_holder["serial"] = fd
         framer = StreamFramer()
 
         def on_readable():
@@ -412,11 +401,11 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         except BaseException:
             os.close(fd)
             raise
+        serial_fd = fd
     else:
-        ep_holder["ep"] = DatagramEndpoint.adopt(
-            sock, on_datagram, clock.now, loop=loop,
-            remote=None if url.kind == "udpin" else (url.host, url.port),
-            adopt_peer=url.kind == "udpin")
+        ep = DatagramEndpoint.adopt(sock, on_datagram, clock.now, loop=loop,
+                                    remote=None if url.kind == "udpin" else (url.host, url.port),
+                                    adopt_peer=url.kind == "udpin")
     sigs = []
     drained: dict = {}
     if handle_signals:
@@ -428,36 +417,31 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                 pass
     try:
         if ready is not None:
-            ready(ep_holder.get("ep"))
+            ready(ep)
         t0_us = clock.wall_us()
         stats.time_base_us = t0_us
         send_all(core.start(0.0))
-        if tlog is not None:
-            write_pending()
-        after(None)
+        write_pending()
+        after()
         code = await done
         if drain is not None:
-            drained.update(await drain(ep_holder.get("ep")) or {})
+            drained.update(await drain(ep) or {})
         return code
     finally:
-        if tlog is not None:
-            write_pending()               # (what an exception left unwritten)
-        ep = ep_holder.get("ep")
+        write_pending()                   # (what an exception left unwritten)
+        if timer is not None:
+            timer.cancel()
+        for sig in sigs:
+            loop.remove_signal_handler(sig)
         if ep is not None:
             stats.endpoint = {"received": ep.received, "read_wakeups": ep.wakeups, "sent": ep.sent,
                               "send_errors": ep.send_errors,
                               "last_error": repr(ep.last_error) if ep.last_error else None,
                               "kernel_drops": ep.kernel_drops(), **drained}
-        if timer[0] is not None:
-            timer[0].cancel()
-        for sig in sigs:
-            loop.remove_signal_handler(sig)
-        if "ep" in ep_holder:
-            ep_holder["ep"].close()
-        if "serial" in ep_holder:
-            loop.remove_reader(ep_holder["serial"])
-            os.close(ep_holder["serial"])
-
+            ep.close()
+        if serial_fd is not None:
+            loop.remove_reader(serial_fd)
+            os.close(serial_fd)
 
 IN_USE_HINT = ("is another offboard run (or a ground station) on it? Stop it, or use another "
                "port, e.g. --connect udpin:127.0.0.1:14541 (PX4 SITL instance 1)")
@@ -496,12 +480,11 @@ class LinkOpenError(UsageError, OSError):
 
 def _open_serial(url: ConnectionUrl) -> int:
     try:
-        import serial  # noqa: F401  (pyserial: pip install '.[serial]')
+        import serial  # (pyserial: pip install '.[serial]')
     except ImportError:
         raise UrlError(f"{url}: serial links need pyserial (pip install 'ann-tsmc-offboard[serial]')") from None
-    import serial as _s
     try:
-        port = _s.Serial(url.device, url.baud, timeout=0)
+        port = serial.Serial(url.device, url.baud, timeout=0)
     except (OSError, ValueError) as exc:      # SerialException is an OSError
         errno_ = getattr(exc, "errno", None)
         reason = os.strerror(errno_) if errno_ else str(exc)

@@ -21,10 +21,6 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-def enu_to_ned(v: Vec3) -> Vec3:
-    return (v[1], v[0], -v[2])
-
-
 def ned_to_enu(v: Vec3) -> Vec3:
     return (v[1], v[0], -v[2])
 
@@ -33,8 +29,9 @@ def flu_to_frd(v: Vec3) -> Vec3:
     return (v[0], -v[1], -v[2])
 
 
-def frd_to_flu(v: Vec3) -> Vec3:
-    return (v[0], -v[1], -v[2])
+# both swaps are their own inverses: one function each way
+enu_to_ned = ned_to_enu
+frd_to_flu = flu_to_frd
 
 
 def _rot_zyx(roll: float, pitch: float, yaw: float) -> list[list[float]]:
@@ -99,8 +96,7 @@ def paper_yaw_from_ned_yaw(yaw_ned: float) -> float:
     return math.atan2(math.cos(yaw_ned), math.sin(yaw_ned))
 
 
-def ned_yaw_from_paper_yaw(psi: float) -> float:
-    return math.atan2(math.cos(psi), math.sin(psi))
+ned_yaw_from_paper_yaw = paper_yaw_from_ned_yaw     # the reflection about NE is its own inverse
 
 
 def body_rates_flu_from_euler_rates(euler: Vec3, euler_rates: Vec3) -> Vec3:

@@ -14,12 +14,6 @@ from typing import NamedTuple
 
 # MAV_MODE_FLAG bits of HEARTBEAT.base_mode
 MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MODE_FLAG_TEST_ENABLED = 2
-MODE_FLAG_AUTO_ENABLED = 4
-MODE_FLAG_GUIDED_ENABLED = 8
-MODE_FLAG_STABILIZE_ENABLED = 16
-MODE_FLAG_HIL_ENABLED = 32
-MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MODE_FLAG_SAFETY_ARMED = 128
 
 MAV_AUTOPILOT_PX4 = 12
@@ -36,7 +30,6 @@ AUTO_SUB_MODES = {
 POSCTL_SUB_MODES = {0: "POSCTL", 1: "ORBIT", 2: "SLOW"}
 
 MAIN_AUTO = 4
-MAIN_OFFBOARD = 6
 
 
 class Px4Mode(NamedTuple):
@@ -54,20 +47,8 @@ class Px4Mode(NamedTuple):
 
 OFFBOARD = Px4Mode(6, 0)
 HOLD = Px4Mode(4, 3)            # AUTO.LOITER, "Hold" in QGroundControl
-TAKEOFF = Px4Mode(4, 2)
 LAND = Px4Mode(4, 6)
-RTL = Px4Mode(4, 5)
 POSCTL = Px4Mode(3, 0)
-ALTCTL = Px4Mode(2, 0)
-STABILIZED = Px4Mode(7, 0)
-MANUAL = Px4Mode(1, 0)
-
-_BY_NAME = {
-    "OFFBOARD": OFFBOARD, "HOLD": HOLD, "AUTO.LOITER": HOLD, "LOITER": HOLD,
-    "TAKEOFF": TAKEOFF, "AUTO.TAKEOFF": TAKEOFF, "LAND": LAND, "AUTO.LAND": LAND,
-    "RTL": RTL, "RETURN": RTL, "AUTO.RTL": RTL, "POSCTL": POSCTL, "POSITION": POSCTL,
-    "ALTCTL": ALTCTL, "ALTITUDE": ALTCTL, "STABILIZED": STABILIZED, "MANUAL": MANUAL,
-}
 
 
 def encode_custom_mode(main: int, sub: int = 0) -> int:
@@ -91,13 +72,6 @@ def mode_name(main: int, sub: int = 0) -> str:
     if main == 3 and sub:
         return POSCTL_SUB_MODES.get(sub, f"POSCTL({sub})")
     return base
-
-
-def mode_from_name(name: str) -> Px4Mode:
-    try:
-        return _BY_NAME[name.strip().upper()]
-    except KeyError:
-        raise ValueError(f"unknown PX4 mode {name!r}; known: {sorted(_BY_NAME)}") from None
 
 
 def heartbeat_mode(base_mode: int, custom_mode: int) -> Px4Mode | None:

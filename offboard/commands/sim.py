@@ -75,6 +75,7 @@ def run(args) -> int:
           + ("  DIVERGED" if result.metrics["diverged"] else ""))
     print_metrics(result.metrics)
     if args.out:
+        from .run import _have_matplotlib
         plots = not args.no_plots and _have_matplotlib()
         files = write_run_dir(Path(args.out), cfg, result, plots)
         print(f"wrote {args.out}: {', '.join(files)}")
@@ -84,11 +85,3 @@ def run(args) -> int:
         Path(args.metrics_json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.metrics_json).write_text(json.dumps(result.metrics, indent=2) + "\n")
     return 0
-
-
-def _have_matplotlib() -> bool:
-    try:
-        import matplotlib  # noqa: F401
-        return True
-    except ImportError:
-        return False

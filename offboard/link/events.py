@@ -29,9 +29,6 @@ class HeartbeatSeen(Event):
     sysid: int
     compid: int
     autopilot: int
-    mav_type: int
-    base_mode: int
-    custom_mode: int
     system_status: int
     mode: Optional[Px4Mode]
     armed: bool

@@ -40,22 +40,15 @@ class OffboardStateMachine:
         self.prime_s = prime_s
         self.state = OffboardState.IDLE
         self.stream_start_vehicle_s: Optional[float] = None
-        self.last_setpoint_vehicle_s: Optional[float] = None
-        self.requested_at: Optional[float] = None
         self.lost_to: Optional[Px4Mode] = None
 
     # ------------------------------------------------------------------ stream
     def setpoint_sent(self, vehicle_s: float) -> None:
         if self.stream_start_vehicle_s is None:
             self.stream_start_vehicle_s = vehicle_s
-        self.last_setpoint_vehicle_s = vehicle_s
         if (self.state is OffboardState.IDLE
                 and vehicle_s - self.stream_start_vehicle_s >= self.prime_s):
             self.state = OffboardState.PRIMED
-
-    @property
-    def streaming(self) -> bool:
-        return self.state in (OffboardState.PRIMED, OffboardState.REQUESTED, OffboardState.ACTIVE)
 
     # ------------------------------------------------------------------ mode
     def request(self, now: float) -> None:
@@ -63,7 +56,6 @@ class OffboardStateMachine:
             raise OffboardError(f"cannot request OFFBOARD in state {self.state.name} "
                                 f"(the setpoint stream must run {self.prime_s:g} s first)")
         self.state = OffboardState.REQUESTED
-        self.requested_at = now
 
     def refused(self) -> None:
         if self.state is OffboardState.REQUESTED:

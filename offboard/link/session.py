@@ -83,8 +83,6 @@ class MavlinkSession:
         self.heartbeats = 0
         self.mode: Optional[px4_modes.Px4Mode] = None
         self.armed: Optional[bool] = None
-        self.system_status: Optional[int] = None
-        self.autopilot: Optional[int] = None
         self.link_lost = False
         self.duplicate_acks = 0
         self.stray_acks = 0
@@ -237,10 +235,8 @@ class MavlinkSession:
             ev.append(LinkRegained(now))
         mode = px4_modes.heartbeat_mode(m.base_mode, m.custom_mode)
         armed = px4_modes.heartbeat_armed(m.base_mode)
-        self.autopilot = m.autopilot
-        self.system_status = m.system_status
-        ev.append(HeartbeatSeen(now, m.get_srcSystem(), m.get_srcComponent(), m.autopilot, m.type,
-                                m.base_mode, m.custom_mode, m.system_status, mode, armed, first))
+        ev.append(HeartbeatSeen(now, m.get_srcSystem(), m.get_srcComponent(), m.autopilot,
+                                m.system_status, mode, armed, first))
         if not first and mode != self.mode:
             ev.append(ModeChanged(now, self.mode, mode))
         self.mode = mode

@@ -28,27 +28,3 @@ class MonotonicClock:
     def wall_us(self) -> int:
         return self._wall0_us + int(round((time.monotonic() - self._mono0) * 1e6))
 
-
-class FakeClock:
-    """A clock advanced by hand (tests, replay). ``wall_us`` follows ``now`` from ``epoch_us``."""
-
-    def __init__(self, t0: float = 0.0, epoch_us: int = 1_700_000_000_000_000):
-        self.t = float(t0)
-        self._t0 = float(t0)
-        self.epoch_us = int(epoch_us)
-
-    def now(self) -> float:
-        return self.t
-
-    def wall_us(self) -> int:
-        return self.epoch_us + int(round((self.t - self._t0) * 1e6))
-
-    def advance(self, dt: float) -> None:
-        if dt < 0:
-            raise ValueError("a clock does not go backwards")
-        self.t += dt
-
-    def set(self, t: float) -> None:
-        if t < self.t:
-            raise ValueError("a clock does not go backwards")
-        self.t = float(t)

@@ -57,20 +57,15 @@ class TlogWriter:
         self.close()
 
 
-def _frame_len(buf: bytes, i: int) -> int | None:
-    """Length of the MAVLink frame starting at buf[i], or None if buf[i] is not a frame start."""
+def frame_len(buf, i: int) -> int | None:
+    """Length of the MAVLink frame starting at buf[i] (from its length field, and for MAVLink
+    2 its signed flag), or None if buf[i] is not a frame start or its header is cut off."""
     n = len(buf) - i
     if n < 2:
         return None
-    magic = buf[i]
-    if magic == 0xFD:
-        if n < 3:
-            return None
-        signed = buf[i + 2] & 0x01
-        return 10 + buf[i + 1] + 2 + (13 if signed else 0)
-    if magic == 0xFE:
-        return 6 + buf[i + 1] + 2
-    return None
+    if buf[i] == 0xFD:
+        return (12 + buf[i + 1] + (13 if buf[i + 2] & 0x01 else 0)) if n >= 3 else None
+    return 8 + buf[i + 1] if buf[i] == 0xFE else None
 
 
 def read_tlog(path: str | Path) -> Iterator[tuple[int, bytes]]:
@@ -82,7 +77,7 @@ def read_tlog(path: str | Path) -> Iterator[tuple[int, bytes]]:
     n = len(data)
     while i + 8 < n:
         t_us = _TS.unpack_from(data, i)[0]
-        ln = _frame_len(data, i + 8)
+        ln = frame_len(data, i + 8)
         if ln is None or i + 8 + ln > n:
             i += 1            # noise: slide forward until a plausible record
             continue
