@@ -117,14 +117,12 @@ def fly(core, tb: int, now: float, pos, vel, dt: float) -> None:
     d = core.d
     if core.takeoff_tb is None:
         core.takeoff_tb = tb
-        core.origin_enu = pos
-        start = core.traj(0.0)
-        o = pos
-        target = start._replace(pos_enu_m=(start.pos_enu_m[0] + o[0], start.pos_enu_m[1] + o[1],
-                                           start.pos_enu_m[2] + o[2]))
-        core.takeoff_ref = takeoff_reference(o, core.att_euler[2], target, d.takeoff_vehicle_s)
+        core.origin_enu = o = pos
         core.track_t0_tb = tb + int(round(d.takeoff_vehicle_s * 1000.0))
         core.track_ref = offset(core.traj, o, 0.0)
+        # the climb ends where the track starts: the trajectory's start, moved to the take-off point
+        core.takeoff_ref = takeoff_reference(o, core.att_euler[2], core.track_ref(0.0),
+                                             d.takeoff_vehicle_s)
         core._emit(now, "takeoff", f"take-off point ENU ({o[0]:.3f}, {o[1]:.3f}, {o[2]:.3f}) m, "
                    f"time_boot_ms {tb}")
     if core.phase is Phase.TAKEOFF and tb >= core.track_t0_tb:
@@ -147,16 +145,12 @@ def fly(core, tb: int, now: float, pos, vel, dt: float) -> None:
                 core._emit(now, "descend", f"descending {h_end - d.descend_height_m:.1f} m in "
                            f"OFFBOARD over {T:.1f} s before NAV_LAND")
             else:
-                core._begin_land(now)
-                if core.streaming:
-                    hold(core, tb, now, pos, vel, dt)
+                _land(core, tb, now, pos, vel, dt)
                 return
     if core.phase is Phase.DESCEND:
         if tb >= core.descent_end_tb:
             core.last_ref = core.descent_ref(1e9)
-            core._begin_land(now)
-            if core.streaming:
-                hold(core, tb, now, pos, vel, dt)
+            _land(core, tb, now, pos, vel, dt)
             return
         ref_fn, t0_tb = core.descent_ref, core.descent_t0_tb
     elif core.phase is Phase.TRACK:
@@ -180,6 +174,13 @@ def fly(core, tb: int, now: float, pos, vel, dt: float) -> None:
     step_law(core, ref_fn, t0_tb, tb, now, pos, vel, dt, adapt=core.airborne)
 
 
+def _land(core, tb, now, pos, vel, dt) -> None:
+    """The flight is done: NAV_LAND, and the hover hold on this sample if the stream goes on."""
+    core._begin_land(now)
+    if core.streaming:
+        hold(core, tb, now, pos, vel, dt)
+
+
 def step_law(core, ref_fn, t0_tb, tb, now, pos, vel, dt, adapt: bool) -> None:
     """One control step (daemon_control.py) on the sample at ``tb``, traced at ``tb``."""
     ref, vel_rep, cmd, diag = core.control.step(ref_fn, t0_tb, tb, pos, vel, dt, adapt, core.airborne,
@@ -201,8 +202,7 @@ def send_setpoint(core, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) 
     core.session.send_frame(attitude_target_frame(core._sp_encoder, sp, tb,
                                                   core.session.target_system, 1))
     core.setpoints_sent += 1
-    if core.osm.state in (OffboardState.IDLE, OffboardState.PRIMED, OffboardState.REQUESTED,
-                          OffboardState.ACTIVE):
+    if core.osm.state not in (OffboardState.LOST, OffboardState.RELEASED):
         core.osm.setpoint_sent(tb / 1000.0)
     ts1 = core.control.timesync_due(tb)
     if ts1 is not None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 HELP = "Monte Carlo robustness on the batched simulator (summary.json, histograms, worst cases)"
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -30,9 +31,10 @@ def add_scale_out_args(p) -> None:
 
 
 def connect_scheduler(address: str | None):
-    """A dask.distributed Client for ``address`` (None: no client). Clear error without dask."""
+    """A dask.distributed Client for ``address``, to use in a ``with`` (it closes the client;
+    no address: a context of None, no client). Clear error without dask."""
     if not address:
-        return None
+        return contextlib.nullcontext()
     try:
         from dask.distributed import Client
     except ImportError:
@@ -68,13 +70,9 @@ def run(args) -> int:
               "--set attitude_controller.law=tsmc, or offboard sim for one run)", file=sys.stderr)
         return 2
     from offline_sim.montecarlo import run_montecarlo, write_outputs
-    client = connect_scheduler(args.scheduler)
-    try:
+    with connect_scheduler(args.scheduler) as client:
         res = run_montecarlo(args.config, n, seed, args.overrides, workers=args.workers, client=client,
                              threads=args.threads)
-    finally:
-        if client is not None:
-            client.close()
     s = res.summary
     st = s["stats"]
     print(f"offboard montecarlo: {n} members, seed {seed}: {s['sim_s_total']:.0f} vehicle-s in "

@@ -58,68 +58,60 @@ def fly(cfg, url_text: str, out: Path, *, signing_key_file=None, plots: bool = T
     """Run one flight; returns (core, metrics). Writes the run directory (with
     ``error_figure``, Fig. 7 from telemetry after the flight; the demo draws it itself, with
     the ground truth beside)."""
-    from ..daemon_io import open_link, parse_url
+    from ..console import LogPrinter
+    from ..daemon import DaemonCore
+    from ..daemon_io import LoopStats, open_link, parse_url, run_core
+    from ..records import TraceWriter, write_run_dir
+    from ..transport.clock import MonotonicClock
     from ..transport.codec import read_signing_key_file
+    from ..transport.tlog import TlogWriter
     # what can be refused (URL, key file, port in use, serial device) is refused before
     # anything is written: such an error (a UsageError, exit 2) leaves no run directory
     url = parse_url(url_text)
     key = read_signing_key_file(signing_key_file) if signing_key_file else None
     link = open_link(url)
     try:
-        return _fly(cfg, url, link, out, key, plots=plots, quiet=quiet, ready=ready,
-                    extra_after=extra_after, stats=stats, after_flight=after_flight,
-                    log_hook=log_hook, drain=drain, error_figure=error_figure)
+        clock = MonotonicClock()
+        show = None if quiet else LogPrinter()
+        plots = plots and _have_matplotlib()
+        fig_child: dict = {}
+
+        def log(now, level, text):
+            if show is not None:
+                show(now, level, text, core.last_pos_tb)
+            if log_hook is not None:
+                log_hook(now, level, text, core)
+            # the figures show take-off and tracking: draw them in a forked child while the
+            # vehicle descends and lands (matplotlib takes seconds)
+            if (plots and level == "phase" and text in ("descend", "land", "failsafe")
+                    and "pid" not in fig_child and hasattr(os, "fork")):
+                fig_child["pid"] = _fork_figures(out, core)
+        out.mkdir(parents=True, exist_ok=True)
+        # the trace goes to trace.csv as it is flown (memory stays bounded on long flights)
+        core = DaemonCore(cfg, log=log, trace_writer=TraceWriter(out / "trace.csv"))
+        if key is not None:
+            core.codec.setup_signing(key, now_us=clock.wall_us(), require_signing=True)
+        stats = stats if stats is not None else LoopStats()
+        w0 = time.monotonic()
+        # the trace grows by one tuple per sample and holds no cycles: keep the cyclic garbage
+        # collector from rescanning it (a full collection over a long flight costs milliseconds
+        # in the loop); garbage cycles, if any, are collected after the flight
+        gc_was_enabled = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            with TlogWriter(out / "flight.tlog") as tlog:
+                asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready,
+                                     drain=drain, link=link))
+        finally:
+            gc.unfreeze()
+            if gc_was_enabled:
+                gc.enable()
+            if show is not None:
+                show.flush()
     finally:
         link.close()              # (run_core took it over, unless something failed before)
-
-
-def _fly(cfg, url, link, out: Path, key, *, plots, quiet, ready, extra_after, stats,
-         after_flight, log_hook, drain, error_figure):
-    from ..daemon import DaemonCore
-    from ..daemon_io import LoopStats, run_core
-    from ..records import TraceWriter, write_run_dir
-    from ..transport.clock import MonotonicClock
-    from ..transport.tlog import TlogWriter
-    from ..console import LogPrinter
-    clock = MonotonicClock()
-    show = None if quiet else LogPrinter()
-    plots = plots and _have_matplotlib()
-    fig_child: dict = {}
-
-    def log(now, level, text):
-        if show is not None:
-            show(now, level, text, core.last_pos_tb)
-        if log_hook is not None:
-            log_hook(now, level, text, core)
-        # the figures show take-off and tracking: draw them in a forked child while the
-        # vehicle descends and lands (matplotlib takes seconds)
-        if (plots and level == "phase" and text in ("descend", "land", "failsafe")
-                and "pid" not in fig_child and hasattr(os, "fork")):
-            fig_child["pid"] = _fork_figures(out, core)
-    out.mkdir(parents=True, exist_ok=True)
-    # the trace goes to trace.csv as it is flown (memory stays bounded on long flights)
-    core = DaemonCore(cfg, log=log, trace_writer=TraceWriter(out / "trace.csv"))
-    if key is not None:
-        core.codec.setup_signing(key, now_us=clock.wall_us(), require_signing=True)
-    stats = stats if stats is not None else LoopStats()
-    w0 = time.monotonic()
-    # the trace grows by one tuple per sample and holds no cycles: keep the cyclic garbage
-    # collector from rescanning it (a full collection over a long flight costs milliseconds
-    # in the loop); garbage cycles, if any, are collected after the flight
-    gc_was_enabled = gc.isenabled()
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    try:
-        with TlogWriter(out / "flight.tlog") as tlog:
-            code = asyncio.run(run_core(core, url, tlog=tlog, clock=clock, stats=stats, ready=ready,
-                                            drain=drain, link=link))
-    finally:
-        gc.unfreeze()
-        if gc_was_enabled:
-            gc.enable()
-        if show is not None:
-            show.flush()
     wall = time.monotonic() - w0
     if after_flight is not None:
         after_flight(core)

@@ -46,15 +46,11 @@ def run(args) -> int:
         return 2
     from offline_sim.tune import tune, write_outputs
     from .montecarlo import connect_scheduler
-    client = connect_scheduler(args.scheduler)
-    try:
+    with connect_scheduler(args.scheduler) as client:
         res = tune(args.config, args.method, args.budget, args.seed, args.overrides, args.objective,
                    args.torque_weight, args.mc_n, args.heldout_n, args.heldout_seed, args.pop, args.span,
                    workers=args.workers, client=client, progress=not args.quiet,
                    threads=args.threads)
-    finally:
-        if client is not None:
-            client.close()
     ov = res["objective_values"]
     cmd = "offboard tune " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "offboard tune"
     out = Path(args.out)

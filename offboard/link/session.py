@@ -25,7 +25,7 @@ and the clock, this class owns the protocol:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 from .. import px4_modes
@@ -50,23 +50,19 @@ class SessionConfig:
     autopilot_heartbeat_period_s: float = 1.0   # PX4 sends HEARTBEAT at 1 Hz on every link
 
 
+@dataclass(slots=True)
 class _Transaction:
-    __slots__ = ("command", "params", "timeout_s", "retries", "backoff", "window_s",
-                 "attempts", "deadline", "acks", "verdict_at", "cur_timeout", "verdict")
-
-    def __init__(self, command, params, timeout_s, retries, backoff, window_s):
-        self.command = command
-        self.params = params
-        self.timeout_s = timeout_s
-        self.cur_timeout = timeout_s
-        self.retries = retries
-        self.backoff = backoff
-        self.window_s = window_s
-        self.attempts = 0
-        self.deadline = math.inf
-        self.acks: list[int] = []
-        self.verdict_at: Optional[float] = None
-        self.verdict: Optional[int] = None
+    command: int
+    params: list
+    cur_timeout: float          # the next attempt's wait for an ACK (x backoff per attempt)
+    retries: int
+    backoff: float
+    window_s: float
+    attempts: int = 0
+    deadline: float = math.inf
+    acks: list = field(default_factory=list)
+    verdict_at: Optional[float] = None
+    verdict: Optional[int] = None
 
 
 class MavlinkSession:
@@ -108,22 +104,12 @@ class MavlinkSession:
         self._tx[tx.command] = tx
         self._transmit(tx, now)
 
-    def pending(self, command: int) -> bool:
-        return command in self._tx
-
-    def cancel(self, command: int) -> None:
-        self._tx.pop(command, None)
-
     def _transmit(self, tx: _Transaction, now: float) -> None:
-        p = tx.params
-        self.send(self.mav.command_long_encode(self._tsys(), self.target_component, tx.command,
-                                               min(tx.attempts, 255), *p))
+        self.send(self.mav.command_long_encode(self.target_system, self.target_component,
+                                               tx.command, min(tx.attempts, 255), *tx.params))
         tx.attempts += 1
         tx.deadline = now + tx.cur_timeout
         tx.cur_timeout *= tx.backoff
-
-    def _tsys(self) -> int:
-        return self.target_system or 0
 
     def datagrams_to_send(self, now: float) -> list[bytes]:
         if self._next_hb is None:
@@ -143,11 +129,10 @@ class MavlinkSession:
             u = self._link_lost_at()
             if t is None or u < t:
                 t = u
-        if self._tx:
-            for tx in self._tx.values():
-                u = tx.verdict_at if tx.verdict_at is not None else tx.deadline
-                if t is None or u < t:
-                    t = u
+        for tx in self._tx.values():
+            u = tx.verdict_at if tx.verdict_at is not None else tx.deadline
+            if t is None or u < t:
+                t = u
         return t
 
     def _link_lost_at(self) -> float:

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import asyncio
 import errno
+import os
 import socket
+import struct
 from collections import deque
 from typing import Callable, Optional
 
@@ -195,7 +197,6 @@ class DatagramEndpoint:
             return -1
         try:
             import fcntl
-            import struct
             import termios
             return struct.unpack("i", fcntl.ioctl(sock.fileno(), termios.FIONREAD, b"\0" * 4))[0]
         except (ImportError, OSError):
@@ -207,7 +208,15 @@ class DatagramEndpoint:
         sock = self._sock
         if sock is None:
             return None
-        return udp_socket_drops(sock)
+        try:
+            inode = str(os.fstat(sock.fileno()).st_ino)
+        except OSError:
+            return None
+        for table in ("/proc/net/udp", "/proc/net/udp6"):
+            for cols in _proc_udp_rows(table) or ():
+                if len(cols) >= 13 and cols[9] == inode:
+                    return int(cols[12])
+        return None
 
     def close(self) -> None:
         sock = self._sock
@@ -269,43 +278,27 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         s.close()
 
 
-def udp_socket_drops(sock) -> int | None:
-    """The kernel's drop count of a UDP socket (Linux /proc/net/udp[6]), or None."""
-    import os
+def _proc_udp_rows(table: str) -> list[list[str]] | None:
+    """The socket rows of a Linux UDP table (/proc/net/udp[6]) split into columns, or None
+    where it cannot be read."""
     try:
-        inode = os.fstat(sock.fileno()).st_ino
+        with open(table) as f:
+            return [line.split() for line in f][1:]
     except OSError:
         return None
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        try:
-            with open(table) as f:
-                next(f, None)
-                for line in f:
-                    cols = line.split()
-                    if len(cols) >= 13 and cols[9] == str(inode):
-                        return int(cols[12])
-        except (OSError, ValueError):
-            continue
-    return None
 
 
 def udp_port_bound(port: int, host: str = "127.0.0.1") -> bool | None:
     """Whether a UDP socket is bound to ``host:port`` right now (Linux /proc/net/udp), or
     None where that cannot be read."""
-    import socket as _s
-    import struct
-    want_port = f"{port:04X}"
-    want_host = f"{struct.unpack('<I', _s.inet_aton(host))[0]:08X}"
-    try:
-        with open("/proc/net/udp") as f:
-            next(f, None)
-            for line in f:
-                cols = line.split()
-                if len(cols) < 2:
-                    continue
-                h, _, p = cols[1].partition(":")
-                if p == want_port and h in (want_host, "00000000"):
-                    return True
-    except OSError:
+    rows = _proc_udp_rows("/proc/net/udp")
+    if rows is None:
         return None
+    want_port = f"{port:04X}"
+    want_host = f"{struct.unpack('<I', socket.inet_aton(host))[0]:08X}"
+    for cols in rows:
+        if len(cols) >= 2:
+            h, _, p = cols[1].partition(":")
+            if p == want_port and h in (want_host, "00000000"):
+                return True
     return False

@@ -126,22 +126,16 @@ class FrameDecoder:
             signing.sig_count += 1
         msgbuf = None
         if signing.secret_key is not None:      # pymavlink's acceptance, step by step
-            accept = False
             if sig_len:
                 msgbuf = bytearray(data[i:i + ln])
                 sig_ok = mav.check_signature(msgbuf, data[i + 5], data[i + 6])
-                accept = sig_ok
                 if sig_ok:
                     signing.goodsig_count += 1
                 else:
                     signing.badsig_count += 1
-                if not accept and signing.allow_unsigned_callback is not None:
-                    accept = signing.allow_unsigned_callback(mav, msgid)
-                    if accept:
-                        signing.unsigned_count += 1
-                    else:
-                        signing.reject_count += 1
-            elif signing.allow_unsigned_callback is not None:
+            # a frame unsigned or badly signed: the link's callback decides
+            accept = sig_ok
+            if not accept and signing.allow_unsigned_callback is not None:
                 accept = signing.allow_unsigned_callback(mav, msgid)
                 if accept:
                     signing.unsigned_count += 1
