@@ -38,9 +38,6 @@ class LogPrinter:
         self._timer = None
         self._header_done = False
 
-    def _out(self) -> TextIO:
-        return self.file if self.file is not None else sys.stdout
-
     def __call__(self, now: float, level: str, text: str, vehicle_ms: Optional[int] = None) -> None:
         if self.t0 is None:
             self.t0 = now
@@ -71,7 +68,7 @@ class LogPrinter:
         h, self._held = self._held, None
         if h is None:
             return
-        f = self._out()
+        f = self.file if self.file is not None else sys.stdout
         if not self._header_done:
             print(HEADER, file=f)
             self._header_done = True

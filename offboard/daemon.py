@@ -79,7 +79,6 @@ class DaemonCore:
         self._sp_encoder = AttitudeTargetEncoder(self.codec)
         self.session = MavlinkSession(self.codec, SessionConfig(
             target_system=d.target_system, target_component=1, link_lost_s=d.link_lost_s))
-        self.mav = self.codec.mav
         self.osm = OffboardStateMachine(d.prime_vehicle_s)
         self.control = ControlStep(cfg)    # the law, the predictor and observers, the delay
         self.rate_hz = cfg.position_controller.rate_hz
@@ -147,7 +146,7 @@ class DaemonCore:
         self._set_deadline(now + self.d.heartbeat_timeout_s,
                            f"no heartbeat from an autopilot (component 1) within "
                            f"{self.d.heartbeat_timeout_s:g} s", ExitCode.FAILED)
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     def on_datagram(self, data: bytes, now: float) -> list[bytes]:
         if not self.done:
@@ -158,7 +157,7 @@ class DaemonCore:
         dl = self.next_deadline()
         if dl is not None and dl <= now:
             return self.on_timer(now)
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     def on_timer(self, now: float) -> list[bytes]:
         if not self.done:
@@ -168,7 +167,7 @@ class DaemonCore:
                     break
         if not self.done:
             self._check_timers(now)
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     def next_deadline(self) -> Optional[float]:
         if self.done:
@@ -196,7 +195,7 @@ class DaemonCore:
                          + (" (vehicle armed, not waiting for the disarm)" if self.session.armed else ""))
         else:
             self._failsafe(now, self.cfg.safety.signal_action, ExitCode.SIGNAL, f"{why} received")
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     # ================================================================== internals
     def _emit(self, now: float, level: str, text: str) -> None:
@@ -241,8 +240,8 @@ class DaemonCore:
             return
         if self._deadline is not None and now >= self._deadline:
             msg, code = self._deadline_msg, self._deadline_code
-            if self.last_statustext and code in (ExitCode.REFUSED, ExitCode.FAILED):
-                msg += f" (last STATUSTEXT: {self.last_statustext!r})"
+            if code in (ExitCode.REFUSED, ExitCode.FAILED):
+                msg += self._st()
             if self.phase is Phase.WAIT_HEARTBEAT:
                 msg += daemon_autopilot.unsigned_heartbeats_note(self)
             if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
@@ -254,9 +253,6 @@ class DaemonCore:
                 and now >= self.last_fresh_at + TELEMETRY_LOST_S):   # as next_deadline (no rounding gap)
             self._failsafe(now, "land", ExitCode.FAILED,
                            f"no fresh position sample for {TELEMETRY_LOST_S:g} s in flight")
-
-    def _flush(self, now: float) -> list[bytes]:
-        return self.session.datagrams_to_send(now)
 
     def _command(self, now: float, command: int, params, window: float = 0.0) -> None:
         self.session.send_command(command, params, now, timeout_s=self.d.command_timeout_s,

@@ -206,7 +206,7 @@ def send_setpoint(core, sp, tb, now, pos, vel, ref, cmd, diag, dt, adapt=False) 
         core.osm.setpoint_sent(tb / 1000.0)
     ts1 = core.control.timesync_due(tb)
     if ts1 is not None:
-        core.session.send(core.mav.timesync_encode(0, ts1))
+        core.session.send(core.codec.mav.timesync_encode(0, ts1))
     # the weight norm, not the weights: the trace must not keep every step's weights alive
     w = core.control.law_state[0]
     if w is not core._norm_of:

@@ -99,19 +99,17 @@ class TrackingAccumulator:
             self.n_tilt += len(tilt)
             if np.any(tilt > math.pi / 2):
                 self.diverged = True
-        if self.has_ctrl and thrust is not None:
-            cw = win
-            if np.any(cw):
-                th = np.asarray(thrust, dtype=float)[cw]
-                tc = t[cw]
-                if self.ctrl_t0 is None:
-                    self.ctrl_t0 = float(tc[0])
-                self.ctrl_t1 = float(tc[-1])
-                self.n_ctrl += len(th)
-                if self.thr_prev is not None:
-                    th = np.concatenate(([self.thr_prev], th))
-                self.thr_tv += float(np.sum(np.abs(np.diff(th))))
-                self.thr_prev = float(th[-1])
+        if self.has_ctrl and thrust is not None and np.any(win):
+            th = np.asarray(thrust, dtype=float)[win]
+            tc = t[win]
+            if self.ctrl_t0 is None:
+                self.ctrl_t0 = float(tc[0])
+            self.ctrl_t1 = float(tc[-1])
+            self.n_ctrl += len(th)
+            if self.thr_prev is not None:
+                th = np.concatenate(([self.thr_prev], th))
+            self.thr_tv += float(np.sum(np.abs(np.diff(th))))
+            self.thr_prev = float(th[-1])
         if self.has_nn and nn_pos is not None and len(nn_pos):
             self.nn_max = _mx(self.nn_max, float(np.max(nn_pos)))
             self.n_nn += len(nn_pos)
@@ -129,13 +127,10 @@ class TrackingAccumulator:
         out["att_rms_rad"] = (_list(np.sqrt(self.att_sq / self.n_win))
                               if self.has_att and self.n_win else None)
         out["tilt_max_rad"] = _f(self.tilt_max) if self.has_tilt and self.n_tilt else None
+        out["torque_tv_nm_s"] = out["thrust_tv_n_s"] = out["saturation_frac"] = None
         if self.has_ctrl:
-            out["torque_tv_nm_s"] = None
             span = (self.ctrl_t1 - self.ctrl_t0) if self.n_ctrl > 1 else 0.0
             out["thrust_tv_n_s"] = _f(self.thr_tv / span) if span > 0 else None
-            out["saturation_frac"] = None
-        else:
-            out["torque_tv_nm_s"] = out["thrust_tv_n_s"] = out["saturation_frac"] = None
         out["nn_out_max"] = ({"position": _f(self.nn_max) if self.n_nn else None, "attitude": None}
                              if self.has_nn else None)
         out["diverged"] = bool(self.diverged)

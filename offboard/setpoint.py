@@ -63,14 +63,12 @@ def encode_attitude_target(cmd, vehicle, *, yaw_rate_feedforward: bool = False,
         roll, pitch, yaw, thrust_n, yaw_rate = cmd
     except (TypeError, ValueError):
         raise SetpointError(f"not an AttitudeThrustCmd: {cmd!r}") from None
-    # fast path (NaN fails every comparison, so it falls through to the checks below)
-    if (type(roll) is float and type(pitch) is float and type(yaw) is float
+    # fast path (NaN fails every comparison, so it takes the checks that name the field)
+    if not (type(roll) is float and type(pitch) is float and type(yaw) is float
             and -TILT_ANGLE_MAX_RAD <= roll <= TILT_ANGLE_MAX_RAD
             and -TILT_ANGLE_MAX_RAD <= pitch <= TILT_ANGLE_MAX_RAD
             and -YAW_ANGLE_MAX_RAD <= yaw <= YAW_ANGLE_MAX_RAD
             and type(yaw_rate) is float and -1e6 < yaw_rate < 1e6):
-        pass
-    else:
         _slow_checks(roll, pitch, yaw, yaw_rate)
     try:
         thrust_norm = newton_to_norm(thrust_n, vehicle, clip=clip_thrust)

@@ -23,10 +23,8 @@ from __future__ import annotations
 from typing import Optional
 
 from . import px4_modes
+from .link.session import MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER
 from .transport.codec import SIGNING_EPOCH_US, MavCodec
-
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
 
 
 class InstallExit:
@@ -115,7 +113,7 @@ class SigningInstaller:
 
     def _heartbeat(self, now: float) -> None:
         self._out.append(self.codec.encode(self.codec.mav.heartbeat_encode(
-            MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4)))
+            MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE)))
         self._next_hb = now + 1.0
 
     def _finish(self, code: int, reason: str) -> None:

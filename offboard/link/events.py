@@ -12,12 +12,6 @@ MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "U
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 
 
-def result_name(result: Optional[int]) -> str:
-    if result is None:
-        return "NO_ACK (timed out)"
-    return MAV_RESULT_NAMES.get(result, f"RESULT_{result}")
-
-
 @dataclass(frozen=True)
 class Event:
     t: float
@@ -66,7 +60,9 @@ class CommandResult(Event):
 
     @property
     def result_name(self) -> str:
-        return result_name(self.result)
+        if self.result is None:
+            return "NO_ACK (timed out)"
+        return MAV_RESULT_NAMES.get(self.result, f"RESULT_{self.result}")
 
 
 @dataclass(frozen=True)
