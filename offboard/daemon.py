@@ -56,12 +56,11 @@ from .trajectory import make_trajectory
 from .transport.codec import MavCodec
 from .transport.fastframe import AttitudeTargetEncoder
 
-MSG_EXTENDED_SYS_STATE = 245
 MSG_TIMESYNC = 111
 # the messages the daemon reads; the codec checks and counts every other frame without
 # building a pymavlink object for it (a message read in _on_event must be listed here)
 DAEMON_MESSAGE_IDS = SESSION_MESSAGE_IDS | {MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED,
-                                            MSG_EXTENDED_SYS_STATE, MSG_TIMESYNC}
+                                            MSG_TIMESYNC}
 TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
 
 _TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
@@ -100,7 +99,6 @@ class DaemonCore:
         self.att_euler: Optional[tuple] = None
         self.fresh_samples = 0
         self.last_fresh_at: Optional[float] = None
-        self.landed_state: Optional[int] = None
         # flight
         self.streaming = False
         self.origin_enu: Optional[tuple] = None
@@ -273,8 +271,6 @@ class DaemonCore:
                 daemon_flight.on_position(self, ev.msg, now)
             elif mid == MSG_ATTITUDE_QUATERNION:
                 daemon_flight.on_attitude(self, ev.msg)
-            elif mid == MSG_EXTENDED_SYS_STATE:
-                self.landed_state = int(ev.msg.landed_state)
             elif mid == MSG_TIMESYNC:
                 self.control.on_timesync(ev.msg)
             return

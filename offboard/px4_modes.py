@@ -38,7 +38,10 @@ class Px4Mode(NamedTuple):
 
     @property
     def custom_mode(self) -> int:
-        return encode_custom_mode(self.main, self.sub)
+        """HEARTBEAT.custom_mode of this mode."""
+        if not (0 <= self.main <= 255 and 0 <= self.sub <= 255):
+            raise ValueError(f"PX4 main/sub mode must be 0..255, got {self.main}/{self.sub}")
+        return (self.main << 16) | (self.sub << 24)
 
     @property
     def name(self) -> str:
@@ -49,17 +52,6 @@ OFFBOARD = Px4Mode(6, 0)
 HOLD = Px4Mode(4, 3)            # AUTO.LOITER, "Hold" in QGroundControl
 LAND = Px4Mode(4, 6)
 POSCTL = Px4Mode(3, 0)
-
-
-def encode_custom_mode(main: int, sub: int = 0) -> int:
-    if not (0 <= main <= 255 and 0 <= sub <= 255):
-        raise ValueError(f"PX4 main/sub mode must be 0..255, got {main}/{sub}")
-    return (main << 16) | (sub << 24)
-
-
-def decode_custom_mode(custom_mode: int) -> Px4Mode:
-    custom_mode = int(custom_mode) & 0xFFFFFFFF
-    return Px4Mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 
 def mode_name(main: int, sub: int = 0) -> str:
@@ -79,7 +71,8 @@ def heartbeat_mode(base_mode: int, custom_mode: int) -> Px4Mode | None:
     (MAVSDK then reports UNKNOWN too)."""
     if not base_mode & MODE_FLAG_CUSTOM_MODE_ENABLED:
         return None
-    return decode_custom_mode(custom_mode)
+    custom_mode = int(custom_mode) & 0xFFFFFFFF
+    return Px4Mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 
 def heartbeat_armed(base_mode: int) -> bool:

@@ -25,13 +25,10 @@ from __future__ import annotations
 import hashlib
 import struct
 
+# CRC-16/MCRF4XX (MAVLink's X.25) of ``data`` continuing from ``initial`` (default 0xFFFF):
+# fastcrc is a dependency of the package, and pymavlink computes its CRC with it too
+from fastcrc.crc16 import mcrf4xx as crc16
 from pymavlink.dialects.v20 import common as mavlink2
-
-try:                                    # pymavlink uses the same library when it is installed
-    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
-except ImportError:                     # pragma: no cover - fastcrc is a dependency
-    _mcrf4xx = None
-from pymavlink.generator.mavcrc import x25crc
 
 MAVError = mavlink2.MAVError
 SKIPPED = object()          # a valid frame of a message id the caller did not ask to build
@@ -42,16 +39,6 @@ _SIG_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN
 _BODY = struct.Struct("<BBBBBBHB")      # the header after its magic byte
 _CRC = struct.Struct("<H")
 _SIG_TS = struct.Struct("<BQ")
-
-
-def crc16(data, init: int = 0xFFFF) -> int:
-    """CRC-16/MCRF4XX (MAVLink's X.25) of ``data`` continuing from ``init``."""
-    if _mcrf4xx is not None:
-        return _mcrf4xx(data, init)
-    c = x25crc()                        # pragma: no cover - fastcrc is a dependency
-    c.crc = init
-    c.accumulate(bytes(data))
-    return c.crc
 
 
 class _Plan:
