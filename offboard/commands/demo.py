@@ -160,12 +160,11 @@ def run(args) -> int:
                 closed = True
                 break
             await asyncio.sleep(0.005)
-        sent_at_close = ep.sent if ep is not None else 0
-        if ep is not None:
-            while ep.queued_bytes() > 0 and loop.time() < t_end + 1.0:
-                await asyncio.sleep(0)
-        return {"peer_closed_before_ours": closed, "queue_left": ep.queued_bytes() if ep else None,
-                "sent_after_peer_closed": (ep.sent - sent_at_close) if ep is not None else 0}
+        sent_at_close = ep.sent                 # (the demo's link is UDP: ep is its endpoint)
+        while ep.queued_bytes() > 0 and loop.time() < t_end + 1.0:
+            await asyncio.sleep(0)
+        return {"peer_closed_before_ours": closed, "queue_left": ep.queued_bytes(),
+                "sent_after_peer_closed": ep.sent - sent_at_close}
 
     def after_flight(_core):
         times.setdefault("flight_done", time.monotonic())

@@ -55,18 +55,14 @@ class _Plan:
         lens, order = cls.lengths, cls.orders
         t0 = self.unpack(bytes(self.size))          # which items are bytes (char arrays)
         items = []
-        if sum(lens) == len(lens):                  # no arrays: argument k is t[orders[k]]
-            for o in order:
-                items.append(f"t[{o}].rstrip(NUL)" if isinstance(t0[o], bytes) else f"t[{o}]")
-        else:                                       # pymavlink's (tip, L) walk, as it is
-            for o in order:
-                tip, n = sum(lens[:o]), lens[o]
-                if isinstance(t0[tip], bytes):
-                    items.append(f"t[{tip}].rstrip(NUL)")
-                elif n == 1:
-                    items.append(f"t[{tip}]")
-                else:
-                    items.append("[" + ", ".join(f"t[{tip + k}]" for k in range(n)) + "]")
+        for o in order:                             # pymavlink's (tip, L) walk, as it is
+            tip, n = sum(lens[:o]), lens[o]
+            if isinstance(t0[tip], bytes):
+                items.append(f"t[{tip}].rstrip(NUL)")
+            elif n == 1:
+                items.append(f"t[{tip}]")
+            else:
+                items.append("[" + ", ".join(f"t[{tip + k}]" for k in range(n)) + "]")
         ns = {"NUL": b"\x00"}
         exec(f"def args(t):\n    return ({', '.join(items)},)\n", ns)     # noqa: S102 (own text)
         self.args = ns["args"]
