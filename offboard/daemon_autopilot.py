@@ -74,7 +74,7 @@ def on_link_lost(core, ev: LinkLost, now: float) -> None:
     core.streaming = False
     msg = (f"autopilot heartbeat lost (none for {ev.silent_s:.1f} s) in phase {core.phase.value}: "
            f"stopped streaming")
-    if core.d.reconnect_timeout_s > 0 and core.phase not in (Phase.WAIT_HEARTBEAT,):
+    if core.d.reconnect_timeout_s > 0 and core.phase is not Phase.WAIT_HEARTBEAT:
         core._emit(now, "error", msg + f"; waiting {core.d.reconnect_timeout_s:g} s for it")
         core.osm.stop()
         core.failsafe_code = ExitCode.LINK_LOST

@@ -68,14 +68,12 @@ def tracking_metrics(t: np.ndarray, pos: np.ndarray, pos_ref: np.ndarray, *,
     err = np.asarray(pos, dtype=float) - np.asarray(pos_ref, dtype=float)
     err3 = np.sqrt(np.sum(err * err, axis=1))
     win = t >= window_start_s
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = dict.fromkeys(("pos_rms_3d_m", "pos_max_3d_m", "pos_rms_xyz_m"))
     if np.any(win):
         ew = err[win]
         out["pos_rms_3d_m"] = _f(np.sqrt(np.mean(np.sum(ew * ew, axis=1))))
         out["pos_max_3d_m"] = _f(np.max(err3[win]))
         out["pos_rms_xyz_m"] = _list(np.sqrt(np.mean(ew * ew, axis=0)))
-    else:
-        out["pos_rms_3d_m"] = out["pos_max_3d_m"] = out["pos_rms_xyz_m"] = None
     out["settle_5cm_s"] = settle_time(t, err3, 0.05)
     out["settle_10cm_s"] = settle_time(t, err3, 0.10)
     awin = win if att_t is None else np.asarray(att_t, dtype=float) >= window_start_s
@@ -85,6 +83,7 @@ def tracking_metrics(t: np.ndarray, pos: np.ndarray, pos_ref: np.ndarray, *,
     else:
         out["att_rms_rad"] = None
     out["tilt_max_rad"] = _f(np.max(tilt)) if tilt is not None and len(tilt) else None
+    out["torque_tv_nm_s"] = out["thrust_tv_n_s"] = out["saturation_frac"] = None
     if ctrl_t is not None:
         ctrl_t = np.asarray(ctrl_t, dtype=float)
         cw = ctrl_t >= window_start_s
@@ -94,15 +93,12 @@ def tracking_metrics(t: np.ndarray, pos: np.ndarray, pos_ref: np.ndarray, *,
                                 if thrust is not None and cw.sum() > 1 else None)
         out["saturation_frac"] = (_f(np.mean(np.asarray(rotor_sat)[cw]))
                                   if rotor_sat is not None and cw.any() else None)
-    else:
-        out["torque_tv_nm_s"] = out["thrust_tv_n_s"] = out["saturation_frac"] = None
+    out["nn_out_max"] = None
     if nn_pos is not None or nn_att is not None:
         out["nn_out_max"] = {
             "position": _f(np.max(nn_pos)) if nn_pos is not None and len(nn_pos) else None,
             "attitude": _f(np.max(nn_att)) if nn_att is not None and len(nn_att) else None,
         }
-    else:
-        out["nn_out_max"] = None
     if diverged is None:
         diverged = bool(not np.all(np.isfinite(err3)) or np.any(err3 > 10.0)
                         or (tilt is not None and np.any(np.asarray(tilt) > math.pi / 2)))

@@ -115,13 +115,11 @@ class TrackingAccumulator:
             self.n_nn += len(nn_pos)
 
     def result(self, *, sim_s: Optional[float] = None, wall_s: Optional[float] = None) -> dict:
-        out: dict = {}
+        out: dict = dict.fromkeys(("pos_rms_3d_m", "pos_max_3d_m", "pos_rms_xyz_m"))
         if self.n_win:
             out["pos_rms_3d_m"] = _f(math.sqrt(self.sq3 / self.n_win))
             out["pos_max_3d_m"] = _f(self.err_max)
             out["pos_rms_xyz_m"] = _list(np.sqrt(self.sq_xyz / self.n_win))
-        else:
-            out["pos_rms_3d_m"] = out["pos_max_3d_m"] = out["pos_rms_xyz_m"] = None
         for b, key in enumerate(("settle_5cm_s", "settle_10cm_s")):
             out[key] = 0.0 if not self.any_out[b] else (None if self.pending[b] else self.after_t[b])
         out["att_rms_rad"] = (_list(np.sqrt(self.att_sq / self.n_win))

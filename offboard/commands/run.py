@@ -211,12 +211,10 @@ def describe_verdict(m: dict) -> str:
 
 def print_summary(m: dict, out: Path, truth: dict | None = None, file=None) -> None:
     file = file if file is not None else sys.stdout
-    def f(v, unit="", digits=4):
+    def f(v, unit=""):
         if v is None:
             return "n/a"
-        if isinstance(v, float):
-            return f"{v:.{digits}g}{unit}"
-        return f"{v}{unit}"
+        return f"{v:.4g}{unit}" if isinstance(v, float) else f"{v}{unit}"
     lp = m.get("loop", {}).get("tracking", {})
     d = m.get("daemon", {})
     rows = [("exit", f"{d.get('exit_code')} ({d.get('reason')})")]

@@ -199,7 +199,8 @@ class MavlinkSession:
         its texts per link from 0, so id 0 is chunked too); a shorter chunk ends the text, and
         so does the next text's first chunk (a text of exactly 50 or 100 characters has no
         terminating chunk)."""
-        text = _text(m.text)
+        text = m.text.decode("utf-8", "replace") if isinstance(m.text, bytes) else m.text
+        text = text.rstrip("\x00")
         sid = getattr(m, "id", 0) or 0
         for other in [k for k in self._chunks if k != sid]:
             sev, parts = self._chunks.pop(other)
@@ -250,9 +251,3 @@ class MavlinkSession:
             ev.append(CommandResult(now, tx.command, tx.verdict, tx.attempts, tuple(tx.acks)))
         elif tx.verdict_at is None:
             tx.verdict_at = now + tx.window_s
-
-
-def _text(t) -> str:
-    if isinstance(t, bytes):
-        t = t.decode("utf-8", "replace")
-    return t.rstrip("\x00")
