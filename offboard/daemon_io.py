@@ -172,9 +172,8 @@ class _LoopAccumulator:
         self.phases = phases
         self.n = 0
         self.t_first = self.t_prev = None
-        self.per_n = 0
-        self.per_mean = 0.0
-        self.per_m2 = 0.0             # Welford
+        self.per_mean = 0.0           # Welford over the n - 1 periods
+        self.per_m2 = 0.0
         self.cpu_first = self.cpu_last = None      # (process CPU s, user CPU s) when read
         self.cpu_t_first = self.cpu_t_last = None  # the receipt times they were read at
         self.latency = LatencyHistogram()
@@ -190,9 +189,8 @@ class _LoopAccumulator:
             self.t_first = recv_s
         else:
             d = recv_s - self.t_prev
-            self.per_n += 1
             delta = d - self.per_mean
-            self.per_mean += delta / self.per_n
+            self.per_mean += delta / (self.n - 1)
             self.per_m2 += delta * (d - self.per_mean)
         self.t_prev = recv_s
         self.latency.add(lat)
@@ -212,7 +210,7 @@ class LoopStats:
 
     def __init__(self, record_cpu: bool = False, selections=None):
         if selections is None:
-            from .daemon import PHASE_CODES, Phase
+            from .phases import PHASE_CODES, Phase
             selections = (None, {PHASE_CODES[Phase.TRACK]})
         self.record_cpu = record_cpu
         keys = (None if s is None else frozenset(s) for s in selections)
@@ -246,7 +244,7 @@ class LoopStats:
             span = a.t_prev - a.t_first
             out["achieved_rate_hz"] = (a.n - 1) / span if span > 0 else None
             out["period_mean_ms"] = a.per_mean * 1e3
-            out["period_jitter_ms"] = math.sqrt(max(a.per_m2, 0.0) / a.per_n) * 1e3
+            out["period_jitter_ms"] = math.sqrt(max(a.per_m2, 0.0) / (a.n - 1)) * 1e3
         else:
             out["achieved_rate_hz"] = out["period_mean_ms"] = out["period_jitter_ms"] = None
         if self.record_cpu and a.n >= 2 and a.cpu_first is not None:
