@@ -80,23 +80,17 @@ class FrameDecoder:
         self._plans: dict[int, _Plan] = {}
         self.ignore_crc = bool(getattr(dialect, "MAVLINK_IGNORE_CRC", 0))
 
-    def plan(self, msgid: int):
-        p = self._plans.get(msgid)
-        if p is None:
-            cls = self.map.get(msgid)
-            if cls is None:
-                return None
-            p = self._plans[msgid] = _Plan(cls)
-        return p
-
     def decode(self, data: bytes, i: int, ln: int):
         flags = data[i + 2]
         sig_len = _SIG_LEN if flags & _SIGNED else 0
         mlen = data[i + 1]                      # (ln = 12 + mlen [+ 13]: pymavlink's length check holds)
         msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-        p = self._plans.get(msgid) or self.plan(msgid)
-        if p is None:
-            return UNKNOWN
+        p = self._plans.get(msgid)
+        if p is None:                           # the first frame of this id: its plan
+            cls = self.map.get(msgid)
+            if cls is None:
+                return UNKNOWN
+            p = self._plans[msgid] = _Plan(cls)
         end = i + ln - sig_len                  # one past the CRC
         crc = data[end - 2] | (data[end - 1] << 8)
         crc2 = crc16(p.extra, crc16(memoryview(data)[i + 1:end - 2]))
