@@ -88,8 +88,8 @@ def run(args) -> int:
     w0 = time.monotonic()
     config_path = Path(args.config) if args.config else default_config_path("flight.yaml")
     overrides = overrides_of(args)
-    ports = []
-    while len(ports) < 4:
+    ports = []                    # the SITL's four ports, and one for the proxy if there is one
+    while len(ports) < 5:
         p = free_udp_port()
         if p not in ports:
             ports.append(p)
@@ -100,7 +100,7 @@ def run(args) -> int:
     out = Path(args.out) if args.out else default_out("demo")
     key = signing_key_path(args)
     proxy = None
-    sitl_ports = ports
+    sitl_ports = ports[:4]
     if getattr(args, "proxy", None):
         from ..demo_proxy import ProxyProcess, parse_proxy_spec, wall_spec
         from ..program import UsageError
@@ -110,9 +110,7 @@ def run(args) -> int:
             raise UsageError(f"--proxy {args.proxy!r}: {exc}") from None
         if args.speed is None and not args.lockstep:
             args.speed = 1.0          # the proxy delays in wall time: lockstep would hide it
-        pport = free_udp_port()
-        while pport in ports:
-            pport = free_udp_port()
+        pport = ports[4]
         sitl_ports = (ports[0], pport, ports[2], ports[3])   # SITL -> proxy -> daemon
         proxy = ProxyProcess(wall_spec(spec, args.speed or 1.0), seed, pport, ports[1], out)
     if getattr(args, "require_signing", False) and not key:

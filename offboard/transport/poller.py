@@ -50,14 +50,12 @@ class Poller:
 
     def _set(self, fd: int, slot: int, cb) -> bool:
         cbs = self._cbs.get(fd)
-        had = cbs is not None and cbs[slot] is not None
         if cbs is None:
-            if cb is None:
-                return False
-            cbs = self._cbs[fd] = [None, None]
-            cbs[slot] = cb
-            self._sel.register(fd, _R if slot == 0 else _W)
-            return had
+            if cb is not None:
+                self._cbs[fd] = [cb, None] if slot == 0 else [None, cb]
+                self._sel.register(fd, _R if slot == 0 else _W)
+            return False
+        had = cbs[slot] is not None
         cbs[slot] = cb
         mask = (_R if cbs[0] is not None else 0) | (_W if cbs[1] is not None else 0)
         if mask:
