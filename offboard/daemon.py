@@ -56,12 +56,11 @@ from .trajectory import make_trajectory
 from .transport.codec import MavCodec
 from .transport.fastframe import AttitudeTargetEncoder
 
-MSG_EXTENDED_SYS_STATE = 245
 MSG_TIMESYNC = 111
 # the messages the daemon reads; the codec checks and counts every other frame without
 # building a pymavlink object for it (a message read in _on_event must be listed here)
 DAEMON_MESSAGE_IDS = SESSION_MESSAGE_IDS | {MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED,
-                                            MSG_EXTENDED_SYS_STATE, MSG_TIMESYNC}
+                                            MSG_TIMESYNC}
 TELEMETRY_LOST_S = 1.0          # in flight, no fresh sample this long (daemon clock) -> failsafe
 
 _TELEMETRY_WATCHED = (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)   # TELEMETRY_LOST_S applies
@@ -79,7 +78,6 @@ class DaemonCore:
         self._sp_encoder = AttitudeTargetEncoder(self.codec)
         self.session = MavlinkSession(self.codec, SessionConfig(
             target_system=d.target_system, target_component=1, link_lost_s=d.link_lost_s))
-        self.mav = self.codec.mav
         self.osm = OffboardStateMachine(d.prime_vehicle_s)
         self.control = ControlStep(cfg)    # the law, the predictor and observers, the delay
         self.rate_hz = cfg.position_controller.rate_hz
@@ -95,14 +93,12 @@ class DaemonCore:
         self._deadline_msg = ""
         self._action_at: Optional[float] = None     # a scheduled retry
         self._action: Optional[Callable[[float], None]] = None
-        self.started_at: Optional[float] = None
         # telemetry
         self.last_pos_tb: Optional[int] = None
         self.att_tb: Optional[int] = None
         self.att_euler: Optional[tuple] = None
         self.fresh_samples = 0
         self.last_fresh_at: Optional[float] = None
-        self.landed_state: Optional[int] = None
         # flight
         self.streaming = False
         self.origin_enu: Optional[tuple] = None
@@ -144,12 +140,11 @@ class DaemonCore:
 
     # ================================================================== public API
     def start(self, now: float) -> list[bytes]:
-        self.started_at = now
         self._set_phase(Phase.WAIT_HEARTBEAT, now)
         self._set_deadline(now + self.d.heartbeat_timeout_s,
                            f"no heartbeat from an autopilot (component 1) within "
                            f"{self.d.heartbeat_timeout_s:g} s", ExitCode.FAILED)
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     def on_datagram(self, data: bytes, now: float) -> list[bytes]:
         if not self.done:
@@ -160,7 +155,7 @@ class DaemonCore:
         dl = self.next_deadline()
         if dl is not None and dl <= now:
             return self.on_timer(now)
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     def on_timer(self, now: float) -> list[bytes]:
         if not self.done:
@@ -170,7 +165,7 @@ class DaemonCore:
                     break
         if not self.done:
             self._check_timers(now)
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     def next_deadline(self) -> Optional[float]:
         if self.done:
@@ -198,7 +193,7 @@ class DaemonCore:
                          + (" (vehicle armed, not waiting for the disarm)" if self.session.armed else ""))
         else:
             self._failsafe(now, self.cfg.safety.signal_action, ExitCode.SIGNAL, f"{why} received")
-        return self._flush(now)
+        return self.session.datagrams_to_send(now)
 
     # ================================================================== internals
     def _emit(self, now: float, level: str, text: str) -> None:
@@ -243,8 +238,8 @@ class DaemonCore:
             return
         if self._deadline is not None and now >= self._deadline:
             msg, code = self._deadline_msg, self._deadline_code
-            if self.last_statustext and code in (ExitCode.REFUSED, ExitCode.FAILED):
-                msg += f" (last STATUSTEXT: {self.last_statustext!r})"
+            if code in (ExitCode.REFUSED, ExitCode.FAILED):
+                msg += self._st()
             if self.phase is Phase.WAIT_HEARTBEAT:
                 msg += daemon_autopilot.unsigned_heartbeats_note(self)
             if self.phase in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND):
@@ -256,9 +251,6 @@ class DaemonCore:
                 and now >= self.last_fresh_at + TELEMETRY_LOST_S):   # as next_deadline (no rounding gap)
             self._failsafe(now, "land", ExitCode.FAILED,
                            f"no fresh position sample for {TELEMETRY_LOST_S:g} s in flight")
-
-    def _flush(self, now: float) -> list[bytes]:
-        return self.session.datagrams_to_send(now)
 
     def _command(self, now: float, command: int, params, window: float = 0.0) -> None:
         self.session.send_command(command, params, now, timeout_s=self.d.command_timeout_s,
@@ -279,8 +271,6 @@ class DaemonCore:
                 daemon_flight.on_position(self, ev.msg, now)
             elif mid == MSG_ATTITUDE_QUATERNION:
                 daemon_flight.on_attitude(self, ev.msg)
-            elif mid == MSG_EXTENDED_SYS_STATE:
-                self.landed_state = int(ev.msg.landed_state)
             elif mid == MSG_TIMESYNC:
                 self.control.on_timesync(ev.msg)
             return

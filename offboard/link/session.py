@@ -25,7 +25,7 @@ and the clock, this class owns the protocol:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 from .. import px4_modes
@@ -50,23 +50,19 @@ class SessionConfig:
     autopilot_heartbeat_period_s: float = 1.0   # PX4 sends HEARTBEAT at 1 Hz on every link
 
 
+@dataclass(slots=True)
 class _Transaction:
-    __slots__ = ("command", "params", "timeout_s", "retries", "backoff", "window_s",
-                 "attempts", "deadline", "acks", "verdict_at", "cur_timeout", "verdict")
-
-    def __init__(self, command, params, timeout_s, retries, backoff, window_s):
-        self.command = command
-        self.params = params
-        self.timeout_s = timeout_s
-        self.cur_timeout = timeout_s
-        self.retries = retries
-        self.backoff = backoff
-        self.window_s = window_s
-        self.attempts = 0
-        self.deadline = math.inf
-        self.acks: list[int] = []
-        self.verdict_at: Optional[float] = None
-        self.verdict: Optional[int] = None
+    command: int
+    params: list
+    cur_timeout: float          # the next attempt's wait for an ACK (x backoff per attempt)
+    retries: int
+    backoff: float
+    window_s: float
+    attempts: int = 0
+    deadline: float = math.inf
+    acks: list = field(default_factory=list)
+    verdict_at: Optional[float] = None
+    verdict: Optional[int] = None
 
 
 class MavlinkSession:
@@ -83,8 +79,6 @@ class MavlinkSession:
         self.heartbeats = 0
         self.mode: Optional[px4_modes.Px4Mode] = None
         self.armed: Optional[bool] = None
-        self.system_status: Optional[int] = None
-        self.autopilot: Optional[int] = None
         self.link_lost = False
         self.duplicate_acks = 0
         self.stray_acks = 0
@@ -110,22 +104,12 @@ class MavlinkSession:
         self._tx[tx.command] = tx
         self._transmit(tx, now)
 
-    def pending(self, command: int) -> bool:
-        return command in self._tx
-
-    def cancel(self, command: int) -> None:
-        self._tx.pop(command, None)
-
     def _transmit(self, tx: _Transaction, now: float) -> None:
-        p = tx.params
-        self.send(self.mav.command_long_encode(self._tsys(), self.target_component, tx.command,
-                                               min(tx.attempts, 255), *p))
+        self.send(self.mav.command_long_encode(self.target_system, self.target_component,
+                                               tx.command, min(tx.attempts, 255), *tx.params))
         tx.attempts += 1
         tx.deadline = now + tx.cur_timeout
         tx.cur_timeout *= tx.backoff
-
-    def _tsys(self) -> int:
-        return self.target_system or 0
 
     def datagrams_to_send(self, now: float) -> list[bytes]:
         if self._next_hb is None:
@@ -145,11 +129,10 @@ class MavlinkSession:
             u = self._link_lost_at()
             if t is None or u < t:
                 t = u
-        if self._tx:
-            for tx in self._tx.values():
-                u = tx.verdict_at if tx.verdict_at is not None else tx.deadline
-                if t is None or u < t:
-                    t = u
+        for tx in self._tx.values():
+            u = tx.verdict_at if tx.verdict_at is not None else tx.deadline
+            if t is None or u < t:
+                t = u
         return t
 
     def _link_lost_at(self) -> float:
@@ -216,7 +199,8 @@ class MavlinkSession:
         its texts per link from 0, so id 0 is chunked too); a shorter chunk ends the text, and
         so does the next text's first chunk (a text of exactly 50 or 100 characters has no
         terminating chunk)."""
-        text = _text(m.text)
+        text = m.text.decode("utf-8", "replace") if isinstance(m.text, bytes) else m.text
+        text = text.rstrip("\x00")
         sid = getattr(m, "id", 0) or 0
         for other in [k for k in self._chunks if k != sid]:
             sev, parts = self._chunks.pop(other)
@@ -237,10 +221,8 @@ class MavlinkSession:
             ev.append(LinkRegained(now))
         mode = px4_modes.heartbeat_mode(m.base_mode, m.custom_mode)
         armed = px4_modes.heartbeat_armed(m.base_mode)
-        self.autopilot = m.autopilot
-        self.system_status = m.system_status
-        ev.append(HeartbeatSeen(now, m.get_srcSystem(), m.get_srcComponent(), m.autopilot, m.type,
-                                m.base_mode, m.custom_mode, m.system_status, mode, armed, first))
+        ev.append(HeartbeatSeen(now, m.get_srcSystem(), m.get_srcComponent(), m.autopilot,
+                                m.system_status, mode, armed, first))
         if not first and mode != self.mode:
             ev.append(ModeChanged(now, self.mode, mode))
         self.mode = mode
@@ -269,9 +251,3 @@ class MavlinkSession:
             ev.append(CommandResult(now, tx.command, tx.verdict, tx.attempts, tuple(tx.acks)))
         elif tx.verdict_at is None:
             tx.verdict_at = now + tx.window_s
-
-
-def _text(t) -> str:
-    if isinstance(t, bytes):
-        t = t.decode("utf-8", "replace")
-    return t.rstrip("\x00")

@@ -25,13 +25,10 @@ from __future__ import annotations
 import hashlib
 import struct
 
+# CRC-16/MCRF4XX (MAVLink's X.25) of ``data`` continuing from ``initial`` (default 0xFFFF):
+# fastcrc is a dependency of the package, and pymavlink computes its CRC with it too
+from fastcrc.crc16 import mcrf4xx as crc16
 from pymavlink.dialects.v20 import common as mavlink2
-
-try:                                    # pymavlink uses the same library when it is installed
-    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
-except ImportError:                     # pragma: no cover - fastcrc is a dependency
-    _mcrf4xx = None
-from pymavlink.generator.mavcrc import x25crc
 
 MAVError = mavlink2.MAVError
 SKIPPED = object()          # a valid frame of a message id the caller did not ask to build
@@ -42,16 +39,6 @@ _SIG_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN
 _BODY = struct.Struct("<BBBBBBHB")      # the header after its magic byte
 _CRC = struct.Struct("<H")
 _SIG_TS = struct.Struct("<BQ")
-
-
-def crc16(data, init: int = 0xFFFF) -> int:
-    """CRC-16/MCRF4XX (MAVLink's X.25) of ``data`` continuing from ``init``."""
-    if _mcrf4xx is not None:
-        return _mcrf4xx(data, init)
-    c = x25crc()                        # pragma: no cover - fastcrc is a dependency
-    c.crc = init
-    c.accumulate(bytes(data))
-    return c.crc
 
 
 class _Plan:
@@ -68,18 +55,14 @@ class _Plan:
         lens, order = cls.lengths, cls.orders
         t0 = self.unpack(bytes(self.size))          # which items are bytes (char arrays)
         items = []
-        if sum(lens) == len(lens):                  # no arrays: argument k is t[orders[k]]
-            for o in order:
-                items.append(f"t[{o}].rstrip(NUL)" if isinstance(t0[o], bytes) else f"t[{o}]")
-        else:                                       # pymavlink's (tip, L) walk, as it is
-            for o in order:
-                tip, n = sum(lens[:o]), lens[o]
-                if isinstance(t0[tip], bytes):
-                    items.append(f"t[{tip}].rstrip(NUL)")
-                elif n == 1:
-                    items.append(f"t[{tip}]")
-                else:
-                    items.append("[" + ", ".join(f"t[{tip + k}]" for k in range(n)) + "]")
+        for o in order:                             # pymavlink's (tip, L) walk, as it is
+            tip, n = sum(lens[:o]), lens[o]
+            if isinstance(t0[tip], bytes):
+                items.append(f"t[{tip}].rstrip(NUL)")
+            elif n == 1:
+                items.append(f"t[{tip}]")
+            else:
+                items.append("[" + ", ".join(f"t[{tip + k}]" for k in range(n)) + "]")
         ns = {"NUL": b"\x00"}
         exec(f"def args(t):\n    return ({', '.join(items)},)\n", ns)     # noqa: S102 (own text)
         self.args = ns["args"]
@@ -97,23 +80,17 @@ class FrameDecoder:
         self._plans: dict[int, _Plan] = {}
         self.ignore_crc = bool(getattr(dialect, "MAVLINK_IGNORE_CRC", 0))
 
-    def plan(self, msgid: int):
-        p = self._plans.get(msgid)
-        if p is None:
-            cls = self.map.get(msgid)
-            if cls is None:
-                return None
-            p = self._plans[msgid] = _Plan(cls)
-        return p
-
     def decode(self, data: bytes, i: int, ln: int):
         flags = data[i + 2]
         sig_len = _SIG_LEN if flags & _SIGNED else 0
         mlen = data[i + 1]                      # (ln = 12 + mlen [+ 13]: pymavlink's length check holds)
         msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-        p = self._plans.get(msgid) or self.plan(msgid)
-        if p is None:
-            return UNKNOWN
+        p = self._plans.get(msgid)
+        if p is None:                           # the first frame of this id: its plan
+            cls = self.map.get(msgid)
+            if cls is None:
+                return UNKNOWN
+            p = self._plans[msgid] = _Plan(cls)
         end = i + ln - sig_len                  # one past the CRC
         crc = data[end - 2] | (data[end - 1] << 8)
         crc2 = crc16(p.extra, crc16(memoryview(data)[i + 1:end - 2]))
@@ -126,22 +103,16 @@ class FrameDecoder:
             signing.sig_count += 1
         msgbuf = None
         if signing.secret_key is not None:      # pymavlink's acceptance, step by step
-            accept = False
             if sig_len:
                 msgbuf = bytearray(data[i:i + ln])
                 sig_ok = mav.check_signature(msgbuf, data[i + 5], data[i + 6])
-                accept = sig_ok
                 if sig_ok:
                     signing.goodsig_count += 1
                 else:
                     signing.badsig_count += 1
-                if not accept and signing.allow_unsigned_callback is not None:
-                    accept = signing.allow_unsigned_callback(mav, msgid)
-                    if accept:
-                        signing.unsigned_count += 1
-                    else:
-                        signing.reject_count += 1
-            elif signing.allow_unsigned_callback is not None:
+            # a frame unsigned or badly signed: the link's callback decides
+            accept = sig_ok
+            if not accept and signing.allow_unsigned_callback is not None:
                 accept = signing.allow_unsigned_callback(mav, msgid)
                 if accept:
                     signing.unsigned_count += 1
