@@ -685,7 +685,9 @@ class DaemonConfig:
     arm: bool = param(True, doc="arm the vehicle; false = wait for an operator to arm (--no-arm)")
     arm_timeout_s: float = param(30.0, unit="s", gt=0.0, le=600.0,
                                  doc="deadline for arming (retries while refused after boot)")
-    arm_retry_s: float = param(1.0, unit="s", gt=0.0, le=60.0, doc="wait between arming attempts")
+    arm_retry_s: float = param(1.0, unit="s", gt=0.0, le=60.0,
+                               doc="wait between arming attempts (vehicle time; the daemon's "
+                                   "clock when the telemetry stops)")
     operator_arm_timeout_s: float = param(300.0, unit="s", gt=0.0, le=86400.0,
                                           doc="with arm: false, wait this long for an operator")
     takeoff_vehicle_s: float = param(5.0, unit="s", gt=0.0, le=120.0,

@@ -121,6 +121,7 @@ class DaemonCore:
         self.offboard_attempt = 0
         self.arm_deadline: Optional[float] = None
         self.arm_attempts = 0
+        self.arm_retry_tb: Optional[int] = None    # vehicle time of the next arming attempt
         self.failsafe_code: Optional[int] = None
         self.failsafe_action: Optional[str] = None
         self.intervals_pending: list[int] = []

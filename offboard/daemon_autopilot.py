@@ -219,6 +219,7 @@ def arm(core, now: float) -> None:
     if core.done or core.phase is not Phase.ARM:
         return
     core.arm_attempts += 1
+    core.arm_retry_tb = None
     core.last_statustext = None
     core._command(now, MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
 
@@ -231,4 +232,11 @@ def arm_refused(core, now: float, ev: CommandResult) -> None:
                      f"({core.arm_attempts} attempts): {why}")
         return
     core._emit(now, "warning", f"arming refused ({why}); retrying in {core.d.arm_retry_s:g} s")
+    # the retry comes after arm_retry_s of vehicle time (the next position sample stamped that
+    # much later: daemon_flight.on_position), as the priming does: the refusal is the vehicle's
+    # (its estimator settling), so a simulator run faster than real time, or in lockstep, is
+    # retried at the same moment of its flight; on a real vehicle the two clocks agree. The
+    # timer on the daemon's clock stays, for a vehicle whose telemetry stops.
+    if core.last_pos_tb is not None:
+        core.arm_retry_tb = core.last_pos_tb + int(round(core.d.arm_retry_s * 1000.0))
     core._schedule(now + core.d.arm_retry_s, functools.partial(arm, core))

@@ -90,6 +90,9 @@ def on_position(core, m, now: float) -> None:
             hold(core, tb, now, pos, vel, dt)
     elif core.streaming and ph in (Phase.WAIT_TELEMETRY, Phase.PRIME, Phase.REQUEST_OFFBOARD, Phase.ARM):
         idle(core, tb, now, pos, vel, dt)
+        if ph is Phase.ARM and core.arm_retry_tb is not None and tb >= core.arm_retry_tb:
+            core._schedule(None)                   # the refused arming's retry, vehicle time
+            daemon_autopilot.arm(core, now)
     if core.phase is Phase.PRIME and core.osm.state is OffboardState.PRIMED:
         core._set_phase(Phase.REQUEST_OFFBOARD, now)
         daemon_autopilot.request_offboard(core, now)

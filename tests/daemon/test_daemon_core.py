@@ -60,6 +60,20 @@ def test_arming_refused_after_boot_is_retried_and_reported():
     assert core.arm_attempts >= 2
 
 
+def test_a_refused_arming_is_retried_after_arm_retry_s_of_vehicle_time():
+    # a vehicle whose clock runs 8 times as fast as the daemon's (a simulator sped up, or in
+    # lockstep): the retries follow the vehicle's clock, which its refusal (the estimator
+    # settling) is counted in, not the daemon's (8 s of the vehicle's flight per retry)
+    core, fake = make(arm_refused_s=4.0)
+    run(core, fake, max_s=60, wall_per_step=fake.dt / 8)
+    assert core.exit_code == ExitCode.OK, core.reason
+    arms = [t for t, c, *_ in fake.commands if c == 400]
+    assert len(arms) >= 3
+    gaps = np.diff(arms[:3])
+    assert np.all(np.abs(gaps - core.d.arm_retry_s) <= 0.02), gaps
+    assert arms[2] <= 4.0 + core.d.arm_retry_s + 0.02
+
+
 def test_arming_refused_until_deadline_exits_refused_with_reason():
     core, fake = make(["daemon.arm_timeout_s=3"], arm_refused_s=1e9)
     run(core, fake, max_s=30)
