@@ -118,7 +118,8 @@ daemon:
   # (predict.observe_position) fed the reported positions and the commands' model acceleration
   # gives the law and the predictor a velocity consistent with the position (its mismatch
   # state replaces predictor_bias_rad_s's observer). 3 rad/s (in process, with the drift filter
-  # below, seeds 1-3): 0.046 / 0.043 / 0.048 m, attitude target <= 0.049 rad; 2 rad/s: 0.048 /
+  # below, seeds 1-3, take-off at 10.3 s): 0.046 / 0.043 / 0.048 m, attitude target <= 0.049 rad
+  # (out of sample 0.048-0.062 m: docs/px4-sih-model.md); 2 rad/s: 0.048 /
   # 0.047 / 0.053 m, twice the drag 0.104 m (0.071 m at 3). Tried and not kept
   # (docs/px4-sih-model.md): a complementary filter, its acceleration state fed forward, a drag
   # state in it, a faster vertical observer.
