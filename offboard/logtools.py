@@ -41,7 +41,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from . import px4_modes
 from .transport.codec import MavCodec
-from .transport.tlog import _frame_len
+from .transport.tlog import frame_len
 
 TIMELINE_KINDS = ("arm", "disarm", "mode", "system_status", "landed_state", "ack", "command",
                   "statustext", "event", "invalid_setpoint", "link_gap", "reboot",
@@ -130,13 +130,13 @@ def scan_tlog(data: bytes) -> Iterator[Record | Noise]:
     t_prev = None
     checker = None
     while i < n:
-        ln = _frame_len(data, i + 8) if i + 8 < n else None
+        ln = frame_len(data, i + 8) if i + 8 < n else None
         ok = ln is not None and i + 8 + ln <= n
         if ok and t_prev is not None:
             t = _TS.unpack_from(data, i)[0]
             j = i + 8 + ln
             ok = abs(t - t_prev) <= _MAX_GAP_US
-            if ok and not (j == n or (_frame_len(data, j + 8) is not None
+            if ok and not (j == n or (frame_len(data, j + 8) is not None
                                       and abs(_TS.unpack_from(data, j)[0] - t) <= _MAX_GAP_US)):
                 if checker is None:
                     checker = mavlink2.MAVLink(None)

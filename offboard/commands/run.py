@@ -150,7 +150,7 @@ def _have_matplotlib() -> bool:
 
 
 def _fork_figures(out: Path, core) -> int:
-    from ..records import trace_array, write_figures, write_figures_streamed
+    from ..records import trace_array, write_figures
     w = core.trace_writer
     if w is not None:                   # the child reads the rows flushed so far
         w.flush()
@@ -162,10 +162,7 @@ def _fork_figures(out: Path, core) -> int:
         code = 1
         try:
             os.nice(5)
-            if tr is None:
-                write_figures_streamed(out, core, w.read_path, n)
-            else:
-                write_figures(out, core, tr)
+            write_figures(out, core, w.read_path if tr is None else tr, n if tr is None else None)
             code = 0
         except BaseException:           # noqa: BLE001  (the parent reports the status)
             pass
