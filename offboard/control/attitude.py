@@ -24,7 +24,7 @@ from .compile import cpython_fields, law
 from .position import ANN, VARIANTS, tsmc_core
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_update
 from .tsm import switch_constants
-from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag
+from .types import AttitudeMeas, AttitudeThrustCmd, Law, LawDiag
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -200,7 +200,7 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
     return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 
 
-class AttitudeTsmc:
+class AttitudeTsmc(Law):
     """The attitude sliding-mode law; ``variant`` is 'ann' (the paper), 'mb', 'linear' or
     'ntsm' (``ntsm`` = (beta per axis, p/q)); ``accel_feedforward`` off drops xi_d_ddot from
     the model-based variants' model term (docs/findings.md).
@@ -231,9 +231,6 @@ class AttitudeTsmc:
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
-
-    def reset(self, state: AttitudeLawState | None = None) -> AttitudeLawState:
-        return self.initial_state()
 
     def step(self, state: AttitudeLawState, meas: AttitudeMeas, cmd: AttitudeThrustCmd,
              dt: float, adapt: bool = True):

@@ -188,16 +188,10 @@ def for_kernel(params):
         kind = h if isinstance(h, str) else getattr(h, "__forward_arg__", getattr(h, "__name__", str(h)))
         if hasattr(v, "_fields"):
             out.append(for_kernel(v))
-        elif kind == "float":
-            out.append(float(v))
-        elif kind == "int":
-            out.append(int(v))
-        elif kind == "bool":
-            out.append(bool(v))
+        elif kind in _KERNEL_TYPES:
+            out.append(_KERNEL_TYPES[kind](v))
         elif kind.startswith("Sequence"):
             out.append(np.ascontiguousarray(v, dtype=np.float64))
-        elif kind == "tuple":
-            out.append(_float_tuple(v))
         else:
             raise TypeError(f"{type(params).__name__}.{name}: no kernel type for {kind!r}")
     return type(params)(*out)
@@ -245,3 +239,7 @@ def cpython_fields(params):
 
 def _float_tuple(v):
     return tuple(_float_tuple(x) for x in v) if isinstance(v, (tuple, list)) else float(v)
+
+
+# for_kernel's conversion of a field by its annotation (Sequence fields aside)
+_KERNEL_TYPES = {"float": float, "int": int, "bool": bool, "tuple": _float_tuple}

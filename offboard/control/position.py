@@ -26,7 +26,7 @@ from .compile import cpython_fields, law
 from .ntsm import ntsm_rate_term, ntsm_surface
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_output, rbf_phi, rbf_update
 from .tsm import linear_surface, surface_rate_term, surfaces, switch_constants, switches
-from .types import AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
+from .types import AttitudeThrustCmd, Law, LawDiag, PositionMeas, RefSample
 
 VARIANTS = ("ann", "mb", "linear", "ntsm")
 ANN, MB, LINEAR, NTSM = 0, 1, 2, 3
@@ -230,7 +230,7 @@ def position_tsmc(gn, w0, w1, w2, z, phi, p0: float, p1: float, p2: float, v0: f
     return roll, pitch, ut, s0, s1, s2, n0, n1, n2, sat, changed
 
 
-class PositionTsmc:
+class PositionTsmc(Law):
     """The position sliding-mode law; ``variant`` is 'ann' (the paper), 'mb', 'linear' or
     'ntsm' (``ntsm`` = (beta per axis, p/q))."""
 
@@ -260,10 +260,6 @@ class PositionTsmc:
 
     def initial_state(self) -> PositionLawState:
         return PositionLawState(self.rbf.zero_weights())
-
-    def reset(self, state: PositionLawState | None = None) -> PositionLawState:
-        """Like PX4's resetIntegral(): forget what was learnt (zero weights)."""
-        return self.initial_state()
 
     def step(self, state: PositionLawState, meas: PositionMeas, ref: RefSample, dt: float,
              adapt: bool = True):

@@ -23,8 +23,9 @@ acceleration of each command (:func:`thrust_accel`), oldest first.
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
+
+from .position import attitude_to_thrust_vector
 
 Accel = tuple[float, float, float, float]     # (t_ms, a_x, a_y, a_z): thrust / m, ENU, m/s^2
 
@@ -32,11 +33,8 @@ Accel = tuple[float, float, float, float]     # (t_ms, a_x, a_y, a_z): thrust / 
 def thrust_accel(roll: float, pitch: float, yaw: float, thrust_n: float, mass_kg: float,
                  gravity_m_s2: float) -> tuple[float, float, float]:
     """The acceleration a command asks for without drag: u_T R e_3 / m - g e_3 (eq. 3)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    f = thrust_n / mass_kg
-    return ((cr * cy * sp + sr * sy) * f, (cr * sy * sp - sr * cy) * f, cr * cp * f - gravity_m_s2)
+    ax, ay, az = attitude_to_thrust_vector(roll, pitch, yaw, thrust_n / mass_kg)
+    return ax, ay, az - gravity_m_s2
 
 
 def _active_index(history: Sequence[Accel], t_ms: float, horizon_ms: float) -> int:

@@ -19,9 +19,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .types import AttitudeMeas, AttitudeThrustCmd, LawDiag, PositionMeas, RefSample
+from .types import AttitudeMeas, AttitudeThrustCmd, Law, LawDiag, PositionMeas, RefSample
 from .position import thrust_vector_to_attitude
-from .px4_inner import full_scale_thrust_n, quat_from_euler as _quat_from_euler
+from .px4_inner import full_scale_thrust_n, quat_conj, quat_from_euler, quat_mul
 
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -33,7 +33,7 @@ class Px4PosState(NamedTuple):
     primed: bool
 
 
-class Px4PositionControl:
+class Px4PositionControl(Law):
     VELD_LP_HZ = 5.0   # MPC_VELD_LP: low-pass of the velocity derivative
 
     def __init__(self, p, vehicle):
@@ -49,14 +49,11 @@ class Px4PositionControl:
         self.thr_max = p.MPC_THR_MAX
         self.xy_margin = p.MPC_THR_XY_MARG
         self.g = 9.80665   # PX4's CONSTANTS_ONE_G
-        self.hover = vehicle.mass_kg * vehicle.gravity_m_s2 / full_scale_thrust_n(vehicle)
         self.full_n = full_scale_thrust_n(vehicle)
+        self.hover = vehicle.mass_kg * vehicle.gravity_m_s2 / self.full_n
 
     def initial_state(self) -> Px4PosState:
         return Px4PosState(_ZERO3, _ZERO3, _ZERO3, False)
-
-    def reset(self, state=None) -> Px4PosState:
-        return self.initial_state()
 
     def step(self, state: Px4PosState, meas: PositionMeas, ref: RefSample, dt: float, adapt=True):
         p, v, _ = meas
@@ -150,15 +147,15 @@ class Px4AttState(NamedTuple):
     primed: bool
 
 
-class Px4AttitudeRateControl:
+class Px4AttitudeRateControl(Law):
     def __init__(self, p, vehicle):
-        self.att_p = (p.MC_ROLL_P, p.MC_PITCH_P, p.MC_YAW_P)
-        self.rp = (p.MC_ROLLRATE_P, p.MC_PITCHRATE_P, p.MC_YAWRATE_P)
-        self.ri = (p.MC_ROLLRATE_I, p.MC_PITCHRATE_I, p.MC_YAWRATE_I)
-        self.rd = (p.MC_ROLLRATE_D, p.MC_PITCHRATE_D, p.MC_YAWRATE_D)
+        axes = ("ROLL", "PITCH", "YAW")
+        self.att_p = tuple(getattr(p, f"MC_{a}_P") for a in axes)
+        # MC_ROLLRATE_P, MC_PITCHRATE_P, MC_YAWRATE_P, then the I and D gains
+        self.rp, self.ri, self.rd = (tuple(getattr(p, f"MC_{a}RATE_{k}") for a in axes)
+                                     for k in "PID")
         self.int_lim = (p.MC_RR_INT_LIM, p.MC_PR_INT_LIM, p.MC_YR_INT_LIM)
-        self.rate_max = tuple(math.radians(x) for x in
-                              (p.MC_ROLLRATE_MAX, p.MC_PITCHRATE_MAX, p.MC_YAWRATE_MAX))
+        self.rate_max = tuple(math.radians(getattr(p, f"MC_{a}RATE_MAX")) for a in axes)
         f_rotor = (vehicle.rotor_thrust_max_n if vehicle.rotor_thrust_max_n is not None
                    else full_scale_thrust_n(vehicle) / 4.0)
         l = vehicle.arm_length_m
@@ -168,21 +165,11 @@ class Px4AttitudeRateControl:
     def initial_state(self) -> Px4AttState:
         return Px4AttState(_ZERO3, _ZERO3, False)
 
-    def reset(self, state=None) -> Px4AttState:
-        return self.initial_state()
-
     def step(self, state: Px4AttState, meas: AttitudeMeas, cmd: AttitudeThrustCmd, dt: float,
              adapt=True):
         (r, p, y), rate = meas
-        q = _quat_from_euler(r, p, y)
-        qd = _quat_from_euler(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad)
-        # qe = q^-1 * qd
-        w1, x1, y1, z1 = q[0], -q[1], -q[2], -q[3]
-        w2, x2, y2, z2 = qd
-        ew = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-        ex = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
-        ey = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
-        ez = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+        qd = quat_from_euler(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad)
+        ew, ex, ey, ez = quat_mul(quat_conj(quat_from_euler(r, p, y)), qd)     # q^-1 * qd
         sgn = 1.0 if ew >= 0.0 else -1.0
         err = (2.0 * sgn * ex, 2.0 * sgn * ey, 2.0 * sgn * ez)
         rate_sp = [self.att_p[i] * err[i] for i in range(3)]

@@ -23,7 +23,7 @@ import math
 from typing import NamedTuple
 
 from .compile import law
-from .types import LawDiag
+from .types import Law, LawDiag
 
 _FLT_EPSILON = 1.1920929e-07
 # control_allocator ControlAllocationSequentialDesaturation.hpp: MINIMUM_YAW_MARGIN
@@ -489,7 +489,7 @@ def full_scale_thrust_n(vehicle) -> float:
     return vehicle.mass_kg * vehicle.gravity_m_s2 / tm.hover_thrust_norm
 
 
-class Px4InnerLoop:
+class Px4InnerLoop(Law):
     """PX4's inner loop with SIH's motors as an attitude law of the SITL
     (``attitude_controller.law: px4``). Unlike the sliding-mode laws it gives the wrench the
     rotors deliver, ``(u_T N, tau_x, tau_y, tau_z N m)``, not a torque demand for a mixer:
@@ -513,9 +513,6 @@ class Px4InnerLoop:
 
     def initial_state(self) -> Px4InnerState:
         return px4_inner_initial(self.gains)
-
-    def reset(self, state=None) -> Px4InnerState:
-        return self.initial_state()
 
     def step(self, state, meas, cmd, dt: float, adapt: bool = True):
         """(wrench, state, LawDiag(normalised torque, 0, saturated)); ``adapt`` False holds the

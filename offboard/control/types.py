@@ -3,7 +3,7 @@
 
 Everything here is an immutable NamedTuple of floats (or tuples of floats), so a law's state
 can be stepped, compared, copied and replayed freely, and a batch implementation can hold the
-same fields as arrays with a leading batch axis.
+same fields as arrays with a leading batch axis. :class:`Law` is the law classes' base.
 """
 
 from __future__ import annotations
@@ -49,3 +49,11 @@ class LawDiag(NamedTuple):
     s: Vec3            # sliding variable per axis
     nn_out: Vec3       # network output W^T Phi (zeros for model-based laws)
     saturated: bool    # an output limit (thrust, tilt, torque) was active
+
+
+class Law:
+    """What the law classes share: ``reset`` gives the initial state, like PX4's
+    resetIntegral() (forget what was learnt: weights, integrals, filters)."""
+
+    def reset(self, state=None):
+        return self.initial_state()
