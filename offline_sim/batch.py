@@ -74,13 +74,9 @@ PER_MEMBER_PREFIXES += tuple(f"{loop}.{k}" for loop in ("position_controller", "
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    if isinstance(d, dict):
-        for k, v in d.items():
-            out.update(_flatten(v, f"{prefix}{k}."))
-    else:
-        out[prefix[:-1]] = d
-    return out
+    if not isinstance(d, dict):
+        return {prefix[:-1]: d}
+    return {key: v for k, sub in d.items() for key, v in _flatten(sub, f"{prefix}{k}.").items()}
 
 
 @functools.lru_cache(maxsize=4096)
@@ -142,8 +138,8 @@ class BatchSim:
         self.dt_pos = self.pos_every * dt
         self.dt_att = self.att_every * dt
         self.check_every = _steps(100.0, plant_hz)
-        self.n_link = np.array([int(round(c.sim.link_delay_s * plant_hz)) for c in cfgs])
-        self.n_tel = np.array([int(round(c.sim.telemetry_delay_s * plant_hz)) for c in cfgs])
+        self.n_link = [int(round(c.sim.link_delay_s * plant_hz)) for c in cfgs]
+        self.n_tel = [int(round(c.sim.telemetry_delay_s * plant_hz)) for c in cfgs]
         self.traj = make_trajectory(c0.scenario.trajectory)
         self.window_start_s = c0.scenario.metrics_start_s
 
@@ -159,7 +155,7 @@ class BatchSim:
         self.f_m = [l.filter.matrix(self.dt_att) for l in als]
         self.p_nodes, self.p_nin = pls[0].rbf.nodes, pls[0].rbf.n_inputs
         self.a_nodes, self.a_nin = als[0].rbf.nodes, als[0].rbf.n_inputs
-        self.hover_thrust = np.array([c.vehicle.mass_kg * c.vehicle.gravity_m_s2 for c in cfgs])
+        self.hover_thrust = [float(c.vehicle.mass_kg * c.vehicle.gravity_m_s2) for c in cfgs]
 
         # initial state, internal layout
         self.X0 = np.array([initial_state(c) for c in cfgs], dtype=float)     # (B, 12), sim.py's
@@ -219,17 +215,14 @@ class BatchSim:
         Wa = np.zeros((B, 3, self.a_nodes))
         F = np.zeros((B, 6))
         U = np.zeros((B, 5))
-        R = int(self.n_link.max()) // self.pos_every + 2
+        R = max(self.n_link) // self.pos_every + 2
         CB = np.zeros((B, R, 5))
-        L = int(self.n_tel.max()) + 1
+        L = max(self.n_tel) + 1
         H = np.zeros((B, L, 12))
         T = self.threads
         # the laws' scratch arrays (input vector z, node activations phi), one set per thread
         works = [(np.empty(self.p_nin), np.empty(self.p_nodes), np.empty(self.a_nin),
                   np.empty(self.a_nodes)) for _ in range(T)]
-        n_link = [int(v) for v in self.n_link]
-        n_tel = [int(v) for v in self.n_tel]
-        hover = [float(v) for v in self.hover_thrust]
         pe, ae, ce = self.pos_every, self.att_every, self.check_every
         hover_yaw = float(traj(0.0).yaw_rad)
         # wall_s counts the trajectory tables: sim.run samples the trajectory inside its loop
@@ -261,11 +254,11 @@ class BatchSim:
                 for k0, k1, kp0, ka0, kc0 in (whole if stream and dist is None else chunks):
                     gust = no_gust if dist is None else dist.gust_rows(k0, k1 - k0)
                     f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
-                      self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], n_link[b],
-                      n_tel[b], hover[b], hover_yaw, DM[b], SINT[srow[b, 0]], SINT[srow[b, 1]],
-                      gust, X[b], self.X0[b], Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b],
-                      XF[b], REFP, REFC, SCm[b], PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream,
-                      MA[b], REFALL, start_s, zp, phip, za, phia)
+                      self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], self.n_link[b],
+                      self.n_tel[b], self.hover_thrust[b], hover_yaw, DM[b], SINT[srow[b, 0]],
+                      SINT[srow[b, 1]], gust, X[b], self.X0[b], Wp[b], Wa[b], F[b], U[b], CB[b],
+                      H[b], flags[b], XF[b], REFP, REFC, SCm[b], PRm[b], ARm[b], WRm[b], kp0,
+                      ka0, kc0, stream, MA[b], REFALL, start_s, zp, phip, za, phia)
 
         def run(chunks, bufs):
             """``chunks`` for every member: on this thread, or on T threads that each take the
@@ -308,7 +301,6 @@ class BatchSim:
         XF[alive] = X[alive]
         XF = XF.T.copy()
         k_end = flags[:, 1].copy()
-        sink.k_end = k_end
         self.wall_s = wall
         sink.ma = MA.T.copy()
         return sink.finish(XF, k_end, ~alive, wall)
@@ -485,12 +477,8 @@ def _run_part(args):
 def split(items: Sequence, parts: int) -> list[list]:
     parts = max(1, min(parts, len(items)))
     q, r = divmod(len(items), parts)
-    out, i = [], 0
-    for p in range(parts):
-        j = i + q + (1 if p < r else 0)
-        out.append(list(items[i:j]))
-        i = j
-    return out
+    ends = [p * q + min(p, r) for p in range(parts + 1)]      # the first r parts one longer
+    return [list(items[i:j]) for i, j in zip(ends, ends[1:])]
 
 
 def local_plan(workers: int | None = None, threads: int | None = None) -> tuple[int, int]:
@@ -530,10 +518,7 @@ def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None =
     """
     cfgs = list(cfgs)
     procs, per_part = run_plan(workers, threads, client)
-    if client is None:
-        nparts = procs
-    else:
-        nparts = max(1, len(client.scheduler_info().get("workers", {})) or 1)
+    nparts = procs if client is None else max(1, len(client.scheduler_info().get("workers", {})))
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):
         groups.setdefault(structure_key(c), []).append(i)

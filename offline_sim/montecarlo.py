@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from offboard.config import config_from_dict
+from offboard.plots import _plt
 
 from .batch import run_many, run_plan
 
@@ -31,8 +32,7 @@ def read_raw(path) -> dict:
     """The YAML mapping of ``path`` (None = the bundled flight.yaml), as load_config reads it."""
     from offboard.config import default_config_path
     p = Path(path) if path is not None else default_config_path()
-    raw = yaml.safe_load(p.read_text()) or {}
-    return raw
+    return yaml.safe_load(p.read_text()) or {}
 
 
 def draw_overrides(cfg, n: int, seed: int) -> list[list[str]]:
@@ -45,10 +45,11 @@ def draw_overrides(cfg, n: int, seed: int) -> list[list[str]]:
         lo, hi = lo_hi
         return rng.uniform(lo, hi, size) if hi > lo else np.full(size if size else (), lo)
 
-    mass = u(mc.mass_scale, n)
-    inertia = u(mc.inertia_scale, n)
-    drag = u(mc.drag_scale, n)
-    dist = u(mc.disturbance_scale, n)
+    # the scales (drawn in this order), each written unless its range is exactly 1
+    scales = (("plant.mass_scale", mc.mass_scale), ("plant.inertia_scale", mc.inertia_scale),
+              ("plant.drag_scale", mc.drag_scale),
+              ("scenario.disturbance.scale", mc.disturbance_scale))
+    drawn = [u(r, n) for _, r in scales]
     link = np.round(u(mc.link_delay_s, n) * plant_hz) / plant_hz
     gust = u(mc.gust_std_m_s2, n)
     gust_seed = rng.integers(0, 2 ** 31 - 1, n)
@@ -57,15 +58,8 @@ def draw_overrides(cfg, n: int, seed: int) -> list[list[str]]:
     ini = cfg.scenario.initial
     out = []
     for i in range(n):
-        s = []
-        if mc.mass_scale[1] > mc.mass_scale[0] or mc.mass_scale[0] != 1.0:
-            s.append(f"plant.mass_scale={_fmt(mass[i])}")
-        if mc.inertia_scale[1] > mc.inertia_scale[0] or mc.inertia_scale[0] != 1.0:
-            s.append(f"plant.inertia_scale={_fmt(inertia[i])}")
-        if mc.drag_scale[1] > mc.drag_scale[0] or mc.drag_scale[0] != 1.0:
-            s.append(f"plant.drag_scale={_fmt(drag[i])}")
-        if mc.disturbance_scale[1] > mc.disturbance_scale[0] or mc.disturbance_scale[0] != 1.0:
-            s.append(f"scenario.disturbance.scale={_fmt(dist[i])}")
+        s = [f"{key}={_fmt(v[i])}" for (key, (lo, hi)), v in zip(scales, drawn)
+             if hi > lo or lo != 1.0]
         if mc.link_delay_s[1] > 0.0:
             s.append(f"sim.link_delay_s={_fmt(link[i])}")
         if mc.gust_std_m_s2[1] > 0.0:
@@ -191,11 +185,9 @@ def write_outputs(res: McResult, out: Path, plots: bool = True) -> list[str]:
     files = ["summary.json"]
     if plots:
         try:
-            import matplotlib
+            plt = _plt()
         except ImportError:
             return files
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
         ms = res.metrics
         fig, axs = plt.subplots(1, 3, figsize=(13, 3.8))
         series = [([m["pos_rms_3d_m"] for m in ms if m.get("pos_rms_3d_m") is not None], "pos_rms_3d_m [m]"),

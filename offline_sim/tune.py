@@ -29,6 +29,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from offboard.config import AttitudeControllerConfig, PositionControllerConfig, RbfConfig, config_from_dict, dump_config
+from offboard.plots import _plt
 
 from .batch import run_many
 from .montecarlo import draw_overrides, pos_rms, read_raw, torque_tv_rp
@@ -94,12 +95,17 @@ def _from_unit(d: Dim, u: float) -> float:
     return d.lo + u * (d.hi - d.lo)
 
 
+def _value(cfg, key: str):
+    """The configuration's value at the dotted ``key``."""
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
 def baseline_vector(cfg, dims: Sequence[Dim]) -> np.ndarray:
     out = []
     for d in dims:
-        node = cfg
-        for part in d.key.split("."):
-            node = getattr(node, part)
+        node = _value(cfg, d.key)
         v = node[d.axes[0]] if d.axes is not None else node
         out.append(min(1.0, max(0.0, _to_unit(d, v))))
     return np.array(out)
@@ -117,10 +123,7 @@ def candidate_overrides(cfg, dims: Sequence[Dim], u: np.ndarray) -> list[str]:
             out.append(f"{d.key}={v!r}")
         else:
             if d.key not in vecs:
-                node = cfg
-                for part in d.key.split("."):
-                    node = getattr(node, part)
-                vecs[d.key] = list(node)
+                vecs[d.key] = list(_value(cfg, d.key))
             for a in d.axes:
                 vecs[d.key][a] = v
     for k, vec in vecs.items():
@@ -129,8 +132,8 @@ def candidate_overrides(cfg, dims: Sequence[Dim], u: np.ndarray) -> list[str]:
 
 
 def score(metrics: Sequence[dict], objective: str, torque_weight: float) -> float:
-    if any(m["diverged"] or m.get("pos_rms_3d_m") is None for m in metrics):
-        nd = sum(1 for m in metrics if m["diverged"] or m.get("pos_rms_3d_m") is None)
+    nd = sum(1 for m in metrics if m["diverged"] or m.get("pos_rms_3d_m") is None)
+    if nd:
         return PENALTY * nd
     rms = [pos_rms(m) for m in metrics]
     tv = [torque_tv_rp(m) for m in metrics]
@@ -172,11 +175,8 @@ def evaluate(raw, base_overrides, cands: Sequence[Sequence[str]], mc_overrides, 
             for c in cands for m in mc_overrides]
     ms = run_many(cfgs, workers=workers, client=client, threads=threads)
     k = len(mc_overrides)
-    out = []
-    for i in range(len(cands)):
-        part = ms[i * k:(i + 1) * k]
-        out.append((score(part, objective, torque_weight), part))
-    return out
+    parts = [ms[i * k:(i + 1) * k] for i in range(len(cands))]
+    return [(score(part, objective, torque_weight), part) for part in parts]
 
 
 def search(objective: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, n_cand: int,
@@ -262,9 +262,7 @@ def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
          base_overrides: Sequence[str] = (), objective: str = "worst", torque_weight: float = 0.001,
          mc_n: int = 16, heldout_n: int = 64, heldout_seed: int | None = None, pop: int = 12,
          span: float = 3.0, workers=None, client=None, progress: bool = True,
-         log: Callable[[str], None] | None = None, threads=None) -> dict[str, Any]:
-    if method not in ("pso", "ga"):
-        raise ValueError("method must be 'pso' or 'ga'")
+         threads=None) -> dict[str, Any]:
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}")
     raw = read_raw(config_path)
@@ -296,26 +294,25 @@ def tune(config_path, method: str = "pso", budget: int = 2000, seed: int = 0,
         return f
 
     best_u, best_f, baseline_search = search(run_gen, x0, n_cand, pop, method, rng)
-    P = pop
     if bar:
         bar.close()
     search_wall = time.perf_counter() - t0
     best_ov = candidate_overrides(cfg, dims, best_u)
-    base_ov: list[str] = []
-    # held-out batch (a different seed): baseline and best
+    # held-out batch (a different seed): baseline (no override) and best
+
+    def heldout(obj: str):
+        return evaluate(raw, base_overrides, [[], best_ov], hmc, obj, torque_weight, workers,
+                        client, threads)
     t1 = time.perf_counter()
-    held = evaluate(raw, base_overrides, [base_ov, best_ov], hmc, objective, torque_weight, workers, client,
-                    threads)
-    acc = evaluate(raw, base_overrides, [base_ov, best_ov], hmc, "worst", torque_weight, workers, client,
-                   threads) \
-        if objective != "worst" else held
+    held = heldout(objective)
+    acc = heldout("worst") if objective != "worst" else held
     held_wall = time.perf_counter() - t1
     best_cfg = config_from_dict(raw, list(base_overrides) + best_ov)
     result = {
         "config": str(config_path) if config_path else "configs/flight.yaml (bundled)",
         "method": method, "seed": seed, "budget": budget, "objective": objective,
         "torque_weight": torque_weight, "mc_n_search": mc_n, "heldout_n": heldout_n,
-        "heldout_seed": hseed, "population": P, "span": span,
+        "heldout_seed": hseed, "population": pop, "span": span,
         "sims_search": used, "sims_heldout": 2 * heldout_n * (1 if objective == "worst" else 2),
         "search_wall_s": search_wall, "heldout_wall_s": held_wall,
         "search_space": [dataclasses.asdict(d) for d in dims],
@@ -362,11 +359,9 @@ def write_outputs(result: dict, out_yaml: Path, command: str, plots: bool = True
     files = [out_yaml.name, "tune.json"]
     if plots:
         try:
-            import matplotlib
+            plt = _plt()
         except ImportError:
             return files
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
         h = result["history"]
         fig, ax = plt.subplots(figsize=(6.5, 4))
         x = [r["sims"] for r in h]
