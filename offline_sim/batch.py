@@ -359,15 +359,13 @@ class _TraceSink:
         self.bs = bs
         B = bs.B
         self.states = np.empty((_CHUNK, 12, B))
-        self._st, self._pk, self._pr, self._ak, self._ar, self._wk, self._wr = [], [], [], [], [], [], []
+        self._st = []
+        # the records' steps and rows: position law (pk, pr), attitude law, weight norms
+        self._rec = ([], [], [], [], [], [])
 
     def blocks(self, PK, PR, AK, AR, WK, WR):
-        self._pk.extend(PK.tolist())
-        self._pr.extend(PR)
-        self._ak.extend(AK.tolist())
-        self._ar.extend(AR)
-        self._wk.extend(WK.tolist())
-        self._wr.extend(WR)
+        for rec, v in zip(self._rec, (PK.tolist(), PR, AK.tolist(), AR, WK.tolist(), WR)):
+            rec.extend(v)
 
     def end_chunk(self, k0, k1, k_end):
         self._st.append(self.states[:k1 - k0].copy())
@@ -376,8 +374,7 @@ class _TraceSink:
         bs = self.bs
         dt = bs.dt
         st_all = np.concatenate(self._st)                      # (n, 12, B)
-        pk, ak, wk = np.array(self._pk), np.array(self._ak), np.array(self._wk)
-        pr, arr, wr = np.array(self._pr), np.array(self._ar), np.array(self._wr)
+        pk, pr, ak, arr, wk, wr = (np.array(r) for r in self._rec)
         out = []
         for b, cfg in enumerate(bs.cfgs):
             ke = int(k_end[b])

@@ -15,6 +15,7 @@ one row per output axis; command ring CB (R, 5); state history H (L, 12).
 
 from __future__ import annotations
 
+import functools
 import math
 
 from offboard.control.attitude import attitude_tsmc, filter_start
@@ -195,20 +196,15 @@ def member_chunk(k0, k1, dt, dt_pos, dt_att, pos_every, att_every, chk_every,
         U[j] = u[j]
 
 
-_compiled = {}
-
-
+@functools.cache
 def chunk():
     """:func:`member_chunk`, compiled when numba is there (the first call compiles or loads
     it from numba's cache)."""
-    if "f" not in _compiled:
-        _compiled["f"] = kernel(member_chunk)
-    return _compiled["f"]
+    return kernel(member_chunk)
 
 
+@functools.cache
 def gusts():
     """The gusts' recursion (plant_sitl.disturbance.gauss_markov) compiled for the batch's
     members with gusts (compiled on first use; itself when numba is missing or disabled)."""
-    if "g" not in _compiled:
-        _compiled["g"] = kernel(gauss_markov)
-    return _compiled["g"]
+    return kernel(gauss_markov)

@@ -109,10 +109,8 @@ def read_tlog(path) -> dict:
     if not att or not sp or not marks:
         raise ValueError(f"{path}: needs ATTITUDE, SET_ATTITUDE_TARGET and NAMED_VALUE_INT "
                          f"'phase' marks (found {len(att)}, {len(sp)}, {len(marks)})")
-    params = {}
-    for _, s, msg in rec["PARAM_VALUE"]:
-        if s == sid:
-            params[msg.param_id.rstrip("\x00")] = float(msg.param_value)
+    params = {msg.param_id.rstrip("\x00"): float(msg.param_value)
+              for _, s, msg in rec["PARAM_VALUE"] if s == sid}
     return {
         "att_t": np.array([a.time_boot_ms for a in att], dtype=float) / 1000.0,
         "att": np.array([[a.roll, a.pitch, a.yaw, a.rollspeed, a.pitchspeed, a.yawspeed]
@@ -270,23 +268,17 @@ def chirp_spans(t0, t1, n=5):
 
 # ----------------------------------------------------------------------------- replay
 
-def vehicle_params(params: dict) -> dict:
-    """PX4 parameters -> what the plant takes (SIH facts; missing: the SIH defaults)."""
-    from offboard.control.px4_inner import SIH_QUADX_DEFAULTS
-    p = {**SIH_QUADX_DEFAULTS, **params}
-    return p
-
-
 def simulate_phase(d: dict, params: dict, t0: float, t1: float, angular_drag: str = "linear"):
     """Fly PX4's inner loop + the plant over [t0, t1] on the recorded target; returns
     (t, euler NED (N, 3)). ``angular_drag``: 'linear' (SIH: -SIH_KDW w) or 'quadratic' (the
     paper model's k |w| w with k = SIH_KDW)."""
-    from offboard.control.px4_inner import (px4_inner_gains, px4_inner_initial, px4_inner_step,
-                                            quat_from_euler, loop_rate_hz, px4_attitude_rates)
+    from offboard.control.px4_inner import (SIH_QUADX_DEFAULTS, px4_inner_gains, px4_inner_initial,
+                                            px4_inner_step, quat_from_euler, loop_rate_hz,
+                                            px4_attitude_rates)
     from offboard.frames import paper_euler_from_q_ned_frd
     from plant_sitl.dynamics import PlantParams, plant_constants, rk4_step
 
-    p = vehicle_params(params)
+    p = {**SIH_QUADX_DEFAULTS, **params}       # the SIH facts; missing: the SIH defaults
     g = px4_inner_gains(p)
     fs = loop_rate_hz(p)
     dt = 1.0 / fs
@@ -426,9 +418,8 @@ def report(res: dict) -> str:
 
 
 def plot(res: dict, path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from offboard.plots import _plt
+    plt = _plt()
     names = list(res["traces"])
     fig, axes = plt.subplots(len(names), 1, figsize=(11, 2.6 * len(names)))
     for ax, name in zip(np.atleast_1d(axes), names):

@@ -14,7 +14,6 @@ import time
 
 
 def add_arguments(p) -> None:
-    from ..cli import add_config_args  # noqa: F401  (same --set semantics as the other commands)
     p.add_argument("--configs", default=None,
                    help="comma-separated config files (default: bundled paper.yaml,flight.yaml)")
     p.add_argument("--repeat", type=int, default=5, help="runs per configuration")

@@ -38,14 +38,12 @@ def add_arguments(p) -> None:
 
 
 def _start(config, speed, log_dir):
+    from offboard.commands.demo import sitl_command
+    from offboard.config import default_config_path
     from offboard.transport.endpoint import free_udp_port
     ports = [free_udp_port() for _ in range(4)]
-    cmd = [sys.executable, "-m", "plant_sitl", "--set", f"sitl.offboard_local_port={ports[0]}",
-           "--set", f"sitl.offboard_remote_port={ports[1]}", "--set", f"sitl.gcs_local_port={ports[2]}",
-           "--set", f"sitl.gcs_remote_port={ports[3]}", "--set", "sitl.status_every_s=0",
-           "--speed", str(speed), "--log-dir", str(log_dir)]
-    if config:
-        cmd[3:3] = ["--config", str(config)]
+    cmd = sitl_command(config or default_config_path("sitl.yaml"), ["sitl.status_every_s=0"], ports,
+                       log_dir, speed=speed)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", ports[1]))
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)

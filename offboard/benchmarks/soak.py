@@ -75,12 +75,9 @@ def _split(path: Path, own: tuple[int, int]):
         # MAVLink 2: sysid, compid at bytes 5, 6; MAVLink 1: 3, 4
         return (pkt[5], pkt[6]) if pkt[0] == 0xFD else (pkt[3], pkt[4])
 
-    def mine():
-        return (pkt for _, pkt in read_tlog(path) if src(pkt) == own)
-
-    def theirs():
-        return (pkt for _, pkt in read_tlog(path) if src(pkt) != own)
-    return mine, theirs
+    def records(sent: bool):
+        return lambda: (pkt for _, pkt in read_tlog(path) if (src(pkt) == own) == sent)
+    return records(True), records(False)
 
 
 def _count(it) -> int:

@@ -203,8 +203,7 @@ class LawBuffers:
 class RbfNetwork:
     """The network's constants (:class:`RbfParams`) and tuple-valued wrappers of the laws."""
 
-    __slots__ = ("nodes", "n_inputs", "centres", "width", "inv_scale", "gamma", "leakage",
-                 "bound", "sign", "e_mod", "params")
+    __slots__ = ("nodes", "n_inputs", "centres", "inv_scale", "params")
 
     def __init__(self, nodes: int, n_inputs: int, centres: Sequence[float], width: float,
                  scale: Sequence[float] | None = None, gamma: float = 1.0, leakage: float = 0.0,
@@ -215,22 +214,18 @@ class RbfNetwork:
         self.nodes = nodes
         self.n_inputs = n_inputs
         self.centres = tuple(float(c) for c in centres)
-        self.width = float(width)
         scale = tuple(scale) if scale is not None else (1.0,) * n_inputs
         if len(scale) != n_inputs:
             raise ValueError(f"scale must have {n_inputs} elements")
         self.inv_scale = tuple(1.0 / s for s in scale)
-        self.gamma = float(gamma)
-        self.leakage = float(leakage)
-        self.e_mod = float(e_modification)
-        self.bound = bound
-        self.sign = -1.0 if literal_sign else 1.0
-        k = 1.0 / (2.0 * self.width * self.width)
+        width = float(width)
+        k = 1.0 / (2.0 * width * width)
         # exponent_j = -k (S2 - 2 c_j S1 + n c_j^2) = -k S2 + lin_j S1 + const_j
         self.params = RbfParams(
             nodes, n_inputs, self.inv_scale, all(s == 1.0 for s in scale), k, 1.0 / n_inputs,
             tuple(2.0 * k * c for c in self.centres), tuple(-k * n_inputs * c * c for c in self.centres),
-            self.gamma, self.leakage, self.e_mod, math.inf if bound is None else float(bound), self.sign)
+            float(gamma), float(leakage), float(e_modification),
+            math.inf if bound is None else float(bound), -1.0 if literal_sign else 1.0)
 
     @classmethod
     def from_config(cls, cfg, literal_sign: bool = False) -> "RbfNetwork":
