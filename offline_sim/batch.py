@@ -208,9 +208,7 @@ class BatchSim:
         sink = _TraceSink(self) if record == "trace" else _MetricsSink(self)
         X = self.X0.copy()
         XF = np.empty((B, 12))
-        flags = np.zeros((B, 2), dtype=np.int64)
-        flags[:, 0] = 1
-        flags[:, 1] = n
+        flags = np.full((B, 2), (1, n), dtype=np.int64)      # alive, k_end
         Wp = np.zeros((B, 3, self.p_nodes))
         Wa = np.zeros((B, 3, self.a_nodes))
         F = np.zeros((B, 6))
@@ -296,12 +294,11 @@ class BatchSim:
         finally:
             if pool is not None:
                 pool.shutdown()
-        wall = time.perf_counter() - t0
+        self.wall_s = wall = time.perf_counter() - t0
         alive = flags[:, 0] != 0
         XF[alive] = X[alive]
         XF = XF.T.copy()
         k_end = flags[:, 1].copy()
-        self.wall_s = wall
         sink.ma = MA.T.copy()
         return sink.finish(XF, k_end, ~alive, wall)
 
@@ -522,9 +519,7 @@ def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None =
     tasks: list[tuple[list[int], list]] = []
     for idx in groups.values():
         nchunks = max(nparts, -(-len(idx) // max_batch))
-        for part in split(idx, nchunks):
-            if part:
-                tasks.append((part, [cfgs[i] for i in part]))
+        tasks += [(part, [cfgs[i] for i in part]) for part in split(idx, nchunks)]
     results: list[dict | None] = [None] * len(cfgs)
     payload = [(c, controller, per_part) for _, c in tasks]
     if client is not None:

@@ -203,7 +203,7 @@ class LawBuffers:
 class RbfNetwork:
     """The network's constants (:class:`RbfParams`) and tuple-valued wrappers of the laws."""
 
-    __slots__ = ("nodes", "n_inputs", "centres", "inv_scale", "params")
+    __slots__ = ("nodes", "n_inputs", "centres", "params")
 
     def __init__(self, nodes: int, n_inputs: int, centres: Sequence[float], width: float,
                  scale: Sequence[float] | None = None, gamma: float = 1.0, leakage: float = 0.0,
@@ -217,12 +217,12 @@ class RbfNetwork:
         scale = tuple(scale) if scale is not None else (1.0,) * n_inputs
         if len(scale) != n_inputs:
             raise ValueError(f"scale must have {n_inputs} elements")
-        self.inv_scale = tuple(1.0 / s for s in scale)
+        inv_scale = tuple(1.0 / s for s in scale)
         width = float(width)
         k = 1.0 / (2.0 * width * width)
         # exponent_j = -k (S2 - 2 c_j S1 + n c_j^2) = -k S2 + lin_j S1 + const_j
         self.params = RbfParams(
-            nodes, n_inputs, self.inv_scale, all(s == 1.0 for s in scale), k, 1.0 / n_inputs,
+            nodes, n_inputs, inv_scale, all(s == 1.0 for s in scale), k, 1.0 / n_inputs,
             tuple(2.0 * k * c for c in self.centres), tuple(-k * n_inputs * c * c for c in self.centres),
             float(gamma), float(leakage), float(e_modification),
             math.inf if bound is None else float(bound), -1.0 if literal_sign else 1.0)
@@ -243,15 +243,6 @@ class RbfNetwork:
         phi = [0.0] * self.nodes
         rbf_basis(self.params, list(z), phi)
         return tuple(phi)
-
-    def basis_jacobian(self, z: Sequence[float]) -> list[list[float]]:
-        """d phi_j / d z_i (nodes x n_inputs), closed form."""
-        phi = self.basis(z)
-        k2 = 2.0 * self.params.k2
-        out = []
-        for p, c in zip(phi, self.centres):
-            out.append([-k2 * p * (zi * si - c) * si for zi, si in zip(z, self.inv_scale)])
-        return out
 
     @staticmethod
     def output(w: Weights, phi: Sequence[float]) -> tuple[float, float, float]:

@@ -73,19 +73,6 @@ def test_basis_underflow_is_exactly_zero():
     assert phi == (0.0,) * 5
 
 
-def test_basis_jacobian_matches_finite_differences():
-    net = _net()
-    z = [0.3, -0.2, 0.1, 0.5, -1.0, 0.25]
-    jac = net.basis_jacobian(z)
-    h = 1e-6
-    for i in range(6):
-        zp = list(z); zp[i] += h
-        zm = list(z); zm[i] -= h
-        fp, fm = net.basis(zp), net.basis(zm)
-        for j in range(5):
-            assert jac[j][i] == pytest.approx((fp[j] - fm[j]) / (2 * h), rel=1e-5, abs=1e-10)
-
-
 def test_output_is_w_transpose_phi():
     w = ((1.0, 0, 0, 0, 2.0), (0, 1.0, 0, 0, 0), (0, 0, 0, 0, -1.0))
     phi = (0.5, 0.25, 0.0, 0.0, 0.125)
