@@ -75,15 +75,11 @@ def _weight_norms(ws) -> np.ndarray:
     if not ws or not isinstance(ws[0], tuple) or not ws[0] or not isinstance(ws[0][0], tuple):
         return np.zeros(len(ws))
     # identical objects repeat while the weights are frozen: compute each once
-    cache: dict[int, float] = {}
-    out = np.empty(len(ws))
-    for i, w in enumerate(ws):
-        key = id(w)
-        v = cache.get(key)
-        if v is None:
-            v = cache[key] = RbfNetwork.norm(w)
-        out[i] = v
-    return out
+    norms: dict[int, float] = {}
+    for w in ws:
+        if id(w) not in norms:
+            norms[id(w)] = RbfNetwork.norm(w)
+    return np.array([norms[id(w)] for w in ws], dtype=float)
 
 
 def _metrics(tr, cfg, diverged: bool, wall: float, sim_s: float) -> dict[str, Any]:
@@ -96,9 +92,9 @@ def _metrics(tr, cfg, diverged: bool, wall: float, sim_s: float) -> dict[str, An
         att_kw = dict(att=st[idx, 6:9], att_ref=tr["att_ref"], att_t=tr["att_t"], ctrl_t=tr["att_t"],
                       torque=tr["torque_cmd"], thrust=tr["thrust_cmd"], rotor_sat=tr["rotor_sat"],
                       nn_att=np.linalg.norm(tr["att_nn"], axis=1))
-    m = tracking_metrics(t, st[:, 0:3], tr["pos_ref"], window_start_s=cfg.scenario.metrics_start_s,
-                         tilt=tilt, nn_pos=np.linalg.norm(tr["pos_nn"], axis=1) if "pos_nn" in tr else None,
-                         diverged=diverged, sim_s=sim_s, wall_s=wall, **att_kw)
-    return m
+    nn_pos = np.linalg.norm(tr["pos_nn"], axis=1) if "pos_nn" in tr else None
+    return tracking_metrics(t, st[:, 0:3], tr["pos_ref"],
+                            window_start_s=cfg.scenario.metrics_start_s, tilt=tilt, nn_pos=nn_pos,
+                            diverged=diverged, sim_s=sim_s, wall_s=wall, **att_kw)
 
 

@@ -32,6 +32,15 @@ def _per_call(fn, calls, repeat=3) -> float:
     return best * 1e6
 
 
+def _law_us(law, inputs, dt: float) -> float:
+    """us per ``law.step`` over ``inputs`` ((measurement, reference) pairs), its state carried."""
+    state = [law.initial_state()]
+
+    def call(meas, ref):
+        state[0] = law.step(state[0], meas, ref, dt)[1]
+    return _per_call(call, inputs)
+
+
 def bench_compiled(cfg, controller: str, repeat: int) -> dict | str:
     """wall_s of the compiled loop over ``repeat`` fresh runs, or why it cannot run."""
     from offline_sim.sim import compiled_unavailable, run_compiled
@@ -54,7 +63,6 @@ def bench_config(path, controller: str, repeat: int, backends=("python", "jit"))
     from offline_sim.sim import run as simulate
     cfg = load_config(path)
     walls = []
-    res = None
     for _ in range(repeat):
         res = simulate(cfg, controller)
         walls.append(res.metrics["wall_s"])
@@ -79,21 +87,13 @@ def bench_config(path, controller: str, repeat: int, backends=("python", "jit"))
         return plant.step(x, tuple(u), d0)
     plant_us = _per_call(plant_call, [(s, c.thrust_n, q) for s, c, q in zip(states, att_cmds, torques)])
     att = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
-    a_state = [att.initial_state()]
-    dt_att = 1.0 / cfg.attitude_controller.rate_hz
     att_inputs = [((tuple(st[k, 6:9]), tuple(st[k, 9:12])), c) for k, c in zip(idx[:n].tolist(), att_cmds)]
-    def att_call(meas, cmd):
-        a_state[0] = att.step(a_state[0], meas, cmd, dt_att)[1]
-    att_us = _per_call(att_call, att_inputs)
+    att_us = _law_us(att, att_inputs, 1.0 / cfg.attitude_controller.rate_hz)
     pos = build_position_law(controller, cfg.position_controller, cfg.vehicle, cfg.baselines)
-    p_state = [pos.initial_state()]
     traj = make_trajectory(cfg.scenario.trajectory)
-    dt_pos = 1.0 / cfg.position_controller.rate_hz
     pidx = (tr["pos_t"] / dt).round().astype(int)[:n]
     pos_inputs = [((tuple(st[k, 0:3]), tuple(st[k, 3:6]), float(st[k, 8])), traj(k * dt)) for k in pidx.tolist()]
-    def pos_call(meas, ref):
-        p_state[0] = pos.step(p_state[0], meas, ref, dt_pos)[1]
-    pos_us = _per_call(pos_call, pos_inputs)
+    pos_us = _law_us(pos, pos_inputs, 1.0 / cfg.position_controller.rate_hz)
     return dict(config=str(path), sim_s=sim_s, walls=walls, plant_hz=cfg.sim.plant_rate_hz,
                 att_hz=cfg.attitude_controller.rate_hz, pos_hz=cfg.position_controller.rate_hz,
                 plant_us=plant_us, att_us=att_us, pos_us=pos_us, jit=jit)

@@ -114,8 +114,7 @@ def run(args) -> int:
             "daemon.descend_height_m=1.0"]
     cmd = [sys.executable, "-m", "offboard", "demo", "--out", str(out), "--no-plots", "--quiet"]
     cmd += ["--speed", str(args.speed)] if args.speed else ["--lockstep"]
-    for s in sets:
-        cmd += ["--set", s]
+    cmd += [arg for s in sets for arg in ("--set", s)]
     print("offboard bench soak:", " ".join(cmd[2:]))
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
