@@ -48,8 +48,7 @@ class Dim:
 
 
 def _field_bounds(cls, name: str) -> tuple[float, float, bool, bool]:
-    f = {f.name: f for f in dataclasses.fields(cls)}[name]
-    m = f.metadata
+    m = next(f for f in dataclasses.fields(cls) if f.name == name).metadata
     lo = m.get("gt") if m.get("gt") is not None else m.get("ge")
     hi = m.get("lt") if m.get("lt") is not None else m.get("le")
     return (lo if lo is not None else -math.inf, hi if hi is not None else math.inf,
