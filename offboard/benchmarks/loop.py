@@ -56,12 +56,8 @@ def run(args) -> int:
         if p not in ports:
             ports.append(p)
     cfg = load_config(config_path, ov + [f"daemon.connect=udpin:127.0.0.1:{ports[1]}"])
-    tmp = None
-    if args.out:
-        out = Path(args.out)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="offboard-bench-loop-")
-        out = Path(tmp.name)
+    tmp = None if args.out else tempfile.TemporaryDirectory(prefix="offboard-bench-loop-")
+    out = Path(args.out) if args.out else Path(tmp.name)
     out.mkdir(parents=True, exist_ok=True)
     sitl = Sitl(sitl_command(config_path, ov, ports, out, speed=1.0), out / "sitl.log")
     from .host import StealMeter

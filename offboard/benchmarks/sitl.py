@@ -103,9 +103,7 @@ def _fly(sock, sitl_addr, wall_s: float, speed: float) -> dict:
 def _run_one(config, speed, wall_s, busy: bool) -> dict:
     from .host import StealMeter
     with tempfile.TemporaryDirectory() as d:
-        burner = None
-        if busy:
-            burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        burner = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
         try:
             proc, sock, addr, physics = _start(config, speed, Path(d))
             try:
@@ -123,11 +121,8 @@ def _run_one(config, speed, wall_s, busy: bool) -> dict:
         m = json.loads((Path(d) / "sitl_metrics.json").read_text())
     s = fly["samples"]
     # worst deviation of the vehicle clock from speed x wall, after the first sample
-    dev = 0.0
-    if s:
-        w0, v0 = s[0]
-        for w, v in s:
-            dev = max(dev, abs((v - v0) - speed * (w - w0)))
+    w0, v0 = s[0] if s else (0.0, 0.0)
+    dev = max((abs((v - v0) - speed * (w - w0)) for w, v in s), default=0.0)
     return {"timing": m["timing"], "max_clock_deviation_s": dev,
             "span_wall_s": (s[-1][0] - s[0][0]) if s else 0.0, "up_m": fly["up_m"],
             "max_altitude_m": m["max_altitude_m"], "armed_flight_s": m["flight_time_s"],
