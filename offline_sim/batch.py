@@ -53,7 +53,7 @@ from plant_sitl.disturbance import Disturbance, gauss_markov
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
-from .results import _metrics, _steps, initial_state, trace_dict
+from .results import _metrics, initial_state, loop_timing, trace_dict
 
 _CHUNK = Disturbance._CHUNK      # one chunk of gust samples per kernel call
 # sim.py layout [pos, vel, euler, rate] <- internal [pos, euler, vel, rate]
@@ -130,16 +130,11 @@ class BatchSim:
         self.controller = controller
         c0 = cfgs[0]
         self.B = len(cfgs)
-        plant_hz = c0.sim.plant_rate_hz
-        self.dt = dt = 1.0 / plant_hz
-        self.n = int(round(c0.scenario.duration_s * plant_hz))
-        self.pos_every = _steps(c0.position_controller.rate_hz, plant_hz)
-        self.att_every = _steps(c0.attitude_controller.rate_hz, plant_hz)
-        self.dt_pos = self.pos_every * dt
-        self.dt_att = self.att_every * dt
-        self.check_every = _steps(100.0, plant_hz)
-        self.n_link = [int(round(c.sim.link_delay_s * plant_hz)) for c in cfgs]
-        self.n_tel = [int(round(c.sim.telemetry_delay_s * plant_hz)) for c in cfgs]
+        # the timing is structure (shared), but for the delays (per member)
+        timing = [loop_timing(c) for c in cfgs]
+        (self.dt, self.n, self.pos_every, self.att_every, self.dt_pos, self.dt_att,
+         self.check_every) = timing[0][:7]
+        self.n_link, self.n_tel = ([t[i] for t in timing] for i in (7, 8))
         self.traj = make_trajectory(c0.scenario.trajectory)
         self.window_start_s = c0.scenario.metrics_start_s
 

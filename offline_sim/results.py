@@ -18,6 +18,21 @@ def _steps(rate_hz: float, plant_hz: float) -> int:
     return max(1, int(round(plant_hz / rate_hz)))
 
 
+def loop_timing(cfg) -> tuple:
+    """The closed loop's timing (offline_sim.sim's model, in whole plant steps): (dt, n,
+    pos_every, att_every, dt_pos, dt_att, check_every, n_link, n_tel) = the plant step [s],
+    the scenario's plant steps, plant steps per position / attitude law period, those periods
+    [s], plant steps between the divergence checks (10 ms), the link and telemetry delays."""
+    plant_hz = cfg.sim.plant_rate_hz
+    dt = 1.0 / plant_hz
+    pos_every = _steps(cfg.position_controller.rate_hz, plant_hz)
+    att_every = _steps(cfg.attitude_controller.rate_hz, plant_hz)
+    return (dt, int(round(cfg.scenario.duration_s * plant_hz)), pos_every, att_every,
+            pos_every * dt, att_every * dt, _steps(100.0, plant_hz),
+            int(round(cfg.sim.link_delay_s * plant_hz)),
+            int(round(cfg.sim.telemetry_delay_s * plant_hz)))
+
+
 def initial_state(cfg) -> tuple:
     ini = cfg.scenario.initial
     return tuple(ini.pos_m) + tuple(ini.vel_m_s) + tuple(ini.euler_rad) + tuple(ini.euler_rate_rad_s)

@@ -35,24 +35,14 @@ from offboard.trajectory import make_trajectory
 from plant_sitl.disturbance import Disturbance
 from plant_sitl.dynamics import mix_rotors, mixer_geometry, plant_constants, plant_params, rk4_step
 
-from .results import SimResult, _assemble, _metrics, _steps, initial_state
+from .results import SimResult, _assemble, _metrics, initial_state, loop_timing
 
 _new = tuple.__new__   # NamedTuple construction without the Python-level __new__
 
 
 def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     """Simulate ``cfg.scenario`` with ``controller``; returns metrics and the trace."""
-    sim = cfg.sim
-    plant_hz = sim.plant_rate_hz
-    dt = 1.0 / plant_hz
-    n = int(round(cfg.scenario.duration_s * plant_hz))
-    pos_every = _steps(cfg.position_controller.rate_hz, plant_hz)
-    att_every = _steps(cfg.attitude_controller.rate_hz, plant_hz)
-    dt_pos = pos_every * dt
-    dt_att = att_every * dt
-    n_link = int(round(sim.link_delay_s * plant_hz))
-    n_tel = int(round(sim.telemetry_delay_s * plant_hz))
-    check_every = _steps(100.0, plant_hz)
+    dt, n, pos_every, att_every, dt_pos, dt_att, check_every, n_link, n_tel = loop_timing(cfg)
 
     pos_law = build_position_law(controller, cfg.position_controller, cfg.vehicle, cfg.baselines)
     # the onboard attitude law believes the nominal airframe (plant values without the scales)

@@ -203,12 +203,11 @@ def px4_allocation(params):
         B[2, i] = ct * km
         B[3, i] = -ct
     M = np.linalg.pinv(B)         # (n, 4)
-    nz_r = int(np.sum(np.abs(M[:, 0]) > 1e-3))
-    nz_p = int(np.sum(np.abs(M[:, 1]) > 1e-3))
-    sr = math.sqrt(float(M[:, 0] @ M[:, 0]) / (nz_r / 2.0)) if nz_r else 1.0
-    sp = math.sqrt(float(M[:, 1] @ M[:, 1]) / (nz_p / 2.0)) if nz_p else 1.0
-    s = np.array([max(sr, sp), max(sr, sp), float(M[:, 2].max()),
-                  float(np.mean(np.abs(M[:, 3])))])
+    def col_scale(j: int) -> float:         # sqrt(|col|^2 / (n_nonzero / 2)), 1 if none
+        nz = int(np.sum(np.abs(M[:, j]) > 1e-3))
+        return math.sqrt(float(M[:, j] @ M[:, j]) / (nz / 2.0)) if nz else 1.0
+    s_rp = max(col_scale(0), col_scale(1))
+    s = np.array([s_rp, s_rp, float(M[:, 2].max()), float(np.mean(np.abs(M[:, 3])))])
     Mn = M / s
     Mn[np.abs(Mn) < 1e-3] = 0.0
     En = B * s[:, None]
