@@ -280,8 +280,7 @@ def simulate_phase(d: dict, params: dict, t0: float, t1: float, angular_drag: st
 
     p = {**SIH_QUADX_DEFAULTS, **params}       # the SIH facts; missing: the SIH defaults
     g = px4_inner_gains(p)
-    fs = loop_rate_hz(p)
-    dt = 1.0 / fs
+    dt = 1.0 / loop_rate_hz(p)
     h = dt / PLANT_SUBSTEPS
     kdw = p["SIH_KDW"]
     quad = angular_drag == "quadratic"
@@ -322,11 +321,9 @@ def simulate_phase(d: dict, params: dict, t0: float, t1: float, angular_drag: st
                                                    nan, dt, False)
         u = (ut, mx, my, mz, 0.0)
         for _ in range(PLANT_SUBSTEPS):
-            if quad:
-                dist = d0
-            else:   # SIH's linear angular damper -KDW w, as an angular acceleration
-                dist = (0.0, 0.0, 0.0, -kdw * x[9] * inv_j[0], -kdw * x[10] * inv_j[1],
-                        -kdw * x[11] * inv_j[2])
+            # linear: SIH's angular damper -KDW w, as an angular acceleration
+            dist = d0 if quad else (0.0, 0.0, 0.0, -kdw * x[9] * inv_j[0], -kdw * x[10] * inv_j[1],
+                                    -kdw * x[11] * inv_j[2])
             x = rk4_step(c, h, x, u, dist)
         t = t0 + dt * (i + 1)
         out[i] = (x[6], -x[7], math.pi / 2 - x[8])
