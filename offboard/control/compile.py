@@ -95,11 +95,9 @@ def _register() -> None:
     from numba.core import caching
     _install_cache_locators(caching)
     _overload_vector_norm(extending)
-    for fn in LAWS.values():
+    for fn in (*LAWS.values(), _two_square, _hypot):      # vector_norm has its overload
         if fn is not vector_norm:
             extending.register_jitable(**_LAW_OPTIONS)(fn)
-    for fn in (_two_square, _hypot):
-        extending.register_jitable(**_LAW_OPTIONS)(fn)
     _state["registered"] = True
 
 
