@@ -32,7 +32,7 @@ from offboard.config import AttitudeControllerConfig, PositionControllerConfig, 
 from offboard.plots import _plt
 
 from .batch import run_many
-from .montecarlo import draw_overrides, pos_rms, read_raw, torque_tv_rp
+from .montecarlo import draw_overrides, member_configs, pos_rms, read_raw, torque_tv_rp
 
 PENALTY = 1000.0
 OBJECTIVES = ("worst", "tracking", "torque")
@@ -170,8 +170,7 @@ class Progress:
 def evaluate(raw, base_overrides, cands: Sequence[Sequence[str]], mc_overrides, objective,
              torque_weight, workers=None, client=None, threads=None) -> list[tuple[float, list[dict]]]:
     """Score every candidate (a list of --set strings) on the Monte Carlo members, in one run."""
-    cfgs = [config_from_dict(raw, list(base_overrides) + list(c) + list(m))
-            for c in cands for m in mc_overrides]
+    cfgs = [cfg for c in cands for cfg in member_configs(raw, [*base_overrides, *c], mc_overrides)]
     ms = run_many(cfgs, workers=workers, client=client, threads=threads)
     k = len(mc_overrides)
     parts = [ms[i * k:(i + 1) * k] for i in range(len(cands))]
