@@ -53,7 +53,7 @@ from plant_sitl.disturbance import Disturbance, gauss_markov
 from plant_sitl.dynamics import mixer_geometry, plant_constants, plant_params
 
 from . import kernel as kernel_mod
-from .results import _metrics, _steps, initial_state, trace_dict
+from .results import _metrics, initial_state, loop_timing, trace_dict
 
 _CHUNK = Disturbance._CHUNK      # one chunk of gust samples per kernel call
 # sim.py layout [pos, vel, euler, rate] <- internal [pos, euler, vel, rate]
@@ -74,13 +74,9 @@ PER_MEMBER_PREFIXES += tuple(f"{loop}.{k}" for loop in ("position_controller", "
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    if isinstance(d, dict):
-        for k, v in d.items():
-            out.update(_flatten(v, f"{prefix}{k}."))
-    else:
-        out[prefix[:-1]] = d
-    return out
+    if not isinstance(d, dict):
+        return {prefix[:-1]: d}
+    return {key: v for k, sub in d.items() for key, v in _flatten(sub, f"{prefix}{k}.").items()}
 
 
 @functools.lru_cache(maxsize=4096)
@@ -134,16 +130,11 @@ class BatchSim:
         self.controller = controller
         c0 = cfgs[0]
         self.B = len(cfgs)
-        plant_hz = c0.sim.plant_rate_hz
-        self.dt = dt = 1.0 / plant_hz
-        self.n = int(round(c0.scenario.duration_s * plant_hz))
-        self.pos_every = _steps(c0.position_controller.rate_hz, plant_hz)
-        self.att_every = _steps(c0.attitude_controller.rate_hz, plant_hz)
-        self.dt_pos = self.pos_every * dt
-        self.dt_att = self.att_every * dt
-        self.check_every = _steps(100.0, plant_hz)
-        self.n_link = np.array([int(round(c.sim.link_delay_s * plant_hz)) for c in cfgs])
-        self.n_tel = np.array([int(round(c.sim.telemetry_delay_s * plant_hz)) for c in cfgs])
+        # the timing is structure (shared), but for the delays (per member)
+        timing = [loop_timing(c) for c in cfgs]
+        (self.dt, self.n, self.pos_every, self.att_every, self.dt_pos, self.dt_att,
+         self.check_every) = timing[0][:7]
+        self.n_link, self.n_tel = ([t[i] for t in timing] for i in (7, 8))
         self.traj = make_trajectory(c0.scenario.trajectory)
         self.window_start_s = c0.scenario.metrics_start_s
 
@@ -159,7 +150,7 @@ class BatchSim:
         self.f_m = [l.filter.matrix(self.dt_att) for l in als]
         self.p_nodes, self.p_nin = pls[0].rbf.nodes, pls[0].rbf.n_inputs
         self.a_nodes, self.a_nin = als[0].rbf.nodes, als[0].rbf.n_inputs
-        self.hover_thrust = np.array([c.vehicle.mass_kg * c.vehicle.gravity_m_s2 for c in cfgs])
+        self.hover_thrust = [float(c.vehicle.mass_kg * c.vehicle.gravity_m_s2) for c in cfgs]
 
         # initial state, internal layout
         self.X0 = np.array([initial_state(c) for c in cfgs], dtype=float)     # (B, 12), sim.py's
@@ -212,24 +203,19 @@ class BatchSim:
         sink = _TraceSink(self) if record == "trace" else _MetricsSink(self)
         X = self.X0.copy()
         XF = np.empty((B, 12))
-        flags = np.zeros((B, 2), dtype=np.int64)
-        flags[:, 0] = 1
-        flags[:, 1] = n
+        flags = np.full((B, 2), (1, n), dtype=np.int64)      # alive, k_end
         Wp = np.zeros((B, 3, self.p_nodes))
         Wa = np.zeros((B, 3, self.a_nodes))
         F = np.zeros((B, 6))
         U = np.zeros((B, 5))
-        R = int(self.n_link.max()) // self.pos_every + 2
+        R = max(self.n_link) // self.pos_every + 2
         CB = np.zeros((B, R, 5))
-        L = int(self.n_tel.max()) + 1
+        L = max(self.n_tel) + 1
         H = np.zeros((B, L, 12))
         T = self.threads
         # the laws' scratch arrays (input vector z, node activations phi), one set per thread
         works = [(np.empty(self.p_nin), np.empty(self.p_nodes), np.empty(self.a_nin),
                   np.empty(self.a_nodes)) for _ in range(T)]
-        n_link = [int(v) for v in self.n_link]
-        n_tel = [int(v) for v in self.n_tel]
-        hover = [float(v) for v in self.hover_thrust]
         pe, ae, ce = self.pos_every, self.att_every, self.check_every
         hover_yaw = float(traj(0.0).yaw_rad)
         # wall_s counts the trajectory tables: sim.run samples the trajectory inside its loop
@@ -261,11 +247,11 @@ class BatchSim:
                 for k0, k1, kp0, ka0, kc0 in (whole if stream and dist is None else chunks):
                     gust = no_gust if dist is None else dist.gust_rows(k0, k1 - k0)
                     f(k0, k1, dt, self.dt_pos, self.dt_att, pe, ae, ce, self.p_gains[b],
-                      self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], n_link[b],
-                      n_tel[b], hover[b], hover_yaw, DM[b], SINT[srow[b, 0]], SINT[srow[b, 1]],
-                      gust, X[b], self.X0[b], Wp[b], Wa[b], F[b], U[b], CB[b], H[b], flags[b],
-                      XF[b], REFP, REFC, SCm[b], PRm[b], ARm[b], WRm[b], kp0, ka0, kc0, stream,
-                      MA[b], REFALL, start_s, zp, phip, za, phia)
+                      self.a_gains[b], self.f_m[b], self.plant_c[b], self.geo[b], self.n_link[b],
+                      self.n_tel[b], self.hover_thrust[b], hover_yaw, DM[b], SINT[srow[b, 0]],
+                      SINT[srow[b, 1]], gust, X[b], self.X0[b], Wp[b], Wa[b], F[b], U[b], CB[b],
+                      H[b], flags[b], XF[b], REFP, REFC, SCm[b], PRm[b], ARm[b], WRm[b], kp0,
+                      ka0, kc0, stream, MA[b], REFALL, start_s, zp, phip, za, phia)
 
         def run(chunks, bufs):
             """``chunks`` for every member: on this thread, or on T threads that each take the
@@ -303,13 +289,11 @@ class BatchSim:
         finally:
             if pool is not None:
                 pool.shutdown()
-        wall = time.perf_counter() - t0
+        self.wall_s = wall = time.perf_counter() - t0
         alive = flags[:, 0] != 0
         XF[alive] = X[alive]
         XF = XF.T.copy()
         k_end = flags[:, 1].copy()
-        sink.k_end = k_end
-        self.wall_s = wall
         sink.ma = MA.T.copy()
         return sink.finish(XF, k_end, ~alive, wall)
 
@@ -367,15 +351,13 @@ class _TraceSink:
         self.bs = bs
         B = bs.B
         self.states = np.empty((_CHUNK, 12, B))
-        self._st, self._pk, self._pr, self._ak, self._ar, self._wk, self._wr = [], [], [], [], [], [], []
+        self._st = []
+        # the records' steps and rows: position law (pk, pr), attitude law, weight norms
+        self._rec = ([], [], [], [], [], [])
 
     def blocks(self, PK, PR, AK, AR, WK, WR):
-        self._pk.extend(PK.tolist())
-        self._pr.extend(PR)
-        self._ak.extend(AK.tolist())
-        self._ar.extend(AR)
-        self._wk.extend(WK.tolist())
-        self._wr.extend(WR)
+        for rec, v in zip(self._rec, (PK.tolist(), PR, AK.tolist(), AR, WK.tolist(), WR)):
+            rec.extend(v)
 
     def end_chunk(self, k0, k1, k_end):
         self._st.append(self.states[:k1 - k0].copy())
@@ -384,8 +366,7 @@ class _TraceSink:
         bs = self.bs
         dt = bs.dt
         st_all = np.concatenate(self._st)                      # (n, 12, B)
-        pk, ak, wk = np.array(self._pk), np.array(self._ak), np.array(self._wk)
-        pr, arr, wr = np.array(self._pr), np.array(self._ar), np.array(self._wr)
+        pk, pr, ak, arr, wk, wr = (np.array(r) for r in self._rec)
         out = []
         for b, cfg in enumerate(bs.cfgs):
             ke = int(k_end[b])
@@ -485,12 +466,8 @@ def _run_part(args):
 def split(items: Sequence, parts: int) -> list[list]:
     parts = max(1, min(parts, len(items)))
     q, r = divmod(len(items), parts)
-    out, i = [], 0
-    for p in range(parts):
-        j = i + q + (1 if p < r else 0)
-        out.append(list(items[i:j]))
-        i = j
-    return out
+    ends = [p * q + min(p, r) for p in range(parts + 1)]      # the first r parts one longer
+    return [list(items[i:j]) for i, j in zip(ends, ends[1:])]
 
 
 def local_plan(workers: int | None = None, threads: int | None = None) -> tuple[int, int]:
@@ -530,19 +507,14 @@ def run_many(cfgs: Sequence, controller: str = "ann-tsmc", workers: int | None =
     """
     cfgs = list(cfgs)
     procs, per_part = run_plan(workers, threads, client)
-    if client is None:
-        nparts = procs
-    else:
-        nparts = max(1, len(client.scheduler_info().get("workers", {})) or 1)
+    nparts = procs if client is None else max(1, len(client.scheduler_info().get("workers", {})))
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):
         groups.setdefault(structure_key(c), []).append(i)
     tasks: list[tuple[list[int], list]] = []
     for idx in groups.values():
         nchunks = max(nparts, -(-len(idx) // max_batch))
-        for part in split(idx, nchunks):
-            if part:
-                tasks.append((part, [cfgs[i] for i in part]))
+        tasks += [(part, [cfgs[i] for i in part]) for part in split(idx, nchunks)]
     results: list[dict | None] = [None] * len(cfgs)
     payload = [(c, controller, per_part) for _, c in tasks]
     if client is not None:

@@ -38,14 +38,12 @@ def add_arguments(p) -> None:
 
 
 def _start(config, speed, log_dir):
+    from offboard.commands.demo import sitl_command
+    from offboard.config import default_config_path
     from offboard.transport.endpoint import free_udp_port
     ports = [free_udp_port() for _ in range(4)]
-    cmd = [sys.executable, "-m", "plant_sitl", "--set", f"sitl.offboard_local_port={ports[0]}",
-           "--set", f"sitl.offboard_remote_port={ports[1]}", "--set", f"sitl.gcs_local_port={ports[2]}",
-           "--set", f"sitl.gcs_remote_port={ports[3]}", "--set", "sitl.status_every_s=0",
-           "--speed", str(speed), "--log-dir", str(log_dir)]
-    if config:
-        cmd[3:3] = ["--config", str(config)]
+    cmd = sitl_command(config or default_config_path("sitl.yaml"), ["sitl.status_every_s=0"], ports,
+                       log_dir, speed=speed)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", ports[1]))
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
@@ -105,9 +103,7 @@ def _fly(sock, sitl_addr, wall_s: float, speed: float) -> dict:
 def _run_one(config, speed, wall_s, busy: bool) -> dict:
     from .host import StealMeter
     with tempfile.TemporaryDirectory() as d:
-        burner = None
-        if busy:
-            burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        burner = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
         try:
             proc, sock, addr, physics = _start(config, speed, Path(d))
             try:
@@ -125,11 +121,8 @@ def _run_one(config, speed, wall_s, busy: bool) -> dict:
         m = json.loads((Path(d) / "sitl_metrics.json").read_text())
     s = fly["samples"]
     # worst deviation of the vehicle clock from speed x wall, after the first sample
-    dev = 0.0
-    if s:
-        w0, v0 = s[0]
-        for w, v in s:
-            dev = max(dev, abs((v - v0) - speed * (w - w0)))
+    w0, v0 = s[0] if s else (0.0, 0.0)
+    dev = max((abs((v - v0) - speed * (w - w0)) for w, v in s), default=0.0)
     return {"timing": m["timing"], "max_clock_deviation_s": dev,
             "span_wall_s": (s[-1][0] - s[0][0]) if s else 0.0, "up_m": fly["up_m"],
             "max_altitude_m": m["max_altitude_m"], "armed_flight_s": m["flight_time_s"],

@@ -23,7 +23,7 @@ import math
 from typing import NamedTuple
 
 from .compile import law
-from .types import LawDiag
+from .types import Law, LawDiag
 
 _FLT_EPSILON = 1.1920929e-07
 # control_allocator ControlAllocationSequentialDesaturation.hpp: MINIMUM_YAW_MARGIN
@@ -203,12 +203,11 @@ def px4_allocation(params):
         B[2, i] = ct * km
         B[3, i] = -ct
     M = np.linalg.pinv(B)         # (n, 4)
-    nz_r = int(np.sum(np.abs(M[:, 0]) > 1e-3))
-    nz_p = int(np.sum(np.abs(M[:, 1]) > 1e-3))
-    sr = math.sqrt(float(M[:, 0] @ M[:, 0]) / (nz_r / 2.0)) if nz_r else 1.0
-    sp = math.sqrt(float(M[:, 1] @ M[:, 1]) / (nz_p / 2.0)) if nz_p else 1.0
-    s = np.array([max(sr, sp), max(sr, sp), float(M[:, 2].max()),
-                  float(np.mean(np.abs(M[:, 3])))])
+    def col_scale(j: int) -> float:         # sqrt(|col|^2 / (n_nonzero / 2)), 1 if none
+        nz = int(np.sum(np.abs(M[:, j]) > 1e-3))
+        return math.sqrt(float(M[:, j] @ M[:, j]) / (nz / 2.0)) if nz else 1.0
+    s_rp = max(col_scale(0), col_scale(1))
+    s = np.array([s_rp, s_rp, float(M[:, 2].max()), float(np.mean(np.abs(M[:, 3])))])
     Mn = M / s
     Mn[np.abs(Mn) < 1e-3] = 0.0
     En = B * s[:, None]
@@ -489,7 +488,7 @@ def full_scale_thrust_n(vehicle) -> float:
     return vehicle.mass_kg * vehicle.gravity_m_s2 / tm.hover_thrust_norm
 
 
-class Px4InnerLoop:
+class Px4InnerLoop(Law):
     """PX4's inner loop with SIH's motors as an attitude law of the SITL
     (``attitude_controller.law: px4``). Unlike the sliding-mode laws it gives the wrench the
     rotors deliver, ``(u_T N, tau_x, tau_y, tau_z N m)``, not a torque demand for a mixer:
@@ -513,9 +512,6 @@ class Px4InnerLoop:
 
     def initial_state(self) -> Px4InnerState:
         return px4_inner_initial(self.gains)
-
-    def reset(self, state=None) -> Px4InnerState:
-        return self.initial_state()
 
     def step(self, state, meas, cmd, dt: float, adapt: bool = True):
         """(wrench, state, LawDiag(normalised torque, 0, saturated)); ``adapt`` False holds the
