@@ -88,7 +88,7 @@ class SitlServer:
         self.reboots = 0
         self.missions = MissionLink(self)   # the mission messages on the links
 
-    def _setup_signing(self, m) -> None:
+    def _setup_signing(self, link, m) -> None:
         """PX4: SETUP_SIGNING addressed to us installs the key for every link (PX4 keeps one
         key for all its MAVLink instances, persisted; here for the process's life), with the
         message's initial_timestamp; refused, silently, while armed. An all-zero key turns
@@ -119,11 +119,6 @@ class SitlServer:
         return self.clock.time_boot_ms
 
     # ------------------------------------------------------------------ output
-    @property
-    def geo(self):
-        """The one local <-> global conversion (plant_sitl/geo.py), the autopilot's."""
-        return self.ap.proj
-
     def _send(self, link: Link, msg) -> None:
         if msg.__class__ is tuple:          # (message class, field values), streams.message
             buf = link.fast.encode_values(msg[0], msg[1])
@@ -268,58 +263,12 @@ class SitlServer:
 
     def _handle(self, link: Link, m) -> None:
         mid = m.get_msgId()
-        if mid in _HANDLED:
-            self.counters["handled"] += 1
-        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            link.peer_ids = (m.get_srcSystem(), m.get_srcComponent())
-        elif mid == M.MAVLINK_MSG_ID_COMMAND_LONG:
-            commands.command_long(self, link, m)
-        elif mid == M.MAVLINK_MSG_ID_COMMAND_INT:
-            commands.command_int(self, link, m)
-        elif mid == M.MAVLINK_MSG_ID_SET_MODE:
-            commands.set_mode(self, link, m)
-        elif mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            setpoint_rx.attitude_target(self, m)
-        elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            setpoint_rx.position_target(self, m)
-        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            request_list(self, link, m)
-        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
-            request_read(self, link, m)
-        elif mid == M.MAVLINK_MSG_ID_PARAM_SET:
-            param_set(self, link, m)
-        elif mid == M.MAVLINK_MSG_ID_PING:
-            if m.target_system == 0 and m.target_component == 0:
-                self.counters["pings_answered"] += 1
-                self._send(link, link.codec.mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(),
-                                                            m.get_srcComponent()))
-        elif mid == M.MAVLINK_MSG_ID_SETUP_SIGNING:
-            self._setup_signing(m)
-        elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
-            if m.tc1 == 0:
-                self.counters["timesync_answered"] += 1
-                self._send(link, link.codec.mav.timesync_encode(self.clock.t_us * 1000, m.ts1))
-        elif mid in mission_proto.MESSAGE_IDS:
-            self.missions.message(link, m)
-        elif mid == M.MAVLINK_MSG_ID_MANUAL_CONTROL:
-            if m.target == self.sysid:
-                self.ap.manual_control(self.t_s, nv.sticks_from_manual_control(m.x, m.y, m.z, m.r))
-            else:
-                self.counters["foreign_target"] += 1
-        elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            setpoint_rx.position_target(self, m, global_int=True)
-        elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
-            # MAVLink FTP is not implemented (and not advertised): every request gets a NAK
-            # "UnknownCommand", so clients (MAVProxy's parameter fetch) fall back at once
-            if self._for_me(m):
-                req = bytes(m.payload)
-                seq = int.from_bytes(req[0:2], "little")
-                nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, req[2], 129, 1, req[3], 0, 0, 0) + bytes([7])
-                self.counters["ftp_nak"] += 1
-                self._send(link, link.codec.mav.file_transfer_protocol_encode(
-                    0, m.get_srcSystem(), m.get_srcComponent(), list(nak.ljust(251, b"\0"))))
-        else:
+        handler = _HANDLERS.get(mid)
+        if handler is None:
             self._ignore(mid)
+            return
+        self.counters["handled"] += 1
+        handler(self, link, m)
 
     def _power_on(self) -> None:
         """The vehicle at its start, its autopilot and telemetry model, as at power-on
@@ -329,6 +278,7 @@ class SitlServer:
         self.vehicle = make_vehicle(cfg, yaw0)
         self._vadvance = getattr(self.vehicle, "advance", None)
         self.ap = Autopilot(cfg, self.vehicle, self.params.values)
+        self.geo = self.ap.proj         # the one local <-> global conversion (plant_sitl/geo.py)
         self.telemetry = TelemetryModel(cfg.sitl.noise, self.clock.dt_s)
         # the telemetry model keeps a history only with a reporting delay
         self.telemetry.attach(self.vehicle)
@@ -388,10 +338,58 @@ class SitlServer:
         return " | ".join(parts)
 
 
-_HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT,
-                      M.MAVLINK_MSG_ID_SET_MODE, M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
-                      M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
-                      M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_PING,
-                      M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL,
-                      M.MAVLINK_MSG_ID_SETUP_SIGNING, M.MAVLINK_MSG_ID_MANUAL_CONTROL,
-                      M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT}) | mission_proto.MESSAGE_IDS
+def _heartbeat(srv, link, m) -> None:
+    link.peer_ids = (m.get_srcSystem(), m.get_srcComponent())
+
+
+def _ping(srv, link, m) -> None:
+    if m.target_system == 0 and m.target_component == 0:
+        srv.counters["pings_answered"] += 1
+        srv._send(link, link.codec.mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(),
+                                                   m.get_srcComponent()))
+
+
+def _timesync(srv, link, m) -> None:
+    if m.tc1 == 0:
+        srv.counters["timesync_answered"] += 1
+        srv._send(link, link.codec.mav.timesync_encode(srv.clock.t_us * 1000, m.ts1))
+
+
+def _manual_control(srv, link, m) -> None:
+    if m.target == srv.sysid:
+        srv.ap.manual_control(srv.t_s, nv.sticks_from_manual_control(m.x, m.y, m.z, m.r))
+    else:
+        srv.counters["foreign_target"] += 1
+
+
+def _ftp(srv, link, m) -> None:
+    """MAVLink FTP is not implemented (and not advertised): every request gets a NAK
+    "UnknownCommand", so clients (MAVProxy's parameter fetch) fall back at once."""
+    if srv._for_me(m):
+        req = bytes(m.payload)
+        seq = int.from_bytes(req[0:2], "little")
+        nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, req[2], 129, 1, req[3], 0, 0, 0) + bytes([7])
+        srv.counters["ftp_nak"] += 1
+        srv._send(link, link.codec.mav.file_transfer_protocol_encode(
+            0, m.get_srcSystem(), m.get_srcComponent(), list(nak.ljust(251, b"\0"))))
+
+
+def _mission(srv, link, m) -> None:
+    srv.missions.message(link, m)
+
+
+# what each message the SITL handles goes to (any other is counted as ignored, by id)
+_HANDLERS = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat, M.MAVLINK_MSG_ID_PING: _ping,
+    M.MAVLINK_MSG_ID_TIMESYNC: _timesync, M.MAVLINK_MSG_ID_MANUAL_CONTROL: _manual_control,
+    M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _ftp,
+    M.MAVLINK_MSG_ID_SETUP_SIGNING: SitlServer._setup_signing,
+    M.MAVLINK_MSG_ID_COMMAND_LONG: commands.command_long,
+    M.MAVLINK_MSG_ID_COMMAND_INT: commands.command_int, M.MAVLINK_MSG_ID_SET_MODE: commands.set_mode,
+    M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: setpoint_rx.attitude_target,
+    M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: setpoint_rx.position_target,
+    M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: setpoint_rx.position_target_global_int,
+    M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: request_list,
+    M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: request_read, M.MAVLINK_MSG_ID_PARAM_SET: param_set,
+    **{mid: _mission for mid in mission_proto.MESSAGE_IDS},
+}

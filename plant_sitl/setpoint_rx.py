@@ -38,7 +38,7 @@ class Setpoint:
     acc_enu_m_s2: tuple | None = None             # acceleration feed-forward (None: not used)
 
 
-def attitude_target(srv, m) -> None:
+def attitude_target(srv, link, m) -> None:
     if not srv._for_me(m):
         return
     mask = m.type_mask
@@ -84,7 +84,7 @@ def attitude_target(srv, m) -> None:
     _accept(srv, m, sp)
 
 
-def position_target(srv, m, global_int: bool = False) -> None:
+def position_target(srv, link, m, global_int: bool = False) -> None:
     """SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED 1, BODY_NED 8) and
     SET_POSITION_TARGET_GLOBAL_INT (GLOBAL_INT 5: alt AMSL, GLOBAL_RELATIVE_ALT_INT 6:
     above home, GLOBAL_TERRAIN_ALT_INT 11: above the SITL's flat ground at the origin) as
@@ -151,6 +151,10 @@ def position_target(srv, m, global_int: bool = False) -> None:
                   yaw_enu_rad=yaw, yaw_rate_rad_s=yaw_rate,
                   acc_enu_m_s2=wire.enu_from_ned(tuple(acc)) if any(acc_used) else None)
     _accept(srv, m, sp)
+
+
+def position_target_global_int(srv, link, m) -> None:
+    position_target(srv, link, m, global_int=True)
 
 
 def _accept(srv, m, sp: Setpoint) -> None:
