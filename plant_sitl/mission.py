@@ -70,9 +70,6 @@ IDLE, GETLIST, SENDLIST = "idle", "getlist", "sendlist"
 MSG_MISSION_ITEM, MSG_MISSION_REQUEST_LIST, MSG_MISSION_COUNT = 39, 43, 44
 MSG_MISSION_SET_CURRENT, MSG_MISSION_REQUEST, MSG_MISSION_CLEAR_ALL, MSG_MISSION_ACK = 41, 40, 45, 47
 MSG_MISSION_REQUEST_INT, MSG_MISSION_ITEM_INT = 51, 73
-MESSAGE_IDS = frozenset({MSG_MISSION_ITEM, MSG_MISSION_REQUEST_LIST, MSG_MISSION_COUNT,
-                         MSG_MISSION_SET_CURRENT, MSG_MISSION_REQUEST, MSG_MISSION_CLEAR_ALL,
-                         MSG_MISSION_ACK, MSG_MISSION_REQUEST_INT, MSG_MISSION_ITEM_INT})
 
 
 class Item(NamedTuple):
@@ -144,7 +141,6 @@ class MissionProtocol:
         self._transfer_current = -1
         self.last_sent_t = 0.0
         self.last_recv_t = 0.0
-        self._last_request_t = None      # the time the current MISSION_REQUEST_INT went out
         self.changed = {MISSION: 0, FENCE: 0}      # bumped at every accepted change
         self.events: list[tuple[int, str]] = []    # (MAV_SEVERITY, text): STATUSTEXT
         self.counters = {"uploads": 0, "downloads": 0, "clears": 0, "retries": 0, "timeouts": 0,
@@ -155,14 +151,13 @@ class MissionProtocol:
         # CHECK_SYSID_COMPID_MISSION: our system, our component, MISSIONPLANNER (190) or all
         return m.target_system == self.sysid and m.target_component in (self.compid, 190, 0)
 
-    def _ack(self, target, result: int, mission_type: int | None = None, opaque_id: int = 0):
+    def _ack(self, target, result: int, mission_type: int | None = None):
         mt = self.mission_type if mission_type is None else mission_type
         # pymavlink 2.4.50's common dialect has no opaque_id (an extension): it goes out as 0
         return ("mission_ack_encode", (target[0], target[1], result, mt))
 
     def _request(self, t: float, seq: int):
         self.last_sent_t = t
-        self._last_request_t = t
         return ("mission_request_int_encode", (self.partner[0], self.partner[1], seq, self.mission_type))
 
     def _critical(self, text: str) -> None:
@@ -183,25 +178,11 @@ class MissionProtocol:
     # ------------------------------------------------------------------ input
     def handle(self, t: float, m) -> list:
         """One received mission-protocol message at vehicle time ``t``; returns what to send."""
-        mid = m.get_msgId()
-        if mid not in MESSAGE_IDS or not self._for_me(m):
+        handler = _HANDLERS.get(m.get_msgId())
+        if handler is None or not self._for_me(m):
             self.counters["ignored"] += 1
             return []
-        if mid == MSG_MISSION_COUNT:
-            return self._on_count(t, m)
-        if mid in (MSG_MISSION_ITEM_INT, MSG_MISSION_ITEM):
-            return self._on_item(t, m, mid == MSG_MISSION_ITEM_INT)
-        if mid == MSG_MISSION_REQUEST_LIST:
-            return self._on_request_list(t, m)
-        if mid in (MSG_MISSION_REQUEST_INT, MSG_MISSION_REQUEST):
-            return self._on_request(t, m)
-        if mid == MSG_MISSION_ACK:
-            return self._on_ack(t, m)
-        if mid == MSG_MISSION_CLEAR_ALL:
-            return self._on_clear(t, m)
-        if mid == MSG_MISSION_SET_CURRENT:
-            return self._on_set_current(t, m)
-        return []
+        return handler(self, t, m)
 
     def _on_count(self, t, m) -> list:
         src = self._src(m)
@@ -237,7 +218,7 @@ class MissionProtocol:
             return [self._ack(src, ERROR, mt)]
         return [self._request(t, self.transfer_seq)]
 
-    def _on_item(self, t, m, int_mode: bool) -> list:
+    def _on_item(self, t, m) -> list:
         src = self._src(m)
         if src != self.partner:
             self._critical("REJ. MIS ITEM: partner id mismatch")
@@ -247,7 +228,7 @@ class MissionProtocol:
             return [self._ack(self.partner, ERROR)]
         if self.state == IDLE:
             if self.transfer_seq == m.seq + 1:      # the GCS lost our last ACK: ACK again
-                return [self._ack(self.partner, ACCEPTED, opaque_id=self._transfer_crc)]
+                return [self._ack(self.partner, ACCEPTED)]
             self._critical("IGN MISSION_ITEM: No transfer")
             return [self._ack(self.partner, ERROR)]
         if self.state != GETLIST:
@@ -256,7 +237,7 @@ class MissionProtocol:
         self.last_recv_t = t
         if m.seq != self.transfer_seq:
             return []                               # not the expected item: ignored
-        if int_mode:
+        if m.get_msgId() == MSG_MISSION_ITEM_INT:
             x, y = int(m.x), int(m.y)
         else:                                       # float MISSION_ITEM: degrees in x, y
             x = int(round(m.x * 1e7)) if m.frame in GLOBAL_FRAMES else int(round(m.x))
@@ -282,7 +263,7 @@ class MissionProtocol:
             self._replace(mt, list(self._transfer_items), self._transfer_crc, self._transfer_current)
         self.state = IDLE
         self.counters["uploads"] += 1
-        return [self._ack(self.partner, ACCEPTED, opaque_id=self._transfer_crc)]
+        return [self._ack(self.partner, ACCEPTED)]
 
     def _on_request_list(self, t, m) -> list:
         src = self._src(m)
@@ -374,8 +355,7 @@ class MissionProtocol:
     # ------------------------------------------------------------------ time
     def tick(self, t: float) -> list:
         """Retries and timeouts at vehicle time ``t`` (call it at the autopilot's rate)."""
-        if self.state == GETLIST and self._last_request_t is not None \
-                and t - self.last_sent_t > RETRY_TIMEOUT_S:
+        if self.state == GETLIST and t - self.last_sent_t > RETRY_TIMEOUT_S:
             self.counters["retries"] += 1
             out = [self._request(t, self.transfer_seq)]
             if t - self.last_recv_t > PROTOCOL_TIMEOUT_S:
@@ -389,7 +369,6 @@ class MissionProtocol:
         self.counters["timeouts"] += 1
         self._critical("Operation timeout")
         self.state = IDLE
-        self._last_request_t = None
         return []
 
     # ------------------------------------------------------------------ state for others
@@ -403,3 +382,14 @@ class MissionProtocol:
 
     def valid(self) -> bool:
         return len(self.lists[MISSION]) > 0
+
+
+# the protocol's messages, each to its handler
+_HANDLERS = {MSG_MISSION_COUNT: MissionProtocol._on_count, MSG_MISSION_ITEM: MissionProtocol._on_item,
+             MSG_MISSION_ITEM_INT: MissionProtocol._on_item,
+             MSG_MISSION_REQUEST_LIST: MissionProtocol._on_request_list,
+             MSG_MISSION_REQUEST: MissionProtocol._on_request,
+             MSG_MISSION_REQUEST_INT: MissionProtocol._on_request, MSG_MISSION_ACK: MissionProtocol._on_ack,
+             MSG_MISSION_CLEAR_ALL: MissionProtocol._on_clear,
+             MSG_MISSION_SET_CURRENT: MissionProtocol._on_set_current}
+MESSAGE_IDS = frozenset(_HANDLERS)
