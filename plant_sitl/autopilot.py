@@ -86,7 +86,6 @@ class Autopilot:
         self._brake = None                   # Hold entered while moving: braking velocity
         self._rtl_phase = None
         self._rate_att = None                # rates mode: integrated attitude reference
-        self._mode_entered = self.user_mode
         self._pending_tko_alt: float | None = None
         self._takeoff_alt = params["MIS_TAKEOFF_ALT"]
         self._rtl_alt = 0.0
@@ -259,7 +258,6 @@ class Autopilot:
     # ------------------------------------------------------------------ mode entry
     def _enter(self, mode, t: float) -> None:
         x = self.v.x
-        self._mode_entered = mode
         self._ref_pos = (x[0], x[1], x[2])
         self._ref_yaw = x[8]
         self._hold_ground = self.v.on_ground

@@ -62,11 +62,6 @@ class FastEncoder:
             self._plans[cls] = plan
         return plan
 
-    def _plan_values(self, cls):
-        plan = (cls.id, bytes((cls.crc_extra,)), _compile_values_packer(cls))
-        self._vplans[cls] = plan
-        return plan
-
     def encode_values(self, cls, values) -> bytes:
         """Encode a message of class ``cls`` from its field values in declaration order (the
         order of pymavlink's ``xxx_encode`` arguments; omitted trailing extension fields take
@@ -76,7 +71,7 @@ class FastEncoder:
             return codec.encode(cls(*values))
         plan = self._vplans.get(cls)
         if plan is None:
-            plan = self._plan_values(cls)
+            plan = self._vplans[cls] = (cls.id, bytes((cls.crc_extra,)), _compile_values_packer(cls))
         msgid, extra, packer = plan
         return self._frame(msgid, extra, packer(values))
 

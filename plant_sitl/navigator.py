@@ -74,24 +74,19 @@ class MissionRunner:
         self.started = False
         self.finished = False
         self.phase = None                # per item: "climb", "fly", "hold", "descend"
-        self.hold_until = None
         self.jumps: dict[int, int] = {}  # DO_JUMP seq -> jumps done
         self.reached_events: list[int] = []
 
     def reset(self, seq: int = 0) -> None:
-        self.seq = seq
+        self.set_current(seq)
         self.reached = -1
-        self.finished = False
         self.started = False
-        self.phase = None
-        self.hold_until = None
         self.jumps.clear()
 
     def set_current(self, seq: int) -> None:
         self.seq = seq
         self.finished = False
         self.phase = None
-        self.hold_until = None
 
     def mark_reached(self, seq: int) -> None:
         self.reached = seq
@@ -100,7 +95,6 @@ class MissionRunner:
     def advance(self, n_items: int) -> None:
         self.seq += 1
         self.phase = None
-        self.hold_until = None
         if self.seq >= n_items:
             self.seq = n_items - 1
             self.finished = True

@@ -51,17 +51,13 @@ class TelemetryModel:
         self._hist: deque = deque(maxlen=self.delay_steps + 1)
         self._vehicle = None
         self._rng = random.Random(cfg.seed)
-        # the estimator's slow drifts (Gauss-Markov per axis), from their own seeded stream so
-        # that switching them on leaves the white noise of a given seed as it was
-        self._drifts = []
-        if self.enabled:
-            for std, tau, smooth in ((cfg.pos_drift_std_m, cfg.pos_drift_tau_s, cfg.pos_drift_smooth_s),
-                                     (cfg.vel_drift_std_m_s, cfg.vel_drift_tau_s, None)):
-                self._drifts.append(GaussMarkov(std, tau, dt_s, cfg.seed, smooth) if any(std) else None)
-        else:
-            self._drifts = [None, None]
-        self._att_bias = (GaussMarkov(cfg.att_bias_std_rad, cfg.att_bias_tau_s, dt_s, cfg.seed)
-                          if self.enabled and any(cfg.att_bias_std_rad) else None)
+        # the estimator's slow drifts and attitude bias (Gauss-Markov per axis), each from its
+        # own seeded stream so that switching them on leaves the white noise of a seed as it was
+        def drift(std, tau, smooth=None):
+            return GaussMarkov(std, tau, dt_s, cfg.seed, smooth) if self.enabled and any(std) else None
+        self._drifts = [drift(cfg.pos_drift_std_m, cfg.pos_drift_tau_s, cfg.pos_drift_smooth_s),
+                        drift(cfg.vel_drift_std_m_s, cfg.vel_drift_tau_s)]
+        self._att_bias = drift(cfg.att_bias_std_rad, cfg.att_bias_tau_s)
 
     def att_bias_q(self, k: int):
         """The attitude estimate's bias at step k as a body (FRD) quaternion b: reported
@@ -97,14 +93,13 @@ class TelemetryModel:
         pos = tuple(p + g(0.0, sd) for p, sd in zip(s.pos_ned, c.pos_std_m))
         vel = tuple(v + g(0.0, sd) for v, sd in zip(s.vel_ned, c.vel_std_m_s))
         dp, dv = self._drifts
-        if dp is not None or dv is not None:
+        if self._vehicle.on_ground:
             # the drifts grow in flight only (what was measured is airborne; on the ground
             # PX4's estimator is held by its land detector): they start from zero at the
             # first take-off and are held while on the ground
-            if self._vehicle.on_ground:
-                for p in (dp, dv):
-                    if p is not None:
-                        p.hold(k)
+            for p in (dp, dv):
+                if p is not None:
+                    p.hold(k)
         if dp is not None:
             d = dp.at(k)
             pos = tuple(p + x for p, x in zip(pos, d))

@@ -132,7 +132,8 @@ def assemble_npz(parts: Path, path: Path, n: int) -> None:
                             if not blk:
                                 break
                             left -= len(blk)
-                            out.write(_to_dtype(blk, tc, dt))
+                            # the array typecode is numpy's too (signed char 0/1 -> bool)
+                            out.write(np.frombuffer(blk, dtype=tc).astype(dt).tobytes())
             if left > 0:
                 raise ValueError(f"{part}: {left} bytes short of {n} samples")
     os.replace(tmp, path)
@@ -159,11 +160,3 @@ def recover(log_dir: Path) -> int:
     assemble_npz(parts, log_dir / "truth.npz", n)
     shutil.rmtree(parts)
     return n
-
-
-def _to_dtype(blk: bytes, typecode: str, dtype) -> bytes:
-    if typecode == "b":                      # signed char 0/1 -> numpy bool (one byte each)
-        return np.frombuffer(blk, dtype=np.int8).astype(np.bool_).tobytes()
-    if typecode == "q":
-        return np.frombuffer(blk, dtype=np.int64).astype("<i8").tobytes()
-    return np.frombuffer(blk, dtype=np.float64).astype("<f8").tobytes()

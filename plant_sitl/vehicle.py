@@ -236,7 +236,7 @@ class VehicleSim:
         i = k - self._dk0
         if self._dtab is None or not 0 <= i < len(self._dtab):
             self._dk0 = k
-            self._dtab = self._new_table(self._disturbance_table(k))
+            self._dtab = self._new_table(dist.rows(k, self._CHUNK, gusts=False))   # rows k ..
             i = 0
         return self._table_row(i)
 
@@ -246,10 +246,6 @@ class VehicleSim:
 
     def _table_row(self, i: int) -> tuple:
         return self._dtab[i]
-
-    def _disturbance_table(self, k: int) -> np.ndarray:
-        """Rows k .. k + _CHUNK - 1 of the (non-gust) disturbance, (_CHUNK, 6)."""
-        return self.dist.rows(k, self._CHUNK, gusts=False)
 
     def finite(self) -> bool:
         return all(map(math.isfinite, self.x))
