@@ -390,9 +390,6 @@ class Autopilot:
     def manual_control(self, t: float, sticks: nv.Sticks) -> None:
         self._manual = (t, sticks)
 
-    def set_mission_current(self, seq: int) -> None:
-        self.nav.set_current(seq)
-
     # ------------------------------------------------------------------ geofence, RC loss
     def _failsafe_action(self, t: float, action, text: str) -> None:
         self.counters["failsafes"] += 1

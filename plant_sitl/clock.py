@@ -19,11 +19,6 @@ class SimClock:
         self._exact = abs(self.dt_us - 1e6 / self.rate_hz) < 1e-9
         self.k = 0
 
-    def advance(self, steps: int = 1) -> None:
-        if steps < 0:
-            raise ValueError("a clock does not go backwards")
-        self.k += steps
-
     @property
     def t_s(self) -> float:
         return self.k * self.dt_s
@@ -62,7 +57,3 @@ class SimClock:
         while j > k0 and reached(j - 1):
             j -= 1
         return j
-
-    def now(self) -> float:
-        """Clock protocol (offboard.transport.clock): simulation seconds."""
-        return self.t_s

@@ -185,15 +185,13 @@ def fly_offboard(ap, t, dt) -> None:
         if vel is None:
             # acceleration alone: no velocity feedback (the vehicle's own velocity)
             vel = (x[3], x[4], x[5]) if acc is not None else (0.0, 0.0, 0.0)
+        yr = sp.yaw_rate_rad_s or 0.0
         if sp.yaw_enu_rad is not None:
             ap._ref_yaw = sp.yaw_enu_rad
-        yr = sp.yaw_rate_rad_s or 0.0
-        if sp.yaw_enu_rad is None and yr:
+        elif yr:
             ap._ref_yaw = wire.wrap_pi(ap._ref_yaw + yr * dt)
-        if acc is not None:
-            ap.v.set_position_ref(RefSample(tuple(pos), tuple(vel), acc, ap._ref_yaw, yr))
-            return
-        ap.v.set_position_ref(ref(ap, pos, vel, ap._ref_yaw, yr))
+        acc = (0.0, 0.0, 0.0) if acc is None else acc
+        ap.v.set_position_ref(RefSample(tuple(pos), tuple(vel), acc, ap._ref_yaw, yr))
 
 
 # ------------------------------------------------------------------ AUTO.MISSION

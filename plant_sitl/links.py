@@ -170,7 +170,7 @@ class MissionLink:
         self.link_name = link.name
         for name, args in srv.ap.mp.handle(srv.t_s, m):
             if name == "set_current":
-                srv.ap.set_mission_current(args[0])
+                srv.ap.nav.set_current(args[0])
                 self.current(link)
             else:
                 srv._send(link, getattr(link.codec.mav, name)(*args))

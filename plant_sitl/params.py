@@ -231,16 +231,13 @@ class ListSender:
 
     def burst(self, table: ParamTable):
         """The next up to BURST (name or HASH_NAME) entries; None when the list is done."""
-        if self.next_index is None:
-            return None
-        out = []
         i = self.next_index
+        if i is None:
+            return None
         n = len(table.names)
-        while len(out) < BURST and i < n:
-            out.append(HASH_NAME if i < 0 else table.names[i])
-            i += 1
-        self.next_index = i if i < n else None
-        return out
+        end = min(i + BURST, n)
+        self.next_index = end if end < n else None
+        return [HASH_NAME if j < 0 else table.names[j] for j in range(i, end)]
 
 
 # The parameter protocol of a SITL server ``srv``: PARAM_REQUEST_LIST / _READ / PARAM_SET

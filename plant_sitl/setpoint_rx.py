@@ -129,13 +129,14 @@ def position_target(srv, link, m, global_int: bool = False) -> None:
     if frame == 8:                               # body NED: rotate by the heading
         yaw = wire.yaw_ned_from_yaw_enu(srv.vehicle.x[8])
         c, s = math.cos(yaw), math.sin(yaw)
-        vx = vel[0] if vel_used[0] else 0.0
-        vy = vel[1] if vel_used[1] else 0.0
-        vel = [c * vx - s * vy, s * vx + c * vy, vel[2]]
+
+        def rotate(v, used):                    # the horizontal axes, unused ones 0
+            vx = v[0] if used[0] else 0.0
+            vy = v[1] if used[1] else 0.0
+            return [c * vx - s * vy, s * vx + c * vy, v[2]]
+        vel = rotate(vel, vel_used)
         if any(acc_used):
-            ax = acc[0] if acc_used[0] else 0.0
-            ay = acc[1] if acc_used[1] else 0.0
-            acc = [c * ax - s * ay, s * ax + c * ay, acc[2]]
+            acc = rotate(acc, acc_used)
     yaw = yaw_rate = None
     if not mask & 1024:
         if not math.isfinite(m.yaw):

@@ -141,10 +141,6 @@ class VehicleSim:
         self._wrench_law = getattr(self.att_law, "gives_wrench", False)
 
     # ------------------------------------------------------------------ one plant step
-    @property
-    def t(self) -> float:
-        return self.k * self.dt
-
     def step(self) -> None:
         x = self.x
         st = self.stats
@@ -228,9 +224,7 @@ class VehicleSim:
     def _disturbance(self, k: int) -> tuple:
         """The disturbance held over step k: ``Disturbance.at`` for gusts, else the same
         formula evaluated a chunk of steps at a time."""
-        dist = self.dist
-        if not dist.active:
-            return dist._zero
+        dist = self.dist                        # (active: step() asks only then)
         if dist.gusts is not None:
             return dist.at(k, k * self.dt)
         i = k - self._dk0

@@ -35,17 +35,15 @@ def ned_from_enu(v: Vec3) -> Vec3:
     return (v[1], v[0], -v[2])
 
 
-def enu_from_ned(v: Vec3) -> Vec3:
-    """A world vector, NED -> ENU."""
-    return (v[1], v[0], -v[2])
+enu_from_ned = ned_from_enu             # a world vector, NED -> ENU: the same swap and flip
 
 
 def frd_from_flu(v: Vec3) -> Vec3:
+    """A body vector, FLU -> FRD (and back: flu_from_frd, the same flip)."""
     return (v[0], -v[1], -v[2])
 
 
-def flu_from_frd(v: Vec3) -> Vec3:
-    return (v[0], -v[1], -v[2])
+flu_from_frd = frd_from_flu
 
 
 # ------------------------------------------------------------------------------ quaternions
