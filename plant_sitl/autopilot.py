@@ -162,15 +162,18 @@ class Autopilot:
     def _event(self, t: float, sev: int, text: str) -> None:
         self.events.append(Event(t, sev, text))
 
+    def _refused(self, t: float, counter: str, why: str) -> int:
+        self.counters[counter] += 1
+        self._event(t, SEV_CRITICAL, why)
+        return TEMPORARILY_REJECTED
+
     # ------------------------------------------------------------------ commands
     def arm(self, t: float, force: bool = False) -> int:
         if self.armed:
             return ACCEPTED
         why = self.arming_check(t)          # PX4 main runs the checks on a forced arm too
         if why is not None:
-            self.counters["arm_refused"] += 1
-            self._event(t, SEV_CRITICAL, why)
-            return TEMPORARILY_REJECTED
+            return self._refused(t, "arm_refused", why)
         self.armed = True
         self.arm_t = t
         self.taken_off = False
@@ -203,9 +206,7 @@ class Autopilot:
 
     def set_mode(self, t: float, mode: tuple[int, int] | None) -> int:
         if mode is None:
-            self.counters["mode_refused"] += 1
-            self._event(t, SEV_CRITICAL, "Unsupported mode")
-            return TEMPORARILY_REJECTED
+            return self._refused(t, "mode_refused", "Unsupported mode")
         if self.armed:
             why = None
             if mode == wire.OFFBOARD and not self.signal_fresh(t):
@@ -215,9 +216,7 @@ class Autopilot:
             elif mode == wire.MISSION and not self.mp.valid():
                 why = "Switching to Mission is currently not available: no valid mission"
             if why is not None:
-                self.counters["mode_refused"] += 1
-                self._event(t, SEV_CRITICAL, why)
-                return TEMPORARILY_REJECTED
+                return self._refused(t, "mode_refused", why)
         self.user_mode = mode
         self.failsafe = None            # a mode the user selects takes over from a failsafe
         self.cmd_mode = None

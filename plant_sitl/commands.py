@@ -215,8 +215,7 @@ def _set_interval(srv, link, p_id, p_iv) -> int:
     if iv == -1:
         link.set_interval(mid, None, now)
     elif iv == 0:
-        d = link.default_interval_us.get(mid)
-        link.set_interval(mid, d, now)
+        link.set_interval(mid, link.default_interval_us.get(mid), now)
     elif iv > 0:
         link.set_interval(mid, max(iv, srv.clock.dt_us), now)
     else:

@@ -240,8 +240,8 @@ class MissionProtocol:
         if m.get_msgId() == MSG_MISSION_ITEM_INT:
             x, y = int(m.x), int(m.y)
         else:                                       # float MISSION_ITEM: degrees in x, y
-            x = int(round(m.x * 1e7)) if m.frame in GLOBAL_FRAMES else int(round(m.x))
-            y = int(round(m.y * 1e7)) if m.frame in GLOBAL_FRAMES else int(round(m.y))
+            scale = 1e7 if m.frame in GLOBAL_FRAMES else 1.0
+            x, y = int(round(m.x * scale)), int(round(m.y * scale))
         item = Item(int(m.seq), int(m.frame), int(m.command), int(m.current), int(m.autocontinue),
                     float(m.param1), float(m.param2), float(m.param3), float(m.param4), x, y,
                     float(m.z), mt)

@@ -157,10 +157,7 @@ class VehicleSim:
         else:
             if source == POSITION and self.pos_ref is not None:
                 if self._pos_cnt == 0:
-                    self._pos_cnt = self.pos_every
-                    cmd, self.pstate, _ = self.pos_law.step(
-                        self.pstate, (x[0:3], x[3:6], x[8]), self.pos_ref, self.dt_pos)
-                    self.att_cmd = cmd
+                    self._position_law_step(x)
                 self._pos_cnt -= 1
             if self._att_cnt == 0:
                 self._att_cnt = self.att_every
@@ -218,6 +215,12 @@ class VehicleSim:
             if c < self._cos_tilt_min:
                 self._cos_tilt_min = c
                 st.tilt_max_rad = tilt_rad(xn[6], xn[7])
+
+    def _position_law_step(self, x) -> None:
+        """The position law's step (every ``pos_every`` plant steps): a new attitude command."""
+        self._pos_cnt = self.pos_every
+        self.att_cmd, self.pstate, _ = self.pos_law.step(
+            self.pstate, (x[0:3], x[3:6], x[8]), self.pos_ref, self.dt_pos)
 
     _CHUNK = 1000
 

@@ -232,12 +232,8 @@ class JitVehicleSim(VehicleSim):
             return
         while n > 0:
             if self.source == POSITION and self.pos_ref is not None:
-                if self._pos_cnt == 0:          # the position law's step (VehicleSim.step)
-                    self._pos_cnt = self.pos_every
-                    x = self.x
-                    cmd, self.pstate, _ = self.pos_law.step(
-                        self.pstate, (x[0:3], x[3:6], x[8]), self.pos_ref, self.dt_pos)
-                    self.att_cmd = cmd
+                if self._pos_cnt == 0:          # as VehicleSim.step
+                    self._position_law_step(self.x)
                 m = n if n < self._pos_cnt else self._pos_cnt
                 self._kernel_call(m)
                 self._pos_cnt -= m
