@@ -213,8 +213,7 @@ def fly_mission(ap, t, dt) -> None:
         if it.frame in mp.GLOBAL_FRAMES:
             break
         if it.command == mp.NAV_RTL:
-            nav.mark_reached(nav.seq)
-            nav.advance(len(items))
+            nav.item_reached(len(items))
             ap.command_mode(t, wire.RTL)
             return
         if it.command == mp.DO_JUMP:
@@ -229,9 +228,8 @@ def fly_mission(ap, t, dt) -> None:
             if it.param1 == 1.0:
                 ap.set_home(here)
             else:
-                ap.set_home(ap.proj.enu_from_global(it.x * 1e-7, it.y * 1e-7, it.z))
-        nav.mark_reached(nav.seq)
-        nav.advance(len(items))
+                ap.set_home(ap.proj.enu_from_global(it.lat_deg, it.lon_deg, it.z))
+        nav.item_reached(len(items))
         if nav.finished:
             fly_hold(ap, t, dt)
             return
@@ -244,9 +242,7 @@ def fly_mission(ap, t, dt) -> None:
     if nav.phase is None:
         ap._hold_ground = False
         if ap.landed or not ap.taken_off and ap.v.on_ground:
-            ground = x[2]
-            climb = max(tgt.pos_enu_m[2], ground + p["MIS_TAKEOFF_ALT"])
-            nav.phase = ("climb", climb)
+            nav.phase = ("climb", max(tgt.pos_enu_m[2], x[2] + p["MIS_TAKEOFF_ALT"]))
         else:
             nav.phase = ("fly", None)
         ap._ref_pos = here if ap.v.on_ground else ap._ref_pos
@@ -257,8 +253,7 @@ def fly_mission(ap, t, dt) -> None:
         ap.v.set_position_ref(ref(ap, pos, vel))
         if abs(x[2] - alt) <= alt_rad:
             if it.command == mp.NAV_TAKEOFF:
-                nav.mark_reached(nav.seq)
-                nav.advance(len(items))
+                nav.item_reached(len(items))
             else:
                 nav.phase = ("fly", None)
         return
@@ -271,8 +266,7 @@ def fly_mission(ap, t, dt) -> None:
     if kind == "descend":
         fly_land(ap, t, dt)
         if ap.landed:
-            nav.mark_reached(nav.seq)
-            nav.advance(len(items))
+            nav.item_reached(len(items))
             nav.finished = True
         return
     turn_towards(ap, target, tgt.yaw_enu_rad, dt)
@@ -290,8 +284,7 @@ def fly_mission(ap, t, dt) -> None:
             hold = it.param1 if it.command in (mp.NAV_WAYPOINT, mp.NAV_LOITER_TIME) else 0.0
             nav.phase = ("hold", t + (hold if math.isfinite(hold) and hold > 0.0 else 0.0))
     if nav.phase[0] == "hold" and t >= nav.phase[1]:
-        nav.mark_reached(nav.seq)
-        nav.advance(len(items))
+        nav.item_reached(len(items))
 
 
 # ------------------------------------------------------------------ orbit, manual

@@ -88,11 +88,10 @@ class MissionRunner:
         self.finished = False
         self.phase = None
 
-    def mark_reached(self, seq: int) -> None:
-        self.reached = seq
-        self.reached_events.append(seq)
-
-    def advance(self, n_items: int) -> None:
+    def item_reached(self, n_items: int) -> None:
+        """The current item is reached (MISSION_ITEM_REACHED): on to the next, or finished."""
+        self.reached = self.seq
+        self.reached_events.append(self.seq)
         self.seq += 1
         self.phase = None
         if self.seq >= n_items:
