@@ -15,16 +15,12 @@ whose tag ``v1.17.0-beta1-<n>-g02e73e3b6f48`` encodes to 1.17.0 beta = 0x0111008
 
 from __future__ import annotations
 
-# MAV_PROTOCOL_CAPABILITY
-CAPABILITY_BITS = {
-    "MISSION_FLOAT": 1, "PARAM_FLOAT": 2, "MISSION_INT": 4, "COMMAND_INT": 8,
-    "PARAM_ENCODE_BYTEWISE": 16, "FTP": 32, "SET_ATTITUDE_TARGET": 64,
-    "SET_POSITION_TARGET_LOCAL_NED": 128, "SET_POSITION_TARGET_GLOBAL_INT": 256,
-    "TERRAIN": 512, "RESERVED3": 1024, "FLIGHT_TERMINATION": 2048,
-    "COMPASS_CALIBRATION": 4096, "MAVLINK2": 8192, "MISSION_FENCE": 16384,
-    "MISSION_RALLY": 32768, "RESERVED2": 65536, "PARAM_ENCODE_C_CAST": 131072,
-    "COMPONENT_IMPLEMENTS_GIMBAL_MANAGER": 262144, "COMPONENT_ACCEPTS_GCS_CONTROL": 524288,
-}
+from pymavlink.dialects.v20 import common as M
+
+# MAV_PROTOCOL_CAPABILITY by name without its prefix (pymavlink's enum), e.g. "FTP": 32
+CAPABILITY_BITS = {e.name.removeprefix("MAV_PROTOCOL_CAPABILITY_"): bit
+                   for bit, e in M.enums["MAV_PROTOCOL_CAPABILITY"].items()
+                   if not e.name.endswith("_ENUM_END")}
 # what the SITL implements (genuine PX4 main claims 0xE8FF: the ones missing here are
 # MISSION_FLOAT, FTP and MISSION_RALLY). MISSION_INT and MISSION_FENCE: the mission protocol
 # for the mission and the geofence (plant_sitl/mission.py, tests/sitl/test_mission_protocol.py).
