@@ -43,8 +43,9 @@ LANDED_UNDEFINED, ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 0, 1, 2, 3, 4
 # MAV_STATE
 UNINIT, STANDBY, ACTIVE, CRITICAL = 0, 3, 4, 5
 
-_FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD}
-# GF_ACTION / NAV_RCL_ACT -> the failsafe's mode ("warning" = an event only; terminate/disarm)
+# sitl.offboard_loss_action, GF_ACTION, NAV_RCL_ACT -> the failsafe's mode ("warning" = an
+# event only; "terminate" disarms)
+_FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD, "disarm": "terminate"}
 _GF_ACTION = {1: "warning", 2: wire.HOLD, 3: wire.RTL, 4: "terminate", 5: wire.LAND}
 _RCL_ACTION = {1: wire.HOLD, 2: wire.RTL, 3: wire.LAND, 5: "terminate", 6: "terminate"}
 FLOWN_MANUAL_MODES = frozenset({wire.POSCTL, wire.ALTCTL})
@@ -311,14 +312,8 @@ class Autopilot:
                 self._disarm(t, "auto-disarm: landed")
         if self.armed and self.nav_state == wire.OFFBOARD \
                 and t - self.last_sp_t > p["COM_OF_LOSS_T"] + self.sc.offboard_loss_delay_s:
-            self.counters["failsafes"] += 1
-            self._event(t, SEV_CRITICAL, "Failsafe activated: no offboard signal")
-            act = self.sc.offboard_loss_action
-            if act == "disarm":
-                self._disarm(t, "failsafe")
-            else:
-                self.failsafe = _FAILSAFE_MODE[act]
-                self._enter(self.failsafe, t)
+            self._failsafe_action(t, _FAILSAFE_MODE[self.sc.offboard_loss_action],
+                                  "Failsafe activated: no offboard signal")
         if self.armed:
             self._check_fence_and_rc(t)
         if not self.armed:
@@ -393,7 +388,7 @@ class Autopilot:
     def _failsafe_action(self, t: float, action, text: str) -> None:
         self.counters["failsafes"] += 1
         self._event(t, SEV_CRITICAL, text)
-        if action == "warning" or action is None:
+        if action == "warning":
             return
         if action == "terminate":
             self._disarm(t, "failsafe")
