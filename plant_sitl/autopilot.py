@@ -296,8 +296,7 @@ class Autopilot:
             self.contact_since = t
             if self.airborne_since is None:
                 self.airborne_since = t
-            if self.landed:
-                self.landed = False
+            self.landed = False
             if self.armed and not self.taken_off and t - self.airborne_since >= 0.1:
                 self.taken_off = True
         if self.armed:

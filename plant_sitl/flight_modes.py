@@ -24,13 +24,9 @@ def ref(ap, pos, vel=(0.0, 0.0, 0.0), yaw=None, yaw_rate=0.0) -> RefSample:
                      ap._ref_yaw if yaw is None else yaw, yaw_rate)
 
 
-def idle(ap) -> None:
-    ap.v.motors_off()
-
-
 def fly_hold(ap, t, dt) -> None:
     if ap._hold_ground and ap.v.on_ground:
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._hold_ground = False
     if ap._brake is not None:
@@ -115,7 +111,7 @@ def descent_speed(ap, h: float) -> float:
 
 def fly_land(ap, t, dt) -> None:
     if ap.landed or (ap._hold_ground and ap.v.on_ground):
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._hold_ground = False
     h = max(ap.v.x[2], 0.0)
@@ -131,7 +127,7 @@ def fly_rtl(ap, t, dt) -> None:
         fly_land(ap, t, dt)
         return
     if ap._hold_ground and ap.v.on_ground:
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._hold_ground = False
     r = ap._ref_pos
@@ -324,7 +320,7 @@ def fly_posctl(ap, t, dt) -> None:
     ap._man_vel = vel
     if ap.v.on_ground and vel[2] <= 0.0:
         ap._ref_pos = (ap.v.x[0], ap.v.x[1], ap.v.x[2])
-        idle(ap)
+        ap.v.motors_off()
         return
     # PX4's FlightTaskManualPosition: a deflected stick is a velocity setpoint (the
     # position follows the vehicle on that axis), a centred one locks the position
@@ -341,7 +337,7 @@ def fly_altctl(ap, t, dt) -> None:
     roll, pitch, thrust_n, yaw_rate = nv.altctl_attitude(st, ap._ref_yaw, x[5],
                                                          ap.cfg.plant.weight_n, ap.p)
     if ap.v.on_ground and st.throttle <= ap.p["MAN_DEADZONE"]:
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._ref_yaw = wire.wrap_pi(ap._ref_yaw + yaw_rate * dt)
     ap.v.set_attitude(AttitudeThrustCmd(roll, pitch, ap._ref_yaw, thrust_n, yaw_rate))

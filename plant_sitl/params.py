@@ -106,7 +106,6 @@ def derived_values(cfg, sysid: int, compid: int) -> dict[str, float | int]:
 class ParamTable:
     """The parameters, their types, bounds (wired ones) and kinds; values live in
     ``values`` (name -> int | float), which the autopilot reads."""
-    INT32, REAL32 = INT32, REAL32
 
     def __init__(self, server, px4_defaults: dict | None = None):
         cfg = server.cfg
