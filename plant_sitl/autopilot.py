@@ -87,7 +87,6 @@ class Autopilot:
         self._brake = None                   # Hold entered while moving: braking velocity
         self._rtl_phase = None
         self._rate_att = None                # rates mode: integrated attitude reference
-        self._pending_tko_alt: float | None = None
         self._takeoff_alt = params["MIS_TAKEOFF_ALT"]
         self._rtl_alt = 0.0
         # missions, go-to, orbit, manual control (plant_sitl/mission.py, navigator.py)
@@ -182,9 +181,7 @@ class Autopilot:
         self.contact_since = t
         self.counters["arm_accepted"] += 1
         self._event(t, SEV_INFO, "Armed by external command")
-        self._pending_tko_alt = self._takeoff_alt       # keep a NAV_TAKEOFF altitude
-        self._enter(self.nav_state, t)
-        self._pending_tko_alt = None
+        self._enter(self.nav_state, t, self._takeoff_alt)   # keep a NAV_TAKEOFF altitude
         return ACCEPTED
 
     def disarm(self, t: float, force: bool = False, reason: str = "external command") -> int:
@@ -205,7 +202,8 @@ class Autopilot:
         self._event(t, SEV_INFO, f"Disarmed by {reason}")
         self._enter(self.nav_state, t)
 
-    def set_mode(self, t: float, mode: tuple[int, int] | None) -> int:
+    def set_mode(self, t: float, mode: tuple[int, int] | None,
+                 takeoff_alt_m: float | None = None) -> int:
         if mode is None:
             return self._refused(t, "mode_refused", "Unsupported mode")
         if self.armed:
@@ -222,7 +220,7 @@ class Autopilot:
         self.failsafe = None            # a mode the user selects takes over from a failsafe
         self.cmd_mode = None
         self.counters["mode_accepted"] += 1
-        self._enter(self.nav_state, t)
+        self._enter(self.nav_state, t, takeoff_alt_m)
         return ACCEPTED
 
     def command_mode(self, t: float, mode: tuple[int, int]) -> int:
@@ -238,11 +236,8 @@ class Autopilot:
         return ACCEPTED
 
     def takeoff(self, t: float, alt_m: float | None = None) -> int:
-        if alt_m is not None and math.isfinite(alt_m) and alt_m > 0.0:
-            self._pending_tko_alt = alt_m
-        result = self.set_mode(t, wire.TAKEOFF)
-        self._pending_tko_alt = None
-        return result
+        given = alt_m is not None and math.isfinite(alt_m) and alt_m > 0.0
+        return self.set_mode(t, wire.TAKEOFF, alt_m if given else None)
 
     # ------------------------------------------------------------------ setpoints
     def setpoint(self, t: float, sp: Setpoint, stamp_ms: int) -> None:
@@ -256,7 +251,9 @@ class Autopilot:
             self._rate_att = None
 
     # ------------------------------------------------------------------ mode entry
-    def _enter(self, mode, t: float) -> None:
+    def _enter(self, mode, t: float, takeoff_alt_m: float | None = None) -> None:
+        """The vehicle's reference and the mode's state at entry (``takeoff_alt_m``: TAKEOFF's
+        height, default MIS_TAKEOFF_ALT)."""
         x = self.v.x
         self._ref_pos = (x[0], x[1], x[2])
         self._ref_yaw = x[8]
@@ -270,7 +267,7 @@ class Autopilot:
         if mode == wire.MISSION and self.nav.finished and self.landed:
             self.nav.reset(0)                   # a finished mission starts again from the top
         if mode == wire.TAKEOFF:
-            self._takeoff_alt = (self._pending_tko_alt if self._pending_tko_alt is not None
+            self._takeoff_alt = (takeoff_alt_m if takeoff_alt_m is not None
                                  else self.p["MIS_TAKEOFF_ALT"])
         if mode == wire.RTL:
             self._rtl_phase = "climb"
