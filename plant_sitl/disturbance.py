@@ -48,7 +48,7 @@ class Disturbance:
         self.gusts = cfg.gusts
         self.dt = dt
         self._zero = (0.0,) * 6
-        self._active = self.scale != 0.0 and (
+        self.active = self.scale != 0.0 and (
             self.sin is not None or any(self.wind) or self.gusts is not None)
         if self.gusts is not None:
             self._rng = np.random.default_rng(self.gusts.seed)
@@ -78,14 +78,10 @@ class Disturbance:
             self._buf = None                         # at_gust makes the lists on demand
         self._k0 = k
 
-    @property
-    def active(self) -> bool:
-        return self._active
-
     def table(self, n: int) -> list:
         """[at(k, k dt) for k in range(n)], vectorised (the same values to the last bit is not
         promised: numpy's sin may differ from math.sin by an ulp)."""
-        if not self._active:
+        if not self.active:
             return [self._zero] * n
         return list(map(tuple, self.rows(0, n).tolist()))
 
@@ -130,7 +126,7 @@ class Disturbance:
 
     def at(self, k: int, t: float) -> tuple:
         """The disturbance held over plant step k (time t = k dt)."""
-        if not self._active:
+        if not self.active:
             return self._zero
         sc = self.scale
         dx, dy, dz = self.wind

@@ -188,7 +188,7 @@ class VehicleSim:
             self._att_cnt -= 1
         k = self.k
         dist = self.dist
-        if not dist._active:
+        if not dist.active:
             d = dist._zero
         else:
             i = k - self._dk0

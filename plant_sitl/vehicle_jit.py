@@ -165,7 +165,7 @@ class JitVehicleSim(VehicleSim):
         K[3] = 2.0                                   # an exponent the compiler cannot see
         I = self._I
         I[10] = self.att_every
-        I[11] = 1 if self.dist._active else 0
+        I[11] = 1 if self.dist.active else 0
         self._pack(cfg.attitude_controller)
         self._kernel_call(0)                         # compile / load the kernel now
 
