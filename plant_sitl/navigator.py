@@ -201,11 +201,20 @@ def expo_deadzone(value: float, expo: float, deadzone: float) -> float:
     return (1.0 - e) * v + e * v * v * v
 
 
+def _stick_setpoints(st: Sticks, p: dict) -> tuple[float, float, float, float]:
+    """The sticks after PX4's deadzone and expo: (forward, right, climb rate m/s, yaw rate
+    rad/s counter-clockwise); the throttle stick commands the climb rate in POSCTL and ALTCTL."""
+    dz = p["MAN_DEADZONE"]
+    thr = expo_deadzone(st.throttle, STICK_EXPO, dz)
+    vup = thr * (p["MPC_Z_VEL_MAX_UP"] if thr > 0.0 else p["MPC_Z_VEL_MAX_DN"])
+    yaw_rate = -math.radians(p["MPC_MAN_Y_MAX"]) * expo_deadzone(st.yaw, STICK_EXPO, dz)
+    return (expo_deadzone(st.pitch, STICK_EXPO, dz), expo_deadzone(st.roll, STICK_EXPO, dz),
+            vup, yaw_rate)
+
+
 def posctl_velocity(st: Sticks, yaw_enu_rad: float, p: dict) -> tuple[tuple, float]:
     """POSCTL: (velocity ENU m/s, yaw rate rad/s, counter-clockwise) of the sticks."""
-    dz = p["MAN_DEADZONE"]
-    fwd = expo_deadzone(st.pitch, STICK_EXPO, dz)
-    right = expo_deadzone(st.roll, STICK_EXPO, dz)
+    fwd, right, vup, yaw_rate = _stick_setpoints(st, p)
     n = math.hypot(fwd, right)
     if n > 1.0:
         fwd, right = fwd / n, right / n
@@ -214,9 +223,6 @@ def posctl_velocity(st: Sticks, yaw_enu_rad: float, p: dict) -> tuple[tuple, flo
     # body forward = (c, s), body right = (s, -c) in ENU
     ve = vmax * (fwd * c + right * s)
     vn = vmax * (fwd * s - right * c)
-    thr = expo_deadzone(st.throttle, STICK_EXPO, dz)
-    vup = thr * (p["MPC_Z_VEL_MAX_UP"] if thr > 0.0 else p["MPC_Z_VEL_MAX_DN"])
-    yaw_rate = -math.radians(p["MPC_MAN_Y_MAX"]) * expo_deadzone(st.yaw, STICK_EXPO, dz)
     return (ve, vn, vup), yaw_rate
 
 
@@ -226,16 +232,11 @@ def altctl_attitude(st: Sticks, yaw_enu_rad: float, vz_enu_m_s: float, hover_thr
     tilts the nose down and accelerates forward, phi > 0 accelerates to the right) of the
     sticks: tilt up to MPC_MAN_TILT_MAX; the throttle stick commands a climb rate as in POSCTL,
     held with PX4's MPC_Z_VEL_P_ACC on the hover thrust."""
-    dz = p["MAN_DEADZONE"]
+    fwd, right, vup, yaw_rate = _stick_setpoints(st, p)
     tmax = math.radians(p["MPC_MAN_TILT_MAX"])
-    fwd = expo_deadzone(st.pitch, STICK_EXPO, dz)
-    right = expo_deadzone(st.roll, STICK_EXPO, dz)
     roll = right * tmax
     pitch = fwd * tmax
-    thr = expo_deadzone(st.throttle, STICK_EXPO, dz)
-    vup = thr * (p["MPC_Z_VEL_MAX_UP"] if thr > 0.0 else p["MPC_Z_VEL_MAX_DN"])
     acc_up = p["MPC_Z_VEL_P_ACC"] * (vup - vz_enu_m_s)
     tilt = max(0.2, math.cos(roll) * math.cos(pitch))
     thrust_n = max(0.0, hover_thrust_n * (1.0 + acc_up / 9.81) / tilt)
-    yaw_rate = -math.radians(p["MPC_MAN_Y_MAX"]) * expo_deadzone(st.yaw, STICK_EXPO, dz)
     return roll, pitch, thrust_n, yaw_rate
