@@ -176,8 +176,7 @@ def _nav_command(srv, link, m, cmd: int, p, frame: int | None):
         return ap.change_speed(t, p[1])   # > 0 sets it, -2 (or 0) back to MPC_XY_CRUISE
     if cmd == CMD_DO_SET_HOME:
         if _f(p[0]) and p[0] == 1.0:
-            x = srv.vehicle.x
-            return ap.set_home((x[0], x[1], x[2]))
+            return ap.set_home(srv.vehicle.x[:3])
         if not (_f(p[4]) and _f(p[5]) and _f(p[6])):
             return DENIED
         return ap.set_home(_enu_of(srv, p[4], p[5], p[6]))
