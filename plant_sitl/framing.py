@@ -71,7 +71,8 @@ class FastEncoder:
             return codec.encode(cls(*values))
         plan = self._vplans.get(cls)
         if plan is None:
-            plan = self._vplans[cls] = (cls.id, bytes((cls.crc_extra,)), _compile_values_packer(cls))
+            packer = _compile_values_packer(cls)
+            plan = self._vplans[cls] = (cls.id, bytes((cls.crc_extra,)), packer)
         msgid, extra, packer = plan
         return self._frame(msgid, extra, packer(values))
 

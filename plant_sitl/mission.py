@@ -385,11 +385,13 @@ class MissionProtocol:
 
 
 # the protocol's messages, each to its handler
-_HANDLERS = {MSG_MISSION_COUNT: MissionProtocol._on_count, MSG_MISSION_ITEM: MissionProtocol._on_item,
-             MSG_MISSION_ITEM_INT: MissionProtocol._on_item,
-             MSG_MISSION_REQUEST_LIST: MissionProtocol._on_request_list,
-             MSG_MISSION_REQUEST: MissionProtocol._on_request,
-             MSG_MISSION_REQUEST_INT: MissionProtocol._on_request, MSG_MISSION_ACK: MissionProtocol._on_ack,
-             MSG_MISSION_CLEAR_ALL: MissionProtocol._on_clear,
-             MSG_MISSION_SET_CURRENT: MissionProtocol._on_set_current}
+_HANDLERS = {
+    MSG_MISSION_COUNT: MissionProtocol._on_count,
+    MSG_MISSION_ITEM: MissionProtocol._on_item, MSG_MISSION_ITEM_INT: MissionProtocol._on_item,
+    MSG_MISSION_REQUEST_LIST: MissionProtocol._on_request_list,
+    MSG_MISSION_REQUEST: MissionProtocol._on_request,
+    MSG_MISSION_REQUEST_INT: MissionProtocol._on_request,
+    MSG_MISSION_ACK: MissionProtocol._on_ack, MSG_MISSION_CLEAR_ALL: MissionProtocol._on_clear,
+    MSG_MISSION_SET_CURRENT: MissionProtocol._on_set_current,
+}
 MESSAGE_IDS = frozenset(_HANDLERS)

@@ -54,7 +54,9 @@ class TelemetryModel:
         # the estimator's slow drifts and attitude bias (Gauss-Markov per axis), each from its
         # own seeded stream so that switching them on leaves the white noise of a seed as it was
         def drift(std, tau, smooth=None):
-            return GaussMarkov(std, tau, dt_s, cfg.seed, smooth) if self.enabled and any(std) else None
+            if self.enabled and any(std):
+                return GaussMarkov(std, tau, dt_s, cfg.seed, smooth)
+            return None
         self._drifts = [drift(cfg.pos_drift_std_m, cfg.pos_drift_tau_s, cfg.pos_drift_smooth_s),
                         drift(cfg.vel_drift_std_m_s, cfg.vel_drift_tau_s)]
         self._att_bias = drift(cfg.att_bias_std_rad, cfg.att_bias_tau_s)

@@ -368,7 +368,9 @@ def _ftp(srv, link, m) -> None:
     if srv._for_me(m):
         req = bytes(m.payload)
         seq = int.from_bytes(req[0:2], "little")
-        nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, req[2], 129, 1, req[3], 0, 0, 0) + bytes([7])
+        # seq + 1, the session, NAK (129), size 1, the request's opcode; data: UnknownCommand
+        nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, req[2], 129, 1, req[3], 0, 0, 0)
+        nak += bytes([7])
         srv.counters["ftp_nak"] += 1
         srv._send(link, link.codec.mav.file_transfer_protocol_encode(
             0, m.get_srcSystem(), m.get_srcComponent(), list(nak.ljust(251, b"\0"))))
@@ -385,7 +387,8 @@ _HANDLERS = {
     M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _ftp,
     M.MAVLINK_MSG_ID_SETUP_SIGNING: SitlServer._setup_signing,
     M.MAVLINK_MSG_ID_COMMAND_LONG: commands.command_long,
-    M.MAVLINK_MSG_ID_COMMAND_INT: commands.command_int, M.MAVLINK_MSG_ID_SET_MODE: commands.set_mode,
+    M.MAVLINK_MSG_ID_COMMAND_INT: commands.command_int,
+    M.MAVLINK_MSG_ID_SET_MODE: commands.set_mode,
     M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: setpoint_rx.attitude_target,
     M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: setpoint_rx.position_target,
     M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: setpoint_rx.position_target_global_int,
