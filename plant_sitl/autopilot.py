@@ -43,8 +43,9 @@ LANDED_UNDEFINED, ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 0, 1, 2, 3, 4
 # MAV_STATE
 UNINIT, STANDBY, ACTIVE, CRITICAL = 0, 3, 4, 5
 
-_FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD}
-# GF_ACTION / NAV_RCL_ACT -> the failsafe's mode ("warning" = an event only; terminate/disarm)
+# sitl.offboard_loss_action, GF_ACTION, NAV_RCL_ACT -> the failsafe's mode ("warning" = an
+# event only; "terminate" disarms)
+_FAILSAFE_MODE = {"rtl": wire.RTL, "land": wire.LAND, "hold": wire.HOLD, "disarm": "terminate"}
 _GF_ACTION = {1: "warning", 2: wire.HOLD, 3: wire.RTL, 4: "terminate", 5: wire.LAND}
 _RCL_ACTION = {1: wire.HOLD, 2: wire.RTL, 3: wire.LAND, 5: "terminate", 6: "terminate"}
 FLOWN_MANUAL_MODES = frozenset({wire.POSCTL, wire.ALTCTL})
@@ -86,8 +87,6 @@ class Autopilot:
         self._brake = None                   # Hold entered while moving: braking velocity
         self._rtl_phase = None
         self._rate_att = None                # rates mode: integrated attitude reference
-        self._mode_entered = self.user_mode
-        self._pending_tko_alt: float | None = None
         self._takeoff_alt = params["MIS_TAKEOFF_ALT"]
         self._rtl_alt = 0.0
         # missions, go-to, orbit, manual control (plant_sitl/mission.py, navigator.py)
@@ -163,15 +162,18 @@ class Autopilot:
     def _event(self, t: float, sev: int, text: str) -> None:
         self.events.append(Event(t, sev, text))
 
+    def _refused(self, t: float, counter: str, why: str) -> int:
+        self.counters[counter] += 1
+        self._event(t, SEV_CRITICAL, why)
+        return TEMPORARILY_REJECTED
+
     # ------------------------------------------------------------------ commands
     def arm(self, t: float, force: bool = False) -> int:
         if self.armed:
             return ACCEPTED
         why = self.arming_check(t)          # PX4 main runs the checks on a forced arm too
         if why is not None:
-            self.counters["arm_refused"] += 1
-            self._event(t, SEV_CRITICAL, why)
-            return TEMPORARILY_REJECTED
+            return self._refused(t, "arm_refused", why)
         self.armed = True
         self.arm_t = t
         self.taken_off = False
@@ -179,9 +181,7 @@ class Autopilot:
         self.contact_since = t
         self.counters["arm_accepted"] += 1
         self._event(t, SEV_INFO, "Armed by external command")
-        self._pending_tko_alt = self._takeoff_alt       # keep a NAV_TAKEOFF altitude
-        self._enter(self.nav_state, t)
-        self._pending_tko_alt = None
+        self._enter(self.nav_state, t, self._takeoff_alt)   # keep a NAV_TAKEOFF altitude
         return ACCEPTED
 
     def disarm(self, t: float, force: bool = False, reason: str = "external command") -> int:
@@ -202,11 +202,10 @@ class Autopilot:
         self._event(t, SEV_INFO, f"Disarmed by {reason}")
         self._enter(self.nav_state, t)
 
-    def set_mode(self, t: float, mode: tuple[int, int] | None) -> int:
+    def set_mode(self, t: float, mode: tuple[int, int] | None,
+                 takeoff_alt_m: float | None = None) -> int:
         if mode is None:
-            self.counters["mode_refused"] += 1
-            self._event(t, SEV_CRITICAL, "Unsupported mode")
-            return TEMPORARILY_REJECTED
+            return self._refused(t, "mode_refused", "Unsupported mode")
         if self.armed:
             why = None
             if mode == wire.OFFBOARD and not self.signal_fresh(t):
@@ -216,14 +215,12 @@ class Autopilot:
             elif mode == wire.MISSION and not self.mp.valid():
                 why = "Switching to Mission is currently not available: no valid mission"
             if why is not None:
-                self.counters["mode_refused"] += 1
-                self._event(t, SEV_CRITICAL, why)
-                return TEMPORARILY_REJECTED
+                return self._refused(t, "mode_refused", why)
         self.user_mode = mode
         self.failsafe = None            # a mode the user selects takes over from a failsafe
         self.cmd_mode = None
         self.counters["mode_accepted"] += 1
-        self._enter(self.nav_state, t)
+        self._enter(self.nav_state, t, takeoff_alt_m)
         return ACCEPTED
 
     def command_mode(self, t: float, mode: tuple[int, int]) -> int:
@@ -239,11 +236,8 @@ class Autopilot:
         return ACCEPTED
 
     def takeoff(self, t: float, alt_m: float | None = None) -> int:
-        if alt_m is not None and math.isfinite(alt_m) and alt_m > 0.0:
-            self._pending_tko_alt = alt_m
-        result = self.set_mode(t, wire.TAKEOFF)
-        self._pending_tko_alt = None
-        return result
+        given = alt_m is not None and math.isfinite(alt_m) and alt_m > 0.0
+        return self.set_mode(t, wire.TAKEOFF, alt_m if given else None)
 
     # ------------------------------------------------------------------ setpoints
     def setpoint(self, t: float, sp: Setpoint, stamp_ms: int) -> None:
@@ -257,9 +251,10 @@ class Autopilot:
             self._rate_att = None
 
     # ------------------------------------------------------------------ mode entry
-    def _enter(self, mode, t: float) -> None:
+    def _enter(self, mode, t: float, takeoff_alt_m: float | None = None) -> None:
+        """The vehicle's reference and the mode's state at entry (``takeoff_alt_m``: TAKEOFF's
+        height, default MIS_TAKEOFF_ALT)."""
         x = self.v.x
-        self._mode_entered = mode
         self._ref_pos = (x[0], x[1], x[2])
         self._ref_yaw = x[8]
         self._hold_ground = self.v.on_ground
@@ -272,7 +267,7 @@ class Autopilot:
         if mode == wire.MISSION and self.nav.finished and self.landed:
             self.nav.reset(0)                   # a finished mission starts again from the top
         if mode == wire.TAKEOFF:
-            self._takeoff_alt = (self._pending_tko_alt if self._pending_tko_alt is not None
+            self._takeoff_alt = (takeoff_alt_m if takeoff_alt_m is not None
                                  else self.p["MIS_TAKEOFF_ALT"])
         if mode == wire.RTL:
             self._rtl_phase = "climb"
@@ -298,8 +293,7 @@ class Autopilot:
             self.contact_since = t
             if self.airborne_since is None:
                 self.airborne_since = t
-            if self.landed:
-                self.landed = False
+            self.landed = False
             if self.armed and not self.taken_off and t - self.airborne_since >= 0.1:
                 self.taken_off = True
         if self.armed:
@@ -314,14 +308,8 @@ class Autopilot:
                 self._disarm(t, "auto-disarm: landed")
         if self.armed and self.nav_state == wire.OFFBOARD \
                 and t - self.last_sp_t > p["COM_OF_LOSS_T"] + self.sc.offboard_loss_delay_s:
-            self.counters["failsafes"] += 1
-            self._event(t, SEV_CRITICAL, "Failsafe activated: no offboard signal")
-            act = self.sc.offboard_loss_action
-            if act == "disarm":
-                self._disarm(t, "failsafe")
-            else:
-                self.failsafe = _FAILSAFE_MODE[act]
-                self._enter(self.failsafe, t)
+            self._failsafe_action(t, _FAILSAFE_MODE[self.sc.offboard_loss_action],
+                                  "Failsafe activated: no offboard signal")
         if self.armed:
             self._check_fence_and_rc(t)
         if not self.armed:
@@ -392,14 +380,11 @@ class Autopilot:
     def manual_control(self, t: float, sticks: nv.Sticks) -> None:
         self._manual = (t, sticks)
 
-    def set_mission_current(self, seq: int) -> None:
-        self.nav.set_current(seq)
-
     # ------------------------------------------------------------------ geofence, RC loss
     def _failsafe_action(self, t: float, action, text: str) -> None:
         self.counters["failsafes"] += 1
         self._event(t, SEV_CRITICAL, text)
-        if action == "warning" or action is None:
+        if action == "warning":
             return
         if action == "terminate":
             self._disarm(t, "failsafe")

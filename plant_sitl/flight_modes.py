@@ -24,13 +24,9 @@ def ref(ap, pos, vel=(0.0, 0.0, 0.0), yaw=None, yaw_rate=0.0) -> RefSample:
                      ap._ref_yaw if yaw is None else yaw, yaw_rate)
 
 
-def idle(ap) -> None:
-    ap.v.motors_off()
-
-
 def fly_hold(ap, t, dt) -> None:
     if ap._hold_ground and ap.v.on_ground:
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._hold_ground = False
     if ap._brake is not None:
@@ -115,7 +111,7 @@ def descent_speed(ap, h: float) -> float:
 
 def fly_land(ap, t, dt) -> None:
     if ap.landed or (ap._hold_ground and ap.v.on_ground):
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._hold_ground = False
     h = max(ap.v.x[2], 0.0)
@@ -131,7 +127,7 @@ def fly_rtl(ap, t, dt) -> None:
         fly_land(ap, t, dt)
         return
     if ap._hold_ground and ap.v.on_ground:
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._hold_ground = False
     r = ap._ref_pos
@@ -185,15 +181,13 @@ def fly_offboard(ap, t, dt) -> None:
         if vel is None:
             # acceleration alone: no velocity feedback (the vehicle's own velocity)
             vel = (x[3], x[4], x[5]) if acc is not None else (0.0, 0.0, 0.0)
+        yr = sp.yaw_rate_rad_s or 0.0
         if sp.yaw_enu_rad is not None:
             ap._ref_yaw = sp.yaw_enu_rad
-        yr = sp.yaw_rate_rad_s or 0.0
-        if sp.yaw_enu_rad is None and yr:
+        elif yr:
             ap._ref_yaw = wire.wrap_pi(ap._ref_yaw + yr * dt)
-        if acc is not None:
-            ap.v.set_position_ref(RefSample(tuple(pos), tuple(vel), acc, ap._ref_yaw, yr))
-            return
-        ap.v.set_position_ref(ref(ap, pos, vel, ap._ref_yaw, yr))
+        acc = (0.0, 0.0, 0.0) if acc is None else acc
+        ap.v.set_position_ref(RefSample(tuple(pos), tuple(vel), acc, ap._ref_yaw, yr))
 
 
 # ------------------------------------------------------------------ AUTO.MISSION
@@ -215,8 +209,7 @@ def fly_mission(ap, t, dt) -> None:
         if it.frame in mp.GLOBAL_FRAMES:
             break
         if it.command == mp.NAV_RTL:
-            nav.mark_reached(nav.seq)
-            nav.advance(len(items))
+            nav.item_reached(len(items))
             ap.command_mode(t, wire.RTL)
             return
         if it.command == mp.DO_JUMP:
@@ -231,9 +224,8 @@ def fly_mission(ap, t, dt) -> None:
             if it.param1 == 1.0:
                 ap.set_home(here)
             else:
-                ap.set_home(ap.proj.enu_from_global(it.x * 1e-7, it.y * 1e-7, it.z))
-        nav.mark_reached(nav.seq)
-        nav.advance(len(items))
+                ap.set_home(ap.proj.enu_from_global(it.lat_deg, it.lon_deg, it.z))
+        nav.item_reached(len(items))
         if nav.finished:
             fly_hold(ap, t, dt)
             return
@@ -246,9 +238,7 @@ def fly_mission(ap, t, dt) -> None:
     if nav.phase is None:
         ap._hold_ground = False
         if ap.landed or not ap.taken_off and ap.v.on_ground:
-            ground = x[2]
-            climb = max(tgt.pos_enu_m[2], ground + p["MIS_TAKEOFF_ALT"])
-            nav.phase = ("climb", climb)
+            nav.phase = ("climb", max(tgt.pos_enu_m[2], x[2] + p["MIS_TAKEOFF_ALT"]))
         else:
             nav.phase = ("fly", None)
         ap._ref_pos = here if ap.v.on_ground else ap._ref_pos
@@ -259,8 +249,7 @@ def fly_mission(ap, t, dt) -> None:
         ap.v.set_position_ref(ref(ap, pos, vel))
         if abs(x[2] - alt) <= alt_rad:
             if it.command == mp.NAV_TAKEOFF:
-                nav.mark_reached(nav.seq)
-                nav.advance(len(items))
+                nav.item_reached(len(items))
             else:
                 nav.phase = ("fly", None)
         return
@@ -273,8 +262,7 @@ def fly_mission(ap, t, dt) -> None:
     if kind == "descend":
         fly_land(ap, t, dt)
         if ap.landed:
-            nav.mark_reached(nav.seq)
-            nav.advance(len(items))
+            nav.item_reached(len(items))
             nav.finished = True
         return
     turn_towards(ap, target, tgt.yaw_enu_rad, dt)
@@ -292,8 +280,7 @@ def fly_mission(ap, t, dt) -> None:
             hold = it.param1 if it.command in (mp.NAV_WAYPOINT, mp.NAV_LOITER_TIME) else 0.0
             nav.phase = ("hold", t + (hold if math.isfinite(hold) and hold > 0.0 else 0.0))
     if nav.phase[0] == "hold" and t >= nav.phase[1]:
-        nav.mark_reached(nav.seq)
-        nav.advance(len(items))
+        nav.item_reached(len(items))
 
 
 # ------------------------------------------------------------------ orbit, manual
@@ -333,7 +320,7 @@ def fly_posctl(ap, t, dt) -> None:
     ap._man_vel = vel
     if ap.v.on_ground and vel[2] <= 0.0:
         ap._ref_pos = (ap.v.x[0], ap.v.x[1], ap.v.x[2])
-        idle(ap)
+        ap.v.motors_off()
         return
     # PX4's FlightTaskManualPosition: a deflected stick is a velocity setpoint (the
     # position follows the vehicle on that axis), a centred one locks the position
@@ -350,7 +337,7 @@ def fly_altctl(ap, t, dt) -> None:
     roll, pitch, thrust_n, yaw_rate = nv.altctl_attitude(st, ap._ref_yaw, x[5],
                                                          ap.cfg.plant.weight_n, ap.p)
     if ap.v.on_ground and st.throttle <= ap.p["MAN_DEADZONE"]:
-        idle(ap)
+        ap.v.motors_off()
         return
     ap._ref_yaw = wire.wrap_pi(ap._ref_yaw + yaw_rate * dt)
     ap.v.set_attitude(AttitudeThrustCmd(roll, pitch, ap._ref_yaw, thrust_n, yaw_rate))

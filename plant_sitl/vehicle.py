@@ -141,10 +141,6 @@ class VehicleSim:
         self._wrench_law = getattr(self.att_law, "gives_wrench", False)
 
     # ------------------------------------------------------------------ one plant step
-    @property
-    def t(self) -> float:
-        return self.k * self.dt
-
     def step(self) -> None:
         x = self.x
         st = self.stats
@@ -161,10 +157,7 @@ class VehicleSim:
         else:
             if source == POSITION and self.pos_ref is not None:
                 if self._pos_cnt == 0:
-                    self._pos_cnt = self.pos_every
-                    cmd, self.pstate, _ = self.pos_law.step(
-                        self.pstate, (x[0:3], x[3:6], x[8]), self.pos_ref, self.dt_pos)
-                    self.att_cmd = cmd
+                    self._position_law_step(x)
                 self._pos_cnt -= 1
             if self._att_cnt == 0:
                 self._att_cnt = self.att_every
@@ -195,7 +188,7 @@ class VehicleSim:
             self._att_cnt -= 1
         k = self.k
         dist = self.dist
-        if not dist._active:
+        if not dist.active:
             d = dist._zero
         else:
             i = k - self._dk0
@@ -223,20 +216,24 @@ class VehicleSim:
                 self._cos_tilt_min = c
                 st.tilt_max_rad = tilt_rad(xn[6], xn[7])
 
+    def _position_law_step(self, x) -> None:
+        """The position law's step (every ``pos_every`` plant steps): a new attitude command."""
+        self._pos_cnt = self.pos_every
+        self.att_cmd, self.pstate, _ = self.pos_law.step(
+            self.pstate, (x[0:3], x[3:6], x[8]), self.pos_ref, self.dt_pos)
+
     _CHUNK = 1000
 
     def _disturbance(self, k: int) -> tuple:
         """The disturbance held over step k: ``Disturbance.at`` for gusts, else the same
         formula evaluated a chunk of steps at a time."""
-        dist = self.dist
-        if not dist.active:
-            return dist._zero
+        dist = self.dist                        # (active: step() asks only then)
         if dist.gusts is not None:
             return dist.at(k, k * self.dt)
         i = k - self._dk0
         if self._dtab is None or not 0 <= i < len(self._dtab):
             self._dk0 = k
-            self._dtab = self._new_table(self._disturbance_table(k))
+            self._dtab = self._new_table(dist.rows(k, self._CHUNK, gusts=False))   # rows k ..
             i = 0
         return self._table_row(i)
 
@@ -246,10 +243,6 @@ class VehicleSim:
 
     def _table_row(self, i: int) -> tuple:
         return self._dtab[i]
-
-    def _disturbance_table(self, k: int) -> np.ndarray:
-        """Rows k .. k + _CHUNK - 1 of the (non-gust) disturbance, (_CHUNK, 6)."""
-        return self.dist.rows(k, self._CHUNK, gusts=False)
 
     def finite(self) -> bool:
         return all(map(math.isfinite, self.x))
