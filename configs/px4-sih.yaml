@@ -47,9 +47,15 @@ position_controller:
   # alpha 1.0 lets the attitude target reach 0.065 rad (helix seed 2), 0.85 0.063. Vertically
   # (thrust only, no attitude lag) it stays stiff, which holds a 0.8 x or 1.25 x mass to 1-2 cm
   # (2 / 1.2 there: 0.52 / 0.97 m).
-  alpha: [0.7, 0.7, 2.5]
-  beta: 0.75
-  c1: [2.5, 2.5, 5.0]
+  # 2026-12-25: alpha 0.65, c1 2.33, beta 0.9, eps 0.076 and gamma 24 below, with the daemon's
+  # observer at 4.65 rad/s and its filter retuned, searched on noise seeds 1-12 against their
+  # mean, worst attitude target and twice the drag (docs/px4-sih-model.md, "A retune over
+  # twelve seeds"): seeds 13-24, not searched on, 0.036-0.052 m (mean 0.045) against 0.038-0.055
+  # m (mean 0.049) with the earlier 0.7 / 2.5 / 0.75 / 0.05 / 20 and 3 rad/s, attitude target
+  # <= 0.045 rad against 0.050
+  alpha: [0.65, 0.65, 2.5]
+  beta: 0.9
+  c1: [2.33, 2.33, 5.0]
   c2: 0.5
   # the reference's model force m a_d + k v_d added to the network's output (the helix's
   # drag alone is 2 m/s^2); the network then learns only what the model lacks (without:
@@ -58,7 +64,7 @@ position_controller:
   # departure: a boundary layer instead of sign(): sign() at 100 Hz makes the attitude
   # reference chatter; sat(s/eps) is sign() for |s| > eps and linear inside.
   switching: sat
-  eps: 0.05
+  eps: 0.076
   e_min: 1.0e-3
   rbf:
     nodes: 5
@@ -75,8 +81,8 @@ position_controller:
     # network learns EKF2's drift as a disturbance, and fast learning puts it into the attitude
     # target (helix, in process: gamma 100 / 50 / 25 / 12 -> attitude target 0.065 / 0.051 /
     # 0.047 / 0.044 rad, position 0.047 / 0.050 / 0.052 / 0.053 m; twice the drag 0.061 /
-    # 0.065 / 0.070 / 0.083 m)
-    gamma: 20.0
+    # 0.065 / 0.070 / 0.083 m); 24 with the 2026-12-25 retune (above)
+    gamma: 24.0
     leakage: 0.0
     # departure: projection bound on the weights (the output stays below ~3 m/s^2), and no
     # adaptation while the thrust or tilt limit is active (conditional-integration anti-windup)
@@ -99,7 +105,8 @@ daemon:
   # it: 0.189 m, a 0.61 / 0.56 Hz limit cycle (72 / 68 % of the error's power above 0.5 Hz),
   # attitude-target RMS 0.144 / 0.125 rad; with it 0.0086 m, 0 %, 0.012 / 0.004 rad (before
   # the estimator model). 0.22 s with it (0.2: helix 0.051 / 0.047 / 0.052 m)
-  inner_loop_delay_s: 0.22
+  # 0.225 with the 2026-12-25 retune (position_controller)
+  inner_loop_delay_s: 0.225
   # the model's mismatch (mass, drag) estimated by a velocity observer and added to the
   # prediction; without: 0.8 x mass 0.114 m, 1.25 x 0.232 m, twice the drag 0.095 m (the
   # prediction's bias holds the error); with: 0.008 / 0.014 / 0.054 m. 1.5 rad/s: 1 rad/s
@@ -123,7 +130,8 @@ daemon:
   # 0.047 / 0.053 m, twice the drag 0.104 m (0.071 m at 3). Tried and not kept
   # (docs/px4-sih-model.md): a complementary filter, its acceleration state fed forward, a drag
   # state in it, a faster vertical observer.
-  position_observer_rad_s: 3.0
+  # 4.65 with the 2026-12-25 retune (position_controller)
+  position_observer_rad_s: 4.65
   # issue 14: the observer above takes EKF2's drift for motion and its constant-acceleration
   # state mistakes twice the drag for a constant (0.30 m). A Kalman filter of the estimator
   # (offboard/control/drift_kf.py: position drift d, a velocity reported as v + 1.2 d + its own
@@ -144,10 +152,12 @@ daemon:
   # 0.05: attitude target 0.049-0.052 rad). In process: twice the drag 0.30 -> 0.071 m.
   estimator_model:
     enabled: true
-    accel_psd_m2_s3: [0.15, 0.15, 0.5]
-    bias_psd_m2_s5: [0.4, 0.4, 0.4]
+    # the 2026-12-25 retune (position_controller): accel_psd 0.21, bias_psd 0.7 horizontally,
+    # a blend of 0.5
+    accel_psd_m2_s3: [0.21, 0.21, 0.5]
+    bias_psd_m2_s5: [0.7, 0.7, 0.4]
     predictor_bias_gain: [0.5, 0.5, 1.0]
-    velocity_blend: 0.55
+    velocity_blend: 0.5
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on

@@ -320,8 +320,8 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
         ["estimator_model", "inner_loop_delay_s", "position_observer_rad_s",
          "predictor_bias_rad_s"]
     pa, pb = a["position_controller"], b["position_controller"]
-    assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "c1", "feedforward", "rbf",
-                                                       "thrust_max_n"]
+    assert sorted(k for k in pa if pa[k] != pb[k]) == ["alpha", "beta", "c1", "eps",
+                                                       "feedforward", "rbf", "thrust_max_n"]
     assert [k for k in pa["rbf"] if pa["rbf"][k] != pb["rbf"][k]] == ["gamma"]
     ac = sih.attitude_controller
     assert ac.law == "px4" and ac.rate_hz == 250.0
@@ -336,9 +336,10 @@ def test_px4_sih_config_differs_only_in_vehicle_facts_and_flies_the_fake():
     fake = FakePx4(mass_kg=1.0, hover_norm=0.4905, arm_refused_s=0.0)
     run(core, fake, max_s=40)
     assert core.exit_code == ExitCode.OK, core.reason
-    # (0.010 m: px4-sih.yaml's slower network, gamma 20, learns the fake's residual more slowly
-    # than flight.yaml's 50, 0.003 m)
-    assert telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"] < 0.015
+    # (0.018 m: px4-sih.yaml's softer surface, beta 0.9 and eps 0.076 since the 2026-12-25
+    # retune, and its slower network, gamma 24, hold the fake's residual longer than
+    # flight.yaml's 0.75 / 0.05 / 50, 0.003 m; 0.010 m before the retune)
+    assert telemetry_metrics(core, trace_array(core))["pos_rms_3d_m"] < 0.025
 
 
 def test_heartbeat_loss_with_reconnect_waits_for_the_link_and_the_disarm():

@@ -61,14 +61,12 @@ def assert_bars(rc, fl, tr, m, pos_max_m, att=True, truth=False):
 
 # The config as committed flies the SITL's EKF2 model (sitl.noise: a drifting reported position
 # whose reported velocity disagrees with its derivative, fitted to a genuine PX4 SIH's spectrum).
-# With the position observer (daemon.position_observer_rad_s 3), the drift filter
-# (daemon.estimator_model: its unmodelled acceleration, half of it horizontally in the
-# predictor, and 55 % of its velocity) and a slower network (gamma 20) the daemon flies the helix
-# at 0.048-0.062 m over noise seeds 1-9 (mean 0.054), attitude target <= 0.050 rad. Issue 14's
-# 0.05 m on three seeds is not met: the gains were searched on seeds 1-6 with the take-off at
-# 10.3 s of vehicle time (0.046 / 0.043 / 0.048 m on seeds 1-3 then); the same flights taking
-# off at 4.0 s, as they do since a refused arming is retried in vehicle time, give 0.052 / 0.051
-# / 0.062 m, and seeds 7-12 at 10.3 s 0.050-0.058 m (docs/px4-sih-model.md).
+# With the position observer, the drift filter (daemon.estimator_model) and the surface, network
+# and filter retuned on 2026-12-25 over noise seeds 1-12 the daemon flies the helix at
+# 0.043-0.058 m on those seeds (mean 0.048) and 0.036-0.052 m on seeds 13-24, not searched on
+# (mean 0.045), attitude target <= 0.046 rad. Issue 14's 0.05 m on three seeds is not met
+# everywhere: seed 3 is 0.058 m here (over MAVLink, `offboard demo`, seeds 1-3 give 0.047 /
+# 0.042 / 0.047 m), and 5 of 24 seeds are above 0.05 m (docs/px4-sih-model.md).
 _HELIX = {}
 
 
@@ -80,14 +78,14 @@ def _helix(seed):
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_helix_holds_with_the_estimator_model(seed):
-    """The helix on the EKF2 model, to the bound it holds over seeds 1-9 (<= 0.07 m on
-    telemetry), attitude against its target <= 0.05 rad per axis (the config before this one:
-    0.051-0.056 rad), tilt <= 0.3 rad, no limit cycle (truth), landed and disarmed."""
+    """The helix on the EKF2 model, to a bound it holds over seeds 1-24 with room (<= 0.07 m
+    on telemetry), attitude against its target <= 0.05 rad per axis, tilt <= 0.3 rad, no
+    limit cycle (truth), landed and disarmed."""
     rc, fl, tr, m = _helix(seed)
     assert_bars(rc, fl, tr, m, 0.07, truth=True)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 open: the helix is 0.051-0.062 m on seeds 1-3")
+@pytest.mark.xfail(strict=True, reason="issue 14 open: seed 3 gives 0.058 m in process")
 def test_issue_14s_helix_bar_on_three_seeds():
     """Issue 14's bar: <= 0.05 m on telemetry on three noise seeds (with the other bars above)."""
     for seed in (1, 2, 3):
@@ -134,7 +132,8 @@ def test_the_old_daemon_limit_cycles_on_px4s_inner_loop():
                         "daemon.position_observer_rad_s=0", "daemon.estimator_model.enabled=false",
                         "daemon.attitude_filter_hz=0", "position_controller.feedforward=false",
                         "position_controller.c1=5.0", "position_controller.alpha=2.5",
-                        "position_controller.eps=0.05",
+                        "position_controller.eps=0.05", "position_controller.beta=0.75",
+                        "position_controller.rbf.gamma=50.0",
                         "position_controller.thrust_max_n=12.0")
     assert rc == 0
     assert m["pos_rms_3d_m"] > 0.2
