@@ -2,11 +2,12 @@
 against the bundled SITL with configs/px4-sih.yaml (PX4's inner loop, the EKF2 telemetry
 model), real UDP on loopback, in lockstep, with sensor-noise seeds 1-3. On the telemetry over
 the tracking phase: attitude against its target <= 0.05 rad per axis, tilt <= 0.3 rad, landed
-and disarmed (exit 0), and the position RMS within 0.07 m, not the issue's 0.05 m: the demo is
-not bit-reproducible run to run (2026-12-25: seeds 1 / 2 / 3 gave 0.047 / 0.042 / 0.047 m in
-two runs each, and seed 3 0.0475 in five runs of six, 0.056 m in the sixth, which spent
-100 fewer lockstep waits, 1 s of vehicle time; one cause found: the SITL reads a TIMESYNC
-request at the wait it arrives in, so the loop delay the daemon measures is 0 or 10 ms). Issue 14's 0.05 m is asserted, as a strict xfail, in test_px4_daemon_bars.py."""
+and disarmed (exit 0), and the position RMS within 0.07 m, not the issue's 0.05 m, which
+seed 3 misses: 2026-12-25, on an idle host, seeds 1 / 2 / 3 gave 0.047 / 0.043 / 0.056 m (seed
+3: 0.056 m in five runs of six, 0.045 m in the sixth; seeds 1 and 2 the same to four digits run
+to run), on a loaded host 0.047 / 0.042 / 0.0475 m. The demo is not bit-reproducible: its
+timing races (the SITL reads a TIMESYNC request at the wait it arrives in, so the loop delay
+the daemon measures is 0 or 10 ms) depend on the host's load. Issue 14's 0.05 m is asserted, as a strict xfail, in test_px4_daemon_bars.py."""
 
 import json
 import subprocess
