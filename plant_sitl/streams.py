@@ -110,9 +110,11 @@ def mission_mode(nav_state) -> int:
     return 1 if nav_state in (wire.RTL, wire.LAND, wire.MISSION) else 2
 
 
-# SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude stab., yaw,
-# altitude control, xy control, motor outputs, AHRS, pre-arm check
-_SENSORS = 1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 0x200000
+# SYS_STATUS sensor bits as a genuine PX4 SIH reports them (../shared/data/px4-sih/
+# daemon_helix_default/flight.tlog: present 0x300402f, enabled 0x301402f, health 0x1320c83f
+# throughout): PX4 sets the pre-arm check (0x10000000, MAVSDK's health.is_armable) in the
+# health field alone, while its arming checks pass
+_PRESENT, _ENABLED, _HEALTH = 0x0300402F, 0x0301402F, 0x0320C83F
 _PREARM = 0x10000000
 _EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
@@ -133,8 +135,8 @@ def message(srv, mid: int, link):
                 (2, 12, wire.base_mode_of(mode, ap.armed, ap.sp is not None),
                  wire.custom_mode_of(mode), ap.system_status(srv.t_s), 3))
     if mid == SYS_STATUS:
-        health = _SENSORS | (_PREARM if ap.arming_check(srv.t_s) is None else 0)
-        return (M.MAVLink_sys_status_message, (_SENSORS | _PREARM, _SENSORS | _PREARM, health,
+        health = _HEALTH | (_PREARM if ap.arming_check(srv.t_s) is None else 0)
+        return (M.MAVLink_sys_status_message, (_PRESENT, _ENABLED, health,
                                                150, 16200, -1, 100, 0, 0, 0, 0, 0, 0))
     if mid == SYSTEM_TIME:
         return (M.MAVLink_system_time_message, (srv.unix_epoch_us + us, ms))

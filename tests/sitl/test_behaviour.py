@@ -38,6 +38,20 @@ def test_boot_identity_and_arming_refused_after_boot():
     assert (base, custom, status) == (157, HOLD, 4)
 
 
+def test_sys_status_reports_the_pre_arm_check_in_health_as_px4_does():
+    """The sensor bits a genuine PX4 SIH sends (daemon_helix_default/flight.tlog), with the
+    pre-arm check (MAVSDK's health.is_armable) in the health field alone, set while arming
+    would pass (after 4 s of boot here)."""
+    h = Harness()
+    h.run(4.5)
+    ss = [(m.t, m.msg) for m in h.of("SYS_STATUS")]
+    assert ss and all((m.onboard_control_sensors_present, m.onboard_control_sensors_enabled)
+                      == (0x0300402F, 0x0301402F) for _, m in ss)
+    prearm = [(t, bool(m.onboard_control_sensors_health & 0x10000000)) for t, m in ss]
+    assert all(not p for t, p in prearm if t < 3.9) and prearm[-1][1]
+    assert ss[-1][1].onboard_control_sensors_health == 0x1320C83F
+
+
 def test_offboard_rules_disarmed_and_armed():
     h = Harness()
     h.run(4.5)
