@@ -159,9 +159,8 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
             x = rk4_step(pc, dt, x, u, dtab[k])
             if chk_cnt == 0:
                 chk_cnt = check_every
-                # the weights as LawBuffers.weights() gives them, inline (no call in the loop)
-                w_rec.append((k, pstate[0] if pos_fn is None else (tuple(pw0), tuple(pw1), tuple(pw2)),
-                              astate[0] if att_fn is None else (tuple(aw0), tuple(aw1), tuple(aw2))))
+                w_rec.append((k, pstate[0] if pos_fn is None else pb.weights(),
+                              astate[0] if att_fn is None else ab.weights()))
                 r = traj(t + dt)[0]
                 ex, ey, ez = x[0] - r[0], x[1] - r[1], x[2] - r[2]
                 e2 = ex * ex + ey * ey + ez * ez
