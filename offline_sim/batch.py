@@ -132,9 +132,11 @@ class BatchSim:
         self.B = len(cfgs)
         # the timing is structure (shared), but for the delays (per member)
         timing = [loop_timing(c) for c in cfgs]
-        (self.dt, self.n, self.pos_every, self.att_every, self.dt_pos, self.dt_att,
-         self.check_every) = timing[0][:7]
-        self.n_link, self.n_tel = ([t[i] for t in timing] for i in (7, 8))
+        t0 = timing[0]
+        self.dt, self.n, self.pos_every, self.att_every = t0.dt, t0.n, t0.pos_every, t0.att_every
+        self.dt_pos, self.dt_att, self.check_every = t0.dt_pos, t0.dt_att, t0.check_every
+        self.n_link = [t.n_link for t in timing]
+        self.n_tel = [t.n_tel for t in timing]
         self.traj = make_trajectory(c0.scenario.trajectory)
         self.window_start_s = c0.scenario.metrics_start_s
 

@@ -5,7 +5,7 @@ offline_sim.batch both take them from here)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -18,19 +18,29 @@ def _steps(rate_hz: float, plant_hz: float) -> int:
     return max(1, int(round(plant_hz / rate_hz)))
 
 
-def loop_timing(cfg) -> tuple:
-    """The closed loop's timing (offline_sim.sim's model, in whole plant steps): (dt, n,
-    pos_every, att_every, dt_pos, dt_att, check_every, n_link, n_tel) = the plant step [s],
-    the scenario's plant steps, plant steps per position / attitude law period, those periods
-    [s], plant steps between the divergence checks (10 ms), the link and telemetry delays."""
+class LoopTiming(NamedTuple):
+    """The closed loop's timing (offline_sim.sim's model, in whole plant steps)."""
+    dt: float            # the plant step [s]
+    n: int               # the scenario's plant steps
+    pos_every: int       # plant steps per position law period
+    att_every: int       # plant steps per attitude law period
+    dt_pos: float        # the position law period [s]
+    dt_att: float        # the attitude law period [s]
+    check_every: int     # plant steps between the divergence checks (10 ms)
+    n_link: int          # the link delay [plant steps]
+    n_tel: int           # the telemetry delay [plant steps]
+
+
+def loop_timing(cfg) -> LoopTiming:
+    """The closed loop's timing of ``cfg`` (:class:`LoopTiming`)."""
     plant_hz = cfg.sim.plant_rate_hz
     dt = 1.0 / plant_hz
     pos_every = _steps(cfg.position_controller.rate_hz, plant_hz)
     att_every = _steps(cfg.attitude_controller.rate_hz, plant_hz)
-    return (dt, int(round(cfg.scenario.duration_s * plant_hz)), pos_every, att_every,
-            pos_every * dt, att_every * dt, _steps(100.0, plant_hz),
-            int(round(cfg.sim.link_delay_s * plant_hz)),
-            int(round(cfg.sim.telemetry_delay_s * plant_hz)))
+    return LoopTiming(dt, int(round(cfg.scenario.duration_s * plant_hz)), pos_every, att_every,
+                      pos_every * dt, att_every * dt, _steps(100.0, plant_hz),
+                      int(round(cfg.sim.link_delay_s * plant_hz)),
+                      int(round(cfg.sim.telemetry_delay_s * plant_hz)))
 
 
 def initial_state(cfg) -> tuple:
