@@ -154,15 +154,15 @@ def _fork_figures(out: Path, core) -> int:
     w = core.trace_writer
     if w is not None:                   # the child reads the rows flushed so far
         w.flush()
-        tr, n = None, w.rows_written
+        trace, max_rows = w.read_path, w.rows_written
     else:
-        tr = trace_array(core)
+        trace, max_rows = trace_array(core), None
     pid = os.fork()
     if pid == 0:                        # child: draw, never return into the event loop
         code = 1
         try:
             os.nice(5)
-            write_figures(out, core, w.read_path if tr is None else tr, n if tr is None else None)
+            write_figures(out, core, trace, max_rows)
             code = 0
         except BaseException:           # noqa: BLE001  (the parent reports the status)
             pass
