@@ -17,7 +17,6 @@ import asyncio
 import math
 import os
 import signal
-import time
 from array import array
 from dataclasses import dataclass
 from typing import Callable, Optional
@@ -440,6 +439,7 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         if serial_fd is not None:
             loop.remove_reader(serial_fd)
             os.close(serial_fd)
+
 
 IN_USE_HINT = ("is another offboard run (or a ground station) on it? Stop it, or use another "
                "port, e.g. --connect udpin:127.0.0.1:14541 (PX4 SITL instance 1)")
