@@ -544,8 +544,9 @@ def write_error_figure(out: Path, core, trace=None, truth_path: Optional[Path] =
                                               plotmod.wrap_angle(att - att_ref[idx])))
     names = {PHASE_CODES[p]: p.value for p in (Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND)}
     ph = col(fl, "phase")
-    spans = [(names[int(code)], float(t[ph == code][0]), float(t[ph == code][-1]))
-             for code in sorted(set(ph.tolist()), key=lambda c: t[ph == c][0])]
+    times = {code: t[ph == code] for code in set(ph.tolist())}     # each phase's, selected once
+    spans = [(names[int(code)], float(tc[0]), float(tc[-1]))
+             for code, tc in sorted(times.items(), key=lambda kv: kv[1][0])]
     t_end = float(t[-1])
     if core.last_pos_tb is not None and (core.last_pos_tb - t0) / 1000.0 > t_end:
         end = (core.last_pos_tb - t0) / 1000.0
