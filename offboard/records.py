@@ -498,7 +498,6 @@ def write_figures(out: Path, core, trace, max_rows: Optional[int] = None) -> lis
     return plotmod.figures(data, out, title="(offboard run, telemetry)")
 
 
-
 # the phases in which the daemon flies against its own reference (the error figure's rows)
 REFERENCE_CODES = {PHASE_CODES[Phase.TAKEOFF], PHASE_CODES[Phase.TRACK], PHASE_CODES[Phase.DESCEND]}
 MAX_ERROR_POINTS = 4000
