@@ -7,7 +7,8 @@ seed 3 misses: 2026-12-25, on an idle host, seeds 1 / 2 / 3 gave 0.047 / 0.043 /
 3: 0.056 m in five runs of six, 0.045 m in the sixth; seeds 1 and 2 the same to four digits run
 to run), on a loaded host 0.047 / 0.042 / 0.0475 m. The demo is not bit-reproducible: its
 timing races (the SITL reads a TIMESYNC request at the wait it arrives in, so the loop delay
-the daemon measures is 0 or 10 ms) depend on the host's load. Issue 14's 0.05 m is asserted, as a strict xfail, in test_px4_daemon_bars.py."""
+the daemon measures is 0 or 10 ms) depend on the host's load. Issue 14's 0.05 m is asserted,
+as a strict xfail, in test_px4_daemon_bars.py."""
 
 import json
 import subprocess
