@@ -95,7 +95,7 @@ class TelemetryModel:
         pos = tuple(p + g(0.0, sd) for p, sd in zip(s.pos_ned, c.pos_std_m))
         vel = tuple(v + g(0.0, sd) for v, sd in zip(s.vel_ned, c.vel_std_m_s))
         dp, dv = self._drifts
-        if self._vehicle.on_ground:
+        if (dp is not None or dv is not None) and self._vehicle.on_ground:
             # the drifts grow in flight only (what was measured is airborne; on the ground
             # PX4's estimator is held by its land detector): they start from zero at the
             # first take-off and are held while on the ground
