@@ -215,7 +215,10 @@ class DatagramEndpoint:
         for table in ("/proc/net/udp", "/proc/net/udp6"):
             for cols in _proc_udp_rows(table) or ():
                 if len(cols) >= 13 and cols[9] == inode:
-                    return int(cols[12])
+                    try:
+                        return int(cols[12])
+                    except ValueError:      # a malformed table: the next one, never a raise
+                        break               # (this runs in run_core's finally)
         return None
 
     def close(self) -> None:
