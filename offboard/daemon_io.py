@@ -264,6 +264,26 @@ def _pct(sorted_vals, p):
     return sorted_vals[lo] + (sorted_vals[hi] - sorted_vals[lo]) * (k - lo)
 
 
+UDP_PAYLOAD_MAX = 1472      # the UDP payload of one 1500-byte Ethernet MTU (IPv4)
+
+
+def pack_frames(frames, limit: int = UDP_PAYLOAD_MAX) -> list[tuple]:
+    """MAVLink frames, in order, grouped into as few datagrams of at most ``limit`` bytes as
+    they fit (a frame longer than ``limit`` alone in its own)."""
+    groups: list[tuple] = []
+    cur: list = []
+    size = 0
+    for f in frames:
+        if cur and size + len(f) > limit:
+            groups.append(tuple(cur))
+            cur, size = [], 0
+        cur.append(f)
+        size += len(f)
+    if cur:
+        groups.append(tuple(cur))
+    return groups
+
+
 async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
                    stats: Optional[LoopStats] = None, ready: Optional[Callable] = None,
                    handle_signals: bool = True, drain: Optional[Callable] = None,
@@ -299,21 +319,28 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
     sent_at: list = [None, None]   # the last SET_ATTITUDE_TARGET: handed to sendto, returned
     pending: list = []     # .tlog records of one handled datagram, written once all is sent
 
-    def send_all(datagrams):
-        for d in datagrams:
+    def send_all(frames):
+        # over UDP the frames of one core call leave in as few datagrams as they fit
+        # (pack_frames), as they follow from one input: a lockstep simulator that wakes on the
+        # setpoint reads what came with it in the same wait, not in the next one or that one
+        # by the luck of the scheduler; PX4 parses every frame of a datagram in order
+        groups = pack_frames(frames) if ep is not None else [(f,) for f in frames]
+        for g in groups:
             t = clock.now()
             if ep is not None:
-                ok = ep.sendto(d)
+                ok = ep.sendto(g[0] if len(g) == 1 else b"".join(g))
             elif serial_fd is not None:
-                os.write(serial_fd, d)
+                os.write(serial_fd, g[0])
                 ok = True
             else:
                 continue
-            if d[0] == 0xFD and d[7] == 82 and not (d[8] or d[9]):    # SET_ATTITUDE_TARGET
-                sent_at[0] = t
-                sent_at[1] = clock.now()
+            for d in g:
+                if d[0] == 0xFD and d[7] == 82 and not (d[8] or d[9]):    # SET_ATTITUDE_TARGET
+                    sent_at[0] = t
+                    sent_at[1] = clock.now()
             if ok and tlog is not None:
-                pending.append((clock.wall_us(), d))
+                t_us = clock.wall_us()
+                pending.extend((t_us, d) for d in g)
 
     def write_pending():
         # (records are pending only with a tlog)

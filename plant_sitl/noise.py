@@ -42,7 +42,8 @@ def truth_sample(vehicle) -> Sample:
 
 class TelemetryModel:
     """Truth -> reported sample. ``record`` is called after every plant step, ``sample`` when a
-    message is built. Deterministic for a given seed and step sequence."""
+    message is built (once per step). The sample at step k depends on the seed, k and the
+    truth only, not on which steps before it built one."""
 
     def __init__(self, cfg, dt_s: float):
         self.cfg = cfg
@@ -50,7 +51,12 @@ class TelemetryModel:
         self.delay_steps = int(round(cfg.delay_s / dt_s)) if self.enabled else 0
         self._hist: deque = deque(maxlen=self.delay_steps + 1)
         self._vehicle = None
+        # the white noise of the sample at step k is drawn from a stream seeded by (seed, k):
+        # which steps build a sample depends on when a client asked for which stream, and one
+        # shared stream would give every later sample other draws (a lockstep flight would
+        # then depend on the host's timing when the client connected)
         self._rng = random.Random(cfg.seed)
+        self._seed_base = int(cfg.seed) << 40
         # the estimator's slow drifts and attitude bias (Gauss-Markov per axis), each from its
         # own seeded stream so that switching them on leaves the white noise of a seed as it was
         def drift(std, tau, smooth=None):
@@ -91,6 +97,7 @@ class TelemetryModel:
         if not self.enabled:
             return s
         c = self.cfg
+        self._rng.seed(self._seed_base + k)
         g = self._rng.gauss
         pos = tuple(p + g(0.0, sd) for p, sd in zip(s.pos_ned, c.pos_std_m))
         vel = tuple(v + g(0.0, sd) for v, sd in zip(s.vel_ned, c.vel_std_m_s))
@@ -125,7 +132,8 @@ class GaussMarkov:
     constant ``smooth_s`` (a second-order process: an estimator's drift is smooth, with
     millimetres above 0.5 Hz), the input scaled so the output's stationary std is ``std``.
     ``at(k)`` advances it step by step from the last step asked for to step k, so the value
-    depends only on the seed and the steps asked for. It starts from zero."""
+    depends only on the seed and the steps held (not on how the steps are asked for). It
+    starts from zero."""
 
     def __init__(self, std, tau_s, dt_s: float, seed: int, smooth_s=None):
         self.std = tuple(float(x) for x in std)
@@ -151,15 +159,15 @@ class GaussMarkov:
             self.k = k
         n = k - self.k
         if n > 0:
+            # step by step, every axis in each step: the draws go to the same steps and axes
+            # however the steps are asked for (one call per step, or one for many)
             g = self._rng.gauss
             u, x = self.u, list(self.x)
-            for i in range(len(u)):
-                a, b, w = self.a[i], self.b[i], self.w[i]
-                ui, xi = u[i], x[i]
-                for _ in range(n):
-                    ui = a * ui + w * g(0.0, 1.0)
-                    xi = b * xi + (1.0 - b) * ui
-                u[i], x[i] = ui, xi
+            axes = tuple(zip(range(len(u)), self.a, self.b, self.w))
+            for _ in range(n):
+                for i, a, b, w in axes:
+                    u[i] = ui = a * u[i] + w * g(0.0, 1.0)
+                    x[i] = b * x[i] + (1.0 - b) * ui
             self.x = tuple(x)
             self.k = k
         return self.x
