@@ -50,3 +50,63 @@ def test_stream_framer_cuts_frames_across_reads_and_keeps_junk_apart():
     dst = MavCodec(1, 191)
     msgs = [m for o in out for m in dst.decode(o)]
     assert len(msgs) == 3 and dst.counters.bytes_discarded == 5
+
+
+def test_pack_frames_keeps_the_order_and_fills_datagrams_up_to_the_limit():
+    from offboard.daemon_io import UDP_PAYLOAD_MAX, pack_frames
+    frames = [bytes([0xFD]) + bytes(n - 1) for n in (60, 280, 40, 1400, 100, 1500)]
+    groups = pack_frames(frames)
+    assert [f for g in groups for f in g] == frames                 # nothing lost, in order
+    assert all(sum(map(len, g)) <= UDP_PAYLOAD_MAX for g in groups if len(g) > 1)
+    # 60 + 280 + 40 | 1400 (+ 100 would pass 1472) | 100 (+ 1500 would) | 1500, alone
+    assert [len(g) for g in groups] == [3, 1, 1, 1]
+    assert pack_frames([]) == []
+
+
+def test_run_core_sends_the_frames_of_one_input_in_one_datagram():
+    # GIVEN a core that answers one datagram with two frames (a setpoint and a command, as a
+    # retried arming goes out with the sample's setpoint) and then is done
+    import asyncio
+    import socket
+
+    from offboard.daemon_io import run_core
+    src = MavCodec(245, 191)
+    out = [src.encode(src.mav.set_attitude_target_encode(1000, 1, 1, 0b111, (1.0, 0.0, 0.0, 0.0),
+                                                         0.0, 0.0, 0.0, 0.5)),
+           src.encode(src.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))]
+
+    class Core:
+        done, exit_code, setpoints_sent, trace_phase = False, 0, 0, 0
+
+        def start(self, now):
+            return []
+
+        def next_deadline(self):
+            return None
+
+        def on_datagram(self, data, now):
+            self.done, self.setpoints_sent = True, 1
+            return list(out)
+
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(5.0)
+    url = parse_url(f"udpout:127.0.0.1:{peer.getsockname()[1]}")
+    got = []
+
+    async def main():
+        def ready(ep):
+            # WHEN the autopilot's datagram arrives
+            peer.sendto(MavCodec(1, 1).encode(MavCodec(1, 1).mav.heartbeat_encode(2, 12, 1, 0, 3)),
+                        ep._sock.getsockname())
+        code = await asyncio.wait_for(run_core(Core(), url, ready=ready, handle_signals=False), 10)
+        got.append(peer.recv(4096))
+        return code
+
+    try:
+        assert asyncio.run(main()) == 0
+    finally:
+        peer.close()
+    # THEN both frames left in one datagram, the setpoint first: a lockstep simulator that
+    # wakes on the setpoint reads the command in the same wait
+    assert got == [out[0] + out[1]]

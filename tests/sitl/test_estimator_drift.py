@@ -55,6 +55,36 @@ def test_gauss_markov_depends_only_on_the_seed_and_the_steps_asked_for():
     assert a.at(404) == va[-1]            # asking again for the same step does not advance it
 
 
+def test_gauss_markov_gives_the_same_drift_however_the_steps_are_asked_for():
+    # GIVEN two three-axis drifts of one seed (the fitted horizontal and vertical drift)
+    std, tau, smooth = (0.178, 0.178, 0.099), (3.85, 3.85, 2.26), (1.0, 1.0, 0.86)
+    every_step = GaussMarkov(std, tau, DT, seed=3, smooth_s=smooth)
+    sampled = GaussMarkov(std, tau, DT, seed=3, smooth_s=smooth)
+    # WHEN one is asked at every step and the other only at the steps a stream happened to
+    # sample (at 100 Hz from one offset, then from another, as a client's requests can make it)
+    ks = list(range(0, 300, 10)) + list(range(307, 2000, 4)) + [2000]
+    by_step = {k: every_step.at(k) for k in range(2001)}
+    # THEN both give the same drift at every step asked for (the draws go step by step, every
+    # axis in each step, not axis by axis per call)
+    assert all(sampled.at(k) == by_step[k] for k in ks)
+
+
+def test_a_samples_white_noise_depends_on_its_step_not_on_the_steps_sampled_before():
+    # GIVEN two telemetry models of one seed (px4-sih.yaml's estimator model) on one vehicle
+    tm1, tm2 = _model(), _model()
+    v = _vehicle(on_ground=False)
+    for tm in (tm1, tm2):
+        tm.attach(v)
+    # WHEN one has built samples at steps the other has not (another stream schedule)
+    for k in range(0, 1000, 3):
+        tm1.sample(k)
+    for k in range(0, 1000, 10):
+        tm2.sample(k)
+    # THEN the sample of a later step is the same in both: noise and drift
+    assert tm1.sample(1000) == tm2.sample(1000)
+    assert tm1.sample(1004) == tm2.sample(1004)
+
+
 def _model(**over):
     cfg = load_config(default_config_path("px4-sih.yaml")).sitl.noise
     return TelemetryModel(cfg.__class__(**{**cfg.__dict__, **over}), DT)
@@ -125,7 +155,8 @@ def test_an_attitude_bias_is_reported_and_px4s_loop_holds_the_biased_estimate_on
     assert not v.on_ground
     k = srv.clock.k
     b = srv.telemetry.att_bias_q(k)
-    assert b is not None and abs(b[0]) < 0.99999          # a bias has grown in flight
+    # a bias has grown in flight: 2 s of a 0.1 rad, 1000 s process is about 0.006 rad per axis
+    assert b is not None and 2.0 * math.acos(min(1.0, abs(b[0]))) > 1e-3
     # THEN the reported attitude is the truth times the bias (body frame)
     truth = wire.q_ned_frd_from_euler_enu(*srv.vehicle.x[6:9])
     rep = srv.snapshot().q_ned_frd
