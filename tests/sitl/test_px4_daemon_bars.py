@@ -62,11 +62,12 @@ def assert_bars(rc, fl, tr, m, pos_max_m, att=True, truth=False):
 # The config as committed flies the SITL's EKF2 model (sitl.noise: a drifting reported position
 # whose reported velocity disagrees with its derivative, fitted to a genuine PX4 SIH's spectrum).
 # With the position observer, the drift filter (daemon.estimator_model) and the surface, network
-# and filter retuned on 2026-12-25 over noise seeds 1-12 the daemon flies the helix at
-# 0.043-0.058 m on those seeds (mean 0.048) and 0.036-0.052 m on seeds 13-24, not searched on
-# (mean 0.045), attitude target <= 0.046 rad. Issue 14's 0.05 m on three seeds is not met
-# everywhere: seed 3 is 0.058 m here (over MAVLink, `offboard demo`, seeds 1-3 give 0.047 /
-# 0.042 / 0.047 m), and 5 of 24 seeds are above 0.05 m (docs/px4-sih-model.md).
+# and filter as tuned on 2026-12-25, on the noise realizations since the drift draws step by step
+# (the same day): in process the helix is 0.038-0.057 m over seeds 1-24 (mean 0.048; 17 of 24
+# within 0.05 m; seeds 1 / 2 / 3 0.0515 / 0.0451 / 0.0498 m), attitude target <= 0.046 rad. Over
+# MAVLink (`offboard demo`, tests/sitl/test_px4_demo_bars.py) the flights meet the noise at
+# other steps: seeds 1 / 2 / 3 0.049 / 0.044 / 0.048 m, seeds 1-24 19 of 24 within 0.05 m
+# (docs/px4-sih-model.md). So issue 14's 0.05 m holds on most realizations, not on all.
 _HELIX = {}
 
 
@@ -85,7 +86,7 @@ def test_the_helix_holds_with_the_estimator_model(seed):
     assert_bars(rc, fl, tr, m, 0.07, truth=True)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 open: seed 3 gives 0.058 m in process")
+@pytest.mark.xfail(strict=True, reason="issue 14 open: seed 1 gives 0.0515 m in process")
 def test_issue_14s_helix_bar_on_three_seeds():
     """Issue 14's bar: <= 0.05 m on telemetry on three noise seeds (with the other bars above)."""
     for seed in (1, 2, 3):
