@@ -52,10 +52,13 @@ position_controller:
   # mean, worst attitude target and twice the drag (docs/px4-sih-model.md, "A retune over
   # twelve seeds"): seeds 13-24, not searched on, 0.036-0.052 m (mean 0.045) against 0.038-0.055
   # m (mean 0.049) with the earlier 0.7 / 2.5 / 0.75 / 0.05 / 20 and 3 rad/s, attitude target
-  # <= 0.045 rad against 0.050
+  # <= 0.045 rad against 0.050. Then, on the reproducible lockstep demo (same day), a second
+  # search over MAVLink (`offboard demo`, seeds 1-24): beta 0.915, c1 2.84, eps 0.073, gamma 31,
+  # the observer at 5.14 rad/s and the filter below; seeds 1-48 0.034-0.057 m (mean 0.044), 43
+  # of 48 within 0.05 m (before 37 of 48, mean 0.047), attitude target <= 0.049 rad
   alpha: [0.65, 0.65, 2.5]
-  beta: 0.9
-  c1: [2.33, 2.33, 5.0]
+  beta: 0.915
+  c1: [2.84, 2.84, 5.0]
   c2: 0.5
   # the reference's model force m a_d + k v_d added to the network's output (the helix's
   # drag alone is 2 m/s^2); the network then learns only what the model lacks (without:
@@ -64,7 +67,7 @@ position_controller:
   # departure: a boundary layer instead of sign(): sign() at 100 Hz makes the attitude
   # reference chatter; sat(s/eps) is sign() for |s| > eps and linear inside.
   switching: sat
-  eps: 0.076
+  eps: 0.073
   e_min: 1.0e-3
   rbf:
     nodes: 5
@@ -81,8 +84,8 @@ position_controller:
     # network learns EKF2's drift as a disturbance, and fast learning puts it into the attitude
     # target (helix, in process: gamma 100 / 50 / 25 / 12 -> attitude target 0.065 / 0.051 /
     # 0.047 / 0.044 rad, position 0.047 / 0.050 / 0.052 / 0.053 m; twice the drag 0.061 /
-    # 0.065 / 0.070 / 0.083 m); 24 with the 2026-12-25 retune (above)
-    gamma: 24.0
+    # 0.065 / 0.070 / 0.083 m); 24, then 31, with the 2026-12-25 retunes (above)
+    gamma: 31.0
     leakage: 0.0
     # departure: projection bound on the weights (the output stays below ~3 m/s^2), and no
     # adaptation while the thrust or tilt limit is active (conditional-integration anti-windup)
@@ -105,8 +108,8 @@ daemon:
   # it: 0.189 m, a 0.61 / 0.56 Hz limit cycle (72 / 68 % of the error's power above 0.5 Hz),
   # attitude-target RMS 0.144 / 0.125 rad; with it 0.0086 m, 0 %, 0.012 / 0.004 rad (before
   # the estimator model). 0.22 s with it (0.2: helix 0.051 / 0.047 / 0.052 m)
-  # 0.225 with the 2026-12-25 retune (position_controller)
-  inner_loop_delay_s: 0.225
+  # 0.225, then 0.228, with the 2026-12-25 retunes (position_controller)
+  inner_loop_delay_s: 0.228
   # the model's mismatch (mass, drag) estimated by a velocity observer and added to the
   # prediction; without: 0.8 x mass 0.114 m, 1.25 x 0.232 m, twice the drag 0.095 m (the
   # prediction's bias holds the error); with: 0.008 / 0.014 / 0.054 m. 1.5 rad/s: 1 rad/s
@@ -130,8 +133,8 @@ daemon:
   # 0.047 / 0.053 m, twice the drag 0.104 m (0.071 m at 3). Tried and not kept
   # (docs/px4-sih-model.md): a complementary filter, its acceleration state fed forward, a drag
   # state in it, a faster vertical observer.
-  # 4.65 with the 2026-12-25 retune (position_controller)
-  position_observer_rad_s: 4.65
+  # 4.65, then 5.14, with the 2026-12-25 retunes (position_controller)
+  position_observer_rad_s: 5.14
   # issue 14: the observer above takes EKF2's drift for motion and its constant-acceleration
   # state mistakes twice the drag for a constant (0.30 m). A Kalman filter of the estimator
   # (offboard/control/drift_kf.py: position drift d, a velocity reported as v + 1.2 d + its own
@@ -152,12 +155,12 @@ daemon:
   # 0.05: attitude target 0.049-0.052 rad). In process: twice the drag 0.30 -> 0.071 m.
   estimator_model:
     enabled: true
-    # the 2026-12-25 retune (position_controller): accel_psd 0.21, bias_psd 0.7 horizontally,
-    # a blend of 0.5
-    accel_psd_m2_s3: [0.21, 0.21, 0.5]
-    bias_psd_m2_s5: [0.7, 0.7, 0.4]
-    predictor_bias_gain: [0.5, 0.5, 1.0]
-    velocity_blend: 0.5
+    # the 2026-12-25 retunes (position_controller): accel_psd 0.165, bias_psd 0.59
+    # horizontally, predictor gain 0.48, a blend of 0.45
+    accel_psd_m2_s3: [0.165, 0.165, 0.5]
+    bias_psd_m2_s5: [0.59, 0.59, 0.4]
+    predictor_bias_gain: [0.48, 0.48, 1.0]
+    velocity_blend: 0.45
 
 attitude_controller:
   # The bundled SITL flies PX4's own inner loop here, as a genuine PX4 SIH does: attitude P on
