@@ -264,7 +264,9 @@ def _pct(sorted_vals, p):
     return sorted_vals[lo] + (sorted_vals[hi] - sorted_vals[lo]) * (k - lo)
 
 
-UDP_PAYLOAD_MAX = 1472      # the UDP payload of one 1500-byte Ethernet MTU (IPv4)
+# PX4 on NuttX reads a UDP datagram into 1000 bytes (mavlink_receiver.cpp, CONFIG_NET; 8000 on
+# POSIX): a longer one would be cut
+UDP_PAYLOAD_MAX = 1000
 
 
 def pack_frames(frames, limit: int = UDP_PAYLOAD_MAX) -> list[tuple]:

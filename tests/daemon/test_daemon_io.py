@@ -55,10 +55,11 @@ def test_stream_framer_cuts_frames_across_reads_and_keeps_junk_apart():
 def test_pack_frames_keeps_the_order_and_fills_datagrams_up_to_the_limit():
     from offboard.daemon_io import UDP_PAYLOAD_MAX, pack_frames
     frames = [bytes([0xFD]) + bytes(n - 1) for n in (60, 280, 40, 1400, 100, 1500)]
+    assert UDP_PAYLOAD_MAX == 1000                  # what PX4 on NuttX reads of a datagram
     groups = pack_frames(frames)
     assert [f for g in groups for f in g] == frames                 # nothing lost, in order
     assert all(sum(map(len, g)) <= UDP_PAYLOAD_MAX for g in groups if len(g) > 1)
-    # 60 + 280 + 40 | 1400 (+ 100 would pass 1472) | 100 (+ 1500 would) | 1500, alone
+    # 60 + 280 + 40 | 1400, over the limit, alone | 100 (+ 1500 would pass it) | 1500, alone
     assert [len(g) for g in groups] == [3, 1, 1, 1]
     assert pack_frames([]) == []
 
