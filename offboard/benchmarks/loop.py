@@ -41,7 +41,7 @@ def run(args) -> int:
     from ..config import default_config_path, load_config
     from ..daemon_io import LoopStats
     from ..records import TRACK_CODE
-    from ..transport.endpoint import free_udp_port
+    from ..transport.endpoint import free_udp_ports
     from ..commands.demo import Sitl, sitl_command
     from ..commands.run import fly
 
@@ -50,11 +50,7 @@ def run(args) -> int:
           f"scenario.trajectory.name={args.trajectory}",
           f"daemon.track_vehicle_s={args.track_s:g}", "daemon.takeoff_vehicle_s=3",
           "daemon.metrics_start_s=1"] + list(args.overrides)
-    ports = []
-    while len(ports) < 4:
-        p = free_udp_port()
-        if p not in ports:
-            ports.append(p)
+    ports = free_udp_ports(4)
     cfg = load_config(config_path, ov + [f"daemon.connect=udpin:127.0.0.1:{ports[1]}"])
     tmp = None if args.out else tempfile.TemporaryDirectory(prefix="offboard-bench-loop-")
     out = Path(args.out) if args.out else Path(tmp.name)

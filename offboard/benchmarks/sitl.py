@@ -40,8 +40,8 @@ def add_arguments(p) -> None:
 def _start(config, speed, log_dir):
     from offboard.commands.demo import sitl_command
     from offboard.config import default_config_path
-    from offboard.transport.endpoint import free_udp_port
-    ports = [free_udp_port() for _ in range(4)]
+    from offboard.transport.endpoint import free_udp_ports
+    ports = free_udp_ports(4)
     cmd = sitl_command(config or default_config_path("sitl.yaml"), ["sitl.status_every_s=0"], ports,
                        log_dir, speed=speed)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

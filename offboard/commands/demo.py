@@ -81,18 +81,14 @@ class Sitl(ReadyProcess):
 def run(args) -> int:
     from ..config import default_config_path, load_config
     from ..records import ground_truth_metrics_npz
-    from ..transport.endpoint import free_udp_port
+    from ..transport.endpoint import free_udp_ports
     from .run import (_have_matplotlib, default_out, draw_error_figure, fly, overrides_of,
                       print_summary, signing_key_path)
 
     w0 = time.monotonic()
     config_path = Path(args.config) if args.config else default_config_path("flight.yaml")
     overrides = overrides_of(args)
-    ports = []                    # the SITL's four ports, and one for the proxy if there is one
-    while len(ports) < 5:
-        p = free_udp_port()
-        if p not in ports:
-            ports.append(p)
+    ports = free_udp_ports(5)     # the SITL's four ports, and one for the proxy if there is one
     overrides_daemon = overrides + [f"daemon.connect=udpin:127.0.0.1:{ports[1]}"]
     cfg = load_config(config_path, overrides_daemon)
     # the run directory is made by fly(), once the key is read and the daemon's port bound:

@@ -281,6 +281,17 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         s.close()
 
 
+def free_udp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct UDP ports free right now on ``host`` (the kernel may hand the same
+    ephemeral port out twice in a row once it is closed)."""
+    ports: list[int] = []
+    while len(ports) < n:
+        p = free_udp_port(host)
+        if p not in ports:
+            ports.append(p)
+    return ports
+
+
 def _proc_udp_rows(table: str) -> list[list[str]] | None:
     """The socket rows of a Linux UDP table (/proc/net/udp[6]) split into columns, or None
     where it cannot be read."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 import asyncio
 import socket
 
-from offboard.transport.endpoint import DatagramEndpoint
+from offboard.transport.endpoint import DatagramEndpoint, free_udp_ports
 
 
 def _run(coro):
@@ -124,3 +124,17 @@ def test_a_port_in_use_is_refused_naming_it_even_by_a_second_endpoint():
         again = await DatagramEndpoint.open((host, port), lambda d, a, t: None, lambda: 0.0)
         again.close()                                              # free once closed
     _run(main())
+
+
+def test_free_udp_ports_are_distinct_and_free():
+    ports = free_udp_ports(8)
+    assert len(set(ports)) == 8
+    socks = []
+    try:
+        for p in ports:                       # each can be bound, all at once
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("127.0.0.1", p))
+    finally:
+        for s in socks:
+            s.close()

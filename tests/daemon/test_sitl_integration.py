@@ -22,7 +22,7 @@ from offboard.commands.demo import Sitl
 from offboard.commands.run import fly
 from offboard.config import default_config_path, load_config
 from offboard.daemon import ExitCode
-from offboard.transport.endpoint import free_udp_port
+from offboard.transport.endpoint import free_udp_port, free_udp_ports
 from offboard.transport.tlog import read_tlog
 
 FLIGHT = default_config_path("flight.yaml")
@@ -31,12 +31,7 @@ SHORT = ["scenario.trajectory.name=hover", "daemon.track_vehicle_s=6", "daemon.t
 
 
 def ports4():
-    ps = []
-    while len(ps) < 4:
-        p = free_udp_port()
-        if p not in ps:
-            ps.append(p)
-    return ps
+    return free_udp_ports(4)
 
 
 def sitl_cmd(ports, log_dir, overrides, lockstep=True, speed=5.0):

@@ -22,7 +22,7 @@ from offboard.commands.demo import Sitl as DemoSitl, sitl_command
 from offboard.config import load_config
 from offboard.logtools import Record, scan_tlog
 from offboard.transport.codec import MavCodec, signing_key_from_passphrase
-from offboard.transport.endpoint import free_udp_port
+from offboard.transport.endpoint import free_udp_ports
 
 REPO = Path(__file__).resolve().parents[2]
 PASS = "e2e signing passphrase"
@@ -67,7 +67,7 @@ def test_signed_daemon_flies_a_sitl_that_requires_signing(tmp_path):
 
 class Sitl:
     def __init__(self, tmp_path, key_file):
-        self.a, self.b, self.c, self.d = (free_udp_port() for _ in range(4))
+        self.a, self.b, self.c, self.d = free_udp_ports(4)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", self.b))
         self.sock.settimeout(0.05)
@@ -185,7 +185,7 @@ def test_daemon_core_with_a_key_ignores_unsigned_and_wrong_key_autopilots():
 def test_setup_signing_installs_the_key_on_a_running_sitl(tmp_path):
     """`offboard setup-signing` against plant-sitl started without a key: the SITL takes the
     key from SETUP_SIGNING and signs from then on, which the command confirms (exit 0)."""
-    ports = tuple(free_udp_port() for _ in range(4))
+    ports = tuple(free_udp_ports(4))
     cmd = sitl_command(REPO / "configs" / "flight.yaml", [], ports, tmp_path / "sitl", speed=1.0)
     sitl = DemoSitl(cmd, tmp_path / "sitl.log")
     sitl.start()

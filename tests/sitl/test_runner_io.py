@@ -159,14 +159,10 @@ def test_a_second_sitl_on_the_same_ports_is_refused_and_writes_nothing(tmp_path)
     import pytest
 
     from offboard.config import load_config
-    from offboard.transport.endpoint import BindError, free_udp_port
+    from offboard.transport.endpoint import BindError, free_udp_ports
     from plant_sitl.runner import SitlRunner
     from tests.conftest import CONFIGS
-    ports = []
-    while len(ports) < 4:
-        p = free_udp_port()
-        if p not in ports:
-            ports.append(p)
+    ports = free_udp_ports(4)
     cfg = load_config(CONFIGS / "sitl.yaml", [
         f"sitl.offboard_local_port={ports[0]}", f"sitl.offboard_remote_port={ports[1]}",
         f"sitl.gcs_local_port={ports[2]}", f"sitl.gcs_remote_port={ports[3]}"])

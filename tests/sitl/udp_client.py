@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from offboard.transport.endpoint import free_udp_port
+from offboard.transport.endpoint import free_udp_ports
 
 REPO = Path(__file__).resolve().parents[2]
 NAN = float("nan")
@@ -31,7 +31,7 @@ READY = re.compile(r"plant-sitl ready: sysid=(\d+) offboard=([\d.]+):(\d+)->([\d
 
 class SitlProcess:
     def __init__(self, *args: str, log_dir=None, config=None):
-        self.ports = [free_udp_port() for _ in range(4)]
+        self.ports = free_udp_ports(4)
         a, b, c, d = self.ports
         cmd = [sys.executable, "-m", "plant_sitl", "--config", str(config or REPO / "configs" / "sitl.yaml"),
                "--set", f"sitl.offboard_local_port={a}", "--set", f"sitl.offboard_remote_port={b}",
