@@ -23,6 +23,7 @@ import json
 import math
 import sys
 import time
+from operator import attrgetter
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -94,17 +95,10 @@ def _from_unit(d: Dim, u: float) -> float:
     return d.lo + u * (d.hi - d.lo)
 
 
-def _value(cfg, key: str):
-    """The configuration's value at the dotted ``key``."""
-    for part in key.split("."):
-        cfg = getattr(cfg, part)
-    return cfg
-
-
 def baseline_vector(cfg, dims: Sequence[Dim]) -> np.ndarray:
     out = []
     for d in dims:
-        node = _value(cfg, d.key)
+        node = attrgetter(d.key)(cfg)        # the value at the dotted key
         v = node[d.axes[0]] if d.axes is not None else node
         out.append(min(1.0, max(0.0, _to_unit(d, v))))
     return np.array(out)
@@ -122,7 +116,7 @@ def candidate_overrides(cfg, dims: Sequence[Dim], u: np.ndarray) -> list[str]:
             out.append(f"{d.key}={v!r}")
         else:
             if d.key not in vecs:
-                vecs[d.key] = list(_value(cfg, d.key))
+                vecs[d.key] = list(attrgetter(d.key)(cfg))
             for a in d.axes:
                 vecs[d.key][a] = v
     for k, vec in vecs.items():
