@@ -326,8 +326,11 @@ async def run_core(core, url: ConnectionUrl, *, tlog=None, clock=None,
         # (pack_frames), as they follow from one input: a lockstep simulator that wakes on the
         # setpoint reads what came with it in the same wait, not in the next one or that one
         # by the luck of the scheduler; PX4 parses every frame of a datagram in order
-        if ep is not None and len(frames) > 1:
-            groups = pack_frames(frames)
+        # (most inputs answer nothing or one frame: neither is regrouped)
+        if not frames:
+            return
+        if ep is not None:
+            groups = pack_frames(frames) if len(frames) > 1 else (frames,)
         else:
             groups = [(f,) for f in frames]
         for g in groups:
