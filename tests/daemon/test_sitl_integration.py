@@ -22,7 +22,7 @@ from offboard.commands.demo import Sitl
 from offboard.commands.run import fly
 from offboard.config import default_config_path, load_config
 from offboard.daemon import ExitCode
-from offboard.transport.endpoint import free_udp_port, free_udp_ports
+from offboard.transport.endpoint import free_udp_ports
 from offboard.transport.tlog import read_tlog
 
 FLIGHT = default_config_path("flight.yaml")
@@ -367,7 +367,6 @@ def test_offboard_refused_reports_ack_and_statustext(tmp_path):
     # an operator armed the vehicle (in Hold) and the daemon's setpoints do not reach the
     # SITL: while armed, PX4 (and the SITL) refuse OFFBOARD without a signal
     ports = ports4()
-    proxy_daemon_port = free_udp_port()
     proxy = DroppingProxy(ports[0], ports[1])
     cfg = load_config(FLIGHT, SHORT + ["daemon.offboard_retry_s=0.2",
                                        f"daemon.connect=udpout:127.0.0.1:{ports[1]}"])
