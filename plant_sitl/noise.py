@@ -146,6 +146,9 @@ class GaussMarkov:
         self.w = tuple(si * math.sqrt(1.0 - a * a) for si, a in zip(self.s_in, self.a))
         # a stream of its own: seeded from the model's seed and the process's parameters
         self._rng = random.Random(f"gauss-markov/{seed}/{self.std}/{tau}/{sm}")
+        # what one step of each axis uses: (axis, a, b, 1 - b, w)
+        self._axes = tuple(zip(range(len(self.a)), self.a, self.b, (1.0 - b for b in self.b),
+                               self.w))
         self.u = [0.0] * len(self.std)
         self.x = (0.0,) * len(self.std)
         self.k = None
@@ -163,11 +166,11 @@ class GaussMarkov:
             # however the steps are asked for (one call per step, or one for many)
             g = self._rng.gauss
             u, x = self.u, list(self.x)
-            axes = tuple(zip(range(len(u)), self.a, self.b, self.w))
+            axes = self._axes
             for _ in range(n):
-                for i, a, b, w in axes:
+                for i, a, b, b1, w in axes:
                     u[i] = ui = a * u[i] + w * g(0.0, 1.0)
-                    x[i] = b * x[i] + (1.0 - b) * ui
+                    x[i] = b * x[i] + b1 * ui
             self.x = tuple(x)
             self.k = k
         return self.x
