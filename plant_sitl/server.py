@@ -182,7 +182,7 @@ class SitlServer:
             vstep = self.vehicle.step
             for _ in range(n):
                 vstep()
-        clock.k = end                                         # clock.advance(n)
+        clock.k = end
         if self._record is not None:
             self._record(end, self.vehicle)
         self.pos_sample_ms = None
