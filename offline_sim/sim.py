@@ -29,6 +29,7 @@ import numpy as np
 from offboard.control import (AttitudeThrustCmd, AttitudeTsmc, PositionTsmc, attitude, position,
                               build_attitude_law, build_position_law)
 from offboard.control.attitude import AttitudeLawState
+from offboard.control.inline import cpython
 from offboard.control.position import PositionLawState
 from offboard.trajectory import make_trajectory
 
@@ -49,6 +50,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     att_law = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
     P = plant_params(cfg.plant)
     pc = plant_constants(P)      # rk4_step called directly: no partial's C-level call per step
+    rk4 = cpython(rk4_step)      # each law with the laws it calls expanded (inline.py)
     geo = tuple(mixer_geometry(P))   # an exact tuple: CPython unpacks it without an iterator
     traj = make_trajectory(cfg.scenario.trajectory)
     dist = Disturbance(cfg.scenario.disturbance, dt)
@@ -64,12 +66,12 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
     # state in locals, and makes the law states at the end; the other laws through step()
     pos_fn = att_fn = None
     if isinstance(pos_law, PositionTsmc):
-        pos_fn, pg, pb = position.position_tsmc, pos_law.gains_slots, pos_law.buffers
+        pos_fn, pg, pb = cpython(position.position_tsmc), pos_law.gains_slots, pos_law.buffers
         pb.load(pstate[0])
         pb.holds = None          # the loop owns the lists from here
         pw0, pw1, pw2, pz, pphi = pb.w0, pb.w1, pb.w2, pb.z, pb.phi
     if isinstance(att_law, AttitudeTsmc):
-        att_fn, ag, ab = attitude.attitude_tsmc, att_law.gains_slots, att_law.buffers
+        att_fn, ag, ab = cpython(attitude.attitude_tsmc), att_law.gains_slots, att_law.buffers
         ab.load(astate[0])
         ab.holds = None
         aw0, aw1, aw2, az, aphi = ab.w0, ab.w1, ab.w2, ab.z, ab.phi
@@ -156,7 +158,7 @@ def run(cfg, controller: str = "ann-tsmc") -> SimResult:
                         u = (ut, uph, uth, ups, ob)
                     att_app((k, rd, pd, yd, thr, *tau, rsat, *s, *nn))
             att_cnt -= 1
-            x = rk4_step(pc, dt, x, u, dtab[k])
+            x = rk4(pc, dt, x, u, dtab[k])
             if chk_cnt == 0:
                 chk_cnt = check_every
                 w_rec.append((k, pstate[0] if pos_fn is None else pb.weights(),

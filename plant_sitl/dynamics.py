@@ -29,6 +29,7 @@ from math import cos, sin
 from typing import NamedTuple
 
 from offboard.control.compile import law
+from offboard.control.inline import cpython
 
 State = tuple  # 12 floats, see the module docstring
 
@@ -242,7 +243,8 @@ class Rk4Plant:
         self.params = P
         self.dt = dt
         self._c = c = plant_constants(P)
-        self.step = partial(rk4_step, c, dt)     # step(x, u, d), with no Python frame of its own
+        # step(x, u, d), with no Python frame of its own: rk4_step with plant_deriv expanded
+        self.step = partial(cpython(rk4_step), c, dt)
 
 
 def hover_input(P: PlantParams) -> tuple:

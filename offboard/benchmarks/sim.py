@@ -82,9 +82,9 @@ def bench_config(path, controller: str, repeat: int, backends=("python", "jit"))
     d0 = (0.0,) * 6
     geo = mixer_geometry(P)
 
-    def plant_call(x, th, tq):
-        *u, _ = mix_rotors(geo, th, tq[0], tq[1], tq[2])
-        return plant.step(x, tuple(u), d0)
+    def plant_call(x, th, tq):           # as offline_sim/sim.py calls them
+        ut, uph, uth, ups, ob, _ = mix_rotors(geo, th, tq[0], tq[1], tq[2])
+        return plant.step(x, (ut, uph, uth, ups, ob), d0)
     plant_us = _per_call(plant_call, [(s, c.thrust_n, q) for s, c, q in zip(states, att_cmds, torques)])
     att = build_attitude_law(controller, cfg.attitude_controller, cfg.plant, cfg.baselines)
     att_inputs = [((tuple(st[k, 6:9]), tuple(st[k, 9:12])), c) for k, c in zip(idx[:n].tolist(), att_cmds)]

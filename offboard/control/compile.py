@@ -9,6 +9,8 @@ numba, registers every law with ``numba.extending.register_jitable`` (the same f
 object, now also resolvable inside compiled code) and compiles the entry point with
 ``numba.njit(cache=True)``, without fast-math, so the compiled code computes the same floats.
 Without numba, or with ``NUMBA_DISABLE_JIT=1``, :func:`kernel` returns the function itself.
+CPython's counterpart is :func:`offboard.control.inline.cpython`: the same source, with the
+calls of other laws expanded in place, for the simulators' CPython loops.
 
 ``vector_norm(z)`` is CPython's ``math.hypot(*z)``; numba has only the two-argument hypot, so
 compiled code gets CPython's algorithm (``Modules/mathmodule.c`` ``vector_norm``) through an
