@@ -21,6 +21,7 @@ import math
 from typing import NamedTuple
 
 from .compile import cpython_fields, law
+from .inline import cpython
 from .position import ANN, VARIANTS, tsmc_core
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_update
 from .tsm import switch_constants
@@ -228,6 +229,16 @@ class AttitudeTsmc(Law):
             r.input == "errors", r.freeze_when_saturated, w * w, 2.0 * w, tm,
             any(t < math.inf for t in tm), self.rbf.params)
         self.gains_slots = cpython_fields(self.gains)   # as step() and sim.py pass them (slot reads)
+        # the law with the laws it calls expanded (inline.py), as the modules hold them now:
+        # this wrapper steps the SITL's Python vehicle (the daemon has no attitude law)
+        self._law = cpython(attitude_tsmc)
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_law"}   # generated code
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._law = cpython(attitude_tsmc)
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
@@ -244,7 +255,7 @@ class AttitudeTsmc(Law):
         if w is not b.holds:         # copy-on-write (rbf.LawBuffers)
             b.load(w)
         b.holds = None
-        (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, g0, g1, g2, g3, g4, g5) = attitude_tsmc(
+        (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, g0, g1, g2, g3, g4, g5) = self._law(
             self.gains_slots, b.w0, b.w1, b.w2, b.z, b.phi, fm, ph, th, ps, p, q, r, rd, pd, yd,
             yaw_rate, f0, f1, f2, f3, f4, f5, dt, adapt)
         if changed:

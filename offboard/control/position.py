@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 from .compile import cpython_fields, law
 from .ntsm import ntsm_rate_term, ntsm_surface
-from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_output, rbf_phi, rbf_update
+from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_output, rbf_phi, rbf_scale, rbf_update
 from .tsm import linear_surface, surface_rate_term, surfaces, switch_constants, switches
 from .types import AttitudeThrustCmd, Law, LawDiag, PositionMeas, RefSample
 
@@ -161,27 +161,18 @@ def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4
     y0 = y1 = y2 = 0.0
     if variant == ANN:
         rn = gn.rbf
-        # z filled already scaled and summed in input order (rbf_phi; the sum as rbf_basis's)
+        # z filled in input order, zs its sum in that order (rbf_phi's s1, as rbf_basis sums)
         if gn.errors_input:
-            if not rn.unit:
-                c = rn.inv_scale
-                e0 = e0 * c[0]; e1 = e1 * c[1]; e2 = e2 * c[2]
-                d0 = d0 * c[3]; d1 = d1 * c[4]; d2 = d2 * c[5]
             z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
             zs = 0.0 + e0 + e1 + e2 + d0 + d1 + d2
         else:
-            if not rn.unit:
-                c = rn.inv_scale
-                x0 = x0 * c[0]; x1 = x1 * c[1]; x2 = x2 * c[2]
-                x3 = x3 * c[3]; x4 = x4 * c[4]; x5 = x5 * c[5]
-                r0 = r0 * c[6]; r1 = r1 * c[7]; r2 = r2 * c[8]
-                r3 = r3 * c[9]; r4 = r4 * c[10]; r5 = r5 * c[11]
-                r6 = r6 * c[12]; r7 = r7 * c[13]; r8 = r8 * c[14]
             z[0] = x0; z[1] = x1; z[2] = x2; z[3] = x3; z[4] = x4; z[5] = x5
             z[6] = r0; z[7] = r1; z[8] = r2; z[9] = r3; z[10] = r4; z[11] = r5
             z[12] = r6; z[13] = r7; z[14] = r8
             zs = (0.0 + x0 + x1 + x2 + x3 + x4 + x5 + r0 + r1 + r2 + r3 + r4 + r5 + r6 + r7
                   + r8)
+        if not rn.unit:
+            zs = rbf_scale(rn, z)
         anyp = rbf_phi(rn, z, zs, phi)
         if anyp:
             y0, y1, y2 = rbf_output(w0, w1, w2, phi, rn.nodes)

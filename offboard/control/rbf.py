@@ -44,16 +44,25 @@ class RbfParams(NamedTuple):
 def rbf_basis(net, z, phi) -> bool:
     """phi(z) into ``phi`` (eqs. 10, 18); ``z`` is scaled in place. False when every Gaussian
     underflowed to exactly 0."""
-    s1 = 0.0
     if net.unit:
+        s1 = 0.0
         for v in z:
             s1 += v
     else:
-        for i, c in enumerate(net.inv_scale):
-            v = z[i] * c
-            z[i] = v
-            s1 += v
+        s1 = rbf_scale(net, z)
     return rbf_phi(net, z, s1, phi)
+
+
+@law
+def rbf_scale(net, z) -> float:
+    """z scaled in place to the network's input (z_n = z / input_scale, ERRATA 1); returns the
+    sum of the scaled inputs, in input order from 0.0."""
+    s1 = 0.0
+    for i, c in enumerate(net.inv_scale):
+        v = z[i] * c
+        z[i] = v
+        s1 += v
+    return s1
 
 
 @law

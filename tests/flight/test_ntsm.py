@@ -197,11 +197,13 @@ def test_finding_script_cases_change_the_term_they_name_on_one_step():
     def step(case, record=None):
         rate_off, model, overrides = fs.CASES[case]
         cfg = load_config(PAPER, list(overrides))
-        pl = build_position_law("mb-tsmc", cfg.position_controller, cfg.vehicle, cfg.baselines)
-        al = build_attitude_law("mb-tsmc", cfg.attitude_controller, cfg.plant, cfg.baselines)
-        # a primed command filter away from the roll and pitch commands: xi_d_ddot != 0 there
-        ast = al.initial_state()._replace(filt=(0.0, 0.1, 0.0, -0.2, 0.1, 0.0), primed=True)
+        # built inside the block, as the script's run() builds them: a law wrapper takes the
+        # laws as the modules hold them when it is made (the attitude law's expanded code)
         with fs.patched(rate_off, model, record) as calls:
+            pl = build_position_law("mb-tsmc", cfg.position_controller, cfg.vehicle, cfg.baselines)
+            al = build_attitude_law("mb-tsmc", cfg.attitude_controller, cfg.plant, cfg.baselines)
+            # a primed command filter away from the roll and pitch commands: xi_d_ddot != 0
+            ast = al.initial_state()._replace(filt=(0.0, 0.1, 0.0, -0.2, 0.1, 0.0), primed=True)
             c, _, _ = pl.step(pl.initial_state(), pmeas, ref, 1e-3)
             tau, _, _ = al.step(ast, ameas, cmd, 1e-3)
         assert calls == {"position": 1, "attitude": 1}
