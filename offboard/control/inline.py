@@ -168,8 +168,10 @@ class _Expansion:
         self.fn, self.fdef, self.active = fn, fdef, active | {fn}
         self.params = [x.arg for x in (*a.posonlyargs, *a.args)]
         self.simple = not (a.vararg or a.kwarg or a.kwonlyargs)
+        stored = _names(fdef, (ast.Store, ast.Del))
+        self.assigned_params = stored & set(self.params)  # (a splice assigns only the site's targets)
         self.locals = set(self.params) | {x.arg for x in (*a.kwonlyargs, a.vararg, a.kwarg)
-                                          if x is not None} | _names(fdef, (ast.Store, ast.Del))
+                                          if x is not None} | stored
         g = fn.__globals__
         self.globals: dict = {}
         self.reads: list = []               # (module dict, name, what it held) of every global
@@ -209,10 +211,9 @@ class _Expansion:
             raise _Refused
         n = next(_ids)
         body = e.fdef.body
-        assigned = set().union(*(_names(s, (ast.Store, ast.Del)) for s in body))
         pre, subst, rename = [], {}, {}
         for p, arg in zip(e.params, call.args):
-            if p not in assigned and isinstance(arg, (ast.Name, ast.Constant)):
+            if p not in e.assigned_params and isinstance(arg, (ast.Name, ast.Constant)):
                 subst[p] = arg
             else:
                 rename[p] = f"_i{n}_{p}"
