@@ -16,6 +16,7 @@ is a :class:`ConfigError` whose message starts with the dotted key.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -154,24 +155,35 @@ def _convert(key: str, tp: Any, raw: Any, meta: dict) -> Any:
     raise TypeError(f"schema: unsupported field type {tp!r} at {key}")
 
 
+@functools.cache
+def _fields_of(cls: type) -> dict:
+    """name -> (type, metadata with the default, required) of dataclass ``cls``'s fields, found
+    once per class (get_type_hints was most of a Monte Carlo member's configuration time)."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        meta = dict(f.metadata)
+        if f.default is not dataclasses.MISSING:
+            meta["default"] = f.default          # (an example in messages)
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        out[f.name] = (hints[f.name], meta, required)
+    return out
+
+
 def build(cls: type, raw: dict, prefix: str = "") -> Any:
     """Build dataclass ``cls`` from the mapping ``raw``; ``prefix`` is the dotted path of ``raw``."""
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    fields = _fields_of(cls)
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         where = prefix or "top level"
         bad = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
         raise ConfigError(bad, f"unknown key (allowed in {where}: {', '.join(sorted(fields))})")
     values = {}
-    for name, f in fields.items():
+    for name, (tp, meta, required) in fields.items():
         key = f"{prefix}.{name}" if prefix else name
         if name in raw:
-            meta = dict(f.metadata)
-            if f.default is not dataclasses.MISSING:
-                meta["default"] = f.default          # (an example in messages)
-            values[name] = _convert(key, hints[name], raw[name], meta)
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            values[name] = _convert(key, tp, raw[name], meta)
+        elif required:
             raise ConfigError(key, "is required")
     obj = cls(**values)
     check = getattr(obj, "_check", None)
