@@ -21,7 +21,6 @@ import math
 from typing import NamedTuple
 
 from .compile import cpython_fields, law
-from .inline import cpython
 from .position import ANN, VARIANTS, tsmc_core
 from .rbf import LawBuffers, RbfNetwork, RbfParams, Weights, rbf_update
 from .tsm import switch_constants
@@ -201,6 +200,11 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
     return (t0, t1, t2, s0, s1, s2, n0, n1, n2, sat, changed, fr, fr_d, fp, fp_d, fy, fy_d)
 
 
+def _expanded_law():
+    from .inline import cpython
+    return cpython(attitude_tsmc)
+
+
 class AttitudeTsmc(Law):
     """The attitude sliding-mode law; ``variant`` is 'ann' (the paper), 'mb', 'linear' or
     'ntsm' (``ntsm`` = (beta per axis, p/q)); ``accel_feedforward`` off drops xi_d_ddot from
@@ -230,15 +234,16 @@ class AttitudeTsmc(Law):
             any(t < math.inf for t in tm), self.rbf.params)
         self.gains_slots = cpython_fields(self.gains)   # as step() and sim.py pass them (slot reads)
         # the law with the laws it calls expanded (inline.py), as the modules hold them now:
-        # this wrapper steps the SITL's Python vehicle (the daemon has no attitude law)
-        self._law = cpython(attitude_tsmc)
+        # this wrapper steps the SITL's Python vehicle (the daemon has no attitude law, and
+        # does not import inline.py)
+        self._law = _expanded_law()
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items() if k != "_law"}   # generated code
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self._law = cpython(attitude_tsmc)
+        self._law = _expanded_law()
 
     def initial_state(self) -> AttitudeLawState:
         return AttitudeLawState(self.rbf.zero_weights(), (0.0,) * 6, False)
