@@ -14,17 +14,37 @@ import pkgutil
 import sys
 
 
-def discover(package: str) -> dict[str, object]:
-    """name -> module for every module of ``package`` that defines ``HELP``."""
+def command_names(package: str) -> dict[str, str]:
+    """command name -> module name in ``package``, without importing them: a module's command
+    is its name with ``-`` for ``_`` (its ``NAME``, if it has one, says the same)."""
     pkg = importlib.import_module(package)
+    return {i.name.replace("_", "-"): i.name for i in sorted(pkgutil.iter_modules(pkg.__path__),
+                                                             key=lambda i: i.name)
+            if not i.name.startswith("_")}
+
+
+def discover(package: str, only: str | None = None) -> dict[str, object]:
+    """name -> module for every module of ``package`` that defines ``HELP`` (with ``only``: for
+    that command alone, the others not imported)."""
     found = {}
-    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
-        if info.name.startswith("_"):
+    for name, module in command_names(package).items():
+        if only is not None and name != only:
             continue
-        mod = importlib.import_module(f"{package}.{info.name}")
+        mod = importlib.import_module(f"{package}.{module}")
         if hasattr(mod, "HELP"):
-            found[getattr(mod, "NAME", info.name)] = mod
+            found[getattr(mod, "NAME", name)] = mod
     return found
+
+
+def _chosen(argv: list[str], names) -> str | None:
+    """The command ``argv`` names (its first word that is no option), or None (no command, or
+    help asked before one): then every command is imported, for the list."""
+    for a in argv:
+        if a in ("-h", "--help"):
+            return None
+        if not a.startswith("-"):
+            return a if a in names else None
+    return None
 
 
 def add_config_args(p: argparse.ArgumentParser, default: str | None = None) -> None:
@@ -39,7 +59,10 @@ def epilog() -> str:
     return "exit codes:\n" + table().replace("%", "%%")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv``, only the command it names is imported (``offboard run``
+    starts without importing the simulators' and benchmarks' command modules), the others
+    are listed by name."""
     from .program import add_version_arg
     fmt = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(
@@ -48,7 +71,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_version_arg(parser, "offboard")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, mod in discover("offboard.commands").items():
+    names = command_names("offboard.commands")
+    only = None if argv is None else _chosen(argv, names)
+    found = discover("offboard.commands", only)
+    for name in names:
+        mod = found.get(name)
+        if mod is None:
+            if only is not None:
+                sub.add_parser(name)        # a valid choice, its module not imported
+            continue
         p = sub.add_parser(name, help=mod.HELP.replace("%", "%%"), description=mod.HELP,
                            epilog=epilog(), formatter_class=fmt)
         p.set_defaults(_run=mod.run)
@@ -60,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     from .exit_codes import ExitCode
     from .program import UsageError
     from .schema import ConfigError
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)

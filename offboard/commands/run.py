@@ -142,11 +142,10 @@ def draw_error_figure(out: Path, core, trace, truth_path=None) -> list[str]:
 
 
 def _have_matplotlib() -> bool:
-    try:
-        import matplotlib  # noqa: F401
-        return True
-    except ImportError:
-        return False
+    """Whether the figures can be drawn, without importing matplotlib (0.15 s before the first
+    heartbeat): the forked child that draws them imports it."""
+    import importlib.util
+    return importlib.util.find_spec("matplotlib") is not None
 
 
 def _fork_figures(out: Path, core) -> int:

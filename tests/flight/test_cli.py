@@ -139,3 +139,25 @@ def test_every_command_has_working_help():
             except SystemExit as e:
                 assert e.code == 0, argv
         assert "usage:" in buf.getvalue(), argv
+
+
+def test_every_commands_name_is_its_module_name_with_dashes():
+    """cli.build_parser finds a named command's module without importing the others."""
+    from offboard.cli import command_names, discover
+    for package in ("offboard.commands", "offboard.benchmarks"):
+        for name, mod in discover(package).items():
+            assert name == mod.__name__.rpartition(".")[2].replace("_", "-")
+    assert sorted(discover("offboard.commands")) == sorted(command_names("offboard.commands"))
+
+
+def test_offboard_run_starts_without_importing_the_other_commands():
+    code = ("import sys\nfrom offboard import cli\ncli.build_parser(['run', '--no-plots'])\n"
+            "print(sorted(m for m in sys.modules if m.startswith(('offboard.commands.', "
+            "'offboard.benchmarks', 'offline_sim', 'plant_sitl', 'matplotlib'))))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "['offboard.commands.run']"
+    # the others are still valid choices, and the list names them all
+    r = subprocess.run([sys.executable, "-m", "offboard", "nosuch"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "'tune'" in r.stderr and "'setup-signing'" in r.stderr
