@@ -842,6 +842,19 @@ def default_config_path(name: str = "flight.yaml") -> Path:
     raise FileNotFoundError(f"bundled config {name!r} not found next to {here}")
 
 
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _yaml(text: str) -> Any:
+    """``yaml.safe_load`` on libyaml's parser when PyYAML has it (the same constructor, so the
+    same values, ten times faster: Monte Carlo parses four ``--set`` values per member); text
+    it refuses is parsed again by PyYAML's own parser, whose error message is the one given."""
+    try:
+        return yaml.load(text, Loader=_LOADER)
+    except yaml.YAMLError:
+        return yaml.safe_load(text)
+
+
 def parse_set_overrides(items: Iterable[str]) -> list[tuple[str, Any]]:
     """Parse ``dotted.key=value`` strings; values are read as YAML scalars/lists."""
     out = []
@@ -851,7 +864,7 @@ def parse_set_overrides(items: Iterable[str]) -> list[tuple[str, Any]]:
         key, text = item.split("=", 1)
         key = key.strip()
         try:
-            value = yaml.safe_load(text) if text.strip() != "" else None
+            value = _yaml(text) if text.strip() != "" else None
         except yaml.YAMLError as exc:
             raise ConfigError(key, f"cannot parse value {text!r}: {exc}") from None
         out.append((key, value))
@@ -875,7 +888,7 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -
     except OSError as exc:
         raise ConfigError("", f"cannot read config {path}: {exc}") from None
     try:
-        raw = yaml.safe_load(text) or {}
+        raw = _yaml(text) or {}
     except yaml.YAMLError as exc:
         raise ConfigError("", f"{path}: not valid YAML: {exc}") from None
     if not isinstance(raw, dict):

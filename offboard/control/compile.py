@@ -90,17 +90,24 @@ def _install_cache_locators(caching) -> None:
     classes[:0] = [with_laws(b) for b in bases]
 
 
+_REGISTERED: set = set()       # the laws numba resolves inside compiled code so far
+
+
 def _register() -> None:
-    if _state["registered"]:
-        return
+    """Make every law known to numba: once the cache locators and vector_norm's overload,
+    and at each kernel the laws imported since (a law module imported after the first
+    kernel, offline_sim/kernel.py's finite12 after the SITL vehicle's, is then registered
+    too)."""
     from numba import extending
-    from numba.core import caching
-    _install_cache_locators(caching)
-    _overload_vector_norm(extending)
+    if not _state["registered"]:
+        from numba.core import caching
+        _install_cache_locators(caching)
+        _overload_vector_norm(extending)
+        _state["registered"] = True
     for fn in (*LAWS.values(), _two_square, _hypot):      # vector_norm has its overload
-        if fn is not vector_norm:
+        if fn is not vector_norm and fn not in _REGISTERED:
             extending.register_jitable(**_LAW_OPTIONS)(fn)
-    _state["registered"] = True
+            _REGISTERED.add(fn)
 
 
 def kernel(fn, **options):

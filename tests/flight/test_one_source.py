@@ -319,3 +319,24 @@ def test_without_numba_the_batch_says_once_that_the_fast_extra_makes_it_fast(mon
     assert err.count("[fast]") == 1 and "per member" in err
     with pytest.raises(ValueError, match="needs numba"):
         batch.resolve_backend("jit")
+
+
+def test_a_law_imported_after_the_first_kernel_is_registered_for_the_next():
+    """The SITL vehicle's kernel made first, then the batch kernel, whose module holds a law
+    of its own (finite12): the laws registered with numba at the first kernel are completed at
+    the next (they were once registered only at the first, and the batch kernel then failed to
+    type finite12)."""
+    pytest.importorskip("numba")
+    code = ("import sys\n"
+            "from plant_sitl import vehicle_jit\n"
+            "assert 'offline_sim.kernel' not in sys.modules\n"
+            "vehicle_jit._kernel()\n"
+            "from offboard.config import default_config_path, load_config\n"
+            "from offline_sim.sim import run_compiled\n"
+            "cfg = load_config(default_config_path('flight.yaml'), ['scenario.duration_s=0.05',"
+            " 'scenario.metrics_start_s=0.0'])\n"
+            "res, _ = run_compiled(cfg)\n"
+            "print('ok', res.metrics['diverged'])\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       cwd=REPO)
+    assert r.returncode == 0 and r.stdout.strip() == "ok False", r.stderr[-2000:]
