@@ -31,6 +31,7 @@ which releases the GIL); each member is independent, so the thread count changes
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -100,9 +101,23 @@ def check_batchable(cfgs: Sequence) -> None:
                                      f"values may differ within one batch")
 
 
+def _structural(obj, prefix: str = ""):
+    """(dotted key, value) of the fields of config ``obj`` that are not per member; a section
+    that is per member as a whole (``sitl``, ``daemon``, ...) is not walked."""
+    for f in dataclasses.fields(obj):
+        key = prefix + f.name
+        if _per_member(key):
+            continue
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            yield from _structural(v, key + ".")
+        else:
+            yield key, v
+
+
 def structure_key(cfg) -> tuple:
     """Members with equal keys can share one batch."""
-    return tuple(sorted((k, repr(v)) for k, v in _flatten(to_dict(cfg)).items() if not _per_member(k)))
+    return tuple(sorted((k, repr(v)) for k, v in _structural(cfg)))
 
 
 @dataclass
