@@ -22,6 +22,18 @@ class UsageError(Exception):
     """A usage or environment error: the program prints its message on one line, exit 2."""
 
 
+def count(text: str) -> int:
+    """argparse type of a count (``--repeat``): an integer >= 1, else argparse's usage error."""
+    import argparse
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
+    return n
+
+
 def package_version() -> str:
     """The installed distribution's version (importlib.metadata), else the package's own."""
     from importlib import metadata

@@ -206,3 +206,13 @@ def test_version_runs_as_a_program():
     r = subprocess.run([sys.executable, "-m", "offboard", "--version"], cwd=REPO,
                        capture_output=True, text=True, timeout=TIMEOUT_S)
     assert r.returncode == 0 and r.stdout.startswith("offboard "), r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("argv", [["bench", "sim", "--repeat", "0"], ["bench", "batch", "--repeat", "-2"],
+                                  ["bench", "sim", "--repeat", "x"]])
+def test_a_benchmark_refuses_a_repeat_count_below_one(argv, capsys):
+    from offboard.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert "argument --repeat: must be an integer >= 1" in capsys.readouterr().err

@@ -15,6 +15,8 @@ import os
 import statistics
 import time
 
+from ..program import count
+
 
 def add_arguments(p) -> None:
     from ..cli import add_config_args
@@ -22,7 +24,7 @@ def add_arguments(p) -> None:
     add_config_args(p)
     p.add_argument("--batch", type=int, default=256, help="members B")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per member (the scenario is 20 s)")
-    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--repeat", type=count, default=3, help="runs per figure")
     p.add_argument("--workers", type=int, default=None, help="processes for the split run (default: cores)")
     p.add_argument("--threads", type=thread_count, default=None,
                    help="threads of the one-process loop (default: one per core)")
@@ -43,7 +45,7 @@ def run(args) -> int:
             for i in range(B)]
     workers = args.workers or os.cpu_count() or 1
     single, one, one1, split = [], [], [], []
-    for _ in range(max(1, args.repeat)):
+    for _ in range(args.repeat):
         r = simulate(cfg0)
         single.append(r.metrics["sim_s"] / r.metrics["wall_s"])
         bs = BatchSim(cfgs)

@@ -12,11 +12,13 @@ HELP = "in-process simulation speed: real-time factor and per-step costs"
 import statistics
 import time
 
+from ..program import count
+
 
 def add_arguments(p) -> None:
     p.add_argument("--configs", default=None,
                    help="comma-separated config files (default: bundled paper.yaml,flight.yaml)")
-    p.add_argument("--repeat", type=int, default=5, help="runs per configuration")
+    p.add_argument("--repeat", type=count, default=5, help="runs per configuration")
     p.add_argument("--controller", default="ann-tsmc")
     p.add_argument("--backends", default="python,jit",
                    help="comma-separated loops to time: python (plain CPython), jit (numba, extra 'fast')")
@@ -123,7 +125,7 @@ def run(args) -> int:
             print(f"offboard bench sim: unknown backend {b!r} (python, jit)")
             return 2
     for path in paths:
-        r = bench_config(path, args.controller, max(1, args.repeat), backends)
+        r = bench_config(path, args.controller, args.repeat, backends)
         print(f"{r['config']}: {args.controller}, {r['sim_s']:.1f} s simulated "
               f"(plant {r['plant_hz']:g} Hz, attitude {r['att_hz']:g} Hz, position {r['pos_hz']:g} Hz)")
         steps = r["sim_s"] * r["plant_hz"]
