@@ -23,7 +23,8 @@ class UsageError(Exception):
 
 
 def count(text: str) -> int:
-    """argparse type of a count (``--repeat``): an integer >= 1, else argparse's usage error."""
+    """argparse type of a count (``--repeat``, ``--threads``): an integer >= 1, else argparse's
+    usage error."""
     import argparse
     try:
         n = int(text)

@@ -47,7 +47,6 @@ from offboard.control.attitude import AttitudeTsmc
 from offboard.control.compile import for_kernel, jit_disabled, numba_available
 from offboard.control.position import PositionTsmc
 from offboard.metrics import METRIC_KEYS, _f, _list
-from offboard.schema import to_dict
 from offboard.trajectory import make_trajectory, sample_table
 
 from plant_sitl.disturbance import Disturbance, gauss_markov
@@ -74,31 +73,10 @@ PER_MEMBER_PREFIXES += tuple(f"{loop}.{k}" for loop in ("position_controller", "
                              for k in _LAW_PER_MEMBER)
 
 
-def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(d, dict):
-        return {prefix[:-1]: d}
-    return {key: v for k, sub in d.items() for key, v in _flatten(sub, f"{prefix}{k}.").items()}
-
-
 @functools.lru_cache(maxsize=4096)
 def _per_member(key: str) -> bool:
     return any(key == p or key.startswith(p if p.endswith(".") else p + ".") or key == p.rstrip(".")
                for p in PER_MEMBER_PREFIXES)
-
-
-def check_batchable(cfgs: Sequence) -> None:
-    """Raise ValueError naming the first structural key on which the members differ."""
-    if not cfgs:
-        raise ValueError("empty batch")
-    ref = {k: v for k, v in _flatten(to_dict(cfgs[0])).items() if not _per_member(k)}
-    for i, c in enumerate(cfgs[1:], 1):
-        flat = {k: v for k, v in _flatten(to_dict(c)).items() if not _per_member(k)}
-        if flat != ref:
-            for k in sorted(set(ref) | set(flat)):
-                if ref.get(k) != flat.get(k):
-                    raise ValueError(f"batch member {i} differs from member 0 in {k} "
-                                     f"({flat.get(k)!r} vs {ref.get(k)!r}): only per-member "
-                                     f"values may differ within one batch")
 
 
 def _structural(obj, prefix: str = ""):
@@ -113,6 +91,21 @@ def _structural(obj, prefix: str = ""):
             yield from _structural(v, key + ".")
         else:
             yield key, v
+
+
+def check_batchable(cfgs: Sequence) -> None:
+    """Raise ValueError naming the first structural key on which the members differ."""
+    if not cfgs:
+        raise ValueError("empty batch")
+    ref = dict(_structural(cfgs[0]))
+    for i, c in enumerate(cfgs[1:], 1):
+        flat = dict(_structural(c))
+        if flat != ref:
+            for k in sorted(set(ref) | set(flat)):
+                if ref.get(k) != flat.get(k):
+                    raise ValueError(f"batch member {i} differs from member 0 in {k} "
+                                     f"({flat.get(k)!r} vs {ref.get(k)!r}): only per-member "
+                                     f"values may differ within one batch")
 
 
 def structure_key(cfg) -> tuple:

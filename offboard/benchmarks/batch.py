@@ -20,13 +20,12 @@ from ..program import count
 
 def add_arguments(p) -> None:
     from ..cli import add_config_args
-    from ..commands.montecarlo import thread_count
     add_config_args(p)
     p.add_argument("--batch", type=int, default=256, help="members B")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per member (the scenario is 20 s)")
     p.add_argument("--repeat", type=count, default=3, help="runs per figure")
     p.add_argument("--workers", type=int, default=None, help="processes for the split run (default: cores)")
-    p.add_argument("--threads", type=thread_count, default=None,
+    p.add_argument("--threads", type=count, default=None,
                    help="threads of the one-process loop (default: one per core)")
 
 

@@ -5,25 +5,17 @@ from __future__ import annotations
 
 HELP = "Monte Carlo robustness on the batched simulator (summary.json, histograms, worst cases)"
 
-import argparse
 import contextlib
 import sys
 from pathlib import Path
 
-
-def thread_count(text: str) -> int:
-    """argparse type of --threads: an integer >= 1 (offline_sim.batch.check_threads)."""
-    from offline_sim.batch import check_threads
-    try:
-        return check_threads(int(text))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})") from None
+from ..program import count
 
 
 def add_scale_out_args(p) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="local processes (default: 1, this process, with a thread per core)")
-    p.add_argument("--threads", type=thread_count, default=None,
+    p.add_argument("--threads", type=count, default=None,
                    help="threads per process stepping the batch (default: the cores divided "
                         "among the processes; the results do not depend on it)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",

@@ -24,7 +24,6 @@ import math
 import os
 
 LAWS: dict[str, object] = {}          # qualified name -> the one function object
-_state = {"registered": False}
 # how compiled code runs the laws: IEEE results as CPython computes them (no fast-math), a
 # division by zero gives inf/nan (numpy's model) instead of raising inside a batch kernel, and
 # no reference counting (_nrt off): the laws and kernels only index arrays their caller owns
@@ -99,11 +98,10 @@ def _register() -> None:
     kernel, offline_sim/kernel.py's finite12 after the SITL vehicle's, is then registered
     too)."""
     from numba import extending
-    if not _state["registered"]:
+    if not _REGISTERED:
         from numba.core import caching
         _install_cache_locators(caching)
         _overload_vector_norm(extending)
-        _state["registered"] = True
     for fn in (*LAWS.values(), _two_square, _hypot):      # vector_norm has its overload
         if fn is not vector_norm and fn not in _REGISTERED:
             extending.register_jitable(**_LAW_OPTIONS)(fn)

@@ -146,14 +146,12 @@ class _Expansion:
     """One function's tree with its law calls expanded, and the globals it reads."""
 
     def __init__(self, fn, active: frozenset = frozenset()):
-        if fn in active:
+        if fn in active or fn.__code__.co_freevars:     # (a closure's cells are not ours)
             raise _Refused
         fdef = ast.parse(_source(fn)).body[0]             # a fresh tree, changed in place
         if not isinstance(fdef, ast.FunctionDef):
             raise _Refused
         ast.increment_lineno(fdef, fn.__code__.co_firstlineno - 1)
-        if fn.__code__.co_freevars:         # a closure's cells are not the generated code's
-            raise _Refused
         fdef.decorator_list = []
         body = fdef.body
         if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
@@ -190,14 +188,14 @@ class _Expansion:
     def _expand(self, stmts: list) -> list:
         out = []
         for s in stmts:
-            for field in ("body", "orelse"):
-                if isinstance(s, (ast.If, ast.For, ast.While)):
-                    setattr(s, field, self._expand(getattr(s, field)))
+            if isinstance(s, (ast.If, ast.For, ast.While)):
+                s.body = self._expand(s.body)
+                s.orelse = self._expand(s.orelse)
             site = _site(s)
             callee = self.globals.get(site[2]) if site and site[2] not in self.locals else None
             if callee is not None and _is_law(callee):
                 try:
-                    out.extend(self._splice(site, expansion(callee, self.active)))
+                    out.extend(self._splice(site, _Expansion(callee, self.active)))
                     continue
                 except _Refused:
                     pass
@@ -244,11 +242,6 @@ def _source(fn) -> str:
     return textwrap.dedent(inspect.getsource(fn))
 
 
-def expansion(fn, active: frozenset = frozenset()) -> _Expansion:
-    """``fn``'s tree with its law calls expanded (a new one each call: a splice consumes it)."""
-    return _Expansion(fn, active)
-
-
 _generated: dict = {}                   # law -> (generated function, the globals it read)
 
 
@@ -266,7 +259,7 @@ def cpython(fn):
     if hit is not None and all(d.get(name) is obj for d, name, obj in hit[1]):
         return hit[0]
     try:
-        e = expansion(fn)
+        e = _Expansion(fn)          # a new tree each time: a splice consumes its callee's
     except (_Refused, OSError, TypeError, SyntaxError):
         return fn
     out = fn
