@@ -67,22 +67,17 @@ def plant_params(cfg) -> PlantParams:
     )
 
 
-class MixerGeometry(NamedTuple):
-    """Rotor geometry and motor facts as data for :func:`mix_rotors` (another airframe is the
-    same function with other numbers). Rotor i's thrust is k_T Omega_i, in [lo, hi] Omega units.
-
-    ``inverse[i]`` = rotor i's (thrust, roll, pitch, yaw) coefficients on the normalised demand
-    (u_T / k_T, u_phi / (k_T l), u_theta / (k_T l), u_psi / k_tau); ``forward[i]`` = rotor i's
-    (roll, pitch, yaw) coefficients back to torque (thrust is the plain sum); ``omega_bar[i]``
-    its sign in omega_bar (ERRATA 10)."""
-    kt: float
-    kt_l: float
-    ktau: float
-    lo: float
-    hi: float
-    inverse: tuple
-    forward: tuple
-    omega_bar: tuple
+# MixerGeometry: rotor geometry and motor facts as data for :func:`mix_rotors` (another airframe
+# is the same function with other numbers), flat so that the mixer unpacks it in one step:
+# k_T, k_T l, k_tau; the rotor limits lo, hi in Omega units (rotor i's thrust is k_T Omega_i);
+# rotor i's row of the inverse allocation t_i, r_i, p_i, y_i (its Omega per unit of the
+# normalised demand u_T / k_T, u_phi / (k_T l), u_theta / (k_T l), u_psi / k_tau), rotor by
+# rotor; o_i, rotor i's sign in omega_bar (ERRATA 10); ``forward``, rotor i's (roll, pitch,
+# yaw) coefficients back to torque, per rotor (thrust is the plain sum)
+MixerGeometry = NamedTuple("MixerGeometry", [
+    ("kt", float), ("kt_l", float), ("ktau", float), ("lo", float), ("hi", float),
+    *((f"{c}{i}", float) for i in (1, 2, 3, 4) for c in "trpy"),
+    *((f"o{i}", float) for i in (1, 2, 3, 4)), ("forward", tuple)])
 
 
 # the paper's plus configuration (eq. 2): rotor 1 front (+pitch), 2 left (+roll), 3 back, 4 right
@@ -92,10 +87,15 @@ PLUS_FORWARD = ((0.0, 1.0, 1.0), (1.0, 0.0, -1.0), (0.0, -1.0, 1.0), (-1.0, 0.0,
 PLUS_OMEGA_BAR = (-1.0, -1.0, 1.0, 1.0)
 
 
-def mixer_geometry(P: PlantParams) -> MixerGeometry:
+def mixer_geometry(P: PlantParams, inverse=PLUS_INVERSE, forward=PLUS_FORWARD,
+                   omega_bar=PLUS_OMEGA_BAR) -> MixerGeometry:
+    """The mixer's data for the plant P and a four-rotor allocation (rows per rotor: the
+    inverse allocation, the forward torque rows, the omega_bar signs; the paper's plus frame
+    by default)."""
     kt = P.thrust_coeff
     return MixerGeometry(kt, kt * P.arm_length_m, P.torque_coeff, P.rotor_thrust_min_n / kt,
-                         P.rotor_thrust_max_n / kt, PLUS_INVERSE, PLUS_FORWARD, PLUS_OMEGA_BAR)
+                         P.rotor_thrust_max_n / kt, *(v for row in inverse for v in row),
+                         *omega_bar, tuple(forward))
 
 
 @law
@@ -104,35 +104,33 @@ def mix_rotors(geo, thrust_n: float, tau0: float, tau1: float, tau2: float):
     (u_T, u_phi, u_theta, u_psi), clipped per rotor. Returns (u_T, u_phi, u_theta, u_psi,
     omega_bar, saturated) as realised by the clipped rotors (the demand when none clipped).
 
-    Rotor i's Omega_i = (m_0 a + m_3 d) + (m_1 b + m_2 c) for its row m of the inverse
+    Rotor i's Omega_i = (t_i a + y_i d) + (r_i b + p_i c) for its row of the inverse
     allocation and the normalised demand (a, b, c, d), clipped to [lo, hi]."""
-    kt, kt_l, ktau, lo, hi, inv, fwd, o = geo
+    (kt, kt_l, ktau, lo, hi, t1, r1, p1, y1, t2, r2, p2, y2, t3, r3, p3, y3, t4, r4, p4, y4,
+     o1, o2, o3, o4, fwd) = geo
     a = thrust_n / kt
     b = tau0 / kt_l
     c = tau1 / kt_l
     d = tau2 / ktau
-    # rotor i's row (thrust, roll, pitch, yaw coefficients), unpacked once (no subscripts)
-    (t1, r1, p1, y1), (t2, r2, p2, y2), (t3, r3, p3, y3), (t4, r4, p4, y4) = inv
     w1 = (t1 * a + y1 * d) + (r1 * b + p1 * c)
     w2 = (t2 * a + y2 * d) + (r2 * b + p2 * c)
     w3 = (t3 * a + y3 * d) + (r3 * b + p3 * c)
     w4 = (t4 * a + y4 * d) + (r4 * b + p4 * c)
-    clipped = w1 < lo or w1 > hi or w2 < lo or w2 > hi or w3 < lo or w3 > hi or w4 < lo or w4 > hi
-    if clipped:                          # (a NaN Omega is kept, and alone is not clipped)
-        w1 = lo if w1 < lo else (hi if w1 > hi else w1)
-        w2 = lo if w2 < lo else (hi if w2 > hi else w2)
-        w3 = lo if w3 < lo else (hi if w3 > hi else w3)
-        w4 = lo if w4 < lo else (hi if w4 > hi else w4)
-    o1, o2, o3, o4 = o
-    ob = 0.0 + o4 * w4 + o3 * w3 + o2 * w2 + o1 * w1     # Omega_4 + Omega_3 - ...
-    if not clipped:
-        return thrust_n, tau0, tau1, tau2, ob, False
+    # omega_bar = Omega_4 + Omega_3 - ... is the same sum in both branches, of the rotors as
+    # they are there; a NaN Omega is kept, and alone is not clipped
+    if not (w1 < lo or w1 > hi or w2 < lo or w2 > hi or w3 < lo or w3 > hi or w4 < lo or w4 > hi):
+        return thrust_n, tau0, tau1, tau2, 0.0 + o4 * w4 + o3 * w3 + o2 * w2 + o1 * w1, False
+    w1 = lo if w1 < lo else (hi if w1 > hi else w1)
+    w2 = lo if w2 < lo else (hi if w2 > hi else w2)
+    w3 = lo if w3 < lo else (hi if w3 > hi else w3)
+    w4 = lo if w4 < lo else (hi if w4 > hi else w4)
     f1, f2, f3, f4 = fwd
     ut = 0.0 + w1 + w2 + w3 + w4
     r = 0.0 + f1[0] * w1 + f2[0] * w2 + f3[0] * w3 + f4[0] * w4
     p = 0.0 + f1[1] * w1 + f2[1] * w2 + f3[1] * w3 + f4[1] * w4
     y = 0.0 + f1[2] * w1 + f2[2] * w2 + f3[2] * w3 + f4[2] * w4
-    return kt * ut, kt_l * r, kt_l * p, ktau * y, ob, True
+    return (kt * ut, kt_l * r, kt_l * p, ktau * y, 0.0 + o4 * w4 + o3 * w3 + o2 * w2 + o1 * w1,
+            True)
 
 
 def mix(P: PlantParams, thrust_n: float, tau0: float, tau1: float, tau2: float):

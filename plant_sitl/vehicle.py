@@ -79,7 +79,7 @@ class VehicleSim:
         self.dt = 1.0 / hz
         self._inv_dt = 1.0 / self.dt
         self.P = plant_params(cfg.plant)
-        self._geo = mixer_geometry(self.P)
+        self._geo = tuple(mixer_geometry(self.P))   # exact: CPython unpacks it without an iterator
         plant = Rk4Plant(self.P, self.dt)
         self._plant_c = plant._c
         self._plant_step = plant.step
@@ -171,8 +171,8 @@ class VehicleSim:
                     self.u = (ut, tau0, tau1, tau2, 0.0)
                 else:
                     tau0, tau1, tau2 = tau
-                    *u, sat = mix_rotors(self._geo, cmd[3], tau0, tau1, tau2)
-                    self.u = tuple(u)
+                    u0, u1, u2, u3, u4, sat = mix_rotors(self._geo, cmd[3], tau0, tau1, tau2)
+                    self.u = (u0, u1, u2, u3, u4)
                 self.rotor_sat = sat
                 t0, t1, t2 = self.torque
                 st.torque_tv_nm += abs(tau0 - t0) + abs(tau1 - t1) + abs(tau2 - t2)

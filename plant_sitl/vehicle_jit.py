@@ -32,7 +32,7 @@ from offboard.control.attitude import AttitudeLawState, attitude_tsmc, filter_st
 from offboard.control.compile import for_kernel, kernel, numba_available
 from offboard.control.px4_inner import Px4InnerLoop, px4_inner_euler_step
 
-from .dynamics import ground_contact, mix_rotors, rk4_step, tilt_rad
+from .dynamics import ground_contact, mix_rotors, mixer_geometry, rk4_step, tilt_rad
 from .vehicle import ATTITUDE, OFF, POSITION, FlightStats, VehicleSim, attitude_error_sq
 
 AVAILABLE = numba_available()
@@ -179,7 +179,7 @@ class JitVehicleSim(VehicleSim):
             return
         self._args = (self._Wa, self._F, for_kernel(law.gains), law.filter.matrix(self.dt_att),
                       np.empty(law.rbf.n_inputs), np.empty(law.rbf.nodes), self._plant_c,
-                      for_kernel(self._geo), None)
+                      for_kernel(mixer_geometry(self.P)), None)
 
     def set_attitude_gains(self, attitude_cfg) -> None:
         state = self.astate                      # the law's state is kept (exact copy)

@@ -82,7 +82,7 @@ def bench_config(path, controller: str, repeat: int, backends=("python", "jit"))
     states = [tuple(x) for x in st[:len(st) - 1][:n].tolist()]
     torques = [tuple(t) for t in tr["torque_cmd"][:n].tolist()]
     d0 = (0.0,) * 6
-    geo = mixer_geometry(P)
+    geo = tuple(mixer_geometry(P))
 
     def plant_call(x, th, tq):           # as offline_sim/sim.py calls them
         ut, uph, uth, ups, ob, _ = mix_rotors(geo, th, tq[0], tq[1], tq[2])

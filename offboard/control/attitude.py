@@ -92,26 +92,24 @@ class CommandFilter:
         """
         m = self.matrix(dt)
         w = self.omega
-        return filter_axes(m, w * w, 2.0 * w, dt, x, xd, u, 0.0, x, xd, u, 0.0, x, xd, u, rate)[6:]
+        return filter_axes(m, w * w, 2.0 * w, dt, x, xd, u, x, xd, u, x, xd, u, rate)[6:]
 
 
 @law
 def filter_axes(m, w2: float, w_2: float, dt: float, x0: float, xd0: float, u0: float,
-                rate0: float, x1: float, xd1: float, u1: float, rate1: float, x2: float,
-                xd2: float, u2: float, rate2: float):
+                x1: float, xd1: float, u1: float, x2: float, xd2: float, u2: float, rate2: float):
     """Three axes of the command filter over dt (m = filter_matrix(omega, dt), w2 = omega^2,
-    w_2 = 2 omega), axis i from (x_i, x_dot_i) with input u_i and rate feed-forward rate_i:
-    (x, x_dot, x_ddot) of axis 0, then of axis 1, then of axis 2, at the end of the period."""
+    w_2 = 2 omega), axis i from (x_i, x_dot_i) with input u_i, the last axis (yaw) with the
+    rate feed-forward rate2: (x, x_dot, x_ddot) of axis 0, then of axis 1, then of axis 2, at
+    the end of the period."""
     m00, m01, m10, m11 = m
     nw2 = -w2                            # once, not a negated float per axis
     a = x0 - u0
-    b = xd0 - rate0
-    a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    y0, yd0, ydd0 = a + u0 + rate0 * dt, b + rate0, nw2 * a - w_2 * b
+    a, b = m00 * a + m01 * xd0, m10 * a + m11 * xd0
+    y0, yd0, ydd0 = a + u0, b, nw2 * a - w_2 * b
     a = x1 - u1
-    b = xd1 - rate1
-    a, b = m00 * a + m01 * b, m10 * a + m11 * b
-    y1, yd1, ydd1 = a + u1 + rate1 * dt, b + rate1, nw2 * a - w_2 * b
+    a, b = m00 * a + m01 * xd1, m10 * a + m11 * xd1
+    y1, yd1, ydd1 = a + u1, b, nw2 * a - w_2 * b
     a = x2 - u2
     b = xd2 - rate2
     a, b = m00 * a + m01 * b, m10 * a + m11 * b
@@ -170,7 +168,7 @@ def attitude_tsmc(gn, w0, w1, w2, z, phi, fm, ph: float, th: float, ps: float, p
     # yaw-rate feed-forward
     yd_u = f4 + ((yd - f4 + _PI) % _TWO_PI - _PI)
     fr, fr_d, fr_dd, fp, fp_d, fp_dd, fy, fy_d, fy_dd = filter_axes(
-        fm, gn.w2, gn.w_2, dt, f0, f1, rd, 0.0, f2, f3, pd, 0.0, f4, f5, yd_u, yaw_rate)
+        fm, gn.w2, gn.w_2, dt, f0, f1, rd, f2, f3, pd, f4, f5, yd_u, yaw_rate)
     e0 = ph - rd                                                            # eq. 15
     e1 = th - pd
     e2 = (ps - yd + _PI) % _TWO_PI - _PI                                    # wrap_pi

@@ -175,7 +175,7 @@ def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4
             zs = rbf_scale(rn, z)
         anyp = rbf_phi(rn, z, zs, phi)
         if anyp:
-            y0, y1, y2 = rbf_output(w0, w1, w2, phi, rn.nodes)
+            y0, y1, y2 = rbf_output(w0, w1, w2, phi)
         n0, n1, n2 = y0, y1, y2
     else:                                                                   # d_hat = 0
         k0, k1, k2 = surface_rate_terms(gn, e0, e1, e2, d0, d1, d2)

@@ -102,9 +102,9 @@ def dot(a, b, n: int) -> float:
 
 
 @law
-def rbf_output(w0, w1, w2, phi, nodes: int):
+def rbf_output(w0, w1, w2, phi):
     """y = W^T phi (one column per output axis; each sum in node order, as :func:`dot`). The
-    columns and phi hold ``nodes`` elements each (zip runs over them without an index)."""
+    columns and phi hold one element per node (zip runs over them without an index)."""
     y0 = 0.0
     y1 = 0.0
     y2 = 0.0
@@ -256,7 +256,7 @@ class RbfNetwork:
     @staticmethod
     def output(w: Weights, phi: Sequence[float]) -> tuple[float, float, float]:
         """y = W^T phi."""
-        return rbf_output(w[0], w[1], w[2], phi, len(phi))
+        return rbf_output(w[0], w[1], w[2], phi)
 
     def update(self, w: Weights, phi: Sequence[float], s: Sequence[float], dt: float) -> Weights:
         """One forward-Euler step of the adaptive law, with leakage and projection."""

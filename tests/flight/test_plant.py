@@ -7,8 +7,8 @@ import pytest
 
 from offboard.config import load_config
 from plant_sitl.disturbance import Disturbance
-from plant_sitl.dynamics import (Rk4Plant, deriv, ground_contact, hover_input, mix, plant_params,
-                                 rk4_generic, tilt_rad)
+from plant_sitl.dynamics import (Rk4Plant, deriv, ground_contact, hover_input, mix, mix_rotors,
+                                 mixer_geometry, plant_params, rk4_generic, tilt_rad)
 from tests.conftest import CONFIGS
 
 FLIGHT = load_config(CONFIGS / "flight.yaml")
@@ -73,6 +73,33 @@ def test_mix_inverts_eq2_and_clips_rotors():
     # the paper has no limits
     assert mix(plant_params(PAPER.plant), 1e4, 5.0, 5.0, 5.0)[1] is False
 
+
+
+def test_another_allocation_is_the_same_mixer_with_other_numbers():
+    """An X frame (rotors on the diagonals) as data: the mixer's rotor commands are the
+    inverse of that frame's forward allocation M, and a clipped demand comes back as M applied
+    to the clipped rotors."""
+    P = plant_params(FLIGHT.plant)
+    h = math.sqrt(0.5)
+    forward = ((-h, h, 1.0), (h, -h, 1.0), (h, h, -1.0), (-h, -h, -1.0))   # (roll, pitch, yaw)
+    M = np.array([[1.0] * 4] + [[row[k] for row in forward] for k in range(3)])
+    inverse = tuple(tuple(r) for r in np.linalg.inv(M))     # row i: rotor i's Omega per demand
+    spin = (1.0, 1.0, -1.0, -1.0)
+    geo = tuple(mixer_geometry(P, inverse, forward, spin))
+    kt, kt_l, ktau = P.thrust_coeff, P.thrust_coeff * P.arm_length_m, P.torque_coeff
+    scale = np.array([kt, kt_l, kt_l, ktau])
+    for demand in ((7.0, 0.01, -0.02, 0.003), (9.0, -0.05, 0.04, -0.01)):
+        omega = np.linalg.inv(M) @ (np.array(demand) / scale)
+        *u, ob, sat = mix_rotors(geo, *demand)
+        assert not sat and tuple(u) == demand
+        assert ob == pytest.approx(float(np.dot(spin, omega)), rel=1e-12)
+    lo, hi = P.rotor_thrust_min_n / kt, P.rotor_thrust_max_n / kt
+    demand = (10.0, 0.0, 0.9 * hi * kt_l, 0.0)              # more pitch than two rotors give
+    omega = np.clip(np.linalg.inv(M) @ (np.array(demand) / scale), lo, hi)
+    *u, ob, sat = mix_rotors(geo, *demand)
+    assert sat
+    assert u == pytest.approx(list(scale * (M @ omega)), rel=1e-12, abs=1e-12)
+    assert ob == pytest.approx(float(np.dot(spin, omega)), rel=1e-12)
 
 def test_scales_change_the_truth_only():
     cfg = load_config(CONFIGS / "flight.yaml", ["plant.mass_scale=1.3", "plant.inertia_scale=2"])
