@@ -18,7 +18,7 @@ constant is put in place of the parameter, unless the law assigns to that parame
 argument is evaluated once, in order, into a local. The expanded law's locals get a fresh
 prefix (``_i<n>_``). Its globals are resolved when the function is generated (laws read
 modules, functions and constants only): re-binding a law's module attribute afterwards does
-not reach a generated function that has expanded it.
+not reach a function generated before; :func:`cpython` asked again generates it anew.
 """
 
 from __future__ import annotations

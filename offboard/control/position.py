@@ -161,17 +161,22 @@ def tsmc_core(gn, w0, w1, w2, z, phi, e0, e1, e2, d0, d1, d2, x0, x1, x2, x3, x4
     y0 = y1 = y2 = 0.0
     if variant == ANN:
         rn = gn.rbf
-        # z filled in input order, zs its sum in that order (rbf_phi's s1, as rbf_basis sums)
+        unit = rn.unit
+        # z filled in input order; zs (rbf_phi's s1) the inputs' sum in that order, as
+        # rbf_basis sums: here while filling when they are unscaled, else rbf_scale's
+        zs = 0.0
         if gn.errors_input:
             z[0] = e0; z[1] = e1; z[2] = e2; z[3] = d0; z[4] = d1; z[5] = d2
-            zs = 0.0 + e0 + e1 + e2 + d0 + d1 + d2
+            if unit:
+                zs = 0.0 + e0 + e1 + e2 + d0 + d1 + d2
         else:
             z[0] = x0; z[1] = x1; z[2] = x2; z[3] = x3; z[4] = x4; z[5] = x5
             z[6] = r0; z[7] = r1; z[8] = r2; z[9] = r3; z[10] = r4; z[11] = r5
             z[12] = r6; z[13] = r7; z[14] = r8
-            zs = (0.0 + x0 + x1 + x2 + x3 + x4 + x5 + r0 + r1 + r2 + r3 + r4 + r5 + r6 + r7
-                  + r8)
-        if not rn.unit:
+            if unit:
+                zs = (0.0 + x0 + x1 + x2 + x3 + x4 + x5 + r0 + r1 + r2 + r3 + r4 + r5 + r6
+                      + r7 + r8)
+        if not unit:
             zs = rbf_scale(rn, z)
         anyp = rbf_phi(rn, z, zs, phi)
         if anyp:
